@@ -1,0 +1,391 @@
+//! Savitzky–Golay filtering with the exact semantics of `scipy.signal.savgol_filter(..., mode="interp")`.
+//!
+//! This is the filter NAVSIM v1.1's comfort metric relies on (spec §1.8). For a window of `w` samples, polynomial
+//! order `p`, derivative order `d` and sample spacing `delta` over a series of `n ≥ w` samples:
+//!
+//! * **Interior** outputs `i` with `w/2 ≤ i ≤ n − 1 − w/2` (integer division) are the least-squares polynomial of
+//!   degree `p` fitted to the window `i − (w−1)/2 … i − (w−1)/2 + w − 1`, differentiated `d` times, divided by
+//!   `delta^d` and evaluated at the window's centre position `(w−1)/2`. For odd `w` that is sample `i` itself; for even
+//!   `w` (e.g. 8) the window is `i−3 … i+4` and the evaluation point lies **half a sample after** `i`. This is what
+//!   scipy's `convolve1d` with an even-length kernel does.
+//! * **Edges** (`mode="interp"`): the first `w/2` outputs come from one polynomial fitted to samples `0 … w−1`,
+//!   evaluated at positions `0 … w/2 − 1`; the last `w/2` outputs from one polynomial fitted to samples `n−w … n−1`,
+//!   evaluated at their own positions (scipy `_fit_edge`, i.e. `numpy.polyfit` + `polyder` + `polyval`).
+//! * `d > p` gives all zeros (as scipy).
+//!
+//! Every output is computed as a dot product of the window samples with least-squares weights. The weights are
+//! obtained from a small normal-equation solve in a centred, scaled monomial basis, which agrees with scipy's
+//! SVD-based `lstsq` / `polyfit` to about 1e-15 relative: far below the 1e-8 rounding NAVSIM applies afterwards.
+
+use thiserror::Error;
+
+/// Why a Savitzky–Golay filter request was rejected (the cases in which scipy raises).
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum SavgolError {
+    /// scipy: `polyorder must be less than window_length`.
+    #[error("polyorder {polyorder} must be less than window length {window_len}")]
+    PolyorderTooLarge {
+        /// Requested window length (samples).
+        window_len: usize,
+        /// Requested polynomial order.
+        polyorder: usize,
+    },
+    /// scipy (mode `interp`): `window_length must be less than or equal to the size of x`.
+    #[error("window length {window_len} exceeds the series length {series_len}")]
+    WindowTooLong {
+        /// Requested window length (samples).
+        window_len: usize,
+        /// Length of the input series (samples).
+        series_len: usize,
+    },
+    /// The sample spacing must be finite and non-zero when a derivative is requested.
+    #[error("sample spacing {delta} is not usable for a derivative")]
+    BadDelta {
+        /// The rejected sample spacing.
+        delta: f64,
+    },
+    /// The least-squares normal equations were singular (cannot happen for valid window/order pairs).
+    #[error("singular least-squares system")]
+    Singular,
+}
+
+/// Least-squares Savitzky–Golay weights for one evaluation point.
+///
+/// Returns `w` weights `c_j` (in window order, i.e. for correlation, *not* reversed as scipy's `use="conv"`) such that
+/// `Σ_j c_j · y_j` is the `deriv`-th derivative, divided by `delta^deriv`, of the degree-`polyorder` least-squares
+/// polynomial through `(j, y_j)`, `j = 0 … window_len−1`, evaluated at window position `eval_pos` (which may be
+/// fractional or outside the window).
+///
+/// With `eval_pos = (window_len − 1) / 2` this equals `scipy.signal.savgol_coeffs(window_len, polyorder, deriv,
+/// delta, use="dot")`.
+pub fn savgol_weights(
+    window_len: usize,
+    polyorder: usize,
+    deriv: usize,
+    delta: f64,
+    eval_pos: f64,
+) -> Result<Vec<f64>, SavgolError> {
+    if polyorder >= window_len {
+        return Err(SavgolError::PolyorderTooLarge {
+            window_len,
+            polyorder,
+        });
+    }
+    if deriv > 0 && !(delta.is_finite() && delta != 0.0) {
+        return Err(SavgolError::BadDelta { delta });
+    }
+    if deriv > polyorder {
+        return Ok(vec![0.0; window_len]);
+    }
+    let m = polyorder + 1;
+    // Centred, scaled basis u_j = (j − c) / s keeps the normal equations well conditioned.
+    let centre = (window_len as f64 - 1.0) / 2.0;
+    let scale = centre.max(1.0);
+    let u: Vec<f64> = (0..window_len)
+        .map(|j| (j as f64 - centre) / scale)
+        .collect();
+
+    // Design matrix A[j][k] = u_j^k.
+    let design: Vec<Vec<f64>> = u
+        .iter()
+        .map(|&uj| {
+            let mut row = Vec::with_capacity(m);
+            let mut p = 1.0;
+            for _ in 0..m {
+                row.push(p);
+                p *= uj;
+            }
+            row
+        })
+        .collect();
+
+    // Normal matrix N = AᵀA.
+    let mut normal = vec![vec![0.0; m]; m];
+    for row in &design {
+        for a in 0..m {
+            for b in 0..m {
+                normal[a][b] += row[a] * row[b];
+            }
+        }
+    }
+
+    // Evaluation functional e: d^deriv/du^deriv of Σ_k c_k u^k at u0, converted to window units (÷ scale^deriv).
+    let u0 = (eval_pos - centre) / scale;
+    let mut eval = vec![0.0; m];
+    for (k, e) in eval.iter_mut().enumerate().skip(deriv) {
+        // k! / (k − deriv)!
+        let falling: f64 = ((k - deriv + 1)..=k).map(|f| f as f64).product();
+        *e = falling * u0.powi((k - deriv) as i32);
+    }
+    let unit_scale = scale.powi(deriv as i32);
+
+    // value = eᵀ N⁻¹ Aᵀ y = (A z)ᵀ y with N z = e.
+    let z = solve_dense(normal, eval).ok_or(SavgolError::Singular)?;
+    // scipy divides by `delta ** deriv` (a float power); powi matches it for the small orders used here.
+    let delta_pow = if deriv == 0 {
+        1.0
+    } else {
+        delta.powi(deriv as i32)
+    };
+    Ok(design
+        .iter()
+        .map(|row| row.iter().zip(&z).map(|(a, b)| a * b).sum::<f64>() / unit_scale / delta_pow)
+        .collect())
+}
+
+/// `scipy.signal.savgol_filter(y, window_len, polyorder, deriv=deriv, delta=delta, mode="interp")` for one series.
+///
+/// See the module documentation for the window placement and edge handling. `delta` is only used when
+/// `deriv > 0` (as in scipy, where it is otherwise irrelevant).
+pub fn savgol_filter(
+    y: &[f64],
+    window_len: usize,
+    polyorder: usize,
+    deriv: usize,
+    delta: f64,
+) -> Result<Vec<f64>, SavgolError> {
+    let n = y.len();
+    if polyorder >= window_len {
+        return Err(SavgolError::PolyorderTooLarge {
+            window_len,
+            polyorder,
+        });
+    }
+    if window_len > n {
+        return Err(SavgolError::WindowTooLong {
+            window_len,
+            series_len: n,
+        });
+    }
+    let half = window_len / 2;
+    let offset = (window_len - 1) / 2;
+    let mut out = vec![0.0; n];
+    let dot = |w: &[f64], start: usize| -> f64 {
+        w.iter()
+            .zip(&y[start..start + window_len])
+            .map(|(a, b)| a * b)
+            .sum()
+    };
+
+    // Interior: one weight vector at the window centre.
+    if n > 2 * half {
+        let w = savgol_weights(
+            window_len,
+            polyorder,
+            deriv,
+            delta,
+            (window_len as f64 - 1.0) / 2.0,
+        )?;
+        for (i, o) in out.iter_mut().enumerate().take(n - half).skip(half) {
+            *o = dot(&w, i - offset);
+        }
+    }
+    // Edges: polynomial fitted to the first / last window, evaluated at the edge positions.
+    for (i, o) in out.iter_mut().enumerate().take(half) {
+        let w = savgol_weights(window_len, polyorder, deriv, delta, i as f64)?;
+        *o = dot(&w, 0);
+    }
+    let last_start = n - window_len;
+    for (i, o) in out.iter_mut().enumerate().skip(n - half) {
+        let w = savgol_weights(window_len, polyorder, deriv, delta, (i - last_start) as f64)?;
+        *o = dot(&w, last_start);
+    }
+    Ok(out)
+}
+
+/// Solves the small dense system `a · x = b` by Gaussian elimination with partial pivoting.
+/// Returns `None` if the matrix is (numerically) singular.
+fn solve_dense(mut a: Vec<Vec<f64>>, mut b: Vec<f64>) -> Option<Vec<f64>> {
+    let m = b.len();
+    for col in 0..m {
+        let pivot = (col..m).max_by(|&r, &s| a[r][col].abs().total_cmp(&a[s][col].abs()))?;
+        if a[pivot][col] == 0.0 || !a[pivot][col].is_finite() {
+            return None;
+        }
+        a.swap(col, pivot);
+        b.swap(col, pivot);
+        let (upper, lower) = a.split_at_mut(col + 1);
+        let pivot_row = &upper[col];
+        for (k, row) in lower.iter_mut().enumerate() {
+            let factor = row[col] / pivot_row[col];
+            if factor != 0.0 {
+                for (x, p) in row.iter_mut().zip(pivot_row).skip(col) {
+                    *x -= factor * p;
+                }
+                b[col + 1 + k] -= factor * b[col];
+            }
+        }
+    }
+    let mut x = vec![0.0; m];
+    for r in (0..m).rev() {
+        let tail: f64 = ((r + 1)..m).map(|c| a[r][c] * x[c]).sum();
+        x[r] = (b[r] - tail) / a[r][r];
+    }
+    Some(x)
+}
+
+#[cfg(test)]
+#[allow(clippy::needless_range_loop)]
+mod tests {
+    use super::*;
+
+    fn assert_close(got: &[f64], want: &[f64], tol: f64) {
+        assert_eq!(got.len(), want.len());
+        for (i, (g, w)) in got.iter().zip(want).enumerate() {
+            assert!(
+                (g - w).abs() <= tol,
+                "index {i}: got {g}, want {w} (diff {})",
+                g - w
+            );
+        }
+    }
+
+    /// A deterministic, non-polynomial test series.
+    fn wiggly(n: usize) -> Vec<f64> {
+        (0..n)
+            .map(|i| (0.37 * i as f64).sin() * 2.0 + 0.01 * (i * i) as f64 - 0.5 * ((i % 3) as f64))
+            .collect()
+    }
+
+    #[test]
+    fn w5_p2_first_derivative_closed_form() {
+        let w = savgol_weights(5, 2, 1, 0.1, 2.0).unwrap();
+        let want: Vec<f64> = [-2.0, -1.0, 0.0, 1.0, 2.0]
+            .iter()
+            .map(|c| c / (10.0 * 0.1))
+            .collect();
+        assert_close(&w, &want, 1e-13);
+
+        let y = wiggly(41);
+        let out = savgol_filter(&y, 5, 2, 1, 0.1).unwrap();
+        for i in 2..39 {
+            let cf = (-2.0 * y[i - 2] - y[i - 1] + y[i + 1] + 2.0 * y[i + 2]) / (10.0 * 0.1);
+            assert!((out[i] - cf).abs() < 1e-12, "i={i}: {} vs {cf}", out[i]);
+        }
+    }
+
+    #[test]
+    fn w5_p3_second_derivative_closed_form() {
+        let w = savgol_weights(5, 3, 2, 0.1, 2.0).unwrap();
+        let want: Vec<f64> = [2.0, -1.0, -2.0, -1.0, 2.0]
+            .iter()
+            .map(|c| c / (7.0 * 0.01))
+            .collect();
+        assert_close(&w, &want, 1e-11);
+
+        let y = wiggly(41);
+        let out = savgol_filter(&y, 5, 3, 2, 0.1).unwrap();
+        for i in 2..39 {
+            let cf = (2.0 * y[i - 2] - y[i - 1] - 2.0 * y[i] - y[i + 1] + 2.0 * y[i + 2])
+                / (7.0 * 0.1 * 0.1);
+            assert!((out[i] - cf).abs() < 1e-10, "i={i}: {} vs {cf}", out[i]);
+        }
+    }
+
+    #[test]
+    fn w8_p2_smoothing_weights_and_half_sample_shift() {
+        let w = savgol_weights(8, 2, 0, 1.0, 3.5).unwrap();
+        let want: Vec<f64> = [-3.0, 3.0, 7.0, 9.0, 9.0, 7.0, 3.0, -3.0]
+            .iter()
+            .map(|c| c / 32.0)
+            .collect();
+        assert_close(&w, &want, 1e-15);
+
+        // Interior i uses samples i−3 … i+4.
+        let y = wiggly(41);
+        let out = savgol_filter(&y, 8, 2, 0, 1.0).unwrap();
+        for i in 4..=36 {
+            let cf: f64 = (0..8).map(|j| want[j] * y[i - 3 + j]).sum();
+            assert!((out[i] - cf).abs() < 1e-13, "i={i}");
+        }
+        // A linear ramp is reproduced at the half-shifted position: output i = value at i + 0.5.
+        let ramp: Vec<f64> = (0..41).map(|i| 2.0 * i as f64 - 1.0).collect();
+        let out = savgol_filter(&ramp, 8, 2, 0, 1.0).unwrap();
+        for i in 4..=36 {
+            assert!(
+                (out[i] - (2.0 * (i as f64 + 0.5) - 1.0)).abs() < 1e-12,
+                "i={i}"
+            );
+        }
+        // The edges are evaluated at their own positions (no shift).
+        for i in (0..4).chain(37..41) {
+            assert!((out[i] - ramp[i]).abs() < 1e-12, "edge i={i}");
+        }
+    }
+
+    #[test]
+    fn interp_edges_are_window_fits() {
+        // Outputs 0..3 must equal the quadratic fitted to samples 0..7 evaluated at 0..3.
+        let y = wiggly(41);
+        let out = savgol_filter(&y, 8, 2, 0, 1.0).unwrap();
+        for i in 0..4 {
+            let w = savgol_weights(8, 2, 0, 1.0, i as f64).unwrap();
+            let v: f64 = w.iter().zip(&y[0..8]).map(|(a, b)| a * b).sum();
+            assert!((out[i] - v).abs() < 1e-14);
+        }
+        // Left edge of a w5/p2 derivative: the fitted quadratic's slope at position 0 is
+        // (−54 y0 + 13 y1 + 40 y2 + 27 y3 − 26 y4) / 70 (closed form of the least-squares fit).
+        let d = savgol_filter(&y, 5, 2, 1, 1.0).unwrap();
+        let cf = (-54.0 * y[0] + 13.0 * y[1] + 40.0 * y[2] + 27.0 * y[3] - 26.0 * y[4]) / 70.0;
+        assert!((d[0] - cf).abs() < 1e-12, "{} vs {cf}", d[0]);
+    }
+
+    #[test]
+    fn constant_and_quadratic_reproduced() {
+        let c = vec![3.25; 41];
+        for (w, p) in [(41, 2), (8, 2), (5, 2), (5, 3)] {
+            let s = savgol_filter(&c, w, p, 0, 0.1).unwrap();
+            assert_close(&s, &c, 1e-13);
+            let d1 = savgol_filter(&c, w, p, 1, 0.1).unwrap();
+            assert_close(&d1, &vec![0.0; 41], 1e-11);
+        }
+        // q(t) = 1.5 − 2t + 0.75t², t = 0.1 i: fits of order ≥ 2 reproduce q, q' and q'' exactly.
+        let t: Vec<f64> = (0..41).map(|i| 0.1 * i as f64).collect();
+        let q: Vec<f64> = t.iter().map(|t| 1.5 - 2.0 * t + 0.75 * t * t).collect();
+        let dq: Vec<f64> = t.iter().map(|t| -2.0 + 1.5 * t).collect();
+        for (w, p) in [(41, 2), (5, 2), (5, 3), (7, 3)] {
+            assert_close(&savgol_filter(&q, w, p, 0, 0.1).unwrap(), &q, 1e-12);
+            assert_close(&savgol_filter(&q, w, p, 1, 0.1).unwrap(), &dq, 1e-10);
+            assert_close(
+                &savgol_filter(&q, w, p, 2, 0.1).unwrap(),
+                &vec![1.5; 41],
+                1e-8,
+            );
+        }
+        // Even window: reproduced at the half-shifted position in the interior.
+        let s = savgol_filter(&q, 8, 2, 0, 0.1).unwrap();
+        for i in 4..=36 {
+            let tt = 0.1 * (i as f64 + 0.5);
+            assert!((s[i] - (1.5 - 2.0 * tt + 0.75 * tt * tt)).abs() < 1e-12);
+        }
+        // Window = n: every output is the global fit.
+        let g = savgol_filter(&wiggly(41), 41, 2, 1, 0.1).unwrap();
+        let dg: Vec<f64> = g.windows(2).map(|p| p[1] - p[0]).collect();
+        for d in &dg {
+            assert!(
+                (d - dg[0]).abs() < 1e-9,
+                "global quadratic's slope must be linear in i"
+            );
+        }
+    }
+
+    #[test]
+    fn deriv_above_polyorder_is_zero_and_errors() {
+        assert_eq!(
+            savgol_filter(&wiggly(10), 5, 1, 2, 0.1).unwrap(),
+            vec![0.0; 10]
+        );
+        assert!(matches!(
+            savgol_filter(&wiggly(10), 5, 5, 0, 1.0),
+            Err(SavgolError::PolyorderTooLarge { .. })
+        ));
+        assert!(matches!(
+            savgol_filter(&wiggly(4), 5, 2, 0, 1.0),
+            Err(SavgolError::WindowTooLong { .. })
+        ));
+        assert!(matches!(
+            savgol_filter(&wiggly(10), 5, 2, 1, 0.0),
+            Err(SavgolError::BadDelta { .. })
+        ));
+    }
+}

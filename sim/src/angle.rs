@@ -1,0 +1,86 @@
+//! Angle conventions of the original (spec §8.4).
+//!
+//! NAVSIM and nuPlan use three different ways of bringing an angle into range; each is reproduced here
+//! because they differ exactly at ±π and in rounding.
+
+use std::f64::consts::PI;
+
+/// `atan2(sin a, cos a)`, in (−π, π]. NAVSIM's `normalize_angle`.
+#[inline]
+pub fn normalize_angle(angle_rad: f64) -> f64 {
+    angle_rad.sin().atan2(angle_rad.cos())
+}
+
+/// nuPlan's `principal_value`: `((a + π) mod 2π) − π` with Python's floored modulo, in [−π, π).
+#[inline]
+pub fn principal_value(angle_rad: f64) -> f64 {
+    python_mod(angle_rad + PI, 2.0 * PI) - PI
+}
+
+/// Python's float `%` (the result takes the sign of the divisor).
+#[inline]
+pub fn python_mod(a: f64, b: f64) -> f64 {
+    // Python: mod = fmod(a, b); if mod != 0 and sign differs, mod += b. Zero keeps the divisor's sign.
+    let m = a % b;
+    if m != 0.0 {
+        if (b < 0.0) != (m < 0.0) {
+            m + b
+        } else {
+            m
+        }
+    } else {
+        0.0_f64.copysign(b)
+    }
+}
+
+/// `numpy.unwrap` with the default discontinuity π and period 2π, in place.
+pub fn unwrap(angles_rad: &mut [f64]) {
+    if angles_rad.len() < 2 {
+        return;
+    }
+    let period = 2.0 * PI;
+    let interval_high = PI;
+    let interval_low = -PI;
+    let mut cumulative = 0.0;
+    let mut prev_raw = angles_rad[0];
+    for i in 1..angles_rad.len() {
+        let raw = angles_rad[i];
+        let dd = raw - prev_raw;
+        prev_raw = raw;
+        // ddmod = mod(dd - low, period) + low  (numpy mod = floored)
+        let mut ddmod = python_mod(dd - interval_low, period) + interval_low;
+        // boundary_ambiguous: ddmod == high and dd > 0 -> keep high
+        if ddmod == interval_low && dd > 0.0 {
+            ddmod = interval_high;
+        }
+        let mut correction = ddmod - dd;
+        if dd.abs() < PI {
+            correction = 0.0;
+        }
+        cumulative += correction;
+        angles_rad[i] = raw + cumulative;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn principal_value_is_half_open() {
+        assert_eq!(principal_value(PI), -PI);
+        assert!((principal_value(3.0 * PI / 2.0) + PI / 2.0).abs() < 1e-15);
+        assert_eq!(normalize_angle(PI), PI);
+    }
+
+    #[test]
+    fn unwrap_matches_numpy_semantics() {
+        let mut a = [3.0, -3.0, 3.1, -3.1];
+        unwrap(&mut a);
+        let two_pi = 2.0 * PI;
+        assert_eq!(a[0], 3.0);
+        assert!((a[1] - (-3.0 + two_pi)).abs() < 1e-12);
+        assert!((a[2] - 3.1).abs() < 1e-12);
+        assert!((a[3] - (-3.1 + two_pi)).abs() < 1e-12);
+    }
+}

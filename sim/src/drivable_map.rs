@@ -1,0 +1,127 @@
+//! NAVSIM's `PDMDrivableMap` (spec §3.4): the map polygons around the ego that the scorer's area checks use.
+//!
+//! Objects whose polygon meets the axis-aligned square of half-size 100 m around the ego **centre** are taken, in
+//! this order: roadblock polygons; the lanes of each roadblock, then the lane connectors of each roadblock
+//! connector; intersections; car parks. Roadblock-connector polygons themselves are not stored.
+
+use crate::geometry::{Aabb, Point, Polygon};
+use crate::map::{LaneRef, Map};
+
+/// Half-size of the proximity square, metres (`map_radius`).
+pub const MAP_RADIUS_M: f64 = 100.0;
+
+/// nuPlan semantic layer of a drivable-map polygon.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum MapLayer {
+    Roadblock,
+    Lane,
+    LaneConnector,
+    Intersection,
+    CarparkArea,
+}
+
+impl MapLayer {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            MapLayer::Roadblock => "ROADBLOCK",
+            MapLayer::Lane => "LANE",
+            MapLayer::LaneConnector => "LANE_CONNECTOR",
+            MapLayer::Intersection => "INTERSECTION",
+            MapLayer::CarparkArea => "CARPARK_AREA",
+        }
+    }
+
+    /// DAC's drivable group: roadblocks, intersections, car parks (not lane connectors).
+    pub fn is_drivable(self) -> bool {
+        matches!(self, MapLayer::Roadblock | MapLayer::Intersection | MapLayer::CarparkArea)
+    }
+
+    /// The lane group of the multiple-lanes and oncoming checks.
+    pub fn is_lane(self) -> bool {
+        matches!(self, MapLayer::Lane | MapLayer::LaneConnector)
+    }
+}
+
+/// One polygon of the drivable map.
+#[derive(Clone, Debug)]
+pub struct DrivableEntry {
+    pub token: String,
+    pub layer: MapLayer,
+    pub polygon: Polygon,
+    /// The lane, for lane and lane-connector entries.
+    pub lane: Option<LaneRef>,
+}
+
+/// The drivable map of one scene.
+#[derive(Clone, Debug, Default)]
+pub struct DrivableMap {
+    pub entries: Vec<DrivableEntry>,
+}
+
+impl DrivableMap {
+    /// Builds the map around `ego_center` (the ego box centre, world frame).
+    pub fn build(map: &Map, ego_center: &Point) -> DrivableMap {
+        let square = Aabb::square(ego_center, MAP_RADIUS_M);
+        let near = |p: &Polygon| p.intersects_aabb(&square);
+        let mut entries = Vec::new();
+        let near_blocks: Vec<usize> = (0..map.roadblocks.len()).filter(|&i| near(&map.roadblocks[i].polygon)).collect();
+        for &ri in &near_blocks {
+            let rb = &map.roadblocks[ri];
+            if !rb.connector {
+                entries.push(DrivableEntry {
+                    token: rb.id.clone(),
+                    layer: MapLayer::Roadblock,
+                    polygon: rb.polygon.clone(),
+                    lane: None,
+                });
+            }
+        }
+        for connector_pass in [false, true] {
+            for &ri in &near_blocks {
+                let rb = &map.roadblocks[ri];
+                if rb.connector != connector_pass {
+                    continue;
+                }
+                for (li, lane) in rb.lanes.iter().enumerate() {
+                    entries.push(DrivableEntry {
+                        token: lane.id.clone(),
+                        layer: if rb.connector { MapLayer::LaneConnector } else { MapLayer::Lane },
+                        polygon: lane.polygon.clone(),
+                        lane: Some(LaneRef { roadblock: ri, lane: li }),
+                    });
+                }
+            }
+        }
+        for a in map.intersections.iter().filter(|a| near(&a.polygon)) {
+            entries.push(DrivableEntry {
+                token: a.id.clone(),
+                layer: MapLayer::Intersection,
+                polygon: a.polygon.clone(),
+                lane: None,
+            });
+        }
+        for a in map.carparks.iter().filter(|a| near(&a.polygon)) {
+            entries.push(DrivableEntry {
+                token: a.id.clone(),
+                layer: MapLayer::CarparkArea,
+                polygon: a.polygon.clone(),
+                lane: None,
+            });
+        }
+        DrivableMap { entries }
+    }
+
+    /// Lane entries whose polygon covers `point` (shapely `intersects` with a point), in map order.
+    pub fn lanes_at(&self, point: &Point) -> Vec<LaneRef> {
+        self.entries
+            .iter()
+            .filter(|e| e.layer.is_lane() && e.polygon.covers_point(point))
+            .filter_map(|e| e.lane)
+            .collect()
+    }
+
+    /// Whether `point` is strictly inside a polygon of `layer` (`is_in_layer`, STRtree `within`).
+    pub fn is_in_layer(&self, point: &Point, layer: MapLayer) -> bool {
+        self.entries.iter().any(|e| e.layer == layer && e.polygon.contains_point(point))
+    }
+}

@@ -1,0 +1,662 @@
+//! Scenario files: the native `s2sim-scenario/1` JSON format and the golden corpus's `navsim-v1.1-oracle/1`.
+//!
+//! Both share the `ego`, `vehicle`, `map`, `traffic_lights` and `reference` objects (documented in the README and in
+//! `../shared/golden/README.md`). They differ in:
+//!
+//! | | `navsim-v1.1-oracle/1` | `s2sim-scenario/1` |
+//! |---|---|---|
+//! | token | `name` | `token` |
+//! | agents | `{"dt": 0.1 \| 0.5, "frames": [[box, ...], ...]}` | `{"frames": [{"time_s": t, "boxes": [box, ...]}, ...]}` |
+//! | candidates | one `trajectory`, named `candidate` | `candidates: [{"name", "interval_length", "poses", "float32"?}]` |
+//! | extras | `source.ego_history_xyh_2hz` | `log_id`, `ego_history_xyh_2hz`, `driving_command` |
+//!
+//! Every value is checked: numbers finite, polygons simple with ≥ 3 vertices, ids unique, frame times on the
+//! 0.1 s or 0.5 s grid from 0 to 5 s, strictly increasing, trajectories spanning exactly 4 s. Errors name the
+//! field by its JSON path.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::geometry::{Point, Polygon};
+use crate::map::{Area, LaneInput, Map, RoadblockInput};
+use crate::scenario::{
+    AgentBox, AgentFrames, Candidate, DrivingCommand, Reference, Scenario, TrafficLight, Trajectory, VehicleScope,
+};
+use crate::state::{EgoState, Pose2};
+use crate::vehicle::VehicleParameters;
+
+/// Schema id of the native format.
+pub const NATIVE_SCHEMA: &str = "s2sim-scenario/1";
+/// Schema id of the golden corpus inputs.
+pub const ORACLE_SCHEMA: &str = "navsim-v1.1-oracle/1";
+/// Name given to the oracle files' single trajectory.
+pub const ORACLE_CANDIDATE_NAME: &str = "candidate";
+/// Horizon every trajectory must span, seconds.
+pub const TRAJECTORY_HORIZON_S: f64 = 4.0;
+
+/// A scenario file that could not be read: the offending field (JSON path) and what is wrong with it.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("{field}: {message}")]
+pub struct FormatError {
+    /// JSON path of the field, e.g. `agents.frames[3][0].vx`; `(file)` for I/O and syntax errors.
+    pub field: String,
+    pub message: String,
+}
+
+impl FormatError {
+    pub fn new(field: impl Into<String>, message: impl Into<String>) -> Self {
+        FormatError { field: field.into(), message: message.into() }
+    }
+}
+
+type Result<T> = std::result::Result<T, FormatError>;
+
+// ---------------------------------------------------------------------------------------------------------------
+// Raw (serde) model
+// ---------------------------------------------------------------------------------------------------------------
+
+/// The ego object: rear-axle pose (world) and body-frame velocity / acceleration.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawEgo {
+    pub x: f64,
+    pub y: f64,
+    pub heading: f64,
+    pub vx: f64,
+    pub vy: f64,
+    pub ax: f64,
+    pub ay: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub time_us: Option<i64>,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawLane {
+    pub id: String,
+    pub polygon: Vec<[f64; 2]>,
+    pub centerline: Vec<[f64; 2]>,
+    #[serde(default)]
+    pub speed_limit_mps: Option<f64>,
+    #[serde(default)]
+    pub outgoing: Vec<String>,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawRoadblock {
+    pub id: String,
+    #[serde(default)]
+    pub connector: bool,
+    pub polygon: Vec<[f64; 2]>,
+    pub lanes: Vec<RawLane>,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawArea {
+    pub id: String,
+    pub polygon: Vec<[f64; 2]>,
+}
+
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum RawAreaType {
+    Roadblock,
+    Intersection,
+    Carpark,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawTypedArea {
+    pub id: String,
+    #[serde(rename = "type")]
+    pub kind: RawAreaType,
+    pub polygon: Vec<[f64; 2]>,
+}
+
+/// The map: full form (roadblocks …) or simple form (drivable areas + route centerline).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum RawMap {
+    Full(RawFullMap),
+    Simple(RawSimpleMap),
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawFullMap {
+    pub roadblocks: Vec<RawRoadblock>,
+    #[serde(default)]
+    pub intersections: Vec<RawArea>,
+    #[serde(default)]
+    pub carparks: Vec<RawArea>,
+    pub route_roadblock_ids: Vec<String>,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawSimpleMap {
+    pub drivable_areas: Vec<RawTypedArea>,
+    pub route_centerline: Vec<[f64; 2]>,
+    #[serde(default)]
+    pub speed_limit_mps: Option<f64>,
+}
+
+/// A frame of the native format.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawTimedFrame {
+    pub time_s: f64,
+    pub boxes: Vec<AgentBox>,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum RawFrame {
+    Timed(RawTimedFrame),
+    Plain(Vec<AgentBox>),
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawAgents {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dt: Option<f64>,
+    pub frames: Vec<RawFrame>,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawTrajectory {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
+    pub interval_length: f64,
+    pub poses: Vec<[f64; 3]>,
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub float32: bool,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(tag = "mode", rename_all = "snake_case", deny_unknown_fields)]
+pub enum RawReference {
+    PdmClosed,
+    Progress { raw_progress_m: f64 },
+    Poses { interval_length: f64, poses: Vec<[f64; 3]> },
+}
+
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct RawSource {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ego_history_xyh_2hz: Option<Vec<[f64; 3]>>,
+    #[serde(flatten)]
+    pub other: serde_json::Map<String, serde_json::Value>,
+}
+
+/// A scenario file of either schema, as parsed.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawScenario {
+    pub schema: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub token: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub log_id: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub category: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub description: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seed: Option<serde_json::Value>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub source: Option<RawSource>,
+    pub ego: RawEgo,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub vehicle: Option<VehicleParameters>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub vehicle_scope: Option<VehicleScope>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ego_history_xyh_2hz: Option<Vec<[f64; 3]>>,
+    pub map: RawMap,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub traffic_lights: Vec<TrafficLight>,
+    pub agents: RawAgents,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub driving_command: Option<DrivingCommand>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trajectory: Option<RawTrajectory>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub candidates: Option<Vec<RawTrajectory>>,
+    pub reference: RawReference,
+}
+
+// ---------------------------------------------------------------------------------------------------------------
+// Loading
+// ---------------------------------------------------------------------------------------------------------------
+
+/// Reads and validates a scenario file (either schema).
+pub fn load_scenario(path: &Path) -> Result<Scenario> {
+    let bytes = std::fs::read(path).map_err(|e| FormatError::new("(file)", format!("cannot read: {e}")))?;
+    parse_scenario(&bytes)
+}
+
+/// Parses and validates scenario JSON (either schema).
+pub fn parse_scenario(bytes: &[u8]) -> Result<Scenario> {
+    let raw = parse_raw(bytes)?;
+    raw.into_scenario()
+}
+
+/// Parses JSON into the raw model, with JSON-path field names in errors.
+pub fn parse_raw(bytes: &[u8]) -> Result<RawScenario> {
+    let de = &mut serde_json::Deserializer::from_slice(bytes);
+    serde_path_to_error::deserialize(de).map_err(|e| {
+        let path = e.path().to_string();
+        let inner = e.into_inner();
+        let field = if path.is_empty() || path == "." { "(file)".to_string() } else { path };
+        let message = if inner.is_syntax() || inner.is_eof() {
+            format!("malformed JSON: {inner}")
+        } else {
+            inner.to_string()
+        };
+        FormatError::new(field, message)
+    })
+}
+
+fn finite(field: impl FnOnce() -> String, v: f64) -> Result<f64> {
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(FormatError::new(field(), format!("must be finite, got {v}")))
+    }
+}
+
+fn points(field: &str, pts: &[[f64; 2]]) -> Result<Vec<Point>> {
+    pts.iter()
+        .enumerate()
+        .map(|(i, p)| {
+            finite(|| format!("{field}[{i}][0]"), p[0])?;
+            finite(|| format!("{field}[{i}][1]"), p[1])?;
+            Ok(Point::new(p[0], p[1]))
+        })
+        .collect()
+}
+
+fn polygon(field: &str, pts: &[[f64; 2]]) -> Result<Polygon> {
+    if pts.is_empty() {
+        return Err(FormatError::new(field, "polygon is empty"));
+    }
+    let ring = points(field, pts)?;
+    Polygon::new(ring).map_err(|e| FormatError::new(field, e.to_string()))
+}
+
+fn speed_limit(field: &str, v: Option<f64>) -> Result<Option<f64>> {
+    match v {
+        None => Ok(None),
+        Some(s) if s.is_finite() && s >= 0.0 => Ok(Some(s)),
+        Some(s) => Err(FormatError::new(field, format!("speed limit must be finite and ≥ 0, got {s}"))),
+    }
+}
+
+fn trajectory(field: &str, interval_length: f64, poses: &[[f64; 3]], float32: bool) -> Result<Trajectory> {
+    let interval = finite(|| format!("{field}.interval_length"), interval_length)?;
+    if !(interval > 0.0) {
+        return Err(FormatError::new(format!("{field}.interval_length"), format!("must be > 0, got {interval}")));
+    }
+    let horizon = interval * poses.len() as f64;
+    if poses.is_empty() || (horizon - TRAJECTORY_HORIZON_S).abs() > 1e-9 {
+        return Err(FormatError::new(
+            format!("{field}.poses"),
+            format!(
+                "{} poses at {interval} s span {horizon} s; a trajectory must span {TRAJECTORY_HORIZON_S} s (8 poses at 0.5 s)",
+                poses.len()
+            ),
+        ));
+    }
+    let mut out = Vec::with_capacity(poses.len());
+    for (i, p) in poses.iter().enumerate() {
+        for (k, v) in p.iter().enumerate() {
+            finite(|| format!("{field}.poses[{i}][{k}]"), *v)?;
+        }
+        let q = if float32 { p.map(|v| v as f32 as f64) } else { *p };
+        out.push(Pose2::new(q[0], q[1], q[2]));
+    }
+    Ok(Trajectory { interval_length_s: interval, poses: out })
+}
+
+fn check_box(field: &str, b: &AgentBox) -> Result<()> {
+    let vals = [
+        ("x", b.x),
+        ("y", b.y),
+        ("heading", b.heading),
+        ("length", b.length),
+        ("width", b.width),
+        ("height", b.height),
+        ("vx", b.vx),
+        ("vy", b.vy),
+    ];
+    for (name, v) in vals {
+        finite(|| format!("{field}.{name}"), v)?;
+    }
+    for (name, v) in [("length", b.length), ("width", b.width)] {
+        if !(v > 0.0) {
+            return Err(FormatError::new(format!("{field}.{name}"), format!("must be > 0, got {v}")));
+        }
+    }
+    if b.id.is_empty() {
+        return Err(FormatError::new(format!("{field}.id"), "track id is empty"));
+    }
+    Ok(())
+}
+
+impl RawAgents {
+    fn validate(self, native: bool) -> Result<AgentFrames> {
+        let n = self.frames.len();
+        let mut frames = Vec::with_capacity(n);
+        let mut times = Vec::with_capacity(n);
+        for (i, f) in self.frames.into_iter().enumerate() {
+            match f {
+                RawFrame::Timed(t) => {
+                    finite(|| format!("agents.frames[{i}].time_s"), t.time_s)?;
+                    times.push(Some(t.time_s));
+                    frames.push(t.boxes);
+                }
+                RawFrame::Plain(b) => {
+                    if native {
+                        return Err(FormatError::new(
+                            format!("agents.frames[{i}]"),
+                            "native frames are objects {\"time_s\", \"boxes\"}",
+                        ));
+                    }
+                    times.push(None);
+                    frames.push(b);
+                }
+            }
+        }
+        let dt = match (self.dt, native) {
+            (Some(dt), _) => finite(|| "agents.dt".into(), dt)?,
+            (None, true) => {
+                let t1 = times.get(1).copied().flatten();
+                t1.ok_or_else(|| FormatError::new("agents.frames", "need 11 frames at 0.5 s or 51 at 0.1 s"))?
+            }
+            (None, false) => return Err(FormatError::new("agents.dt", "missing field `dt`")),
+        };
+        let expected = if (dt - 0.1).abs() < 1e-9 {
+            51
+        } else if (dt - 0.5).abs() < 1e-9 {
+            11
+        } else {
+            return Err(FormatError::new("agents.dt", format!("must be 0.1 or 0.5 s, got {dt}")));
+        };
+        let dt = if expected == 51 { 0.1 } else { 0.5 };
+        // Times: strictly increasing, on the grid.
+        let mut prev: Option<f64> = None;
+        for (i, t) in times.iter().enumerate() {
+            if let Some(t) = t {
+                if let Some(p) = prev {
+                    if *t == p {
+                        return Err(FormatError::new(format!("agents.frames[{i}].time_s"), format!("duplicated time {t} s")));
+                    }
+                    if *t < p {
+                        return Err(FormatError::new(
+                            format!("agents.frames[{i}].time_s"),
+                            format!("times not increasing: {t} s after {p} s"),
+                        ));
+                    }
+                }
+                let want = i as f64 * dt;
+                if (t - want).abs() > 1e-6 {
+                    return Err(FormatError::new(
+                        format!("agents.frames[{i}].time_s"),
+                        format!("expected {want:.1} s (frames every {dt} s from 0)"),
+                    ));
+                }
+                prev = Some(*t);
+            }
+        }
+        if frames.len() != expected {
+            return Err(FormatError::new(
+                "agents.frames",
+                format!("{} frames at {dt} s; need exactly {expected} (t = 0 … 5 s)", frames.len()),
+            ));
+        }
+        for (i, frame) in frames.iter().enumerate() {
+            let mut seen = std::collections::HashSet::new();
+            for (j, b) in frame.iter().enumerate() {
+                let field = if native { format!("agents.frames[{i}].boxes[{j}]") } else { format!("agents.frames[{i}][{j}]") };
+                check_box(&field, b)?;
+                if !seen.insert(b.id.as_str()) {
+                    return Err(FormatError::new(format!("{field}.id"), format!("track `{}` appears twice in one frame", b.id)));
+                }
+            }
+        }
+        Ok(AgentFrames { dt_s: dt, frames })
+    }
+}
+
+fn build_map(raw: RawMap) -> Result<Map> {
+    let map_err = |e: crate::map::MapError| {
+        let s = e.to_string();
+        match s.split_once(": ") {
+            Some((f, m)) => FormatError::new(f, m),
+            None => FormatError::new("map", s),
+        }
+    };
+    match raw {
+        RawMap::Full(m) => {
+            let mut roadblocks = Vec::with_capacity(m.roadblocks.len());
+            for (ri, rb) in m.roadblocks.into_iter().enumerate() {
+                let f = format!("map.roadblocks[{ri}]");
+                let mut lanes = Vec::with_capacity(rb.lanes.len());
+                for (li, l) in rb.lanes.into_iter().enumerate() {
+                    let lf = format!("{f}.lanes[{li}]");
+                    lanes.push(LaneInput {
+                        polygon: polygon(&format!("{lf}.polygon"), &l.polygon)?,
+                        centerline: points(&format!("{lf}.centerline"), &l.centerline)?,
+                        speed_limit_mps: speed_limit(&format!("{lf}.speed_limit_mps"), l.speed_limit_mps)?,
+                        outgoing: l.outgoing,
+                        id: l.id,
+                    });
+                }
+                roadblocks.push(RoadblockInput {
+                    polygon: polygon(&format!("{f}.polygon"), &rb.polygon)?,
+                    id: rb.id,
+                    connector: rb.connector,
+                    lanes,
+                });
+            }
+            let areas = |name: &str, v: Vec<RawArea>| -> Result<Vec<Area>> {
+                v.into_iter()
+                    .enumerate()
+                    .map(|(i, a)| Ok(Area { polygon: polygon(&format!("map.{name}[{i}].polygon"), &a.polygon)?, id: a.id }))
+                    .collect()
+            };
+            let intersections = areas("intersections", m.intersections)?;
+            let carparks = areas("carparks", m.carparks)?;
+            let map = Map::build(roadblocks, intersections, carparks, m.route_roadblock_ids).map_err(map_err)?;
+            for (i, id) in map.route_roadblock_ids.iter().enumerate() {
+                if map.roadblock_index(id).is_none() {
+                    return Err(FormatError::new(format!("map.route_roadblock_ids[{i}]"), format!("unknown roadblock `{id}`")));
+                }
+            }
+            Ok(map)
+        }
+        RawMap::Simple(m) => {
+            let mut road: Option<Polygon> = None;
+            let mut intersections = Vec::new();
+            let mut carparks = Vec::new();
+            for (i, a) in m.drivable_areas.into_iter().enumerate() {
+                let p = polygon(&format!("map.drivable_areas[{i}].polygon"), &a.polygon)?;
+                match a.kind {
+                    RawAreaType::Roadblock => {
+                        if road.is_some() {
+                            return Err(FormatError::new(
+                                format!("map.drivable_areas[{i}].type"),
+                                "the simple map form holds exactly one `roadblock` area",
+                            ));
+                        }
+                        road = Some(p);
+                    }
+                    RawAreaType::Intersection => intersections.push(Area { id: a.id, polygon: p }),
+                    RawAreaType::Carpark => carparks.push(Area { id: a.id, polygon: p }),
+                }
+            }
+            let road = road.ok_or_else(|| FormatError::new("map.drivable_areas", "no area of type `roadblock`"))?;
+            let lane = LaneInput {
+                id: "route_lane".into(),
+                polygon: road.clone(),
+                centerline: points("map.route_centerline", &m.route_centerline)?,
+                speed_limit_mps: speed_limit("map.speed_limit_mps", m.speed_limit_mps)?,
+                outgoing: Vec::new(),
+            };
+            let rb = RoadblockInput { id: "route_rb".into(), connector: false, polygon: road, lanes: vec![lane] };
+            Map::build(vec![rb], intersections, carparks, vec!["route_rb".into()]).map_err(map_err)
+        }
+    }
+}
+
+fn history(field: &str, h: &[[f64; 3]]) -> Result<Vec<Pose2>> {
+    h.iter()
+        .enumerate()
+        .map(|(i, p)| {
+            for (k, v) in p.iter().enumerate() {
+                finite(|| format!("{field}[{i}][{k}]"), *v)?;
+            }
+            Ok(Pose2::new(p[0], p[1], p[2]))
+        })
+        .collect()
+}
+
+impl RawScenario {
+    /// Validates the raw file into a [`Scenario`].
+    pub fn into_scenario(self) -> Result<Scenario> {
+        let native = match self.schema.as_str() {
+            NATIVE_SCHEMA => true,
+            ORACLE_SCHEMA => false,
+            other => {
+                return Err(FormatError::new(
+                    "schema",
+                    format!("unknown schema `{other}` (expected `{NATIVE_SCHEMA}` or `{ORACLE_SCHEMA}`)"),
+                ))
+            }
+        };
+        let token = if native {
+            self.token.ok_or_else(|| FormatError::new("token", "missing field `token`"))?
+        } else {
+            self.name.ok_or_else(|| FormatError::new("name", "missing field `name`"))?
+        };
+        if token.is_empty() {
+            return Err(FormatError::new(if native { "token" } else { "name" }, "is empty"));
+        }
+        let e = &self.ego;
+        for (name, v) in [("x", e.x), ("y", e.y), ("heading", e.heading), ("vx", e.vx), ("vy", e.vy), ("ax", e.ax), ("ay", e.ay)]
+        {
+            finite(|| format!("ego.{name}"), v)?;
+        }
+        let ego = EgoState {
+            rear_axle: Pose2::new(e.x, e.y, e.heading),
+            vx_mps: e.vx,
+            vy_mps: e.vy,
+            ax_mps2: e.ax,
+            ay_mps2: e.ay,
+            time_us: e.time_us.unwrap_or(0),
+        };
+        let vehicle = self.vehicle.unwrap_or_default();
+        vehicle.validate().map_err(|m| FormatError::new("vehicle", m))?;
+        let map = build_map(self.map)?;
+        let agents = self.agents.validate(native)?;
+
+        let mut candidates = Vec::new();
+        if native {
+            if self.trajectory.is_some() {
+                return Err(FormatError::new("trajectory", "the native format names its trajectories in `candidates`"));
+            }
+            let mut names = std::collections::HashSet::new();
+            for (i, c) in self.candidates.unwrap_or_default().into_iter().enumerate() {
+                let f = format!("candidates[{i}]");
+                let name = c.name.clone().ok_or_else(|| FormatError::new(format!("{f}.name"), "missing field `name`"))?;
+                if name.is_empty() || !names.insert(name.clone()) {
+                    return Err(FormatError::new(format!("{f}.name"), format!("candidate name `{name}` is empty or repeated")));
+                }
+                candidates.push(Candidate { name, trajectory: trajectory(&f, c.interval_length, &c.poses, c.float32)? });
+            }
+        } else {
+            if self.candidates.is_some() {
+                return Err(FormatError::new("candidates", "oracle files carry one `trajectory`"));
+            }
+            let t = self.trajectory.ok_or_else(|| FormatError::new("trajectory", "missing field `trajectory`"))?;
+            candidates.push(Candidate {
+                name: ORACLE_CANDIDATE_NAME.into(),
+                trajectory: trajectory("trajectory", t.interval_length, &t.poses, t.float32)?,
+            });
+        }
+        let reference = match self.reference {
+            RawReference::PdmClosed => Reference::PdmClosed,
+            RawReference::Progress { raw_progress_m } => {
+                let x = finite(|| "reference.raw_progress_m".into(), raw_progress_m)?;
+                if x < 0.0 {
+                    return Err(FormatError::new("reference.raw_progress_m", format!("must be ≥ 0, got {x}")));
+                }
+                Reference::Progress { raw_progress_m: x }
+            }
+            RawReference::Poses { interval_length, poses } => {
+                Reference::Poses(trajectory("reference", interval_length, &poses, false)?)
+            }
+        };
+        let ego_history = match (&self.ego_history_xyh_2hz, self.source.as_ref().and_then(|s| s.ego_history_xyh_2hz.as_ref())) {
+            (Some(h), _) => history("ego_history_xyh_2hz", h)?,
+            (None, Some(h)) => history("source.ego_history_xyh_2hz", h)?,
+            (None, None) => Vec::new(),
+        };
+        Ok(Scenario {
+            token,
+            log_id: self.log_id,
+            ego,
+            vehicle,
+            vehicle_scope: self.vehicle_scope.unwrap_or_default(),
+            ego_history,
+            map,
+            traffic_lights: self.traffic_lights,
+            agents,
+            driving_command: self.driving_command,
+            candidates,
+            reference,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MINIMAL: &str = r#"{"schema": "navsim-v1.1-oracle/1", "name": "t",
+      "ego": {"x": 0, "y": 0, "heading": 0, "vx": 1, "vy": 0, "ax": 0, "ay": 0},
+      "map": {"drivable_areas": [{"id": "road", "type": "roadblock", "polygon": [[-50,-5],[100,-5],[100,5],[-50,5]]}],
+              "route_centerline": [[-50,0],[100,0]], "speed_limit_mps": 10},
+      "agents": {"dt": 0.5, "frames": [[],[],[],[],[],[],[],[],[],[],[]]},
+      "trajectory": {"interval_length": 0.5, "poses": [[0.5,0,0],[1,0,0],[1.5,0,0],[2,0,0],[2.5,0,0],[3,0,0],[3.5,0,0],[4,0,0]]},
+      "reference": {"mode": "progress", "raw_progress_m": 4.0}}"#;
+
+    #[test]
+    fn minimal_oracle_file_parses() {
+        let s = parse_scenario(MINIMAL.as_bytes()).expect("valid");
+        assert_eq!(s.token, "t");
+        assert_eq!(s.candidates[0].name, "candidate");
+        assert_eq!(s.agents.frames.len(), 11);
+    }
+
+    #[test]
+    fn errors_name_the_field() {
+        let bad = MINIMAL.replace("\"vx\": 1", "\"vx\": \"fast\"");
+        let e = parse_scenario(bad.as_bytes()).unwrap_err();
+        assert_eq!(e.field, "ego.vx");
+        let bad = MINIMAL.replace("[4,0,0]]", "]").replace("[3.5,0,0],", "[3.5,0,0]");
+        let e = parse_scenario(bad.as_bytes()).unwrap_err();
+        assert_eq!(e.field, "trajectory.poses", "{e}");
+        let bad = MINIMAL.replace("\"dt\": 0.5", "\"dt\": 0.25");
+        assert_eq!(parse_scenario(bad.as_bytes()).unwrap_err().field, "agents.dt");
+    }
+}

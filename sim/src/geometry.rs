@@ -1,0 +1,614 @@
+//! Planar geometry with shapely 2 / GEOS semantics (spec §8.6).
+//!
+//! * [`Polygon::contains_point`] is *strict*: a point on the boundary is outside (`shapely.contains`).
+//! * [`Polygon::intersects`] and [`Quad::intersects`] count touching as intersecting (`shapely.intersects`).
+//! * [`Polyline::project`] is GEOS `LengthIndexedLine::project`: the arc length of the nearest point, clamped to
+//!   `[0, length]`, first segment wins on ties.
+//! * [`Polygon::centroid`] is GEOS's triangle-fan centroid, so it rounds as shapely does.
+//!
+//! Boxes (ego and agents) are [`Quad`]s; their intersection test runs on parry's convex polygons (GJK) in f64,
+//! because a third of the scenes sit at UTM-scale coordinates.
+
+use nalgebra::{Point2, Vector2};
+use parry2d_f64::math::{Pose, Vector};
+use parry2d_f64::shape::ConvexPolygon;
+
+/// A point in some planar frame, metres.
+pub type Point = Point2<f64>;
+
+/// Axis-aligned bounding box.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Aabb {
+    pub min: Point,
+    pub max: Point,
+}
+
+impl Aabb {
+    pub fn from_points<'a>(points: impl IntoIterator<Item = &'a Point>) -> Aabb {
+        let mut min = Point::new(f64::INFINITY, f64::INFINITY);
+        let mut max = Point::new(f64::NEG_INFINITY, f64::NEG_INFINITY);
+        for p in points {
+            min.x = min.x.min(p.x);
+            min.y = min.y.min(p.y);
+            max.x = max.x.max(p.x);
+            max.y = max.y.max(p.y);
+        }
+        Aabb { min, max }
+    }
+
+    /// The square `[c ± r] × [c ± r]`.
+    pub fn square(center: &Point, half_size_m: f64) -> Aabb {
+        Aabb {
+            min: Point::new(center.x - half_size_m, center.y - half_size_m),
+            max: Point::new(center.x + half_size_m, center.y + half_size_m),
+        }
+    }
+
+    #[inline]
+    pub fn intersects(&self, other: &Aabb) -> bool {
+        self.min.x <= other.max.x && other.min.x <= self.max.x && self.min.y <= other.max.y && other.min.y <= self.max.y
+    }
+
+    #[inline]
+    pub fn contains_point(&self, p: &Point) -> bool {
+        p.x >= self.min.x && p.x <= self.max.x && p.y >= self.min.y && p.y <= self.max.y
+    }
+
+    /// The four corners, counter-clockwise from the minimum.
+    pub fn corners(&self) -> [Point; 4] {
+        [
+            self.min,
+            Point::new(self.max.x, self.min.y),
+            self.max,
+            Point::new(self.min.x, self.max.y),
+        ]
+    }
+}
+
+/// Twice the signed area of the triangle (a, b, c): > 0 when counter-clockwise.
+#[inline]
+pub fn orient(a: &Point, b: &Point, c: &Point) -> f64 {
+    (b.x - a.x) * (c.y - a.y) - (b.y - a.y) * (c.x - a.x)
+}
+
+#[inline]
+fn on_segment_given_collinear(a: &Point, b: &Point, p: &Point) -> bool {
+    p.x >= a.x.min(b.x) && p.x <= a.x.max(b.x) && p.y >= a.y.min(b.y) && p.y <= a.y.max(b.y)
+}
+
+/// Whether the closed segments [a, b] and [c, d] share a point.
+pub fn segments_intersect(a: &Point, b: &Point, c: &Point, d: &Point) -> bool {
+    let d1 = orient(c, d, a);
+    let d2 = orient(c, d, b);
+    let d3 = orient(a, b, c);
+    let d4 = orient(a, b, d);
+    if ((d1 > 0.0 && d2 < 0.0) || (d1 < 0.0 && d2 > 0.0)) && ((d3 > 0.0 && d4 < 0.0) || (d3 < 0.0 && d4 > 0.0)) {
+        return true;
+    }
+    (d1 == 0.0 && on_segment_given_collinear(c, d, a))
+        || (d2 == 0.0 && on_segment_given_collinear(c, d, b))
+        || (d3 == 0.0 && on_segment_given_collinear(a, b, c))
+        || (d4 == 0.0 && on_segment_given_collinear(a, b, d))
+}
+
+/// Whether the segments cross at a single interior point of both (no touching, no collinear overlap).
+pub fn segments_cross_properly(a: &Point, b: &Point, c: &Point, d: &Point) -> bool {
+    let d1 = orient(c, d, a);
+    let d2 = orient(c, d, b);
+    let d3 = orient(a, b, c);
+    let d4 = orient(a, b, d);
+    ((d1 > 0.0 && d2 < 0.0) || (d1 < 0.0 && d2 > 0.0)) && ((d3 > 0.0 && d4 < 0.0) || (d3 < 0.0 && d4 > 0.0))
+}
+
+/// GEOS `Distance::pointToSegment`.
+pub fn point_segment_distance(p: &Point, a: &Point, b: &Point) -> f64 {
+    if a.x == b.x && a.y == b.y {
+        return (p - a).norm();
+    }
+    let len2 = (b.x - a.x) * (b.x - a.x) + (b.y - a.y) * (b.y - a.y);
+    let r = ((p.x - a.x) * (b.x - a.x) + (p.y - a.y) * (b.y - a.y)) / len2;
+    if r <= 0.0 {
+        return dist(p, a);
+    }
+    if r >= 1.0 {
+        return dist(p, b);
+    }
+    let s = ((a.y - p.y) * (b.x - a.x) - (a.x - p.x) * (b.y - a.y)) / len2;
+    s.abs() * len2.sqrt()
+}
+
+/// Euclidean distance as GEOS computes it (`sqrt(dx² + dy²)`).
+#[inline]
+pub fn dist(a: &Point, b: &Point) -> f64 {
+    let dx = a.x - b.x;
+    let dy = a.y - b.y;
+    (dx * dx + dy * dy).sqrt()
+}
+
+/// Distance between two closed segments (0 when they intersect).
+pub fn segment_segment_distance(a: &Point, b: &Point, c: &Point, d: &Point) -> f64 {
+    if segments_intersect(a, b, c, d) {
+        return 0.0;
+    }
+    point_segment_distance(a, c, d)
+        .min(point_segment_distance(b, c, d))
+        .min(point_segment_distance(c, a, b))
+        .min(point_segment_distance(d, a, b))
+}
+
+/// A simple polygon without holes; the ring is stored without the closing point.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Polygon {
+    ring: Vec<Point>,
+    aabb: Aabb,
+}
+
+/// Why a ring is not a valid simple polygon.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum PolygonError {
+    #[error("polygon has {0} distinct vertices, needs at least 3")]
+    TooFewVertices(usize),
+    #[error("polygon vertex {0} is not finite")]
+    NotFinite(usize),
+    #[error("polygon has zero area")]
+    ZeroArea,
+    #[error("polygon edges {0} and {1} cross (self-intersecting ring)")]
+    SelfIntersecting(usize, usize),
+}
+
+impl Polygon {
+    /// Builds a polygon from a ring (a closing point equal to the first is dropped) without validation.
+    pub fn new_unchecked(mut ring: Vec<Point>) -> Polygon {
+        if ring.len() > 1 && ring.first() == ring.last() {
+            ring.pop();
+        }
+        let aabb = Aabb::from_points(ring.iter());
+        Polygon { ring, aabb }
+    }
+
+    /// Builds and validates a polygon: ≥ 3 finite vertices, non-zero area, no two non-adjacent edges crossing.
+    pub fn new(ring: Vec<Point>) -> Result<Polygon, PolygonError> {
+        for (i, p) in ring.iter().enumerate() {
+            if !(p.x.is_finite() && p.y.is_finite()) {
+                return Err(PolygonError::NotFinite(i));
+            }
+        }
+        let poly = Polygon::new_unchecked(ring);
+        if poly.ring.len() < 3 {
+            return Err(PolygonError::TooFewVertices(poly.ring.len()));
+        }
+        if poly.signed_area() == 0.0 {
+            return Err(PolygonError::ZeroArea);
+        }
+        if let Some((i, j)) = poly.first_self_intersection() {
+            return Err(PolygonError::SelfIntersecting(i, j));
+        }
+        Ok(poly)
+    }
+
+    /// A rectangle from its four corners in order.
+    pub fn from_quad(q: &Quad) -> Polygon {
+        Polygon::new_unchecked(q.corners.to_vec())
+    }
+
+    pub fn ring(&self) -> &[Point] {
+        &self.ring
+    }
+
+    pub fn aabb(&self) -> &Aabb {
+        &self.aabb
+    }
+
+    /// The edges `(ring[i], ring[i+1])`, closing back to the first vertex.
+    pub fn edges(&self) -> impl Iterator<Item = (&Point, &Point)> + '_ {
+        let n = self.ring.len();
+        (0..n).map(move |i| (&self.ring[i], &self.ring[(i + 1) % n]))
+    }
+
+    /// Shoelace signed area (> 0 counter-clockwise).
+    pub fn signed_area(&self) -> f64 {
+        let o = self.ring[0];
+        let mut a = 0.0;
+        for (p, q) in self.edges() {
+            a += (p.x - o.x) * (q.y - o.y) - (q.x - o.x) * (p.y - o.y);
+        }
+        a / 2.0
+    }
+
+    /// The first pair of non-adjacent edges that cross properly (each strictly separates the other's endpoints), if
+    /// any. Rings that only touch themselves (a repeated vertex, collinear overlaps), as lanelet rings built from
+    /// left + reversed right bounds often do, are accepted: shapely evaluates them the same way.
+    pub fn first_self_intersection(&self) -> Option<(usize, usize)> {
+        let n = self.ring.len();
+        if n < 4 {
+            return None;
+        }
+        for i in 0..n {
+            let (a, b) = (&self.ring[i], &self.ring[(i + 1) % n]);
+            if a == b {
+                continue;
+            }
+            let eab = Aabb::from_points([a, b]);
+            for j in (i + 2)..n {
+                if i == 0 && j == n - 1 {
+                    continue; // adjacent through the closing edge
+                }
+                let (c, d) = (&self.ring[j], &self.ring[(j + 1) % n]);
+                if c == d || !eab.intersects(&Aabb::from_points([c, d])) {
+                    continue;
+                }
+                if segments_cross_properly(a, b, c, d) {
+                    return Some((i, j));
+                }
+            }
+        }
+        None
+    }
+
+    /// Whether `p` lies on the boundary.
+    pub fn boundary_contains(&self, p: &Point) -> bool {
+        self.edges().any(|(a, b)| orient(a, b, p) == 0.0 && on_segment_given_collinear(a, b, p))
+    }
+
+    /// Strict containment: interior only, the boundary is outside (shapely `contains` / `within`).
+    pub fn contains_point(&self, p: &Point) -> bool {
+        if !self.aabb.contains_point(p) {
+            return false;
+        }
+        // Crossing number with exact boundary detection (GEOS RayCrossingCounter).
+        let mut crossings = 0usize;
+        for (a, b) in self.edges() {
+            if a.x < p.x && b.x < p.x {
+                continue;
+            }
+            if p.x == b.x && p.y == b.y {
+                return false;
+            }
+            if a.y == p.y && b.y == p.y {
+                let (mn, mx) = if a.x < b.x { (a.x, b.x) } else { (b.x, a.x) };
+                if p.x >= mn && p.x <= mx {
+                    return false;
+                }
+                continue;
+            }
+            if (a.y > p.y && b.y <= p.y) || (b.y > p.y && a.y <= p.y) {
+                let mut sign = orient(a, b, p);
+                if sign == 0.0 {
+                    return false;
+                }
+                if b.y < a.y {
+                    sign = -sign;
+                }
+                if sign > 0.0 {
+                    crossings += 1;
+                }
+            }
+        }
+        crossings % 2 == 1
+    }
+
+    /// Closed-set containment: interior or boundary (shapely `intersects` with a point).
+    pub fn covers_point(&self, p: &Point) -> bool {
+        self.contains_point(p) || (self.aabb.contains_point(p) && self.boundary_contains(p))
+    }
+
+    /// Whether the two polygons share at least one point (touching counts).
+    pub fn intersects(&self, other: &Polygon) -> bool {
+        if !self.aabb.intersects(&other.aabb) {
+            return false;
+        }
+        for (a, b) in self.edges() {
+            let eab = Aabb::from_points([a, b]);
+            if !eab.intersects(&other.aabb) {
+                continue;
+            }
+            for (c, d) in other.edges() {
+                if segments_intersect(a, b, c, d) {
+                    return true;
+                }
+            }
+        }
+        self.contains_point(&other.ring[0]) || other.contains_point(&self.ring[0])
+    }
+
+    /// Whether the polygon meets the closed axis-aligned box.
+    pub fn intersects_aabb(&self, aabb: &Aabb) -> bool {
+        if !self.aabb.intersects(aabb) {
+            return false;
+        }
+        self.intersects(&Polygon::new_unchecked(aabb.corners().to_vec()))
+    }
+
+    /// Whether the closed segment [a, b] meets the polygon.
+    pub fn intersects_segment(&self, a: &Point, b: &Point) -> bool {
+        if !self.aabb.intersects(&Aabb::from_points([a, b])) {
+            return false;
+        }
+        self.edges().any(|(c, d)| segments_intersect(a, b, c, d)) || self.contains_point(a)
+    }
+
+    /// Shapely distance: 0 when they intersect, else the smallest edge-to-edge distance.
+    pub fn distance(&self, other: &Polygon) -> f64 {
+        if self.intersects(other) {
+            return 0.0;
+        }
+        let mut best = f64::INFINITY;
+        for (a, b) in self.edges() {
+            for (c, d) in other.edges() {
+                best = best.min(segment_segment_distance(a, b, c, d));
+            }
+        }
+        best
+    }
+
+    /// Distance from a point to the polygon (0 inside or on the boundary).
+    pub fn distance_to_point(&self, p: &Point) -> f64 {
+        if self.covers_point(p) {
+            return 0.0;
+        }
+        self.edges().map(|(a, b)| point_segment_distance(p, a, b)).fold(f64::INFINITY, f64::min)
+    }
+
+    /// GEOS `Centroid` of the polygon: a triangle fan from the first vertex, accumulated in ring order.
+    pub fn centroid(&self) -> Point {
+        centroid_of_ring(&self.ring)
+    }
+
+    /// Unsigned area.
+    pub fn area(&self) -> f64 {
+        self.signed_area().abs()
+    }
+}
+
+/// GEOS `Centroid::addShell` on a ring given without its closing point.
+pub fn centroid_of_ring(ring: &[Point]) -> Point {
+    let n = ring.len();
+    if n == 0 {
+        return Point::new(f64::NAN, f64::NAN);
+    }
+    let base = ring[0];
+    // GEOS orientation test (isCCW) decides the sign; for the sum only the relative sign matters because the
+    // result is divided by the same signed area sum.
+    let is_positive_area = !ring_is_ccw(ring);
+    let sign = if is_positive_area { 1.0 } else { -1.0 };
+    let (mut cx, mut cy, mut area2_sum) = (0.0, 0.0, 0.0);
+    for i in 0..n {
+        let p1 = ring[i];
+        let p2 = ring[(i + 1) % n];
+        let tx = base.x + p1.x + p2.x;
+        let ty = base.y + p1.y + p2.y;
+        let area2 = (p1.x - base.x) * (p2.y - base.y) - (p2.x - base.x) * (p1.y - base.y);
+        cx += sign * area2 * tx;
+        cy += sign * area2 * ty;
+        area2_sum += sign * area2;
+    }
+    if area2_sum != 0.0 {
+        Point::new(cx / 3.0 / area2_sum, cy / 3.0 / area2_sum)
+    } else {
+        // Degenerate: GEOS falls back to the line centroid; the mean of the vertices is close enough here.
+        let sx: f64 = ring.iter().map(|p| p.x).sum();
+        let sy: f64 = ring.iter().map(|p| p.y).sum();
+        Point::new(sx / n as f64, sy / n as f64)
+    }
+}
+
+fn ring_is_ccw(ring: &[Point]) -> bool {
+    let o = ring[0];
+    let mut a = 0.0;
+    let n = ring.len();
+    for i in 0..n {
+        let p = ring[i];
+        let q = ring[(i + 1) % n];
+        a += (p.x - o.x) * (q.y - o.y) - (q.x - o.x) * (p.y - o.y);
+    }
+    a > 0.0
+}
+
+/// An oriented rectangle given by its corners front-left, rear-left, rear-right, front-right (nuPlan order).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Quad {
+    pub corners: [Point; 4],
+}
+
+impl Quad {
+    /// nuPlan `OrientedBox` corners / NAVSIM `translate_lon_and_lat`: centre ± half length along the heading,
+    /// ± half width to the left.
+    pub fn from_center(center: &Point, heading_rad: f64, length_m: f64, width_m: f64) -> Quad {
+        let half_l = length_m / 2.0;
+        let half_w = width_m / 2.0;
+        let signs = [(1.0, 1.0), (-1.0, 1.0), (-1.0, -1.0), (1.0, -1.0)];
+        let half_pi = std::f64::consts::FRAC_PI_2;
+        let (s, c) = heading_rad.sin_cos();
+        let (sl, cl) = (heading_rad + half_pi).sin_cos();
+        let corners = signs.map(|(lon_sign, lat_sign)| {
+            let lon = lon_sign * half_l;
+            let lat = lat_sign * half_w;
+            Point::new(center.x + (lat * cl + lon * c), center.y + (lat * sl + lon * s))
+        });
+        Quad { corners }
+    }
+
+    /// The quad moved by `offset`.
+    pub fn translated(&self, offset: &Vector2<f64>) -> Quad {
+        Quad { corners: self.corners.map(|p| p + offset) }
+    }
+
+    pub fn aabb(&self) -> Aabb {
+        Aabb::from_points(self.corners.iter())
+    }
+
+    /// GEOS centroid of the box polygon.
+    pub fn centroid(&self) -> Point {
+        centroid_of_ring(&self.corners)
+    }
+
+    /// Whether two boxes share a point. Uses parry's GJK on convex polygons expressed relative to the first
+    /// box's first corner; degenerate boxes fall back to the exact edge test.
+    pub fn intersects(&self, other: &Quad) -> bool {
+        if !self.aabb().intersects(&other.aabb()) {
+            return false;
+        }
+        let origin = self.corners[0].coords;
+        let local = |q: &Quad| -> Vec<Vector> {
+            // parry wants counter-clockwise order; FL, RL, RR, FR is counter-clockwise for a positive size.
+            q.corners.iter().map(|p| Vector::new(p.x - origin.x, p.y - origin.y)).collect()
+        };
+        match (ConvexPolygon::from_convex_polyline(local(self)), ConvexPolygon::from_convex_polyline(local(other))) {
+            (Some(a), Some(b)) => {
+                let id = Pose::IDENTITY;
+                match parry2d_f64::query::intersection_test(&id, &a, &id, &b) {
+                    Ok(r) => r.intersecting,
+                    Err(_) => self.intersects_exact(other),
+                }
+            }
+            _ => self.intersects_exact(other),
+        }
+    }
+
+    /// Exact edge-crossing / containment test.
+    pub fn intersects_exact(&self, other: &Quad) -> bool {
+        Polygon::from_quad(self).intersects(&Polygon::from_quad(other))
+    }
+
+    /// Whether the closed segment [a, b] meets the box.
+    pub fn intersects_segment(&self, a: &Point, b: &Point) -> bool {
+        Polygon::from_quad(self).intersects_segment(a, b)
+    }
+}
+
+/// A polyline with cumulative arc length (GEOS semantics for projection).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Polyline {
+    points: Vec<Point>,
+    /// Arc length at each vertex; `cumulative[0] = 0`.
+    cumulative: Vec<f64>,
+}
+
+impl Polyline {
+    pub fn new(points: Vec<Point>) -> Polyline {
+        let mut cumulative = Vec::with_capacity(points.len());
+        let mut s = 0.0;
+        for i in 0..points.len() {
+            if i > 0 {
+                s += dist(&points[i - 1], &points[i]);
+            }
+            cumulative.push(s);
+        }
+        Polyline { points, cumulative }
+    }
+
+    pub fn points(&self) -> &[Point] {
+        &self.points
+    }
+
+    pub fn length(&self) -> f64 {
+        self.cumulative.last().copied().unwrap_or(0.0)
+    }
+
+    /// Arc length of the nearest point (shapely `LineString.project`).
+    pub fn project(&self, p: &Point) -> f64 {
+        let mut min_distance = f64::INFINITY;
+        let mut measure = -1.0_f64;
+        let mut start_measure = 0.0;
+        if self.points.len() == 1 {
+            return 0.0;
+        }
+        for w in self.points.windows(2) {
+            let (a, b) = (&w[0], &w[1]);
+            let seg_distance = point_segment_distance(p, a, b);
+            let seg_length = dist(a, b);
+            let factor = projection_factor(p, a, b);
+            let seg_measure = if factor <= 0.0 {
+                start_measure
+            } else if factor <= 1.0 {
+                start_measure + factor * seg_length
+            } else {
+                start_measure + seg_length
+            };
+            if seg_distance < min_distance && seg_measure > -1.0 {
+                measure = seg_measure;
+                min_distance = seg_distance;
+            }
+            start_measure += seg_length;
+        }
+        measure.max(0.0)
+    }
+}
+
+/// GEOS `LineSegment::projectionFactor` (NaN for a zero-length segment, as GEOS).
+fn projection_factor(p: &Point, a: &Point, b: &Point) -> f64 {
+    if p == a {
+        return 0.0;
+    }
+    if p == b {
+        return 1.0;
+    }
+    let dx = b.x - a.x;
+    let dy = b.y - a.y;
+    let len2 = dx * dx + dy * dy;
+    ((p.x - a.x) * dx + (p.y - a.y) * dy) / len2
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn square() -> Polygon {
+        Polygon::new(vec![Point::new(0.0, 0.0), Point::new(2.0, 0.0), Point::new(2.0, 2.0), Point::new(0.0, 2.0)])
+            .expect("valid square")
+    }
+
+    #[test]
+    fn boundary_is_outside_for_contains() {
+        let s = square();
+        assert!(s.contains_point(&Point::new(1.0, 1.0)));
+        assert!(!s.contains_point(&Point::new(0.0, 1.0)));
+        assert!(!s.contains_point(&Point::new(2.0, 2.0)));
+        assert!(!s.contains_point(&Point::new(1.0, 0.0)));
+        assert!(s.covers_point(&Point::new(1.0, 0.0)));
+        assert!(!s.contains_point(&Point::new(3.0, 1.0)));
+    }
+
+    #[test]
+    fn touching_polygons_intersect() {
+        let s = square();
+        let t = Polygon::new(vec![Point::new(2.0, 0.0), Point::new(4.0, 0.0), Point::new(4.0, 2.0), Point::new(2.0, 2.0)])
+            .expect("valid");
+        assert!(s.intersects(&t));
+        assert_eq!(s.distance(&t), 0.0);
+        let u = Polygon::new(vec![Point::new(3.0, 0.0), Point::new(4.0, 0.0), Point::new(4.0, 2.0)]).expect("valid");
+        assert!(!s.intersects(&u));
+        assert!((s.distance(&u) - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn self_intersection_and_degenerate_rejected() {
+        let bow = vec![Point::new(0.0, 0.0), Point::new(2.0, 2.0), Point::new(2.0, 0.0), Point::new(0.0, 2.0)];
+        assert!(matches!(Polygon::new(bow), Err(PolygonError::SelfIntersecting(..))));
+        assert!(matches!(Polygon::new(vec![Point::new(0.0, 0.0), Point::new(1.0, 1.0)]), Err(PolygonError::TooFewVertices(2))));
+        let flat = vec![Point::new(0.0, 0.0), Point::new(1.0, 0.0), Point::new(2.0, 0.0)];
+        assert!(matches!(Polygon::new(flat), Err(PolygonError::ZeroArea)));
+    }
+
+    #[test]
+    fn quads_and_centroid() {
+        let a = Quad::from_center(&Point::new(0.0, 0.0), 0.3, 4.0, 2.0);
+        let b = Quad::from_center(&Point::new(3.0, 0.5), -0.2, 4.0, 2.0);
+        let c = Quad::from_center(&Point::new(10.0, 0.5), -0.2, 4.0, 2.0);
+        assert!(a.intersects(&b));
+        assert!(!a.intersects(&c));
+        assert_eq!(a.intersects(&b), a.intersects_exact(&b));
+        let cen = a.centroid();
+        assert!(cen.x.abs() < 1e-12 && cen.y.abs() < 1e-12);
+    }
+
+    #[test]
+    fn project_clamps_and_measures() {
+        let l = Polyline::new(vec![Point::new(0.0, 0.0), Point::new(1.0, 0.0), Point::new(1.0, 0.0), Point::new(1.0, 2.0)]);
+        assert_eq!(l.length(), 3.0);
+        assert_eq!(l.project(&Point::new(-1.0, 0.5)), 0.0);
+        assert_eq!(l.project(&Point::new(0.5, 0.2)), 0.5);
+        assert_eq!(l.project(&Point::new(2.0, 1.0)), 2.0);
+        assert_eq!(l.project(&Point::new(1.0, 5.0)), 3.0);
+    }
+}

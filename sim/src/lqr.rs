@@ -1,0 +1,297 @@
+//! Batch LQR trajectory tracker (NAVSIM `BatchLQRTracker`, spec §2.4).
+//!
+//! Once per rollout the 41 reference poses are fitted with a velocity / acceleration profile and a curvature /
+//! curvature-rate profile (regularised least squares, solved by Cholesky on the SPD normal equations). At each
+//! step the tracker compares the ego with reference pose *i* (same index, not the nearest point), and returns an
+//! acceleration from a one-step longitudinal LQR (or a P stopping controller near standstill) and a steering
+//! rate from a one-step lateral LQR over a 10-step linear time-varying model.
+
+use nalgebra::{DMatrix, DVector};
+
+use crate::angle::normalize_angle;
+use crate::bicycle::Command;
+use crate::state::{idx, StateRow};
+
+/// Tracker constants (NAVSIM defaults, `batch_lqr.py:61-74`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LqrParams {
+    pub q_longitudinal: f64,
+    pub r_longitudinal: f64,
+    /// Weights of lateral error, heading error, steering angle.
+    pub q_lateral: [f64; 3],
+    pub r_lateral: f64,
+    pub discretization_time_s: f64,
+    pub tracking_horizon: usize,
+    pub jerk_penalty: f64,
+    pub curvature_rate_penalty: f64,
+    pub initial_curvature_penalty: f64,
+    pub stopping_proportional_gain: f64,
+    pub stopping_velocity_mps: f64,
+    pub wheel_base_m: f64,
+}
+
+impl LqrParams {
+    /// NAVSIM's tracker for a vehicle with this wheel base.
+    pub fn navsim(wheel_base_m: f64) -> Self {
+        LqrParams {
+            q_longitudinal: 10.0,
+            r_longitudinal: 1.0,
+            q_lateral: [1.0, 10.0, 0.0],
+            r_lateral: 1.0,
+            discretization_time_s: 0.1,
+            tracking_horizon: 10,
+            jerk_penalty: 1e-4,
+            curvature_rate_penalty: 1e-2,
+            initial_curvature_penalty: 1e-10,
+            stopping_proportional_gain: 0.5,
+            stopping_velocity_mps: 0.2,
+            wheel_base_m,
+        }
+    }
+}
+
+/// Solves the SPD system `h z = b`; falls back to LU, then to the SVD pseudo-inverse (the original's `pinv`).
+fn solve_spd(h: DMatrix<f64>, b: DVector<f64>) -> DVector<f64> {
+    if let Some(ch) = h.clone().cholesky() {
+        return ch.solve(&b);
+    }
+    if let Some(z) = h.clone().lu().solve(&b) {
+        return z;
+    }
+    let svd = h.svd(true, true);
+    svd.solve(&b, 1e-15).unwrap_or_else(|_| DVector::zeros(b.len()))
+}
+
+/// NAVSIM's `_make_banded_difference_matrix(n)` prefixed with a zero column, as the velocity fit uses it.
+///
+/// Quirk reproduced: the original writes `B[:, 1:] = I` and *then* `B[:, :-1] = −I`, and the second assignment
+/// overwrites every `+1` except the one in the last row. So B = [−I | e_n], not a difference matrix.
+fn jerk_regulariser(m: usize) -> DMatrix<f64> {
+    let n = m.saturating_sub(2);
+    let mut b = DMatrix::<f64>::zeros(n, n + 1);
+    for r in 0..n {
+        b[(r, r + 1)] = 1.0;
+    }
+    for r in 0..n {
+        for c in 0..n {
+            b[(r, c)] = if r == c { -1.0 } else { 0.0 };
+        }
+    }
+    let mut full = DMatrix::<f64>::zeros(n, m);
+    full.view_mut((0, 1), (n, n + 1)).copy_from(&b);
+    full
+}
+
+/// Velocity and curvature profiles (length M = poses − 1) fitted to the reference poses.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ReferenceProfiles {
+    pub velocity_mps: Vec<f64>,
+    pub curvature_per_m: Vec<f64>,
+}
+
+/// `get_velocity_curvature_profiles_with_derivatives_from_poses`.
+pub fn fit_profiles(poses: &[[f64; 3]], p: &LqrParams) -> ReferenceProfiles {
+    let m = poses.len() - 1;
+    let dt = p.discretization_time_s;
+    // Displacements.
+    let mut dxy = Vec::with_capacity(m);
+    let mut dh = Vec::with_capacity(m);
+    for k in 0..m {
+        dxy.push((poses[k + 1][0] - poses[k][0], poses[k + 1][1] - poses[k][1]));
+        dh.push(normalize_angle(poses[k + 1][2] - poses[k][2]));
+    }
+
+    // Velocity fit: unknowns (v0, a_0 .. a_{M-2}).
+    let mut a = DMatrix::<f64>::zeros(2 * m, m);
+    let mut y = DVector::<f64>::zeros(2 * m);
+    let dt2 = dt * dt;
+    for k in 0..m {
+        let (c, s) = (poses[k][2].cos(), poses[k][2].sin());
+        y[2 * k] = dxy[k].0;
+        y[2 * k + 1] = dxy[k].1;
+        a[(2 * k, 0)] = c * dt;
+        a[(2 * k + 1, 0)] = s * dt;
+        for j in 1..=k.min(m - 1) {
+            a[(2 * k, j)] = c * dt2;
+            a[(2 * k + 1, j)] = s * dt2;
+        }
+    }
+    let mut h = a.transpose() * &a;
+    // Jerk penalty λ·RᵀR with R = [0 | B] of size (M−2)×M, B = `_make_banded_difference_matrix(M − 2)`.
+    let r = jerk_regulariser(m);
+    h += (r.transpose() * &r) * p.jerk_penalty;
+    let z = solve_spd(h, a.transpose() * y);
+    let mut velocity = Vec::with_capacity(m);
+    velocity.push(z[0]);
+    let mut cum = 0.0;
+    for j in 1..m {
+        cum += z[j] * dt;
+        velocity.push(z[0] + cum);
+    }
+
+    // Curvature fit: unknowns (κ0, κ̇_0 .. κ̇_{M-2}).
+    let mut a = DMatrix::<f64>::zeros(m, m);
+    for k in 0..m {
+        a[(k, 0)] = velocity[k] * dt;
+        for j in 1..=k {
+            a[(k, j)] = velocity[k] * dt2;
+        }
+    }
+    let mut h = a.transpose() * &a;
+    for i in 0..m {
+        h[(i, i)] += if i == 0 { p.initial_curvature_penalty } else { p.curvature_rate_penalty };
+    }
+    let yv = DVector::from_vec(dh);
+    let z = solve_spd(h, a.transpose() * yv);
+    let mut curvature = Vec::with_capacity(m);
+    curvature.push(z[0]);
+    let mut cum = 0.0;
+    for j in 1..m {
+        cum += z[j] * dt;
+        curvature.push(z[0] + cum);
+    }
+    ReferenceProfiles { velocity_mps: velocity, curvature_per_m: curvature }
+}
+
+/// A tracker bound to one reference trajectory.
+#[derive(Clone, Debug)]
+pub struct LqrTracker {
+    params: LqrParams,
+    reference: Vec<[f64; 3]>,
+    profiles: ReferenceProfiles,
+}
+
+impl LqrTracker {
+    /// Fits the profiles of `reference_poses` ([x, y, heading] at 0.1 s, ≥ 2 poses).
+    pub fn new(reference_poses: Vec<[f64; 3]>, params: LqrParams) -> Self {
+        let profiles = fit_profiles(&reference_poses, &params);
+        LqrTracker { params, reference: reference_poses, profiles }
+    }
+
+    pub fn profiles(&self) -> &ReferenceProfiles {
+        &self.profiles
+    }
+
+    /// The command at iteration `i` (0-based) from the current simulated state.
+    pub fn command(&self, i: usize, state: &StateRow) -> Command {
+        let p = &self.params;
+        let dt = p.discretization_time_s;
+        let n = p.tracking_horizon;
+        let r = self.reference[i];
+        let x_err = state[idx::X] - r[0];
+        let y_err = state[idx::Y] - r[1];
+        let lateral_error = -x_err * r[2].sin() + y_err * r[2].cos();
+        let heading_error = normalize_angle(state[idx::HEADING] - r[2]);
+        let v0 = state[idx::VELOCITY_X];
+        let steering = state[idx::STEERING_ANGLE];
+
+        let num_poses = self.profiles.velocity_mps.len();
+        let ref_idx = (i + n).min(num_poses - 1);
+        let v_ref = self.profiles.velocity_mps[ref_idx];
+        let mut curvature = vec![0.0; n];
+        let ref_len = ref_idx.saturating_sub(i);
+        for k in 0..n {
+            curvature[k] = if k < ref_len { self.profiles.curvature_per_m[i + k] } else { self.profiles.curvature_per_m[ref_idx] };
+        }
+
+        if v_ref <= p.stopping_velocity_mps && v0 <= p.stopping_velocity_mps {
+            return Command { accel_mps2: -p.stopping_proportional_gain * (v0 - v_ref), steering_rate_radps: 0.0 };
+        }
+
+        // Longitudinal one-step LQR.
+        let b = n as f64 * dt;
+        let err = 1.0 * v0 + 0.0 - v_ref;
+        let inverse = -1.0 / (b * p.q_longitudinal * b + p.r_longitudinal);
+        let accel = inverse * b * p.q_longitudinal * err;
+
+        // Velocity profile over the horizon with the commanded acceleration.
+        let mut vel = Vec::with_capacity(n);
+        vel.push(v0);
+        let mut cum = 0.0;
+        for _ in 1..n {
+            cum += accel * dt;
+            vel.push(v0 + cum);
+        }
+
+        // Lateral: accumulate A, B, g over the horizon.
+        let mut am = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+        let mut bm = [0.0; 3];
+        let mut g = [0.0; 3];
+        for k in 0..n {
+            let mut mk = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+            mk[0][1] = vel[k] * dt;
+            mk[1][2] = vel[k] * dt / p.wheel_base_m;
+            let affine = [0.0, -vel[k] * curvature[k] * dt, 0.0];
+            let mut na = [[0.0; 3]; 3];
+            for ii in 0..3 {
+                for kk in 0..3 {
+                    let mut acc = 0.0;
+                    for jj in 0..3 {
+                        acc += mk[ii][jj] * am[jj][kk];
+                    }
+                    na[ii][kk] = acc;
+                }
+            }
+            am = na;
+            let mut nb = [0.0; 3];
+            let mut ng = [0.0; 3];
+            for ii in 0..3 {
+                let mut accb = 0.0;
+                let mut accg = 0.0;
+                for jj in 0..3 {
+                    accb += mk[ii][jj] * bm[jj];
+                    accg += mk[ii][jj] * g[jj];
+                }
+                nb[ii] = accb + if ii == 2 { dt } else { 0.0 };
+                ng[ii] = accg + affine[ii];
+            }
+            bm = nb;
+            g = ng;
+        }
+        let x0 = [lateral_error, heading_error, steering];
+        let mut xe = [0.0; 3];
+        for ii in 0..3 {
+            let mut acc = 0.0;
+            for jj in 0..3 {
+                acc += am[ii][jj] * x0[jj];
+            }
+            xe[ii] = acc + g[ii];
+        }
+        xe[1] = xe[1].sin().atan2(xe[1].cos());
+        xe[2] = xe[2].sin().atan2(xe[2].cos());
+        let btq = [bm[0] * p.q_lateral[0], bm[1] * p.q_lateral[1], bm[2] * p.q_lateral[2]];
+        let btqb = btq[0] * bm[0] + btq[1] * bm[1] + btq[2] * bm[2];
+        let inv = -1.0 / (btqb + p.r_lateral);
+        let tail = btq[0] * xe[0] + btq[1] * xe[1] + btq[2] * xe[2];
+        Command { accel_mps2: accel, steering_rate_radps: inv * tail }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn straight_constant_speed_reference_fits_exactly() {
+        let poses: Vec<[f64; 3]> = (0..41).map(|i| [i as f64 * 0.1 * 8.0, 0.0, 0.0]).collect();
+        let prof = fit_profiles(&poses, &LqrParams::navsim(3.089));
+        assert_eq!(prof.velocity_mps.len(), 40);
+        for v in &prof.velocity_mps {
+            assert!((v - 8.0).abs() < 1e-6, "{v}");
+        }
+        for k in &prof.curvature_per_m {
+            assert!(k.abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn longitudinal_gain_is_ten_elevenths() {
+        let poses: Vec<[f64; 3]> = (0..41).map(|i| [i as f64 * 0.1 * 8.0, 0.0, 0.0]).collect();
+        let t = LqrTracker::new(poses, LqrParams::navsim(3.089));
+        let mut s = [0.0; idx::SIZE];
+        s[idx::VELOCITY_X] = 7.0;
+        let c = t.command(0, &s);
+        let v_ref = t.profiles().velocity_mps[10];
+        assert!((c.accel_mps2 - (-(10.0 / 11.0) * (7.0 - v_ref))).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,7 @@
+//! # s2sim — simulation-in-the-loop evaluation of driving planners, NAVSIM v1.1 compatible
+//!
+//! The library behind the `s2sim` binary: [`evaluate`] turns a scenario into scored rows, [`report`] writes them.
+//! The simulator lives in the `sim` crate, the metrics in `scorer`, the planners in `planner`.
+
+pub mod evaluate;
+pub mod report;

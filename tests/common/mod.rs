@@ -1,0 +1,40 @@
+//! Shared helpers of the integration tests: where `../shared` is, and the loud skip.
+#![allow(dead_code)]
+
+use std::path::PathBuf;
+
+/// `../shared/golden/navsim-v1.1` beside the clone, or `None` (after a loud message) when it is missing.
+/// With `S2SIM_REQUIRE_SHARED=1` (set by `.ci/run`) a missing folder fails the test instead.
+pub fn shared_dir(sub: &str) -> Option<PathBuf> {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join("shared").join(sub);
+    if dir.is_dir() {
+        return Some(dir);
+    }
+    if std::env::var("S2SIM_REQUIRE_SHARED").as_deref() == Ok("1") {
+        panic!("S2SIM_REQUIRE_SHARED=1 but {} is missing", dir.display());
+    }
+    eprintln!("\n\n!!!!! SKIPPED: {} is missing; this test needs ../shared (set S2SIM_REQUIRE_SHARED=1 to fail instead) !!!!!\n", dir.display());
+    None
+}
+
+/// All golden case names (input files without `.expected`), sorted.
+pub fn golden_cases() -> Option<(PathBuf, Vec<String>)> {
+    let dir = shared_dir("golden/navsim-v1.1")?;
+    let mut names: Vec<String> = std::fs::read_dir(&dir)
+        .expect("readable golden folder")
+        .filter_map(|e| e.ok())
+        .filter_map(|e| e.file_name().into_string().ok())
+        .filter(|n| n.ends_with(".json") && !n.ends_with(".expected.json"))
+        .map(|n| n.trim_end_matches(".json").to_string())
+        .collect();
+    names.sort();
+    Some((dir, names))
+}
+
+pub fn read_json(path: &std::path::Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(path).expect("readable")).expect("valid JSON")
+}
+
+pub fn f(v: &serde_json::Value) -> f64 {
+    v.as_f64().unwrap_or(f64::INFINITY)
+}
