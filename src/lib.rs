@@ -3,5 +3,8 @@
 //! The library behind the `s2sim` binary: [`evaluate`] turns a scenario into scored rows, [`report`] writes them.
 //! The simulator lives in the `sim` crate, the metrics in `scorer`, the planners in `planner`.
 
+pub mod bench;
 pub mod evaluate;
+pub mod inputs;
 pub mod report;
+pub mod run;

@@ -1,1 +1,100 @@
-fn main() {}
+//! The `s2sim` command line.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+
+use s2sim::bench::{run_bench, BenchOptions};
+use s2sim::inputs::collect;
+use s2sim::report::{render, write_atomic, Format, Summary};
+use s2sim::run::score_inputs;
+
+/// Simulation-in-the-loop evaluation of driving planners with NAVSIM v1.1's PDM score.
+#[derive(Parser)]
+#[command(name = "s2sim", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Score scenario files and folders (recursively): one row per scenario and candidate, then a summary.
+    ///
+    /// Exit status: 0 when every row is valid, 1 when some row is invalid (a file that fails to parse or validate,
+    /// a scene that cannot be scored), 2 when the run itself fails (bad arguments, output not writable).
+    Score {
+        /// Scenario files (`*.json`) or folders to search recursively.
+        #[arg(required = true)]
+        paths: Vec<PathBuf>,
+        /// Write the result here (atomically) instead of to stdout.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Output format.
+        #[arg(long, value_enum, default_value_t = Format::Csv)]
+        format: Format,
+        /// Worker threads (0 = one per core). The output does not depend on it.
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+    },
+    /// Measure preparation and scoring cost per scene and per trajectory on scenario files (single thread).
+    Bench {
+        /// Scenario files or folders.
+        #[arg(required = true)]
+        paths: Vec<PathBuf>,
+        /// Repetitions of the whole set.
+        #[arg(long, default_value_t = 20)]
+        iterations: usize,
+        /// Write the report (Markdown) here as well as to stdout.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+}
+
+fn score(paths: Vec<PathBuf>, out: Option<PathBuf>, format: Format, threads: usize) -> anyhow::Result<bool> {
+    let inputs = collect(&paths);
+    let bar = ProgressBar::new(inputs.len() as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} scoring [{bar:40}] {pos}/{len} scenes ({per_sec}, eta {eta})")
+            .context("progress bar template")?
+            .progress_chars("=> "),
+    );
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().context("building the thread pool")?;
+    let rows = pool.install(|| score_inputs(&inputs, &|| bar.inc(1)));
+    bar.finish_and_clear();
+    let text = render(&rows, format);
+    match &out {
+        Some(path) => write_atomic(path, text.as_bytes()).with_context(|| format!("writing {}", path.display()))?,
+        None => std::io::stdout().write_all(text.as_bytes()).context("writing to stdout")?,
+    }
+    let s = Summary::of(&rows);
+    let mean = s.score.map(|v| format!("{v:.4}")).unwrap_or_else(|| "n/a".into());
+    eprintln!("{} rows: {} valid, {} invalid; mean PDMS over valid rows {mean}", s.rows, s.valid, s.invalid);
+    Ok(s.invalid == 0)
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Score { paths, out, format, threads } => score(paths, out, format, threads),
+        Command::Bench { paths, iterations, out } => run_bench(&BenchOptions { paths, iterations }).and_then(|report| {
+            print!("{report}");
+            if let Some(path) = out {
+                write_atomic(&path, report.as_bytes()).with_context(|| format!("writing {}", path.display()))?;
+            }
+            Ok(true)
+        }),
+    };
+    match result {
+        Ok(true) => ExitCode::SUCCESS,
+        Ok(false) => ExitCode::from(1),
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}

@@ -20,6 +20,19 @@ pub struct EgoAreaFlags {
 
 /// Computes the flags for every step of a rollout; `on_route[i]` tells whether drivable entry i is an on-route lane.
 pub fn ego_areas(boxes: &[EgoBox], map: &DrivableMap, on_route: &[bool]) -> Vec<EgoAreaFlags> {
+    // Only polygons meeting the rollout's bounding box can hold a corner or the centre at any step.
+    let mut rollout = match boxes.first() {
+        Some(b) => b.quad.aabb(),
+        None => return Vec::new(),
+    };
+    for b in boxes {
+        let a = b.quad.aabb();
+        rollout.min.x = rollout.min.x.min(a.min.x);
+        rollout.min.y = rollout.min.y.min(a.min.y);
+        rollout.max.x = rollout.max.x.max(a.max.x);
+        rollout.max.y = rollout.max.y.max(a.max.y);
+    }
+    let near: Vec<usize> = (0..map.entries.len()).filter(|&i| map.entries[i].polygon.aabb().intersects(&rollout)).collect();
     boxes
         .iter()
         .map(|b| {
@@ -29,7 +42,8 @@ pub fn ego_areas(boxes: &[EgoBox], map: &DrivableMap, on_route: &[bool]) -> Vec<
             let mut some_lane_has_all = false;
             let mut corner_drivable = [false; 4];
             let mut center_on_route = false;
-            for (i, e) in map.entries.iter().enumerate() {
+            for &i in &near {
+                let e = &map.entries[i];
                 let is_lane = e.layer.is_lane();
                 let drivable = e.layer.is_drivable();
                 let pa = e.polygon.aabb();

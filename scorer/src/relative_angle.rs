@@ -4,11 +4,20 @@
 
 use sim::geometry::Point;
 
+/// The 2-element `np.dot` of the original goes to OpenBLAS `ddot`, whose scalar tail loop
+/// (`dot += y[i] * x[i]`) is compiled with FMA contraction: `fma(x1, y1, x0·y0)`. Reproducing that matters for
+/// objects dead ahead, where the sum can round above 1 and turn the angle into NaN (the golden corpus has such
+/// contacts; on its states the plain sum and this one agree on every metric).
+#[inline]
+fn blas_dot2(x: [f64; 2], y: [f64; 2]) -> f64 {
+    x[1].mul_add(y[1], x[0] * y[0])
+}
+
 fn relative_angle_deg(ego: &Point, ego_heading: f64, object: &Point) -> f64 {
-    let ax = object.x - ego.x;
-    let ay = object.y - ego.y;
-    let norm = (ax * ax + ay * ay).sqrt();
-    let dot = ego_heading.cos() * (ax / norm) + ego_heading.sin() * (ay / norm);
+    let v = [object.x - ego.x, object.y - ego.y];
+    let norm = blas_dot2(v, v).sqrt();
+    let unit = [v[0] / norm, v[1] / norm];
+    let dot = blas_dot2([ego_heading.cos(), ego_heading.sin()], unit);
     dot.acos().abs().to_degrees()
 }
 

@@ -133,6 +133,30 @@ pub fn savgol_weights(
         .collect())
 }
 
+thread_local! {
+    /// Weight vectors by (window, polyorder, deriv, delta bits, position bits): the comfort metric asks for the same
+    /// few dozen on every rollout.
+    static WEIGHTS: std::cell::RefCell<std::collections::HashMap<(usize, usize, usize, u64, u64), std::rc::Rc<Vec<f64>>>> =
+        std::cell::RefCell::new(std::collections::HashMap::new());
+}
+
+/// [`savgol_weights`], memoised per thread (the result is a pure function of its arguments).
+fn cached_weights(
+    window_len: usize,
+    polyorder: usize,
+    deriv: usize,
+    delta: f64,
+    eval_pos: f64,
+) -> Result<std::rc::Rc<Vec<f64>>, SavgolError> {
+    let key = (window_len, polyorder, deriv, delta.to_bits(), eval_pos.to_bits());
+    if let Some(w) = WEIGHTS.with(|m| m.borrow().get(&key).cloned()) {
+        return Ok(w);
+    }
+    let w = std::rc::Rc::new(savgol_weights(window_len, polyorder, deriv, delta, eval_pos)?);
+    WEIGHTS.with(|m| m.borrow_mut().insert(key, w.clone()));
+    Ok(w)
+}
+
 /// `scipy.signal.savgol_filter(y, window_len, polyorder, deriv=deriv, delta=delta, mode="interp")` for one series.
 ///
 /// See the module documentation for the window placement and edge handling. `delta` is only used when
@@ -169,7 +193,7 @@ pub fn savgol_filter(
 
     // Interior: one weight vector at the window centre.
     if n > 2 * half {
-        let w = savgol_weights(
+        let w = cached_weights(
             window_len,
             polyorder,
             deriv,
@@ -182,12 +206,12 @@ pub fn savgol_filter(
     }
     // Edges: polynomial fitted to the first / last window, evaluated at the edge positions.
     for (i, o) in out.iter_mut().enumerate().take(half) {
-        let w = savgol_weights(window_len, polyorder, deriv, delta, i as f64)?;
+        let w = cached_weights(window_len, polyorder, deriv, delta, i as f64)?;
         *o = dot(&w, 0);
     }
     let last_start = n - window_len;
     for (i, o) in out.iter_mut().enumerate().skip(n - half) {
-        let w = savgol_weights(window_len, polyorder, deriv, delta, (i - last_start) as f64)?;
+        let w = cached_weights(window_len, polyorder, deriv, delta, (i - last_start) as f64)?;
         *o = dot(&w, last_start);
     }
     Ok(out)

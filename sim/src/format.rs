@@ -117,31 +117,25 @@ pub struct RawTypedArea {
     pub polygon: Vec<[f64; 2]>,
 }
 
-/// The map: full form (roadblocks …) or simple form (drivable areas + route centerline).
-#[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(untagged)]
-pub enum RawMap {
-    Full(RawFullMap),
-    Simple(RawSimpleMap),
-}
-
-#[derive(Clone, Debug, Serialize, Deserialize)]
+/// The map: full form (`roadblocks`, `intersections`, `carparks`, `route_roadblock_ids`) or simple form
+/// (`drivable_areas`, `route_centerline`, `speed_limit_mps`). One struct with optional fields (rather than an
+/// untagged enum) so that parsing does not buffer the whole map.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct RawFullMap {
-    pub roadblocks: Vec<RawRoadblock>,
-    #[serde(default)]
-    pub intersections: Vec<RawArea>,
-    #[serde(default)]
-    pub carparks: Vec<RawArea>,
-    pub route_roadblock_ids: Vec<String>,
-}
-
-#[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct RawSimpleMap {
-    pub drivable_areas: Vec<RawTypedArea>,
-    pub route_centerline: Vec<[f64; 2]>,
-    #[serde(default)]
+pub struct RawMap {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub roadblocks: Option<Vec<RawRoadblock>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub intersections: Option<Vec<RawArea>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub carparks: Option<Vec<RawArea>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub route_roadblock_ids: Option<Vec<String>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub drivable_areas: Option<Vec<RawTypedArea>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub route_centerline: Option<Vec<[f64; 2]>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub speed_limit_mps: Option<f64>,
 }
 
@@ -153,11 +147,32 @@ pub struct RawTimedFrame {
     pub boxes: Vec<AgentBox>,
 }
 
-#[derive(Clone, Debug, Serialize, Deserialize)]
+/// A frame: a list of boxes (oracle) or `{"time_s", "boxes"}` (native). Deserialised by looking at the JSON
+/// type, without buffering.
+#[derive(Clone, Debug, Serialize)]
 #[serde(untagged)]
 pub enum RawFrame {
     Timed(RawTimedFrame),
     Plain(Vec<AgentBox>),
+}
+
+impl<'de> Deserialize<'de> for RawFrame {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        struct V;
+        impl<'de> serde::de::Visitor<'de> for V {
+            type Value = RawFrame;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a list of boxes or an object {\"time_s\", \"boxes\"}")
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(self, seq: A) -> std::result::Result<RawFrame, A::Error> {
+                Vec::<AgentBox>::deserialize(serde::de::value::SeqAccessDeserializer::new(seq)).map(RawFrame::Plain)
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(self, map: A) -> std::result::Result<RawFrame, A::Error> {
+                RawTimedFrame::deserialize(serde::de::value::MapAccessDeserializer::new(map)).map(RawFrame::Timed)
+            }
+        }
+        d.deserialize_any(V)
+    }
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -437,6 +452,62 @@ impl RawAgents {
     }
 }
 
+enum MapForm {
+    Full(RawFullMap),
+    Simple(RawSimpleMap),
+}
+
+/// The full form's fields.
+pub struct RawFullMap {
+    pub roadblocks: Vec<RawRoadblock>,
+    pub intersections: Vec<RawArea>,
+    pub carparks: Vec<RawArea>,
+    pub route_roadblock_ids: Vec<String>,
+}
+
+/// The simple form's fields.
+pub struct RawSimpleMap {
+    pub drivable_areas: Vec<RawTypedArea>,
+    pub route_centerline: Vec<[f64; 2]>,
+    pub speed_limit_mps: Option<f64>,
+}
+
+fn map_form(raw: RawMap) -> Result<MapForm> {
+    let full = raw.roadblocks.is_some() || raw.route_roadblock_ids.is_some();
+    let simple = raw.drivable_areas.is_some() || raw.route_centerline.is_some();
+    match (full, simple) {
+        (true, true) => Err(FormatError::new("map", "mixes the full form (roadblocks) and the simple form (drivable_areas)")),
+        (true, false) => {
+            if raw.speed_limit_mps.is_some() {
+                return Err(FormatError::new("map.speed_limit_mps", "only the simple form has a map-wide speed limit"));
+            }
+            Ok(MapForm::Full(RawFullMap {
+                roadblocks: raw.roadblocks.ok_or_else(|| FormatError::new("map.roadblocks", "missing field `roadblocks`"))?,
+                intersections: raw.intersections.unwrap_or_default(),
+                carparks: raw.carparks.unwrap_or_default(),
+                route_roadblock_ids: raw
+                    .route_roadblock_ids
+                    .ok_or_else(|| FormatError::new("map.route_roadblock_ids", "missing field `route_roadblock_ids`"))?,
+            }))
+        }
+        (false, true) => {
+            if raw.intersections.is_some() || raw.carparks.is_some() {
+                return Err(FormatError::new("map", "the simple form lists intersections and car parks in `drivable_areas`"));
+            }
+            Ok(MapForm::Simple(RawSimpleMap {
+                drivable_areas: raw
+                    .drivable_areas
+                    .ok_or_else(|| FormatError::new("map.drivable_areas", "missing field `drivable_areas`"))?,
+                route_centerline: raw
+                    .route_centerline
+                    .ok_or_else(|| FormatError::new("map.route_centerline", "missing field `route_centerline`"))?,
+                speed_limit_mps: raw.speed_limit_mps,
+            }))
+        }
+        (false, false) => Err(FormatError::new("map", "missing field `roadblocks` (full form) or `drivable_areas` (simple form)")),
+    }
+}
+
 fn build_map(raw: RawMap) -> Result<Map> {
     let map_err = |e: crate::map::MapError| {
         let s = e.to_string();
@@ -445,8 +516,8 @@ fn build_map(raw: RawMap) -> Result<Map> {
             None => FormatError::new("map", s),
         }
     };
-    match raw {
-        RawMap::Full(m) => {
+    match map_form(raw)? {
+        MapForm::Full(m) => {
             let mut roadblocks = Vec::with_capacity(m.roadblocks.len());
             for (ri, rb) in m.roadblocks.into_iter().enumerate() {
                 let f = format!("map.roadblocks[{ri}]");
@@ -484,7 +555,7 @@ fn build_map(raw: RawMap) -> Result<Map> {
             }
             Ok(map)
         }
-        RawMap::Simple(m) => {
+        MapForm::Simple(m) => {
             let mut road: Option<Polygon> = None;
             let mut intersections = Vec::new();
             let mut carparks = Vec::new();

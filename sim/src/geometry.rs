@@ -141,6 +141,9 @@ pub fn segment_segment_distance(a: &Point, b: &Point, c: &Point, d: &Point) -> f
 pub struct Polygon {
     ring: Vec<Point>,
     aabb: Aabb,
+    /// Edge indices bucketed by horizontal strips of the bounding box: strip k holds every edge whose closed y-range
+    /// meets the strip's closed y-range, so a point only visits the edges that can matter to it.
+    strips: Vec<Vec<u32>>,
 }
 
 /// Why a ring is not a valid simple polygon.
@@ -163,7 +166,14 @@ impl Polygon {
             ring.pop();
         }
         let aabb = Aabb::from_points(ring.iter());
-        Polygon { ring, aabb }
+        let strips = build_strips(&ring, &aabb);
+        Polygon { ring, aabb, strips }
+    }
+
+    /// The strip holding height `y` (clamped into range).
+    #[inline]
+    fn strip_of(&self, y: f64) -> usize {
+        strip_index(y, &self.aabb, self.strips.len())
     }
 
     /// Builds and validates a polygon: ≥ 3 finite vertices, non-zero area, no two non-adjacent edges crossing.
@@ -255,9 +265,13 @@ impl Polygon {
         if !self.aabb.contains_point(p) {
             return false;
         }
-        // Crossing number with exact boundary detection (GEOS RayCrossingCounter).
+        // Crossing number with exact boundary detection (GEOS RayCrossingCounter). Edges whose y-range misses p.y
+        // neither cross the ray nor hold p, so only the point's strip is visited.
         let mut crossings = 0usize;
-        for (a, b) in self.edges() {
+        let n = self.ring.len();
+        for &e in &self.strips[self.strip_of(p.y)] {
+            let i = e as usize;
+            let (a, b) = (&self.ring[i], &self.ring[(i + 1) % n]);
             if a.x < p.x && b.x < p.x {
                 continue;
             }
@@ -358,6 +372,35 @@ impl Polygon {
     pub fn area(&self) -> f64 {
         self.signed_area().abs()
     }
+}
+
+fn strip_index(y: f64, aabb: &Aabb, count: usize) -> usize {
+    let h = aabb.max.y - aabb.min.y;
+    if count <= 1 || !(h > 0.0) {
+        return 0;
+    }
+    let k = ((y - aabb.min.y) / h * count as f64).floor();
+    if k <= 0.0 {
+        0
+    } else {
+        (k as usize).min(count - 1)
+    }
+}
+
+fn build_strips(ring: &[Point], aabb: &Aabb) -> Vec<Vec<u32>> {
+    let n = ring.len();
+    let count = (n / 4).clamp(1, 64);
+    let mut strips = vec![Vec::new(); count];
+    for i in 0..n {
+        let (a, b) = (&ring[i], &ring[(i + 1) % n]);
+        // Widen by one strip on each side so that rounding in strip_index can never drop an edge.
+        let lo = strip_index(a.y.min(b.y), aabb, count).saturating_sub(1);
+        let hi = (strip_index(a.y.max(b.y), aabb, count) + 1).min(count - 1);
+        for strip in strips.iter_mut().take(hi + 1).skip(lo) {
+            strip.push(i as u32);
+        }
+    }
+    strips
 }
 
 /// GEOS `Centroid::addShell` on a ring given without its closing point.
@@ -583,7 +626,7 @@ mod tests {
 
     #[test]
     fn self_intersection_and_degenerate_rejected() {
-        let bow = vec![Point::new(0.0, 0.0), Point::new(2.0, 2.0), Point::new(2.0, 0.0), Point::new(0.0, 2.0)];
+        let bow = vec![Point::new(0.0, 0.0), Point::new(4.0, 3.0), Point::new(4.0, 0.0), Point::new(0.0, 2.0)];
         assert!(matches!(Polygon::new(bow), Err(PolygonError::SelfIntersecting(..))));
         assert!(matches!(Polygon::new(vec![Point::new(0.0, 0.0), Point::new(1.0, 1.0)]), Err(PolygonError::TooFewVertices(2))));
         let flat = vec![Point::new(0.0, 0.0), Point::new(1.0, 0.0), Point::new(2.0, 0.0)];

@@ -1,0 +1,112 @@
+//! `s2sim bench`: the cost of each stage, measured on real scenario files, single-threaded.
+//!
+//! Stages: *load* (parse + validate JSON), *prepare* (route correction, centerline, drivable map, observation),
+//! *rollout* (interpolate + LQR + bicycle model + all metrics, per trajectory). Times are medians over iterations.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{bail, Context};
+use scorer::{score_rollout, SceneContext};
+use sim::prepare::prepare;
+use sim::DT_S;
+
+use crate::evaluate::simulate_trajectory;
+use crate::inputs::{collect, Input};
+
+pub struct BenchOptions {
+    pub paths: Vec<PathBuf>,
+    pub iterations: usize,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v[v.len() / 2]
+}
+
+/// Runs the benchmark and returns a Markdown report.
+pub fn run_bench(opts: &BenchOptions) -> anyhow::Result<String> {
+    let mut files = Vec::new();
+    for input in collect(&opts.paths) {
+        match input {
+            Input::File(p) => files.push(p),
+            Input::Problem { path, error } => bail!("{}: {error}", path.display()),
+        }
+    }
+    let mut raw = Vec::new();
+    for f in &files {
+        raw.push(std::fs::read(f).with_context(|| format!("reading {}", f.display()))?);
+    }
+    let scenarios: Vec<_> = files
+        .iter()
+        .zip(&raw)
+        .map(|(f, bytes)| sim::format::parse_scenario(bytes).with_context(|| format!("{}", f.display())))
+        .collect::<anyhow::Result<_>>()?;
+    let n_traj: usize = scenarios.iter().map(|s| s.candidates.len()).sum();
+    let iters = opts.iterations.max(1);
+    let (mut load_us, mut prep_us, mut roll_us, mut sim_us) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut checksum = 0.0;
+    for _ in 0..iters {
+        let t = Instant::now();
+        for bytes in &raw {
+            let s = sim::format::parse_scenario(bytes).ok();
+            checksum += s.map(|s| s.candidates.len() as f64).unwrap_or(0.0);
+        }
+        load_us.push(t.elapsed().as_secs_f64() * 1e6 / scenarios.len() as f64);
+
+        let t = Instant::now();
+        let prepared: Vec<_> = scenarios.iter().map(|s| prepare(s).ok()).collect();
+        prep_us.push(t.elapsed().as_secs_f64() * 1e6 / scenarios.len() as f64);
+
+        let t = Instant::now();
+        for (s, p) in scenarios.iter().zip(&prepared) {
+            let Some(p) = p else { continue };
+            let Some(cl) = &p.centerline else { continue };
+            let ctx = SceneContext {
+                drivable_map: &p.drivable_map,
+                on_route: &p.on_route,
+                observation: &p.observation,
+                centerline: &cl.line,
+                vehicle: s.scoring_vehicle(),
+                dt_s: DT_S,
+            };
+            for c in &s.candidates {
+                let (_, states) = simulate_trajectory(s, &c.trajectory);
+                checksum += score_rollout(&ctx, &states).raw_progress_m;
+            }
+        }
+        roll_us.push(t.elapsed().as_secs_f64() * 1e6 / n_traj.max(1) as f64);
+
+        let t = Instant::now();
+        for s in &scenarios {
+            for c in &s.candidates {
+                checksum += simulate_trajectory(s, &c.trajectory).1.len() as f64;
+            }
+        }
+        sim_us.push(t.elapsed().as_secs_f64() * 1e6 / n_traj.max(1) as f64);
+    }
+    let (l, p, r, sm) = (median(load_us), median(prep_us), median(roll_us), median(sim_us));
+    let mut out = String::new();
+    out.push_str(&format!(
+        "s2sim bench: {} scenes, {} trajectories, {} iterations, 1 thread (checksum {checksum:.3})\n\n",
+        scenarios.len(),
+        n_traj,
+        iters
+    ));
+    out.push_str("| stage | µs (median) | per |\n|---|---:|---|\n");
+    out.push_str(&format!("| load (parse + validate) | {l:.1} | scene |\n"));
+    out.push_str(&format!("| prepare (route, centerline, drivable map, observation) | {p:.1} | scene |\n"));
+    out.push_str(&format!("| simulate + score | {r:.1} | trajectory |\n"));
+    out.push_str(&format!("| of which simulate (interpolate, LQR, bicycle) | {sm:.1} | trajectory |\n"));
+    out.push_str(&format!(
+        "\nA NAVSIM-style scene (prepare + 2 rollouts): {:.1} µs; the original needs 20–40 ms to simulate and score 2 \
+         proposals and > 100 ms to prepare (spec, anchors): {:.0}× faster on scoring, {:.0}× on preparation.\n",
+        p + 2.0 * r,
+        20_000.0 / (2.0 * r),
+        100_000.0 / p
+    ));
+    Ok(out)
+}

@@ -1,0 +1,66 @@
+//! Finding and loading scenario files.
+
+use std::path::{Path, PathBuf};
+
+use sim::format::load_scenario;
+use sim::Scenario;
+
+/// One input: a scenario file, or a path that yields nothing usable (with the reason).
+#[derive(Clone, Debug)]
+pub enum Input {
+    File(PathBuf),
+    Problem { path: PathBuf, error: String },
+}
+
+/// Whether a file name is a scenario file: `*.json` except the golden corpus's `*.expected.json`.
+pub fn is_scenario_file(path: &Path) -> bool {
+    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
+    name.ends_with(".json") && !name.ends_with(".expected.json")
+}
+
+fn walk(dir: &Path, out: &mut Vec<PathBuf>) -> std::io::Result<()> {
+    let mut entries: Vec<PathBuf> = std::fs::read_dir(dir)?.filter_map(|e| e.ok()).map(|e| e.path()).collect();
+    entries.sort();
+    for p in entries {
+        if p.is_dir() {
+            walk(&p, out)?;
+        } else if is_scenario_file(&p) {
+            out.push(p);
+        }
+    }
+    Ok(())
+}
+
+/// Expands files and folders (recursively, sorted) into inputs. Missing paths, unreadable or empty folders become
+/// problems so the batch can report them and go on.
+pub fn collect(paths: &[PathBuf]) -> Vec<Input> {
+    let mut out = Vec::new();
+    for p in paths {
+        if p.is_dir() {
+            let mut files = Vec::new();
+            match walk(p, &mut files) {
+                Err(e) => out.push(Input::Problem { path: p.clone(), error: format!("cannot read folder: {e}") }),
+                Ok(()) if files.is_empty() => out.push(Input::Problem {
+                    path: p.clone(),
+                    error: "folder holds no scenario files (*.json)".into(),
+                }),
+                Ok(()) => out.extend(files.into_iter().map(Input::File)),
+            }
+        } else if p.exists() {
+            out.push(Input::File(p.clone()));
+        } else {
+            out.push(Input::Problem { path: p.clone(), error: "no such file or folder".into() });
+        }
+    }
+    out
+}
+
+/// Loads a scenario, with the file named in the error.
+pub fn load(path: &Path) -> Result<Scenario, String> {
+    load_scenario(path).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+/// The token used for rows of a file that could not be read: its stem.
+pub fn fallback_token(path: &Path) -> String {
+    path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| path.display().to_string())
+}
