@@ -43,7 +43,7 @@ pub struct SceneEvaluation {
     pub prepared: PreparedScene,
     /// The reference's weighted progress (raw · NC · DAC) EP is normalised with.
     pub reference_weighted_progress_m: f64,
-    /// The reference rollout, when the reference is simulated (poses mode).
+    /// The reference rollout, when the reference is simulated (PDM-Closed or poses mode).
     pub reference_rollout: Option<(Vec<StateRow>, RolloutMetrics)>,
     pub candidates: Vec<CandidateRollout>,
 }
@@ -78,9 +78,11 @@ pub fn evaluate_scene(scenario: &Scenario) -> Result<SceneEvaluation, String> {
             (m.weighted_progress_m(), Some((states, m)))
         }
         Reference::PdmClosed => {
-            return Err("reference mode `pdm_closed` needs the PDM-Closed planner, which this build does not have yet; \
-                        give `reference: {\"mode\": \"progress\", ...}` or `poses`"
-                .into())
+            let pdm = planner::pdm_closed(scenario, &prepared).map_err(|e| format!("PDM-Closed reference: {e}"))?;
+            let refs = planner::reference_states_41(scenario, &pdm);
+            let states = simulate(&scenario.ego, &refs, scenario.scoring_vehicle().wheel_base, scenario.vehicle.wheel_base);
+            let m = score_rollout(&ctx, &states);
+            (m.weighted_progress_m(), Some((states, m)))
         }
     };
     let candidates = scenario

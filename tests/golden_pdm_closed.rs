@@ -14,6 +14,8 @@ use sim::prepare::prepare;
 const POSE_TOL: f64 = 1e-6;
 const SCORE_TOL: f64 = 1e-6;
 const STATE_TOL: f64 = 1e-6;
+/// Score gap below which two proposals count as tied (see the selection check).
+const TIE_TOL: f64 = 1e-12;
 
 fn angle_diff(a: f64, b: f64) -> f64 {
     let d = (a - b).abs();
@@ -28,6 +30,7 @@ fn golden_pdm_closed() {
     let mut failures: Vec<String> = Vec::new();
     let mut failed_cases = 0usize;
     let mut checked = 0usize;
+    let mut ties = 0usize;
     for name in &names {
         if only.as_deref().is_some_and(|o| !name.contains(o)) {
             continue;
@@ -55,11 +58,20 @@ fn golden_pdm_closed() {
         };
         let internal = &exp["pdm_closed_internal"];
 
-        // Selected proposal.
+        // Selected proposal. A different index is accepted only as a noise-level tie: the reference's pick and ours
+        // score within TIE_TOL of each other in our run (np.argmax on values that differ by ~1e-14 between the two
+        // implementations, e.g. two proposals stopped at the same red light); the trajectory check below still
+        // applies to the proposal we picked.
         let exp_sel = internal["selected_index"].as_u64().unwrap() as usize;
         if out.selected_index != exp_sel {
-            let ours: Vec<String> = out.proposals.iter().map(|p| format!("{:.4}", p.score)).collect();
-            case.push(format!("selected {} != {exp_sel} (our scores {})", out.selected_index, ours.join(" ")));
+            let gap = (out.proposals[out.selected_index].score - out.proposals[exp_sel].score).abs();
+            if gap > TIE_TOL {
+                let ours: Vec<String> = out.proposals.iter().map(|p| format!("{:.4}", p.score)).collect();
+                case.push(format!("selected {} != {exp_sel} (our scores {})", out.selected_index, ours.join(" ")));
+            } else {
+                eprintln!("{name}: selected {} vs reference {exp_sel}: tie within {gap:.1e} (accepted)", out.selected_index);
+                ties += 1;
+            }
         }
 
         // Trajectory.
@@ -153,5 +165,5 @@ fn golden_pdm_closed() {
     if !failures.is_empty() {
         panic!("{failed_cases} of {checked} golden cases mismatch ({} mismatches):\n{}", failures.len(), failures.join("\n"));
     }
-    eprintln!("golden PDM-Closed: {checked} cases match");
+    eprintln!("golden PDM-Closed: {checked} cases match ({ties} selections decided by a noise-level tie)");
 }

@@ -393,9 +393,10 @@ fn build_strips(ring: &[Point], aabb: &Aabb) -> Vec<Vec<u32>> {
     let mut strips = vec![Vec::new(); count];
     for i in 0..n {
         let (a, b) = (&ring[i], &ring[(i + 1) % n]);
-        // Widen by one strip on each side so that rounding in strip_index can never drop an edge.
-        let lo = strip_index(a.y.min(b.y), aabb, count).saturating_sub(1);
-        let hi = (strip_index(a.y.max(b.y), aabb, count) + 1).min(count - 1);
+        // strip_index is monotone in y (correctly rounded arithmetic is monotone), so every y in the edge's range
+        // maps to a strip between these two.
+        let lo = strip_index(a.y.min(b.y), aabb, count);
+        let hi = strip_index(a.y.max(b.y), aabb, count);
         for strip in strips.iter_mut().take(hi + 1).skip(lo) {
             strip.push(i as u32);
         }

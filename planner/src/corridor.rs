@@ -1,0 +1,132 @@
+//! The driving corridor of a path (`PDMGenerator._get_driving_corridor`): the path substring
+//! `[s0, s0 + v_max·50·0.1]` buffered by half the ego width with square caps (shapely `buffer(w/2,
+//! cap_style=square)`, round joins).
+//!
+//! The buffer is represented exactly rather than as GEOS's polygon: a geometry meets it when it is within half a
+//! width of the line (the round-joined Minkowski sum) or meets one of the two square end caps. GEOS approximates
+//! round joins by chords (16 per quarter circle, inside the true arc) and simplifies the input line by 1 % of the
+//! buffer distance; both differ from this by at most ~1.5 cm at the outside of bends.
+
+use sim::geometry::{point_segment_distance, segment_segment_distance, segments_intersect, Aabb, Point, Polygon};
+
+use crate::path::Substring;
+
+/// A buffered line with square caps.
+#[derive(Clone, Debug)]
+pub struct Corridor {
+    /// The line without repeated consecutive points (GEOS drops them before buffering).
+    line: Vec<Point>,
+    half_width: f64,
+    /// Square caps (or the single square of a degenerate, point-like line).
+    caps: Vec<Polygon>,
+    aabb: Aabb,
+}
+
+impl Corridor {
+    pub fn new(sub: &Substring, half_width: f64) -> Corridor {
+        let mut line: Vec<Point> = Vec::new();
+        match sub {
+            Substring::Line(pts) => {
+                for p in pts {
+                    if line.last() != Some(p) {
+                        line.push(*p);
+                    }
+                }
+            }
+            Substring::Point(p) => line.push(*p),
+        }
+        let hw = half_width;
+        let mut caps = Vec::new();
+        if line.len() == 1 {
+            // GEOS point curve with square caps: an axis-aligned square.
+            let c = line[0];
+            caps.push(Polygon::new_unchecked(vec![
+                Point::new(c.x + hw, c.y + hw),
+                Point::new(c.x + hw, c.y - hw),
+                Point::new(c.x - hw, c.y - hw),
+                Point::new(c.x - hw, c.y + hw),
+            ]));
+            line.clear();
+        } else if line.len() >= 2 {
+            let cap = |end: Point, towards: Point| -> Polygon {
+                // Rectangle from `end` extending hw away from `towards`, ±hw wide.
+                let dx = end.x - towards.x;
+                let dy = end.y - towards.y;
+                let len = (dx * dx + dy * dy).sqrt();
+                let (ux, uy) = (dx / len, dy / len);
+                let (nx, ny) = (-uy, ux);
+                Polygon::new_unchecked(vec![
+                    Point::new(end.x + hw * nx, end.y + hw * ny),
+                    Point::new(end.x + hw * nx + hw * ux, end.y + hw * ny + hw * uy),
+                    Point::new(end.x - hw * nx + hw * ux, end.y - hw * ny + hw * uy),
+                    Point::new(end.x - hw * nx, end.y - hw * ny),
+                ])
+            };
+            let n = line.len();
+            caps.push(cap(line[0], line[1]));
+            caps.push(cap(line[n - 1], line[n - 2]));
+        }
+        let mut aabb = Aabb::from_points(line.iter().chain(caps.iter().flat_map(|c| c.ring().iter())));
+        aabb.min.x -= hw;
+        aabb.min.y -= hw;
+        aabb.max.x += hw;
+        aabb.max.y += hw;
+        Corridor { line, half_width: hw, caps, aabb }
+    }
+
+    /// Whether `poly` meets the corridor (touching counts).
+    pub fn intersects(&self, poly: &Polygon) -> bool {
+        if !self.aabb.intersects(poly.aabb()) {
+            return false;
+        }
+        if self.caps.iter().any(|c| c.intersects(poly)) {
+            return true;
+        }
+        self.line.len() >= 2 && polygon_polyline_distance(poly, &self.line) <= self.half_width
+    }
+}
+
+/// Distance between a polygon (area) and a polyline: 0 when they meet.
+pub fn polygon_polyline_distance(poly: &Polygon, line: &[Point]) -> f64 {
+    if line.iter().any(|p| poly.covers_point(p)) {
+        return 0.0;
+    }
+    let mut best = f64::INFINITY;
+    for w in line.windows(2) {
+        for (c, d) in poly.edges() {
+            if segments_intersect(&w[0], &w[1], c, d) {
+                return 0.0;
+            }
+            best = best.min(segment_segment_distance(&w[0], &w[1], c, d));
+        }
+    }
+    if line.len() == 1 {
+        best = poly.edges().map(|(c, d)| point_segment_distance(&line[0], c, d)).fold(f64::INFINITY, f64::min);
+    }
+    best
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn square_at(x: f64, y: f64, h: f64) -> Polygon {
+        Polygon::new_unchecked(vec![
+            Point::new(x + h, y + h),
+            Point::new(x - h, y + h),
+            Point::new(x - h, y - h),
+            Point::new(x + h, y - h),
+        ])
+    }
+
+    #[test]
+    fn buffer_with_square_caps() {
+        let c = Corridor::new(&Substring::Line(vec![Point::new(0.0, 0.0), Point::new(10.0, 0.0)]), 1.0);
+        assert!(c.intersects(&square_at(5.0, 1.4, 0.5)));
+        assert!(!c.intersects(&square_at(5.0, 1.6, 0.5)));
+        // Square cap beyond the end: the corner region (10.9, 0.9) is inside the cap.
+        assert!(c.intersects(&square_at(11.3, 1.3, 0.45)));
+        assert!(!c.intersects(&square_at(11.6, 0.0, 0.5)));
+        assert!(c.intersects(&square_at(-1.4, 0.0, 0.5)));
+    }
+}
