@@ -1,4 +1,4 @@
-//! Scenario → rows: scene preparation, reference, simulation of each candidate, scoring.
+//! Scenario → rows: scene preparation, the EP reference, simulation of each candidate, scoring.
 
 use scorer::{score_against_reference, score_rollout, PdmScore, RolloutMetrics, SceneContext};
 use sim::interpolation::reference_states;
@@ -7,6 +7,8 @@ use sim::scenario::{Reference, Scenario, Trajectory};
 use sim::simulator::simulate;
 use sim::state::StateRow;
 use sim::DT_S;
+
+use crate::reference_cache::{scene_key, CachedReference, ReferenceCache, CACHE_SCHEMA};
 
 /// One scored (scenario, candidate) pair.
 #[derive(Clone, Debug)]
@@ -37,52 +39,132 @@ pub struct CandidateRollout {
     pub score: PdmScore,
 }
 
+/// The EP reference of a scene.
+#[derive(Clone, Debug)]
+pub struct SceneReference {
+    /// Raw progress · NC · DAC of the reference, what EP is normalised with.
+    pub weighted_progress_m: f64,
+    /// The simulated reference rollout (PDM-Closed or poses mode), unless it came from the cache or `progress` mode.
+    pub rollout: Option<(Vec<StateRow>, RolloutMetrics)>,
+    /// PDM-Closed's output, when it ran.
+    pub pdm_closed: Option<planner::PdmClosedOutput>,
+    /// The cache entry describing it.
+    pub entry: CachedReference,
+}
+
 /// A whole scene evaluated.
 #[derive(Clone, Debug)]
 pub struct SceneEvaluation {
     pub prepared: PreparedScene,
-    /// The reference's weighted progress (raw · NC · DAC) EP is normalised with.
-    pub reference_weighted_progress_m: f64,
-    /// The reference rollout, when the reference is simulated (PDM-Closed or poses mode).
-    pub reference_rollout: Option<(Vec<StateRow>, RolloutMetrics)>,
+    pub reference: SceneReference,
     pub candidates: Vec<CandidateRollout>,
+}
+
+impl SceneEvaluation {
+    /// The reference's weighted progress.
+    pub fn reference_weighted_progress_m(&self) -> f64 {
+        self.reference.weighted_progress_m
+    }
+
+    /// The simulated reference rollout, when there is one.
+    pub fn reference_rollout(&self) -> Option<&(Vec<StateRow>, RolloutMetrics)> {
+        self.reference.rollout.as_ref()
+    }
 }
 
 /// Simulates a trajectory from the scene's ego state: 41 reference states, then the tracker and bicycle model.
 pub fn simulate_trajectory(scenario: &Scenario, trajectory: &Trajectory) -> (Vec<StateRow>, Vec<StateRow>) {
     let refs = reference_states(&scenario.ego, trajectory);
-    let sim = simulate(&scenario.ego, &refs, scenario.scoring_vehicle().wheel_base, scenario.vehicle.wheel_base);
+    let sim = simulate_reference_states(scenario, &refs);
     (refs, sim)
 }
 
-/// Evaluates every candidate of a scene. Errors are scene-level (every candidate's row is invalid with it).
-pub fn evaluate_scene(scenario: &Scenario) -> Result<SceneEvaluation, String> {
-    let prepared = prepare(scenario).map_err(|e| e.to_string())?;
-    let centerline = prepared
-        .centerline
-        .as_ref()
-        .ok_or_else(|| "no centerline: no route lane could be found as the starting lane (map.route_roadblock_ids)".to_string())?;
-    let ctx = SceneContext {
+fn simulate_reference_states(scenario: &Scenario, refs: &[StateRow]) -> Vec<StateRow> {
+    simulate(&scenario.ego, refs, scenario.scoring_vehicle().wheel_base, scenario.vehicle.wheel_base)
+}
+
+/// The scorer's view of a prepared scene.
+pub fn scene_context<'a>(scenario: &Scenario, prepared: &'a PreparedScene) -> Result<SceneContext<'a>, String> {
+    let centerline = prepared.centerline.as_ref().ok_or_else(|| {
+        "no centerline: no route lane could be found as the starting lane (map.route_roadblock_ids)".to_string()
+    })?;
+    Ok(SceneContext {
         drivable_map: &prepared.drivable_map,
         on_route: &prepared.on_route,
         observation: &prepared.observation,
         centerline: &centerline.line,
         vehicle: scenario.scoring_vehicle(),
         dt_s: DT_S,
+    })
+}
+
+/// Computes the scene's EP reference (no cache).
+pub fn compute_reference(scenario: &Scenario, prepared: &PreparedScene, ctx: &SceneContext) -> Result<SceneReference, String> {
+    let entry = |weighted: f64, raw: f64, nc: f64, dac: f64, traj: Vec<[f64; 3]>| CachedReference {
+        schema: CACHE_SCHEMA.into(),
+        s2sim_version: env!("CARGO_PKG_VERSION").into(),
+        key: scene_key(scenario),
+        token: scenario.token.clone(),
+        weighted_progress_m: weighted,
+        raw_progress_m: raw,
+        nc,
+        dac,
+        pdm_closed_trajectory_10hz: traj,
     };
-    let (reference_weighted_progress_m, reference_rollout) = match &scenario.reference {
-        Reference::Progress { raw_progress_m } => (*raw_progress_m, None),
+    match &scenario.reference {
+        Reference::Progress { raw_progress_m } => Ok(SceneReference {
+            weighted_progress_m: *raw_progress_m,
+            rollout: None,
+            pdm_closed: None,
+            entry: entry(*raw_progress_m, *raw_progress_m, 1.0, 1.0, Vec::new()),
+        }),
         Reference::Poses(traj) => {
             let (_, states) = simulate_trajectory(scenario, traj);
-            let m = score_rollout(&ctx, &states);
-            (m.weighted_progress_m(), Some((states, m)))
+            let m = score_rollout(ctx, &states);
+            Ok(SceneReference {
+                weighted_progress_m: m.weighted_progress_m(),
+                entry: entry(m.weighted_progress_m(), m.raw_progress_m, m.nc, m.dac, Vec::new()),
+                rollout: Some((states, m)),
+                pdm_closed: None,
+            })
         }
         Reference::PdmClosed => {
-            let pdm = planner::pdm_closed(scenario, &prepared).map_err(|e| format!("PDM-Closed reference: {e}"))?;
+            let pdm = planner::pdm_closed(scenario, prepared).map_err(|e| format!("PDM-Closed reference: {e}"))?;
             let refs = planner::reference_states_41(scenario, &pdm);
-            let states = simulate(&scenario.ego, &refs, scenario.scoring_vehicle().wheel_base, scenario.vehicle.wheel_base);
-            let m = score_rollout(&ctx, &states);
-            (m.weighted_progress_m(), Some((states, m)))
+            let states = simulate_reference_states(scenario, &refs);
+            let m = score_rollout(ctx, &states);
+            let traj = pdm.trajectory_10hz.iter().map(|p| [p.x, p.y, p.heading]).collect();
+            Ok(SceneReference {
+                weighted_progress_m: m.weighted_progress_m(),
+                entry: entry(m.weighted_progress_m(), m.raw_progress_m, m.nc, m.dac, traj),
+                rollout: Some((states, m)),
+                pdm_closed: Some(pdm),
+            })
+        }
+    }
+}
+
+/// Evaluates every candidate of a scene. Errors are scene-level (every candidate's row is invalid with it).
+pub fn evaluate_scene(scenario: &Scenario) -> Result<SceneEvaluation, String> {
+    evaluate_scene_cached(scenario, None)
+}
+
+/// [`evaluate_scene`], taking the reference from `cache` when it holds this scene (and storing it otherwise).
+pub fn evaluate_scene_cached(scenario: &Scenario, cache: Option<&ReferenceCache>) -> Result<SceneEvaluation, String> {
+    let prepared = prepare(scenario).map_err(|e| e.to_string())?;
+    let ctx = scene_context(scenario, &prepared)?;
+    let cached = cache.and_then(|c| c.get(&scene_key(scenario)));
+    let reference = match cached {
+        Some(entry) => SceneReference { weighted_progress_m: entry.weighted_progress_m, rollout: None, pdm_closed: None, entry },
+        None => {
+            let r = compute_reference(scenario, &prepared, &ctx)?;
+            if let Some(c) = cache {
+                // A cache that cannot be written only costs time later; the scores are unaffected.
+                if let Err(e) = c.put(&r.entry) {
+                    eprintln!("warning: reference cache not written for {}: {e}", scenario.token);
+                }
+            }
+            r
         }
     };
     let candidates = scenario
@@ -91,19 +173,19 @@ pub fn evaluate_scene(scenario: &Scenario) -> Result<SceneEvaluation, String> {
         .map(|c| {
             let (refs, states) = simulate_trajectory(scenario, &c.trajectory);
             let metrics = score_rollout(&ctx, &states);
-            let score = score_against_reference(reference_weighted_progress_m, &metrics);
+            let score = score_against_reference(reference.weighted_progress_m, &metrics);
             CandidateRollout { name: c.name.clone(), reference_states: refs, simulated_states: states, metrics, score }
         })
         .collect();
-    Ok(SceneEvaluation { prepared, reference_weighted_progress_m, reference_rollout, candidates })
+    Ok(SceneEvaluation { prepared, reference, candidates })
 }
 
 /// The rows of one scene (one per candidate; one invalid row named `*` when the scene has no candidate).
-pub fn scene_rows(scenario: &Scenario) -> Vec<Row> {
+pub fn scene_rows(scenario: &Scenario, cache: Option<&ReferenceCache>) -> Vec<Row> {
     if scenario.candidates.is_empty() {
         return vec![Row::invalid(&scenario.token, "*", "candidates: the scene has no candidate trajectory")];
     }
-    match evaluate_scene(scenario) {
+    match evaluate_scene_cached(scenario, cache) {
         Ok(ev) => ev
             .candidates
             .into_iter()

@@ -5,6 +5,7 @@
 
 pub mod bench;
 pub mod evaluate;
+pub mod reference_cache;
 pub mod inputs;
 pub mod report;
 pub mod run;

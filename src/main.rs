@@ -11,7 +11,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use s2sim::bench::{run_bench, BenchOptions};
 use s2sim::inputs::collect;
 use s2sim::report::{render, write_atomic, Format, Summary};
-use s2sim::run::score_inputs;
+use s2sim::reference_cache::ReferenceCache;
+use s2sim::run::{prepare_inputs, score_inputs};
 
 /// Simulation-in-the-loop evaluation of driving planners with NAVSIM v1.1's PDM score.
 #[derive(Parser)]
@@ -40,6 +41,24 @@ enum Command {
         /// Worker threads (0 = one per core). The output does not depend on it.
         #[arg(long, default_value_t = 0)]
         threads: usize,
+        /// Reuse EP references (PDM-Closed) stored in this folder, and store the ones computed (see `prepare`).
+        #[arg(long)]
+        cache: Option<PathBuf>,
+    },
+    /// Compute each scene's EP reference (PDM-Closed) once and store it in a cache folder for later `score --cache`.
+    ///
+    /// One JSON file per scene, keyed by a hash of the s2sim version and the scene without its candidates, so
+    /// editing candidates keeps an entry valid and anything else invalidates it. Exit status as for `score`.
+    Prepare {
+        /// Scenario files or folders.
+        #[arg(required = true)]
+        paths: Vec<PathBuf>,
+        /// The cache folder (created if missing).
+        #[arg(long)]
+        cache: PathBuf,
+        /// Worker threads (0 = one per core).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
     },
     /// Measure preparation and scoring cost per scene and per trajectory on scenario files (single thread).
     Bench {
@@ -55,16 +74,34 @@ enum Command {
     },
 }
 
-fn score(paths: Vec<PathBuf>, out: Option<PathBuf>, format: Format, threads: usize) -> anyhow::Result<bool> {
-    let inputs = collect(&paths);
-    let bar = ProgressBar::new(inputs.len() as u64);
+fn progress_bar(len: usize, what: &str) -> anyhow::Result<ProgressBar> {
+    let bar = ProgressBar::new(len as u64);
     bar.set_style(
-        ProgressStyle::with_template("{spinner} scoring [{bar:40}] {pos}/{len} scenes ({per_sec}, eta {eta})")
+        ProgressStyle::with_template(&format!("{{spinner}} {what} [{{bar:40}}] {{pos}}/{{len}} files ({{per_sec}}, eta {{eta}})"))
             .context("progress bar template")?
             .progress_chars("=> "),
     );
+    Ok(bar)
+}
+
+fn open_cache(dir: &Option<PathBuf>) -> anyhow::Result<Option<ReferenceCache>> {
+    dir.as_ref()
+        .map(|d| ReferenceCache::open(d).with_context(|| format!("opening the reference cache {}", d.display())))
+        .transpose()
+}
+
+fn score(
+    paths: Vec<PathBuf>,
+    out: Option<PathBuf>,
+    format: Format,
+    threads: usize,
+    cache: Option<PathBuf>,
+) -> anyhow::Result<bool> {
+    let inputs = collect(&paths);
+    let cache = open_cache(&cache)?;
+    let bar = progress_bar(inputs.len(), "scoring")?;
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().context("building the thread pool")?;
-    let rows = pool.install(|| score_inputs(&inputs, &|| bar.inc(1)));
+    let rows = pool.install(|| score_inputs(&inputs, cache.as_ref(), &|| bar.inc(1)));
     bar.finish_and_clear();
     let text = render(&rows, format);
     match &out {
@@ -77,10 +114,33 @@ fn score(paths: Vec<PathBuf>, out: Option<PathBuf>, format: Format, threads: usi
     Ok(s.invalid == 0)
 }
 
+fn prepare_cmd(paths: Vec<PathBuf>, cache: PathBuf, threads: usize) -> anyhow::Result<bool> {
+    let inputs = collect(&paths);
+    let cache = open_cache(&Some(cache))?.context("cache folder")?;
+    let bar = progress_bar(inputs.len(), "preparing")?;
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().context("building the thread pool")?;
+    let lines = pool.install(|| prepare_inputs(&inputs, &cache, &|| bar.inc(1)));
+    bar.finish_and_clear();
+    let mut ok = true;
+    let mut out = String::from("token,key,reference_weighted_progress_m,error\n");
+    for (token, result) in &lines {
+        match result {
+            Ok(entry) => out.push_str(&format!("{token},{},{},\n", entry.key, entry.weighted_progress_m)),
+            Err(e) => {
+                ok = false;
+                out.push_str(&format!("{token},,,\"{}\"\n", e.replace('"', "\"\"")));
+            }
+        }
+    }
+    std::io::stdout().write_all(out.as_bytes()).context("writing to stdout")?;
+    Ok(ok)
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Score { paths, out, format, threads } => score(paths, out, format, threads),
+        Command::Score { paths, out, format, threads, cache } => score(paths, out, format, threads, cache),
+        Command::Prepare { paths, cache, threads } => prepare_cmd(paths, cache, threads),
         Command::Bench { paths, iterations, out } => run_bench(&BenchOptions { paths, iterations }).and_then(|report| {
             print!("{report}");
             if let Some(path) = out {

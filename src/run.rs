@@ -6,9 +6,10 @@ use rayon::prelude::*;
 
 use crate::evaluate::{scene_rows, Row};
 use crate::inputs::{collect, fallback_token, load, Input};
+use crate::reference_cache::{CachedReference, ReferenceCache};
 
 /// Scores every input on the current rayon pool; `on_done` is called once per input (for progress bars).
-pub fn score_inputs(inputs: &[Input], on_done: &(dyn Fn() + Sync)) -> Vec<Row> {
+pub fn score_inputs(inputs: &[Input], cache: Option<&ReferenceCache>, on_done: &(dyn Fn() + Sync)) -> Vec<Row> {
     let per_input: Vec<Vec<Row>> = inputs
         .par_iter()
         .map(|input| {
@@ -17,7 +18,7 @@ pub fn score_inputs(inputs: &[Input], on_done: &(dyn Fn() + Sync)) -> Vec<Row> {
                     vec![Row::invalid(fallback_token(path), "*", format!("{}: {error}", path.display()))]
                 }
                 Input::File(path) => match load(path) {
-                    Ok(scenario) => scene_rows(&scenario),
+                    Ok(scenario) => scene_rows(&scenario, cache),
                     Err(e) => vec![Row::invalid(fallback_token(path), "*", e)],
                 },
             };
@@ -32,5 +33,43 @@ pub fn score_inputs(inputs: &[Input], on_done: &(dyn Fn() + Sync)) -> Vec<Row> {
 pub fn score_paths(paths: &[PathBuf], threads: usize) -> Result<Vec<Row>, rayon::ThreadPoolBuildError> {
     let inputs = collect(paths);
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
-    Ok(pool.install(|| score_inputs(&inputs, &|| {})))
+    Ok(pool.install(|| score_inputs(&inputs, None, &|| {})))
+}
+
+/// Computes and stores each scene's reference: one `(token, entry or error)` per scene, in input order.
+pub fn prepare_inputs(
+    inputs: &[Input],
+    cache: &ReferenceCache,
+    on_done: &(dyn Fn() + Sync),
+) -> Vec<(String, Result<CachedReference, String>)> {
+    let per_input: Vec<Vec<(String, Result<CachedReference, String>)>> = inputs
+        .par_iter()
+        .map(|input| {
+            let out = match input {
+                Input::Problem { path, error } => vec![(fallback_token(path), Err(format!("{}: {error}", path.display())))],
+                Input::File(path) => match load(path) {
+                    Err(e) => vec![(fallback_token(path), Err(e))],
+                    Ok(scenario) => {
+                        let result = evaluate_reference(&scenario, cache);
+                        vec![(scenario.token.clone(), result)]
+                    }
+                },
+            };
+            on_done();
+            out
+        })
+        .collect();
+    per_input.into_iter().flatten().collect()
+}
+
+fn evaluate_reference(scenario: &sim::Scenario, cache: &ReferenceCache) -> Result<CachedReference, String> {
+    let key = crate::reference_cache::scene_key(scenario);
+    if let Some(entry) = cache.get(&key) {
+        return Ok(entry);
+    }
+    let prepared = sim::prepare::prepare(scenario).map_err(|e| e.to_string())?;
+    let ctx = crate::evaluate::scene_context(scenario, &prepared)?;
+    let r = crate::evaluate::compute_reference(scenario, &prepared, &ctx)?;
+    cache.put(&r.entry).map_err(|e| format!("writing the cache entry: {e}"))?;
+    Ok(r.entry)
 }

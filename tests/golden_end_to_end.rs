@@ -38,7 +38,7 @@ fn golden_cases_end_to_end_with_pdm_closed() {
             }
         }
         let r = &exp["reference"];
-        let (_, rm) = ev.reference_rollout.as_ref().expect("PDM-Closed rollout");
+        let (_, rm) = ev.reference_rollout().expect("PDM-Closed rollout");
         if rm.nc != f(&r["nc"]) || rm.dac != f(&r["dac"]) || (rm.raw_progress_m - f(&r["raw_progress_m"])).abs() > SCORE_TOL {
             failures.push(format!(
                 "{name}: reference nc {} dac {} progress {} vs expected {} {} {}",

@@ -1,0 +1,169 @@
+//! The EP reference, computed once per scene and reused across candidates and runs.
+//!
+//! Within a run the reference (PDM-Closed, or a given `poses` reference) is simulated and scored once per scene
+//! and shared by all its candidates. With `--cache DIR` it is also stored on disk, one file per scene:
+//! `DIR/<key>.json` holding the reference's weighted progress (raw progress · NC · DAC) and the PDM-Closed
+//! trajectory. The key is the SHA-256 of the s2sim version and of everything in the scene except its candidates
+//! (ego, vehicle, map, traffic lights, agents, reference mode), so a cache entry is invalidated — simply not found —
+//! whenever any of those or the s2sim version changes; adding or changing candidates keeps it valid.
+//! Entries are written atomically; a corrupt entry is ignored and rewritten.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+use sim::scenario::{Reference, Scenario, Trajectory};
+
+/// Schema id of a cache entry.
+pub const CACHE_SCHEMA: &str = "s2sim-reference-cache/1";
+
+/// What the scorer needs of a reference, plus the PDM-Closed trajectory for inspection.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CachedReference {
+    pub schema: String,
+    pub s2sim_version: String,
+    pub key: String,
+    pub token: String,
+    /// Raw progress · NC · DAC of the reference rollout, metres.
+    pub weighted_progress_m: f64,
+    pub raw_progress_m: f64,
+    pub nc: f64,
+    pub dac: f64,
+    /// PDM-Closed's 51 poses at 0.1 s (world frame, rear axle), empty for other reference modes.
+    pub pdm_closed_trajectory_10hz: Vec<[f64; 3]>,
+}
+
+struct KeyHasher(Sha256);
+
+impl KeyHasher {
+    fn f(&mut self, v: f64) {
+        self.0.update(v.to_bits().to_le_bytes());
+    }
+    fn s(&mut self, v: &str) {
+        self.0.update((v.len() as u64).to_le_bytes());
+        self.0.update(v.as_bytes());
+    }
+    fn u(&mut self, v: u64) {
+        self.0.update(v.to_le_bytes());
+    }
+    fn traj(&mut self, t: &Trajectory) {
+        self.f(t.interval_length_s);
+        self.u(t.poses.len() as u64);
+        for p in &t.poses {
+            self.f(p.x);
+            self.f(p.y);
+            self.f(p.heading);
+        }
+    }
+}
+
+/// The cache key of a scene: SHA-256 over the s2sim version and the scene without its candidates.
+pub fn scene_key(s: &Scenario) -> String {
+    let mut h = KeyHasher(Sha256::new());
+    h.s(CACHE_SCHEMA);
+    h.s(env!("CARGO_PKG_VERSION"));
+    h.s(&s.token);
+    let e = &s.ego;
+    for v in [e.rear_axle.x, e.rear_axle.y, e.rear_axle.heading, e.vx_mps, e.vy_mps, e.ax_mps2, e.ay_mps2] {
+        h.f(v);
+    }
+    h.u(e.time_us as u64);
+    let v = &s.vehicle;
+    for x in [v.width, v.front_length, v.rear_length, v.wheel_base, v.cog_position_from_rear_axle, v.height] {
+        h.f(x);
+    }
+    h.s(&format!("{:?}", s.vehicle_scope));
+    for rb in &s.map.roadblocks {
+        h.s(&rb.id);
+        h.u(rb.connector as u64);
+        for p in rb.polygon.ring() {
+            h.f(p.x);
+            h.f(p.y);
+        }
+        for l in &rb.lanes {
+            h.s(&l.id);
+            for p in l.polygon.ring() {
+                h.f(p.x);
+                h.f(p.y);
+            }
+            for p in l.baseline.points() {
+                h.f(p.x);
+                h.f(p.y);
+            }
+            h.f(l.speed_limit_mps.unwrap_or(-1.0));
+            for o in &l.outgoing {
+                h.s(&s.map.lane(*o).id);
+            }
+        }
+    }
+    for a in s.map.intersections.iter().chain(&s.map.carparks) {
+        h.s(&a.id);
+        for p in a.polygon.ring() {
+            h.f(p.x);
+            h.f(p.y);
+        }
+    }
+    for id in &s.map.route_roadblock_ids {
+        h.s(id);
+    }
+    for t in &s.traffic_lights {
+        h.s(&t.lane_connector_id);
+        h.u(t.red as u64);
+    }
+    h.f(s.agents.dt_s);
+    for frame in &s.agents.frames {
+        h.u(frame.len() as u64);
+        for b in frame {
+            h.s(&b.id);
+            h.s(b.kind.as_str());
+            for x in [b.x, b.y, b.heading, b.length, b.width, b.height, b.vx, b.vy] {
+                h.f(x);
+            }
+        }
+    }
+    match &s.reference {
+        Reference::PdmClosed => h.s("pdm_closed"),
+        Reference::Progress { raw_progress_m } => {
+            h.s("progress");
+            h.f(*raw_progress_m);
+        }
+        Reference::Poses(t) => {
+            h.s("poses");
+            h.traj(t);
+        }
+    }
+    h.0.finalize().iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// A folder of cache entries.
+#[derive(Clone, Debug)]
+pub struct ReferenceCache {
+    dir: PathBuf,
+}
+
+impl ReferenceCache {
+    /// Opens (creating) the cache folder.
+    pub fn open(dir: &Path) -> std::io::Result<Self> {
+        std::fs::create_dir_all(dir)?;
+        Ok(ReferenceCache { dir: dir.to_path_buf() })
+    }
+
+    fn path(&self, key: &str) -> PathBuf {
+        self.dir.join(format!("{key}.json"))
+    }
+
+    /// The entry for `key`, if present and well-formed for this s2sim version.
+    pub fn get(&self, key: &str) -> Option<CachedReference> {
+        let bytes = std::fs::read(self.path(key)).ok()?;
+        let entry: CachedReference = serde_json::from_slice(&bytes).ok()?;
+        (entry.schema == CACHE_SCHEMA && entry.key == key && entry.s2sim_version == env!("CARGO_PKG_VERSION")
+            && entry.weighted_progress_m.is_finite())
+        .then_some(entry)
+    }
+
+    /// Stores an entry atomically.
+    pub fn put(&self, entry: &CachedReference) -> std::io::Result<()> {
+        let text = serde_json::to_vec_pretty(entry).map_err(std::io::Error::other)?;
+        crate::report::write_atomic(&self.path(&entry.key), &text)
+    }
+}
