@@ -47,7 +47,7 @@ pub fn run_bench(opts: &BenchOptions) -> anyhow::Result<String> {
         .collect::<anyhow::Result<_>>()?;
     let n_traj: usize = scenarios.iter().map(|s| s.candidates.len()).sum();
     let iters = opts.iterations.max(1);
-    let (mut load_us, mut prep_us, mut roll_us, mut sim_us) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut load_us, mut prep_us, mut roll_us, mut sim_us, mut pdm_us) = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let mut checksum = 0.0;
     for _ in 0..iters {
         let t = Instant::now();
@@ -81,6 +81,19 @@ pub fn run_bench(opts: &BenchOptions) -> anyhow::Result<String> {
         roll_us.push(t.elapsed().as_secs_f64() * 1e6 / n_traj.max(1) as f64);
 
         let t = Instant::now();
+        for (s, p) in scenarios.iter().zip(&prepared) {
+            let Some(p) = p else { continue };
+            if let Ok(ctx) = crate::evaluate::scene_context(s, p) {
+                let mut s = s.clone();
+                s.reference = sim::scenario::Reference::PdmClosed;
+                if let Ok(r) = crate::evaluate::compute_reference(&s, p, &ctx) {
+                    checksum += r.weighted_progress_m;
+                }
+            }
+        }
+        pdm_us.push(t.elapsed().as_secs_f64() * 1e6 / scenarios.len() as f64);
+
+        let t = Instant::now();
         for s in &scenarios {
             for c in &s.candidates {
                 checksum += simulate_trajectory(s, &c.trajectory).1.len() as f64;
@@ -88,7 +101,7 @@ pub fn run_bench(opts: &BenchOptions) -> anyhow::Result<String> {
         }
         sim_us.push(t.elapsed().as_secs_f64() * 1e6 / n_traj.max(1) as f64);
     }
-    let (l, p, r, sm) = (median(load_us), median(prep_us), median(roll_us), median(sim_us));
+    let (l, p, r, sm, pc) = (median(load_us), median(prep_us), median(roll_us), median(sim_us), median(pdm_us));
     let mut out = String::new();
     out.push_str(&format!(
         "s2sim bench: {} scenes, {} trajectories, {} iterations, 1 thread (checksum {checksum:.3})\n\n",
@@ -101,6 +114,12 @@ pub fn run_bench(opts: &BenchOptions) -> anyhow::Result<String> {
     out.push_str(&format!("| prepare (route, centerline, drivable map, observation) | {p:.1} | scene |\n"));
     out.push_str(&format!("| simulate + score | {r:.1} | trajectory |\n"));
     out.push_str(&format!("| of which simulate (interpolate, LQR, bicycle) | {sm:.1} | trajectory |\n"));
+    out.push_str(&format!("| PDM-Closed reference (15 proposals: IDM, simulate, score; then its own rollout) | {pc:.1} | scene |\n"));
+    out.push_str(&format!(
+        "\nMetric-cache equivalent (prepare + PDM-Closed): {:.1} µs per scene; the original spends 140–310 ms ({:.0}× at 140 ms).\n",
+        p + pc,
+        140_000.0 / (p + pc)
+    ));
     out.push_str(&format!(
         "\nA NAVSIM-style scene (prepare + 2 rollouts): {:.1} µs; the original needs 20–40 ms to simulate and score 2 \
          proposals and > 100 ms to prepare (spec, anchors): {:.0}× faster on scoring, {:.0}× on preparation.\n",

@@ -12,10 +12,16 @@ pub enum Input {
     Problem { path: PathBuf, error: String },
 }
 
-/// Whether a file name is a scenario file: `*.json` except the golden corpus's `*.expected.json`.
+/// Whether a file name is a scenario file: `*.json` except the golden corpus's `*.expected.json`, or an MCAP
+/// scenario log `*.mcap`.
 pub fn is_scenario_file(path: &Path) -> bool {
     let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
-    name.ends_with(".json") && !name.ends_with(".expected.json")
+    (name.ends_with(".json") && !name.ends_with(".expected.json")) || is_mcap_file(path)
+}
+
+/// Whether a file is an MCAP scenario log (by extension).
+pub fn is_mcap_file(path: &Path) -> bool {
+    path.extension().is_some_and(|e| e.eq_ignore_ascii_case("mcap"))
 }
 
 fn walk(dir: &Path, out: &mut Vec<PathBuf>) -> std::io::Result<()> {
@@ -42,7 +48,7 @@ pub fn collect(paths: &[PathBuf]) -> Vec<Input> {
                 Err(e) => out.push(Input::Problem { path: p.clone(), error: format!("cannot read folder: {e}") }),
                 Ok(()) if files.is_empty() => out.push(Input::Problem {
                     path: p.clone(),
-                    error: "folder holds no scenario files (*.json)".into(),
+                    error: "folder holds no scenario files (*.json, *.mcap)".into(),
                 }),
                 Ok(()) => out.extend(files.into_iter().map(Input::File)),
             }
@@ -58,6 +64,23 @@ pub fn collect(paths: &[PathBuf]) -> Vec<Input> {
 /// Loads a scenario, with the file named in the error.
 pub fn load(path: &Path) -> Result<Scenario, String> {
     load_scenario(path).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+/// Loads every scene of a file, in file order: one for a `*.json` file, all messages on `/s2sim/scene` for an
+/// MCAP log (`docs/mcap.md`). Any unreadable file or invalid scene fails the whole file, with the file (and the
+/// message index) named in the error.
+pub fn load_all(path: &Path) -> Result<Vec<Scenario>, String> {
+    if !is_mcap_file(path) {
+        return load(path).map(|s| vec![s]);
+    }
+    let messages = scenarios::mcap_io::read_scenes(path)?;
+    messages
+        .iter()
+        .enumerate()
+        .map(|(i, m)| {
+            sim::format::parse_scenario(&m.json).map_err(|e| format!("{}: message {i} on /s2sim/scene: {e}", path.display()))
+        })
+        .collect()
 }
 
 /// The token used for rows of a file that could not be read: its stem.

@@ -60,6 +60,11 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         threads: usize,
     },
+    /// Convert recorded logs (Argoverse 2, CommonRoad) into scenes, and scenario files to and from MCAP.
+    ///
+    /// Exit status: 0 when every source converted, 1 when some source failed (each reported), 2 on a run error.
+    #[command(subcommand)]
+    Convert(s2sim::convert::ConvertCommand),
     /// Measure preparation and scoring cost per scene and per trajectory on scenario files (single thread).
     Bench {
         /// Scenario files or folders.
@@ -141,6 +146,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Score { paths, out, format, threads, cache } => score(paths, out, format, threads, cache),
         Command::Prepare { paths, cache, threads } => prepare_cmd(paths, cache, threads),
+        Command::Convert(cmd) => s2sim::convert::run_convert(cmd),
         Command::Bench { paths, iterations, out } => run_bench(&BenchOptions { paths, iterations }).and_then(|report| {
             print!("{report}");
             if let Some(path) = out {

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use rayon::prelude::*;
 
 use crate::evaluate::{scene_rows, Row};
-use crate::inputs::{collect, fallback_token, load, Input};
+use crate::inputs::{collect, fallback_token, load_all, Input};
 use crate::reference_cache::{CachedReference, ReferenceCache};
 
 /// Scores every input on the current rayon pool; `on_done` is called once per input (for progress bars).
@@ -17,8 +17,9 @@ pub fn score_inputs(inputs: &[Input], cache: Option<&ReferenceCache>, on_done: &
                 Input::Problem { path, error } => {
                     vec![Row::invalid(fallback_token(path), "*", format!("{}: {error}", path.display()))]
                 }
-                Input::File(path) => match load(path) {
-                    Ok(scenario) => scene_rows(&scenario, cache),
+                Input::File(path) => match load_all(path) {
+                    // One file may hold several scenes (MCAP): score them in parallel, rows in file order.
+                    Ok(scenes) => scenes.par_iter().flat_map_iter(|s| scene_rows(s, cache)).collect(),
                     Err(e) => vec![Row::invalid(fallback_token(path), "*", e)],
                 },
             };
@@ -47,12 +48,12 @@ pub fn prepare_inputs(
         .map(|input| {
             let out = match input {
                 Input::Problem { path, error } => vec![(fallback_token(path), Err(format!("{}: {error}", path.display())))],
-                Input::File(path) => match load(path) {
+                Input::File(path) => match load_all(path) {
                     Err(e) => vec![(fallback_token(path), Err(e))],
-                    Ok(scenario) => {
-                        let result = evaluate_reference(&scenario, cache);
-                        vec![(scenario.token.clone(), result)]
-                    }
+                    Ok(scenes) => scenes
+                        .par_iter()
+                        .map(|scenario| (scenario.token.clone(), evaluate_reference(scenario, cache)))
+                        .collect(),
                 },
             };
             on_done();

@@ -133,28 +133,42 @@ pub fn savgol_weights(
         .collect())
 }
 
+/// The weight vectors one `savgol_filter` call applies: per output sample, the window start and its weights.
+type FilterPlan = std::rc::Rc<Vec<(usize, std::rc::Rc<Vec<f64>>)>>;
+
 thread_local! {
-    /// Weight vectors by (window, polyorder, deriv, delta bits, position bits): the comfort metric asks for the same
-    /// few dozen on every rollout.
-    static WEIGHTS: std::cell::RefCell<std::collections::HashMap<(usize, usize, usize, u64, u64), std::rc::Rc<Vec<f64>>>> =
+    /// Plans by (series length, window, polyorder, deriv, delta bits): the comfort metric runs the same six filters
+    /// on every rollout, so each is planned once per thread.
+    static PLANS: std::cell::RefCell<std::collections::HashMap<(usize, usize, usize, usize, u64), FilterPlan>> =
         std::cell::RefCell::new(std::collections::HashMap::new());
 }
 
-/// [`savgol_weights`], memoised per thread (the result is a pure function of its arguments).
-fn cached_weights(
-    window_len: usize,
-    polyorder: usize,
-    deriv: usize,
-    delta: f64,
-    eval_pos: f64,
-) -> Result<std::rc::Rc<Vec<f64>>, SavgolError> {
-    let key = (window_len, polyorder, deriv, delta.to_bits(), eval_pos.to_bits());
-    if let Some(w) = WEIGHTS.with(|m| m.borrow().get(&key).cloned()) {
-        return Ok(w);
+/// The per-sample weights of [`savgol_filter`] for a series of length `n` (a pure function of its arguments).
+fn filter_plan(n: usize, window_len: usize, polyorder: usize, deriv: usize, delta: f64) -> Result<FilterPlan, SavgolError> {
+    let key = (n, window_len, polyorder, deriv, delta.to_bits());
+    if let Some(plan) = PLANS.with(|m| m.borrow().get(&key).cloned()) {
+        return Ok(plan);
     }
-    let w = std::rc::Rc::new(savgol_weights(window_len, polyorder, deriv, delta, eval_pos)?);
-    WEIGHTS.with(|m| m.borrow_mut().insert(key, w.clone()));
-    Ok(w)
+    let half = window_len / 2;
+    let offset = (window_len - 1) / 2;
+    let mut plan = Vec::with_capacity(n);
+    // Edges: polynomial fitted to the first / last window, evaluated at the edge positions; interior: one weight
+    // vector at the window centre.
+    let interior = std::rc::Rc::new(savgol_weights(window_len, polyorder, deriv, delta, (window_len as f64 - 1.0) / 2.0)?);
+    let last_start = n - window_len;
+    for i in 0..n {
+        if i < half {
+            plan.push((0, std::rc::Rc::new(savgol_weights(window_len, polyorder, deriv, delta, i as f64)?)));
+        } else if i >= n - half {
+            let pos = (i - last_start) as f64;
+            plan.push((last_start, std::rc::Rc::new(savgol_weights(window_len, polyorder, deriv, delta, pos)?)));
+        } else {
+            plan.push((i - offset, interior.clone()));
+        }
+    }
+    let plan: FilterPlan = std::rc::Rc::new(plan);
+    PLANS.with(|m| m.borrow_mut().insert(key, plan.clone()));
+    Ok(plan)
 }
 
 /// `scipy.signal.savgol_filter(y, window_len, polyorder, deriv=deriv, delta=delta, mode="interp")` for one series.
@@ -181,39 +195,11 @@ pub fn savgol_filter(
             series_len: n,
         });
     }
-    let half = window_len / 2;
-    let offset = (window_len - 1) / 2;
-    let mut out = vec![0.0; n];
-    let dot = |w: &[f64], start: usize| -> f64 {
-        w.iter()
-            .zip(&y[start..start + window_len])
-            .map(|(a, b)| a * b)
-            .sum()
-    };
-
-    // Interior: one weight vector at the window centre.
-    if n > 2 * half {
-        let w = cached_weights(
-            window_len,
-            polyorder,
-            deriv,
-            delta,
-            (window_len as f64 - 1.0) / 2.0,
-        )?;
-        for (i, o) in out.iter_mut().enumerate().take(n - half).skip(half) {
-            *o = dot(&w, i - offset);
-        }
-    }
-    // Edges: polynomial fitted to the first / last window, evaluated at the edge positions.
-    for (i, o) in out.iter_mut().enumerate().take(half) {
-        let w = cached_weights(window_len, polyorder, deriv, delta, i as f64)?;
-        *o = dot(&w, 0);
-    }
-    let last_start = n - window_len;
-    for (i, o) in out.iter_mut().enumerate().skip(n - half) {
-        let w = cached_weights(window_len, polyorder, deriv, delta, (i - last_start) as f64)?;
-        *o = dot(&w, last_start);
-    }
+    let plan = filter_plan(n, window_len, polyorder, deriv, delta)?;
+    let out = plan
+        .iter()
+        .map(|(start, w)| w.iter().zip(&y[*start..*start + window_len]).map(|(a, b)| a * b).sum())
+        .collect();
     Ok(out)
 }
 
