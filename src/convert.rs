@@ -17,7 +17,7 @@ use anyhow::{bail, Context};
 use clap::{Args, Subcommand, ValueEnum};
 
 use scenarios::av2::{convert_log, Av2Options};
-use scenarios::commonroad::{convert_file, CommonRoadOptions};
+use scenarios::commonroad::{convert_file, CommonRoadOptions, EgoFootprint};
 use scenarios::mcap_io::{read_scenes, write_scenes, SceneMessage};
 use scenarios::realmap::{ConvertedLog, ConvertedScene};
 
@@ -31,6 +31,13 @@ pub enum OutFormat {
     Json,
     /// One `LOG.mcap` per converted log.
     Mcap,
+}
+
+/// The promoted CommonRoad ego's footprint.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Footprint {
+    Recorded,
+    Pacifica,
 }
 
 /// Where converted scenes go.
@@ -75,9 +82,13 @@ pub enum ConvertCommand {
         /// Seconds between scene starts of one promoted ego.
         #[arg(long, default_value_t = 1.0)]
         stride_s: f64,
-        /// Agent frames at 10 Hz (51 frames) instead of 2 Hz (11 frames).
+        /// Agent frames at 2 Hz (11 frames, interpolated by the scorer as NAVSIM does) instead of the recorded 10 Hz.
         #[arg(long)]
-        agents_10hz: bool,
+        agents_2hz: bool,
+        /// The promoted ego's footprint: the recorded car's own box, or NAVSIM's Pacifica centred on it (the golden
+        /// corpus's recipe).
+        #[arg(long, value_enum, default_value_t = Footprint::Recorded)]
+        ego_footprint: Footprint,
     },
     /// Pack scenario JSON files (or folders) into MCAP (`--mcap FILE` or `--out DIR --format mcap`).
     Json {
@@ -124,8 +135,12 @@ pub fn run_convert(cmd: ConvertCommand) -> anyhow::Result<bool> {
             let r = logs.iter().map(|l| (l.clone(), convert_log(l, &opts).map_err(|e| e.to_string()))).collect();
             (output, r, "argoverse2")
         }
-        ConvertCommand::Commonroad { files, output, min_track_s, stride_s, agents_10hz } => {
-            let opts = CommonRoadOptions { min_track_s, stride_s, agents_10hz };
+        ConvertCommand::Commonroad { files, output, min_track_s, stride_s, agents_2hz, ego_footprint } => {
+            let ego_footprint = match ego_footprint {
+                Footprint::Recorded => EgoFootprint::Recorded,
+                Footprint::Pacifica => EgoFootprint::Pacifica,
+            };
+            let opts = CommonRoadOptions { min_track_s, stride_s, agents_10hz: !agents_2hz, ego_footprint };
             let r = files.iter().map(|f| (f.clone(), convert_file(f, &opts).map_err(|e| e.to_string()))).collect();
             (output, r, "commonroad")
         }

@@ -182,15 +182,28 @@ pub fn evaluate_scene_cached(scenario: &Scenario, cache: Option<&ReferenceCache>
 
 /// The rows of one scene (one per candidate; one invalid row named `*` when the scene has no candidate).
 pub fn scene_rows(scenario: &Scenario, cache: Option<&ReferenceCache>) -> Vec<Row> {
+    scene_rows_observed(scenario, cache, None)
+}
+
+/// Something that sees each evaluated scene (e.g. the Rerun recorder of `score --rerun`), on the worker thread.
+pub type SceneObserver<'a> = &'a (dyn Fn(&Scenario, &SceneEvaluation) + Sync);
+
+/// [`scene_rows`], handing the full evaluation to `observer` (when given) before it is reduced to rows.
+pub fn scene_rows_observed(scenario: &Scenario, cache: Option<&ReferenceCache>, observer: Option<SceneObserver>) -> Vec<Row> {
     if scenario.candidates.is_empty() {
         return vec![Row::invalid(&scenario.token, "*", "candidates: the scene has no candidate trajectory")];
     }
     match evaluate_scene_cached(scenario, cache) {
-        Ok(ev) => ev
+        Ok(ev) => {
+            if let Some(observe) = observer {
+                observe(scenario, &ev);
+            }
+            ev
             .candidates
             .into_iter()
             .map(|c| Row { token: scenario.token.clone(), candidate: c.name, result: Ok(c.score) })
-            .collect(),
+            .collect()
+        }
         Err(e) => scenario.candidates.iter().map(|c| Row::invalid(&scenario.token, &c.name, e.clone())).collect(),
     }
 }

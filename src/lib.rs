@@ -8,5 +8,8 @@ pub mod convert;
 pub mod evaluate;
 pub mod reference_cache;
 pub mod inputs;
+pub mod plan;
 pub mod report;
 pub mod run;
+pub mod submission;
+pub mod viewer;

@@ -12,7 +12,7 @@ use s2sim::bench::{run_bench, BenchOptions};
 use s2sim::inputs::collect;
 use s2sim::report::{render, write_atomic, Format, Summary};
 use s2sim::reference_cache::ReferenceCache;
-use s2sim::run::{prepare_inputs, score_inputs};
+use s2sim::run::{prepare_inputs, score_inputs_observed};
 
 /// Simulation-in-the-loop evaluation of driving planners with NAVSIM v1.1's PDM score.
 #[derive(Parser)]
@@ -44,7 +44,22 @@ enum Command {
         /// Reuse EP references (PDM-Closed) stored in this folder, and store the ones computed (see `prepare`).
         #[arg(long)]
         cache: Option<PathBuf>,
+        #[command(flatten)]
+        rerun: s2sim::viewer::RerunArgs,
+        #[command(flatten)]
+        source: s2sim::plan::SourceArgs,
     },
+    /// Run a planner on scenario files and folders and write its trajectories as a submission file
+    /// (`s2sim-submission/1`, docs/submission.md), to be scored later with `score --submission FILE`.
+    ///
+    /// Exit status: 0 when every scene was planned, 1 when some were not (reported on stderr and recorded in the
+    /// file's `failures`), 2 on a run error (unknown planner, output not writable).
+    Plan(s2sim::plan::PlanArgs),
+    /// Write a Rerun recording (`.rrd`) of scenes: map, agents, each candidate's rollout, the reference, the
+    /// failing moments and the metrics (needs a build with `--features viewer`; open with `rerun FILE.rrd`).
+    ///
+    /// Exit status: 0 when every row is valid, 1 when some row is invalid, 2 on a run error.
+    View(s2sim::viewer::ViewArgs),
     /// Compute each scene's EP reference (PDM-Closed) once and store it in a cache folder for later `score --cache`.
     ///
     /// One JSON file per scene, keyed by a hash of the s2sim version and the scene without its candidates, so
@@ -101,13 +116,27 @@ fn score(
     format: Format,
     threads: usize,
     cache: Option<PathBuf>,
+    rerun: s2sim::viewer::RerunArgs,
+    source: s2sim::plan::SourceArgs,
 ) -> anyhow::Result<bool> {
+    let source = source.open()?;
+    let recorder = rerun.open()?;
+    let observe = recorder.as_ref().map(|r| r.as_observer());
+    let observer = observe.as_ref().map(|f| f as s2sim::evaluate::SceneObserver);
     let inputs = collect(&paths);
     let cache = open_cache(&cache)?;
     let bar = progress_bar(inputs.len(), "scoring")?;
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().context("building the thread pool")?;
-    let rows = pool.install(|| score_inputs(&inputs, cache.as_ref(), &|| bar.inc(1)));
+    let rows = pool.install(|| match source.is_files() {
+        true => score_inputs_observed(&inputs, cache.as_ref(), &|| bar.inc(1), observer),
+        false => s2sim::plan::score_inputs_from(&inputs, source.as_source(), cache.as_ref(), &|| bar.inc(1), observer),
+    });
+    source.warn_extra(&rows);
     bar.finish_and_clear();
+    drop(observe); // ends the recorder's borrow
+    if let Some(r) = recorder {
+        rerun.finish(r)?;
+    }
     let text = render(&rows, format);
     match &out {
         Some(path) => write_atomic(path, text.as_bytes()).with_context(|| format!("writing {}", path.display()))?,
@@ -144,7 +173,11 @@ fn prepare_cmd(paths: Vec<PathBuf>, cache: PathBuf, threads: usize) -> anyhow::R
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Score { paths, out, format, threads, cache } => score(paths, out, format, threads, cache),
+        Command::Score { paths, out, format, threads, cache, rerun, source } => {
+            score(paths, out, format, threads, cache, rerun, source)
+        }
+        Command::Plan(args) => s2sim::plan::run_plan(&args),
+        Command::View(args) => s2sim::viewer::run_view(&args),
         Command::Prepare { paths, cache, threads } => prepare_cmd(paths, cache, threads),
         Command::Convert(cmd) => s2sim::convert::run_convert(cmd),
         Command::Bench { paths, iterations, out } => run_bench(&BenchOptions { paths, iterations }).and_then(|report| {

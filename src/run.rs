@@ -4,12 +4,22 @@ use std::path::PathBuf;
 
 use rayon::prelude::*;
 
-use crate::evaluate::{scene_rows, Row};
+use crate::evaluate::{scene_rows_observed, Row, SceneObserver};
 use crate::inputs::{collect, fallback_token, load_all, Input};
 use crate::reference_cache::{CachedReference, ReferenceCache};
 
 /// Scores every input on the current rayon pool; `on_done` is called once per input (for progress bars).
 pub fn score_inputs(inputs: &[Input], cache: Option<&ReferenceCache>, on_done: &(dyn Fn() + Sync)) -> Vec<Row> {
+    score_inputs_observed(inputs, cache, on_done, None)
+}
+
+/// [`score_inputs`], showing each evaluated scene to `observer` on the worker that scored it (`score --rerun`).
+pub fn score_inputs_observed(
+    inputs: &[Input],
+    cache: Option<&ReferenceCache>,
+    on_done: &(dyn Fn() + Sync),
+    observer: Option<SceneObserver>,
+) -> Vec<Row> {
     let per_input: Vec<Vec<Row>> = inputs
         .par_iter()
         .map(|input| {
@@ -19,7 +29,7 @@ pub fn score_inputs(inputs: &[Input], cache: Option<&ReferenceCache>, on_done: &
                 }
                 Input::File(path) => match load_all(path) {
                     // One file may hold several scenes (MCAP): score them in parallel, rows in file order.
-                    Ok(scenes) => scenes.par_iter().flat_map_iter(|s| scene_rows(s, cache)).collect(),
+                    Ok(scenes) => scenes.par_iter().flat_map_iter(|s| scene_rows_observed(s, cache, observer)).collect(),
                     Err(e) => vec![Row::invalid(fallback_token(path), "*", e)],
                 },
             };

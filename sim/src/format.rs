@@ -268,17 +268,23 @@ pub fn parse_scenario(bytes: &[u8]) -> Result<Scenario> {
 /// Parses JSON into the raw model, with JSON-path field names in errors.
 pub fn parse_raw(bytes: &[u8]) -> Result<RawScenario> {
     let de = &mut serde_json::Deserializer::from_slice(bytes);
-    serde_path_to_error::deserialize(de).map_err(|e| {
+    let raw: RawScenario = serde_path_to_error::deserialize(&mut *de).map_err(|e| {
         let path = e.path().to_string();
         let inner = e.into_inner();
-        let field = if path.is_empty() || path == "." { "(file)".to_string() } else { path };
+        let mut field = if path.is_empty() || path == "." { "(file)".to_string() } else { path };
         let message = if inner.is_syntax() || inner.is_eof() {
             format!("malformed JSON: {inner}")
         } else {
             inner.to_string()
         };
+        // serde reports a missing key at its parent; name the key itself.
+        if let Some(key) = message.strip_prefix("missing field `").and_then(|m| m.split('`').next()) {
+            field = if field == "(file)" { key.to_string() } else { format!("{field}.{key}") };
+        }
         FormatError::new(field, message)
-    })
+    })?;
+    de.end().map_err(|e| FormatError::new("(file)", format!("malformed JSON: {e}")))?;
+    Ok(raw)
 }
 
 fn finite(field: impl FnOnce() -> String, v: f64) -> Result<f64> {
@@ -407,7 +413,7 @@ impl RawAgents {
             return Err(FormatError::new("agents.dt", format!("must be 0.1 or 0.5 s, got {dt}")));
         };
         let dt = if expected == 51 { 0.1 } else { 0.5 };
-        // Times: strictly increasing, on the grid.
+        // Times: strictly increasing first (the clearer message for unsorted or duplicated frames), then on the grid.
         let mut prev: Option<f64> = None;
         for (i, t) in times.iter().enumerate() {
             if let Some(t) = t {
@@ -422,6 +428,11 @@ impl RawAgents {
                         ));
                     }
                 }
+                prev = Some(*t);
+            }
+        }
+        for (i, t) in times.iter().enumerate() {
+            if let Some(t) = t {
                 let want = i as f64 * dt;
                 if (t - want).abs() > 1e-6 {
                     return Err(FormatError::new(
@@ -429,7 +440,6 @@ impl RawAgents {
                         format!("expected {want:.1} s (frames every {dt} s from 0)"),
                     ));
                 }
-                prev = Some(*t);
             }
         }
         if frames.len() != expected {
@@ -727,6 +737,10 @@ mod tests {
         let bad = MINIMAL.replace("[4,0,0]]", "]").replace("[3.5,0,0],", "[3.5,0,0]");
         let e = parse_scenario(bad.as_bytes()).unwrap_err();
         assert_eq!(e.field, "trajectory.poses", "{e}");
+        let bad = MINIMAL.replace("\"vx\": 1, ", "");
+        assert_eq!(parse_scenario(bad.as_bytes()).unwrap_err().field, "ego.vx");
+        let bad = format!("{MINIMAL} }}");
+        assert_eq!(parse_scenario(bad.as_bytes()).unwrap_err().field, "(file)");
         let bad = MINIMAL.replace("\"dt\": 0.5", "\"dt\": 0.25");
         assert_eq!(parse_scenario(bad.as_bytes()).unwrap_err().field, "agents.dt");
     }

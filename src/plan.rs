@@ -1,0 +1,291 @@
+//! Running planners over scenes: `s2sim score --planner NAME`, `s2sim score --submission FILE` and `s2sim plan`.
+//!
+//! * With a planner or a submission, a scene's own candidates are replaced by one candidate named after the
+//!   planner before the scene is scored as usual (same EP reference, same cache), so its rows carry
+//!   `candidate = NAME`.
+//! * A planner that fails on a scene (or a submission without that scene's token) gives that scene one invalid row
+//!   saying why; the batch goes on.
+//! * `s2sim plan` writes the planner's trajectories as a submission file (`docs/submission.md`); scoring that file
+//!   gives the same rows as `score --planner`.
+
+use std::collections::BTreeSet;
+
+use rayon::prelude::*;
+use sim::scenario::{Candidate, Trajectory};
+use sim::Scenario;
+
+use planner::{plan_scenario, Planner};
+
+use crate::evaluate::{scene_rows_observed, Row, SceneObserver};
+use crate::inputs::{fallback_token, load_all, Input};
+use crate::reference_cache::ReferenceCache;
+use crate::submission::{SubmittedTrajectory, Submission};
+
+/// Where the trajectories to score come from.
+#[derive(Clone, Copy)]
+pub enum CandidateSource<'a> {
+    /// The candidates stored in the scene files (the default).
+    Files,
+    /// A planner run on every scene.
+    Planner(&'a dyn Planner),
+    /// A submission file's trajectories, by token.
+    Submission(&'a Submission),
+}
+
+impl CandidateSource<'_> {
+    /// The candidate name rows get (`None` for the files' own candidates).
+    pub fn candidate_name(&self) -> Option<&str> {
+        match self {
+            CandidateSource::Files => None,
+            CandidateSource::Planner(p) => Some(p.name()),
+            CandidateSource::Submission(s) => Some(&s.planner),
+        }
+    }
+}
+
+/// The row error of a planner failure.
+pub fn planner_error_message(planner: &str, message: &str) -> String {
+    format!("planner `{planner}`: {message}")
+}
+
+/// Runs `planner` on one scene: its trajectory, or the row error.
+pub fn plan_one(planner: &dyn Planner, scenario: &Scenario) -> Result<Trajectory, String> {
+    plan_scenario(planner, scenario, None).map_err(|e| planner_error_message(planner.name(), &e.to_string()))
+}
+
+/// The rows of one scene with its candidates taken from `source`.
+pub fn scene_rows_from(
+    mut scenario: Scenario,
+    source: CandidateSource,
+    cache: Option<&ReferenceCache>,
+    observer: Option<SceneObserver>,
+) -> Vec<Row> {
+    let trajectory = match source {
+        CandidateSource::Files => return scene_rows_observed(&scenario, cache, observer),
+        CandidateSource::Planner(p) => plan_one(p, &scenario),
+        CandidateSource::Submission(s) => s.trajectory_for(&scenario.token),
+    };
+    let name = source.candidate_name().expect("planner or submission").to_string();
+    match trajectory {
+        Ok(trajectory) => {
+            scenario.candidates = vec![Candidate { name, trajectory }];
+            scene_rows_observed(&scenario, cache, observer)
+        }
+        Err(e) => vec![Row::invalid(&scenario.token, name, e)],
+    }
+}
+
+/// Applies `per_scene` to every scene of every input, in parallel, results in input (then file) order;
+/// `problem(token, error)` stands for an input that yields no scene. `on_done` is called once per input.
+pub fn map_scenes<T: Send>(
+    inputs: &[Input],
+    on_done: &(dyn Fn() + Sync),
+    problem: &(dyn Fn(String, String) -> T + Sync),
+    per_scene: &(dyn Fn(Scenario) -> Vec<T> + Sync),
+) -> Vec<T> {
+    let per_input: Vec<Vec<T>> = inputs
+        .par_iter()
+        .map(|input| {
+            let out = match input {
+                Input::Problem { path, error } => vec![problem(fallback_token(path), format!("{}: {error}", path.display()))],
+                Input::File(path) => match load_all(path) {
+                    Ok(scenes) => scenes.into_par_iter().flat_map_iter(per_scene).collect(),
+                    Err(e) => vec![problem(fallback_token(path), e)],
+                },
+            };
+            on_done();
+            out
+        })
+        .collect();
+    per_input.into_iter().flatten().collect()
+}
+
+/// Scores every input with its candidates from `source` (on the current rayon pool).
+pub fn score_inputs_from(
+    inputs: &[Input],
+    source: CandidateSource,
+    cache: Option<&ReferenceCache>,
+    on_done: &(dyn Fn() + Sync),
+    observer: Option<SceneObserver>,
+) -> Vec<Row> {
+    let name = source.candidate_name().unwrap_or("*").to_string();
+    map_scenes(inputs, on_done, &|token, e| Row::invalid(token, name.clone(), e), &|s| {
+        scene_rows_from(s, source, cache, observer)
+    })
+}
+
+/// Submission tokens that no scored row names (for the "extra tokens" warning), sorted.
+pub fn extra_tokens(submission: &Submission, rows: &[Row]) -> Vec<String> {
+    let seen: BTreeSet<&str> = rows.iter().map(|r| r.token.as_str()).collect();
+    submission
+        .trajectories
+        .keys()
+        .chain(submission.failures.keys())
+        .filter(|t| !seen.contains(t.as_str()))
+        .cloned()
+        .collect::<BTreeSet<_>>()
+        .into_iter()
+        .collect()
+}
+
+/// The outcome of `s2sim plan`.
+#[derive(Clone, Debug)]
+pub struct PlanRun {
+    pub submission: Submission,
+    /// One line per problem: inputs that yield no scene, planner failures, repeated tokens.
+    pub problems: Vec<String>,
+    /// Scenes planned successfully.
+    pub planned: usize,
+}
+
+/// Runs `planner` on every scene of `inputs` and collects a submission. Planner failures are recorded in the
+/// submission's `failures` (and in `problems`); a token seen twice keeps its first scene.
+pub fn plan_inputs(inputs: &[Input], planner: &dyn Planner, on_done: &(dyn Fn() + Sync)) -> PlanRun {
+    enum Outcome {
+        Problem(String),
+        Scene(String, Result<Trajectory, String>),
+    }
+    let outcomes = map_scenes(
+        inputs,
+        on_done,
+        &|token, e| Outcome::Problem(format!("{token}: {e}")),
+        &|s| vec![Outcome::Scene(s.token.clone(), plan_scenario(planner, &s, None).map_err(|e| e.to_string()))],
+    );
+    let mut run = PlanRun { submission: Submission::new(planner.name()), problems: Vec::new(), planned: 0 };
+    for o in outcomes {
+        match o {
+            Outcome::Problem(p) => run.problems.push(p),
+            Outcome::Scene(token, r) => {
+                if run.submission.trajectories.contains_key(&token) || run.submission.failures.contains_key(&token) {
+                    run.problems.push(format!("{token}: token repeated; the first scene with it is kept"));
+                    continue;
+                }
+                match r {
+                    Ok(t) => {
+                        run.submission.trajectories.insert(token, SubmittedTrajectory::from_trajectory(&t));
+                        run.planned += 1;
+                    }
+                    Err(e) => {
+                        run.problems.push(format!("{token}: {}", planner_error_message(planner.name(), &e)));
+                        run.submission.failures.insert(token, e);
+                    }
+                }
+            }
+        }
+    }
+    run
+}
+
+// ---------------------------------------------------------------------------------------------------------------
+// Command-line glue
+// ---------------------------------------------------------------------------------------------------------------
+
+/// `s2sim score` options choosing where trajectories come from (default: the files' candidates).
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct SourceArgs {
+    /// Run this planner on every scene and score its output instead of the files' candidates; rows carry the
+    /// planner's name as candidate. One of: constant-velocity, log-replay, pdm-closed.
+    #[arg(long, value_name = "NAME", conflicts_with = "submission")]
+    pub planner: Option<String>,
+    /// Score the trajectories of this submission file (`s2sim-submission/1`, see docs/submission.md) instead of the
+    /// files' candidates: scenes it lacks get an invalid row, tokens it has beyond the scenes a warning.
+    #[arg(long, value_name = "FILE")]
+    pub submission: Option<std::path::PathBuf>,
+}
+
+/// [`SourceArgs`] resolved: the planner looked up, the submission read.
+pub enum LoadedSource {
+    Files,
+    Planner(Box<dyn Planner>),
+    Submission(Submission),
+}
+
+impl SourceArgs {
+    /// Looks the planner up or reads the submission (an unknown name or an unreadable file is a run error).
+    pub fn open(&self) -> anyhow::Result<LoadedSource> {
+        if let Some(name) = &self.planner {
+            return Ok(LoadedSource::Planner(planner::planner_by_name(name)?));
+        }
+        if let Some(path) = &self.submission {
+            return Ok(LoadedSource::Submission(Submission::load(path).map_err(anyhow::Error::msg)?));
+        }
+        Ok(LoadedSource::Files)
+    }
+}
+
+impl LoadedSource {
+    pub fn as_source(&self) -> CandidateSource<'_> {
+        match self {
+            LoadedSource::Files => CandidateSource::Files,
+            LoadedSource::Planner(p) => CandidateSource::Planner(p.as_ref()),
+            LoadedSource::Submission(s) => CandidateSource::Submission(s),
+        }
+    }
+
+    /// Whether the files' own candidates are scored.
+    pub fn is_files(&self) -> bool {
+        matches!(self, LoadedSource::Files)
+    }
+
+    /// Warns on stderr about submission tokens no scene had.
+    pub fn warn_extra(&self, rows: &[Row]) {
+        if let LoadedSource::Submission(s) = self {
+            let extra = extra_tokens(s, rows);
+            if !extra.is_empty() {
+                let shown: Vec<&str> = extra.iter().take(10).map(|t| t.as_str()).collect();
+                let more = if extra.len() > shown.len() { format!(", … ({} more)", extra.len() - shown.len()) } else { String::new() };
+                eprintln!(
+                    "warning: the submission holds {} token(s) that no scored scene has (ignored): {}{more}",
+                    extra.len(),
+                    shown.join(", ")
+                );
+            }
+        }
+    }
+}
+
+/// `s2sim plan`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct PlanArgs {
+    /// Scenario files or folders (searched recursively).
+    #[arg(required = true)]
+    pub paths: Vec<std::path::PathBuf>,
+    /// The planner: constant-velocity, log-replay, pdm-closed.
+    #[arg(long, value_name = "NAME")]
+    pub planner: String,
+    /// The submission file to write (atomically).
+    #[arg(long, value_name = "FILE")]
+    pub out: std::path::PathBuf,
+    /// Worker threads (0 = one per core). The file does not depend on it.
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+}
+
+/// Runs `s2sim plan`: `Ok(true)` when every scene was planned, `Ok(false)` when some were not (each reported on
+/// stderr, recorded in the file's `failures` when the planner failed), `Err` on a run error.
+pub fn run_plan(args: &PlanArgs) -> anyhow::Result<bool> {
+    use anyhow::Context;
+    let planner = planner::planner_by_name(&args.planner)?;
+    let inputs = crate::inputs::collect(&args.paths);
+    let bar = indicatif::ProgressBar::new(inputs.len() as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{spinner} planning [{bar:40}] {pos}/{len} files ({per_sec}, eta {eta})")
+            .context("progress bar template")?
+            .progress_chars("=> "),
+    );
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(args.threads).build().context("building the thread pool")?;
+    let run = pool.install(|| plan_inputs(&inputs, planner.as_ref(), &|| bar.inc(1)));
+    bar.finish_and_clear();
+    crate::report::write_atomic(&args.out, &run.submission.to_json()).with_context(|| format!("writing {}", args.out.display()))?;
+    for p in &run.problems {
+        eprintln!("error: {p}");
+    }
+    eprintln!(
+        "{}: {} scenes planned, {} problems; wrote {}",
+        planner.name(),
+        run.planned,
+        run.problems.len(),
+        args.out.display()
+    );
+    Ok(run.problems.is_empty())
+}

@@ -1,0 +1,230 @@
+//! Rollout inspection in the Rerun viewer: `s2sim view` and `s2sim score --rerun` (README "Viewing rollouts").
+//!
+//! One run writes one recording (`.rrd`), streamed to the file as scenes are logged; each scene is an entity
+//! subtree `/scenes/<token>/…` on the timelines `step` (0…40) and `sim_time` (seconds, 0.1 s per step).
+//!
+//! The writer itself ([`rrd`]) needs the cargo feature `viewer` (the `rerun` crate, ~19 CPU-minutes to build).
+//! Without it the command and the flags still parse, and fail with [`FEATURE_MISSING`] before any work is done.
+//!
+//! Parallel scoring: each scene is logged by the rayon worker that scored it, right after scoring, through the
+//! shared (thread-safe) recording stream, with rerun's per-thread time cursor. Scenes never share entities, so
+//! the recording's content does not depend on the thread count; only the order of the chunks in the file does
+//! (with `--threads 1` the file order is the input order). Nothing is kept after a scene is logged: rerun's
+//! batcher and file sink stream the chunks to disk. With logging off no observer is installed at all.
+
+use std::path::{Path, PathBuf};
+
+use sim::Scenario;
+
+use sim::scenario::Candidate;
+
+use crate::evaluate::{Row, SceneEvaluation, SceneObserver};
+
+#[cfg(feature = "viewer")]
+pub mod rrd;
+
+/// Error text of the viewer commands and flags in a build without the `viewer` feature.
+pub const FEATURE_MISSING: &str = "this s2sim was built without Rerun support: rebuild with \
+`cargo build --release --features viewer` (adds the `rerun` crate, ~19 CPU-minutes) to use `s2sim view` and \
+`score --rerun`";
+
+/// Whether this build can write recordings.
+pub const ENABLED: bool = cfg!(feature = "viewer");
+
+/// Which scored scenes `score --rerun` logs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum RerunFilter {
+    /// Only scenes where some candidate's PDMS is below the threshold.
+    Failed,
+    /// Every scene that could be scored.
+    All,
+}
+
+/// Which scenes to log.
+#[derive(Clone, Copy, Debug)]
+pub struct LogFilter {
+    pub filter: RerunFilter,
+    /// `failed` logs a scene when a candidate's PDMS is `< threshold`.
+    pub threshold: f64,
+}
+
+impl LogFilter {
+    pub const ALL: LogFilter = LogFilter { filter: RerunFilter::All, threshold: 1.0 };
+
+    /// Whether this evaluated scene is logged.
+    pub fn wants(&self, eval: &SceneEvaluation) -> bool {
+        match self.filter {
+            RerunFilter::All => true,
+            RerunFilter::Failed => eval.candidates.iter().any(|c| !(c.score.pdms >= self.threshold)),
+        }
+    }
+}
+
+/// A recording being written (a no-op shell without the `viewer` feature, which [`Recorder::create`] refuses).
+pub struct Recorder {
+    #[cfg(feature = "viewer")]
+    inner: rrd::RrdWriter,
+    filter: LogFilter,
+}
+
+impl Recorder {
+    /// Creates (truncates) the recording file.
+    pub fn create(path: &Path, filter: LogFilter) -> anyhow::Result<Recorder> {
+        #[cfg(feature = "viewer")]
+        {
+            Ok(Recorder { inner: rrd::RrdWriter::create(path)?, filter })
+        }
+        #[cfg(not(feature = "viewer"))]
+        {
+            let _ = (path, filter);
+            anyhow::bail!("{FEATURE_MISSING}")
+        }
+    }
+
+    /// Logs one evaluated scene if the filter wants it (callable from any thread). Returns whether it was logged.
+    pub fn observe(&self, scenario: &Scenario, eval: &SceneEvaluation) -> bool {
+        if !self.filter.wants(eval) {
+            return false;
+        }
+        #[cfg(feature = "viewer")]
+        {
+            if let Err(e) = self.inner.log_scene(scenario, eval) {
+                eprintln!("warning: rerun: scene {} not fully logged: {e}", scenario.token);
+            }
+            true
+        }
+        #[cfg(not(feature = "viewer"))]
+        {
+            let _ = scenario;
+            false
+        }
+    }
+
+    /// Scenes logged so far.
+    pub fn logged(&self) -> usize {
+        #[cfg(feature = "viewer")]
+        {
+            self.inner.logged()
+        }
+        #[cfg(not(feature = "viewer"))]
+        {
+            0
+        }
+    }
+
+    /// Writes the layout (one tab per scene) and flushes the file.
+    pub fn finish(self) -> anyhow::Result<()> {
+        #[cfg(feature = "viewer")]
+        {
+            self.inner.finish()
+        }
+        #[cfg(not(feature = "viewer"))]
+        {
+            Ok(())
+        }
+    }
+}
+
+/// `s2sim view`: write a Rerun recording of scenes (every scene of the inputs, each candidate and the reference).
+#[derive(Clone, Debug, clap::Args)]
+pub struct ViewArgs {
+    /// Scenario files or folders (recursively).
+    #[arg(required = true)]
+    pub paths: Vec<PathBuf>,
+    /// Also run this planner on each scene and show its rollout as one more candidate, named after the planner
+    /// (one of: constant-velocity, log-replay, pdm-closed).
+    #[arg(long)]
+    pub planner: Option<String>,
+    /// The recording to write (open it with `rerun FILE.rrd`).
+    #[arg(long, default_value = "s2sim.rrd")]
+    pub out: PathBuf,
+    /// Worker threads (0 = one per core).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+}
+
+/// The `score` flags that add a recording (`#[command(flatten)]`).
+#[derive(Clone, Debug, clap::Args)]
+pub struct RerunArgs {
+    /// Also write a Rerun recording of the scored scenes to this file (build with `--features viewer`).
+    #[arg(long, value_name = "FILE.rrd")]
+    pub rerun: Option<PathBuf>,
+    /// Which scenes to log: `failed` (some candidate's PDMS below --rerun-threshold) or `all`.
+    #[arg(long, value_enum, default_value_t = RerunFilter::Failed, requires = "rerun")]
+    pub rerun_filter: RerunFilter,
+    /// PDMS below which a scene counts as failed.
+    #[arg(long, default_value_t = 1.0, requires = "rerun")]
+    pub rerun_threshold: f64,
+}
+
+impl RerunArgs {
+    /// The recorder when `--rerun` is given (an error in a build without the feature, before any scoring).
+    pub fn open(&self) -> anyhow::Result<Option<Recorder>> {
+        self.rerun
+            .as_ref()
+            .map(|p| Recorder::create(p, LogFilter { filter: self.rerun_filter, threshold: self.rerun_threshold }))
+            .transpose()
+    }
+
+    /// Finishes the recording and says where it is.
+    pub fn finish(&self, recorder: Recorder) -> anyhow::Result<()> {
+        use anyhow::Context;
+        let n = recorder.logged();
+        let path = self.rerun.as_ref().map(|p| p.display().to_string()).unwrap_or_default();
+        recorder.finish().with_context(|| format!("writing {path}"))?;
+        eprintln!("rerun: {n} scenes logged to {path} (open with `rerun {path}`)");
+        Ok(())
+    }
+}
+
+impl Recorder {
+    /// This recorder as a scoring observer.
+    pub fn as_observer(&self) -> impl Fn(&Scenario, &SceneEvaluation) + Sync + '_ {
+        move |s, e| {
+            self.observe(s, e);
+        }
+    }
+}
+
+/// `s2sim view`: evaluates every scene of the inputs and logs all of them. `Ok(false)` when some row is invalid.
+pub fn run_view(opts: &ViewArgs) -> anyhow::Result<bool> {
+    use anyhow::Context;
+    if !ENABLED {
+        anyhow::bail!("{FEATURE_MISSING}");
+    }
+    let planner = opts.planner.as_deref().map(planner::planner_by_name).transpose()?;
+    let inputs = crate::inputs::collect(&opts.paths);
+    let recorder = Recorder::create(&opts.out, LogFilter::ALL)?;
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(opts.threads).build().context("building the thread pool")?;
+    let rows = {
+        let observer = recorder.as_observer();
+        let observer: SceneObserver = &observer;
+        pool.install(|| match planner.as_deref() {
+            None => crate::run::score_inputs_observed(&inputs, None, &|| {}, Some(observer)),
+            // The planner's trajectory is added to the scene's own candidates, named after the planner.
+            Some(p) => crate::plan::map_scenes(&inputs, &|| {}, &|token, e| Row::invalid(token, p.name(), e), &|mut s| {
+                let mut rows = Vec::new();
+                match crate::plan::plan_one(p, &s) {
+                    Ok(trajectory) => s.candidates.push(Candidate { name: p.name().to_string(), trajectory }),
+                    Err(e) => rows.push(Row::invalid(&s.token, p.name(), e)),
+                }
+                rows.extend(crate::evaluate::scene_rows_observed(&s, None, Some(observer)));
+                rows
+            }),
+        })
+    };
+    let logged = recorder.logged();
+    recorder.finish().with_context(|| format!("writing {}", opts.out.display()))?;
+    let mut ok = true;
+    for r in &rows {
+        match &r.result {
+            Ok(s) => eprintln!("{} / {}: PDMS {:.4}", r.token, r.candidate, s.pdms),
+            Err(e) => {
+                ok = false;
+                eprintln!("{} / {}: invalid: {e}", r.token, r.candidate);
+            }
+        }
+    }
+    eprintln!("{logged} scenes logged to {} (open with `rerun {}`)", opts.out.display(), opts.out.display());
+    Ok(ok)
+}
