@@ -101,26 +101,24 @@ pub fn fit_profiles(poses: &[[f64; 3]], p: &LqrParams) -> ReferenceProfiles {
         dh.push(normalize_angle(poses[k + 1][2] - poses[k][2]));
     }
 
-    // Velocity fit: unknowns (v0, a_0 .. a_{M-2}).
-    let mut a = DMatrix::<f64>::zeros(2 * m, m);
-    let mut y = DVector::<f64>::zeros(2 * m);
     let dt2 = dt * dt;
-    for k in 0..m {
-        let (c, s) = (poses[k][2].cos(), poses[k][2].sin());
-        y[2 * k] = dxy[k].0;
-        y[2 * k + 1] = dxy[k].1;
-        a[(2 * k, 0)] = c * dt;
-        a[(2 * k + 1, 0)] = s * dt;
-        for j in 1..=k.min(m - 1) {
-            a[(2 * k, j)] = c * dt2;
-            a[(2 * k + 1, j)] = s * dt2;
-        }
-    }
-    let mut h = a.transpose() * &a;
+    // Velocity fit: unknowns (v0, a_0 .. a_{M-2}). Row pair k of A is (cos θ_k, sin θ_k)·[dt, dt², …, dt² (k times),
+    // 0, …]. The normal equations are accumulated from that structure in O(M²), in exactly the order and with the
+    // same fused multiply-adds as a dense `AᵀA` (rows ascending, one accumulator per entry) and the plain
+    // multiply-then-add `Aᵀy` of a column-by-column gemv, so the result does not depend on the CPU's GEMM kernel.
+    let rows: Vec<[f64; 2]> = (0..m)
+        .flat_map(|k| {
+            let (s, c) = poses[k][2].sin_cos();
+            [[c * dt, c * dt2], [s * dt, s * dt2]]
+        })
+        .collect();
+    let y: Vec<f64> = dxy.iter().flat_map(|d| [d.0, d.1]).collect();
+    let (h, rhs) = normal_equations(m, &rows, &y);
+    let mut h = h;
     // Jerk penalty λ·RᵀR with R = [0 | B] of size (M−2)×M, B = `_make_banded_difference_matrix(M − 2)`.
     let r = jerk_regulariser(m);
     h += (r.transpose() * &r) * p.jerk_penalty;
-    let z = solve_spd(h, a.transpose() * y);
+    let z = solve_spd(h, rhs);
     let mut velocity = Vec::with_capacity(m);
     velocity.push(z[0]);
     let mut cum = 0.0;
@@ -129,20 +127,13 @@ pub fn fit_profiles(poses: &[[f64; 3]], p: &LqrParams) -> ReferenceProfiles {
         velocity.push(z[0] + cum);
     }
 
-    // Curvature fit: unknowns (κ0, κ̇_0 .. κ̇_{M-2}).
-    let mut a = DMatrix::<f64>::zeros(m, m);
-    for k in 0..m {
-        a[(k, 0)] = velocity[k] * dt;
-        for j in 1..=k {
-            a[(k, j)] = velocity[k] * dt2;
-        }
-    }
-    let mut h = a.transpose() * &a;
+    // Curvature fit: unknowns (κ0, κ̇_0 .. κ̇_{M-2}); row k of A is v_k·[dt, dt², …, dt² (k times), 0, …].
+    let rows: Vec<[f64; 2]> = velocity.iter().map(|v| [v * dt, v * dt2]).collect();
+    let (mut h, rhs) = normal_equations_single(m, &rows, &dh);
     for i in 0..m {
         h[(i, i)] += if i == 0 { p.initial_curvature_penalty } else { p.curvature_rate_penalty };
     }
-    let yv = DVector::from_vec(dh);
-    let z = solve_spd(h, a.transpose() * yv);
+    let z = solve_spd(h, rhs);
     let mut curvature = Vec::with_capacity(m);
     curvature.push(z[0]);
     let mut cum = 0.0;
@@ -151,6 +142,86 @@ pub fn fit_profiles(poses: &[[f64; 3]], p: &LqrParams) -> ReferenceProfiles {
         curvature.push(z[0] + cum);
     }
     ReferenceProfiles { velocity_mps: velocity, curvature_per_m: curvature }
+}
+
+/// `AᵀA` and `Aᵀy` of the velocity fit, whose row `r` (displacement `r / 2`) is `[e0, e1, …, e1, 0, …]` with
+/// `r / 2` copies of `e1 = rows[r][1]` after `e0 = rows[r][0]`.
+///
+/// Entry (i, j) sums rows `r` with `r / 2 ≥ max(i, j)` in ascending order with `fma` (zero rows add nothing);
+/// `Aᵀy[i]` sums `A[r][i]·y[r]` the same way but with a separate multiply and add.
+fn normal_equations(m: usize, rows: &[[f64; 2]], y: &[f64]) -> (DMatrix<f64>, DVector<f64>) {
+    let first_row = |q: usize| 2 * q;
+    let mut h = DMatrix::<f64>::zeros(m, m);
+    for q in 0..m {
+        // (0, 0) only for q = 0; (0, q) for q ≥ 1; (i, j) with max(i, j) = q ≥ 1.
+        let (mut s00, mut s01, mut s11) = (0.0f64, 0.0f64, 0.0f64);
+        for r in first_row(q)..rows.len() {
+            let [e0, e1] = rows[r];
+            if q == 0 {
+                s00 = e0.mul_add(e0, s00);
+            } else {
+                s01 = e0.mul_add(e1, s01);
+                s11 = e1.mul_add(e1, s11);
+            }
+        }
+        if q == 0 {
+            h[(0, 0)] = s00;
+        } else {
+            h[(0, q)] = s01;
+            h[(q, 0)] = s01;
+            for i in 1..=q {
+                h[(i, q)] = s11;
+                h[(q, i)] = s11;
+            }
+        }
+    }
+    let mut rhs = DVector::<f64>::zeros(m);
+    for i in 0..m {
+        let mut acc = 0.0;
+        for r in first_row(i)..rows.len() {
+            let e = if i == 0 { rows[r][0] } else { rows[r][1] };
+            acc = e * y[r] + acc;
+        }
+        rhs[i] = acc;
+    }
+    (h, rhs)
+}
+
+/// [`normal_equations`] for a fit with one row per displacement (the curvature fit).
+fn normal_equations_single(m: usize, rows: &[[f64; 2]], y: &[f64]) -> (DMatrix<f64>, DVector<f64>) {
+    let mut h = DMatrix::<f64>::zeros(m, m);
+    for q in 0..m {
+        let (mut s00, mut s01, mut s11) = (0.0f64, 0.0f64, 0.0f64);
+        for row in rows.iter().skip(q) {
+            let [e0, e1] = *row;
+            if q == 0 {
+                s00 = e0.mul_add(e0, s00);
+            } else {
+                s01 = e0.mul_add(e1, s01);
+                s11 = e1.mul_add(e1, s11);
+            }
+        }
+        if q == 0 {
+            h[(0, 0)] = s00;
+        } else {
+            h[(0, q)] = s01;
+            h[(q, 0)] = s01;
+            for i in 1..=q {
+                h[(i, q)] = s11;
+                h[(q, i)] = s11;
+            }
+        }
+    }
+    let mut rhs = DVector::<f64>::zeros(m);
+    for i in 0..m {
+        let mut acc = 0.0;
+        for (k, row) in rows.iter().enumerate().skip(i) {
+            let e = if i == 0 { row[0] } else { row[1] };
+            acc = e * y[k] + acc;
+        }
+        rhs[i] = acc;
+    }
+    (h, rhs)
 }
 
 /// A tracker bound to one reference trajectory.
@@ -270,6 +341,88 @@ impl LqrTracker {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The dense formulation the structured normal equations replace (nalgebra GEMM / GEMV).
+    fn fit_profiles_dense(poses: &[[f64; 3]], p: &LqrParams) -> ReferenceProfiles {
+        let m = poses.len() - 1;
+        let dt = p.discretization_time_s;
+        let dt2 = dt * dt;
+        let mut a = DMatrix::<f64>::zeros(2 * m, m);
+        let mut y = DVector::<f64>::zeros(2 * m);
+        let mut dh = Vec::new();
+        for k in 0..m {
+            let (s, c) = poses[k][2].sin_cos();
+            y[2 * k] = poses[k + 1][0] - poses[k][0];
+            y[2 * k + 1] = poses[k + 1][1] - poses[k][1];
+            dh.push(normalize_angle(poses[k + 1][2] - poses[k][2]));
+            a[(2 * k, 0)] = c * dt;
+            a[(2 * k + 1, 0)] = s * dt;
+            for j in 1..=k {
+                a[(2 * k, j)] = c * dt2;
+                a[(2 * k + 1, j)] = s * dt2;
+            }
+        }
+        let r = jerk_regulariser(m);
+        let h = a.transpose() * &a + (r.transpose() * &r) * p.jerk_penalty;
+        let z = solve_spd(h, a.transpose() * y);
+        let mut velocity = vec![z[0]];
+        let mut cum = 0.0;
+        for j in 1..m {
+            cum += z[j] * dt;
+            velocity.push(z[0] + cum);
+        }
+        let mut a = DMatrix::<f64>::zeros(m, m);
+        for k in 0..m {
+            a[(k, 0)] = velocity[k] * dt;
+            for j in 1..=k {
+                a[(k, j)] = velocity[k] * dt2;
+            }
+        }
+        let mut h = a.transpose() * &a;
+        for i in 0..m {
+            h[(i, i)] += if i == 0 { p.initial_curvature_penalty } else { p.curvature_rate_penalty };
+        }
+        let z = solve_spd(h, a.transpose() * DVector::from_vec(dh));
+        let mut curvature = vec![z[0]];
+        let mut cum = 0.0;
+        for j in 1..m {
+            cum += z[j] * dt;
+            curvature.push(z[0] + cum);
+        }
+        ReferenceProfiles { velocity_mps: velocity, curvature_per_m: curvature }
+    }
+
+    #[test]
+    fn structured_normal_equations_match_the_dense_fit() {
+        let mut seed = 11u64;
+        let mut next = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let p = LqrParams::navsim(3.089);
+        let mut worst = 0.0f64;
+        for _ in 0..200 {
+            let (mut x, mut y, mut h) = (next() * 1e5, next() * 1e5, next() * 6.0 - 3.0);
+            let v = next() * 30.0;
+            let w = next() * 0.4 - 0.2;
+            let poses: Vec<[f64; 3]> = (0..41)
+                .map(|_| {
+                    let p = [x, y, h];
+                    x += v * 0.1 * h.cos();
+                    y += v * 0.1 * h.sin();
+                    h += w * 0.1 + (next() - 0.5) * 1e-3;
+                    p
+                })
+                .collect();
+            let a = fit_profiles(&poses, &p);
+            let b = fit_profiles_dense(&poses, &p);
+            for (u, v) in a.velocity_mps.iter().zip(&b.velocity_mps).chain(a.curvature_per_m.iter().zip(&b.curvature_per_m)) {
+                worst = worst.max((u - v).abs());
+            }
+        }
+        assert!(worst < 1e-9, "structured and dense fits differ by {worst:e}");
+        eprintln!("structured vs dense LQR fit: max difference {worst:e}");
+    }
 
     #[test]
     fn straight_constant_speed_reference_fits_exactly() {
