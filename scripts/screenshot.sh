@@ -8,7 +8,8 @@
 # Needs: a `--features viewer` build (built here if $S2SIM is not set and the binary is missing), .venv with
 # rerun-sdk (scripts/setup.sh), and the X/Vulkan packages below (installed with apt-get when missing; root).
 # The viewer renders with Vulkan llvmpipe; it exits non-zero (a panic after saving) even when the PNG is written,
-# so success is judged by the file. The time cursor lands where playback reached, so the image is not golden.
+# so success is judged by the file. The viewer opens looping 0.1 s around $S2SIM_FOCUS_TIME (default 2.4 s, the
+# collision); the exact frame still depends on playback, so the image is not a golden one.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 SCENE="${1:-../shared/golden/navsim-v1.1/lead_vehicle_000.json}"
@@ -16,6 +17,7 @@ OUT="${2:-docs/viewer.png}"
 DISPLAY_NUM="${S2SIM_XVFB_DISPLAY:-97}"
 PORT="${S2SIM_RERUN_PORT:-9878}"
 SIZE="${S2SIM_WINDOW_SIZE:-1280x800}"
+FOCUS="${S2SIM_FOCUS_TIME:-2.4}"   # scene time the viewer opens at (lead_vehicle_000: the collision)
 
 # 1. System packages (Xvfb, Mesa's software Vulkan, fonts).
 PKGS="xvfb xauth mesa-vulkan-drivers libgl1-mesa-dri libegl1 libgl1 libvulkan1 fonts-dejavu-core"
@@ -44,10 +46,10 @@ cleanup() {
   rm -rf "$TMP"
 }
 trap cleanup EXIT
-if ! "$S2SIM" view "$SCENE" --out "$TMP/scene.rrd"; then
+if ! "$S2SIM" view "$SCENE" --out "$TMP/scene.rrd" --focus-time "$FOCUS"; then
   echo "screenshot: building s2sim with --features viewer"
   cargo build --release --features viewer
-  "$S2SIM" view "$SCENE" --out "$TMP/scene.rrd"
+  "$S2SIM" view "$SCENE" --out "$TMP/scene.rrd" --focus-time "$FOCUS"
 fi
 
 # 4. Xvfb and the viewer; --bind keeps its gRPC port local.

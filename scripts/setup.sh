@@ -36,4 +36,27 @@ if [ "${S2SIM_SKIP_RERUN_SDK:-0}" != "1" ]; then
   fi
   .venv/bin/python -c "import importlib.metadata as m; print('setup: python rerun-sdk', m.version('rerun-sdk'))"
 fi
+# highway-env and what it needs (gymnasium, numpy, pygame-ce, matplotlib, pandas), pinned, for `s2sim stress`
+# (feature `reactive`, which embeds this interpreter through pyo3 and needs a shared libpython) and
+# tests/reactive.rs. Pure-Python wheels, no compile. Set S2SIM_SKIP_HIGHWAY_ENV=1 to leave it out (the reactive
+# tests then skip loudly).
+HIGHWAY_ENV_VERSION="1.12.1"
+GYMNASIUM_VERSION="1.4.0"
+if [ "${S2SIM_SKIP_HIGHWAY_ENV:-0}" != "1" ]; then
+  if ! .venv/bin/python -c "import importlib.metadata as m, sys; sys.exit(m.version('highway-env') != '$HIGHWAY_ENV_VERSION' or m.version('gymnasium') != '$GYMNASIUM_VERSION')" 2>/dev/null; then
+    .venv/bin/pip install --quiet "highway-env==$HIGHWAY_ENV_VERSION" "gymnasium==$GYMNASIUM_VERSION"
+  fi
+  .venv/bin/python -c "import importlib.metadata as m; print('setup: python highway-env', m.version('highway-env'), 'gymnasium', m.version('gymnasium'))"
+  if [ "$(.venv/bin/python -c "import sysconfig; print(sysconfig.get_config_var('Py_ENABLE_SHARED'))")" != "1" ]; then
+    echo "setup: warning: this Python has no shared libpython; \`--features reactive\` needs one (pyenv: PYTHON_CONFIGURE_OPTS=--enable-shared)" >&2
+  fi
+fi
+# CPU libtorch 2.13.0 for `tch` 0.26 (feature `torch`: the learned planner `ego-mlp`, `s2sim train`,
+# `s2sim compute-report`), assembled in .libtorch/ (gitignored, ~490 MB) from three pinned, hash-checked PyPI
+# wheels downloaded with `pip download --no-deps` into .libtorch-wheels/ (gitignored, ~540 MB; kept so a rerun
+# downloads nothing). ~10 s. Then `source scripts/env.sh` sets LIBTORCH and LD_LIBRARY_PATH. Set
+# S2SIM_SKIP_LIBTORCH=1 to leave it out (builds with `--features torch` then fail early, naming LIBTORCH).
+if [ "${S2SIM_SKIP_LIBTORCH:-0}" != "1" ]; then
+  bash scripts/setup_libtorch.sh "$PWD/.libtorch" "$PWD/.libtorch-wheels"
+fi
 echo "setup: done"

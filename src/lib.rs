@@ -11,5 +11,9 @@ pub mod inputs;
 pub mod plan;
 pub mod report;
 pub mod run;
+pub mod stress;
 pub mod submission;
+pub mod train;
 pub mod viewer;
+#[cfg(feature = "reactive")]
+pub mod reactive;

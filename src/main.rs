@@ -80,6 +80,20 @@ enum Command {
     /// Exit status: 0 when every source converted, 1 when some source failed (each reported), 2 on a run error.
     #[command(subcommand)]
     Convert(s2sim::convert::ConvertCommand),
+    /// Run a planner closed loop in reactive traffic (highway-env: highway, merge, roundabout, intersection),
+    /// tracked by s2sim's LQR + bicycle model and scored by s2sim's scorer; one row per episode plus a summary
+    /// (needs a build with `--features reactive` and `bash scripts/setup.sh`).
+    ///
+    /// Exit status: 0 when every episode ran, 1 when some ended in an error row, 2 on a run error.
+    Stress(s2sim::stress::StressArgs),
+    /// Train the learned ego-state planner `ego-mlp` on scenes with an `expert` candidate (needs `--features torch`):
+    /// log-disjoint train/validation split by `log_id`, L1 loss, the epoch with the lowest validation loss kept.
+    ///
+    /// Exit status: 0 on success, 1 when some input could not be read (training used the rest), 2 on a run error.
+    Train(s2sim::train::TrainArgs),
+    /// A planner's compute cost on this CPU: parameters, batch-1 latency and throughput, batched throughput, peak
+    /// memory (needs `--features torch`).
+    ComputeReport(s2sim::train::ComputeReportArgs),
     /// Measure preparation and scoring cost per scene and per trajectory on scenario files (single thread).
     Bench {
         /// Scenario files or folders.
@@ -180,6 +194,9 @@ fn main() -> ExitCode {
         Command::View(args) => s2sim::viewer::run_view(&args),
         Command::Prepare { paths, cache, threads } => prepare_cmd(paths, cache, threads),
         Command::Convert(cmd) => s2sim::convert::run_convert(cmd),
+        Command::Train(args) => s2sim::train::run_train(&args),
+        Command::ComputeReport(args) => s2sim::train::run_compute_report(&args),
+        Command::Stress(args) => s2sim::stress::run_stress(&args),
         Command::Bench { paths, iterations, out } => run_bench(&BenchOptions { paths, iterations }).and_then(|report| {
             print!("{report}");
             if let Some(path) = out {

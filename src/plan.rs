@@ -184,9 +184,13 @@ pub fn plan_inputs(inputs: &[Input], planner: &dyn Planner, on_done: &(dyn Fn() 
 #[derive(clap::Args, Debug, Clone, Default)]
 pub struct SourceArgs {
     /// Run this planner on every scene and score its output instead of the files' candidates; rows carry the
-    /// planner's name as candidate. One of: constant-velocity, log-replay, pdm-closed.
+    /// planner's name as candidate. One of: constant-velocity, log-replay, pdm-closed, and ego-mlp (needs
+    /// `--checkpoint`; builds with `--features torch`).
     #[arg(long, value_name = "NAME", conflicts_with = "submission")]
     pub planner: Option<String>,
+    /// The planner's checkpoint (learned planners: `ego-mlp`, a `.safetensors` file written by `s2sim train`).
+    #[arg(long, value_name = "FILE", requires = "planner")]
+    pub checkpoint: Option<std::path::PathBuf>,
     /// Score the trajectories of this submission file (`s2sim-submission/1`, see docs/submission.md) instead of the
     /// files' candidates: scenes it lacks get an invalid row, tokens it has beyond the scenes a warning.
     #[arg(long, value_name = "FILE")]
@@ -204,7 +208,8 @@ impl SourceArgs {
     /// Looks the planner up or reads the submission (an unknown name or an unreadable file is a run error).
     pub fn open(&self) -> anyhow::Result<LoadedSource> {
         if let Some(name) = &self.planner {
-            return Ok(LoadedSource::Planner(planner::planner_by_name(name)?));
+            let options = planner::PlannerOptions { checkpoint: self.checkpoint.clone() };
+            return Ok(LoadedSource::Planner(planner::planner_with_options(name, &options)?));
         }
         if let Some(path) = &self.submission {
             return Ok(LoadedSource::Submission(Submission::load(path).map_err(anyhow::Error::msg)?));
@@ -250,9 +255,12 @@ pub struct PlanArgs {
     /// Scenario files or folders (searched recursively).
     #[arg(required = true)]
     pub paths: Vec<std::path::PathBuf>,
-    /// The planner: constant-velocity, log-replay, pdm-closed.
+    /// The planner: constant-velocity, log-replay, pdm-closed, ego-mlp (needs `--checkpoint`; `--features torch`).
     #[arg(long, value_name = "NAME")]
     pub planner: String,
+    /// The planner's checkpoint (learned planners: `ego-mlp`).
+    #[arg(long, value_name = "FILE")]
+    pub checkpoint: Option<std::path::PathBuf>,
     /// The submission file to write (atomically).
     #[arg(long, value_name = "FILE")]
     pub out: std::path::PathBuf,
@@ -265,7 +273,7 @@ pub struct PlanArgs {
 /// stderr, recorded in the file's `failures` when the planner failed), `Err` on a run error.
 pub fn run_plan(args: &PlanArgs) -> anyhow::Result<bool> {
     use anyhow::Context;
-    let planner = planner::planner_by_name(&args.planner)?;
+    let planner = planner::planner_with_options(&args.planner, &planner::PlannerOptions { checkpoint: args.checkpoint.clone() })?;
     let inputs = crate::inputs::collect(&args.paths);
     let bar = indicatif::ProgressBar::new(inputs.len() as u64);
     bar.set_style(

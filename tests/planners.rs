@@ -251,18 +251,19 @@ fn submission_with_a_missing_and_an_extra_token() {
 fn unknown_planner_name_lists_the_valid_ones() {
     let dir = TempDir::new("unknown");
     write_scenes(dir.path());
-    let want = "unknown planner `ego-mlp`; valid names: constant-velocity, log-replay, pdm-closed";
+    let valid = if cfg!(feature = "torch") { "constant-velocity, log-replay, pdm-closed, ego-mlp" } else { "constant-velocity, log-replay, pdm-closed" };
+    let want = &format!("unknown planner `no-such-planner`; valid names: {valid}");
     for args in [
-        vec![os("score"), dir.path().as_os_str(), os("--planner"), os("ego-mlp")],
-        vec![os("plan"), dir.path().as_os_str(), os("--planner"), os("ego-mlp"), os("--out"), os("/nonexistent/x.json")],
+        vec![os("score"), dir.path().as_os_str(), os("--planner"), os("no-such-planner")],
+        vec![os("plan"), dir.path().as_os_str(), os("--planner"), os("no-such-planner"), os("--out"), os("/nonexistent/x.json")],
     ] {
         let out = s2sim(&args);
         assert_eq!(out.status.code(), Some(2));
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert!(stderr.contains(want), "{stderr}");
     }
-    let e = planner::planner_by_name("ego-mlp").err().unwrap();
-    assert_eq!(e.to_string(), want);
+    let e = planner::planner_by_name("no-such-planner").err().unwrap();
+    assert_eq!(&e.to_string(), want);
     // --planner and --submission exclude each other.
     let out = s2sim(&[os("score"), dir.path().as_os_str(), os("--planner"), os("log-replay"), os("--submission"), os("x.json")]);
     assert_eq!(out.status.code(), Some(2));

@@ -57,7 +57,7 @@ fn python() -> Option<PathBuf> {
     None
 }
 
-fn s2sim(args: &[&str]) -> std::process::Output {
+fn s2sim<S: AsRef<std::ffi::OsStr> + std::fmt::Debug>(args: &[S]) -> std::process::Output {
     let out = Command::new(env!("CARGO_BIN_EXE_s2sim")).args(args).output().expect("run s2sim");
     assert!(
         out.status.code().is_some_and(|c| c == 0),
@@ -195,7 +195,6 @@ fn score_rerun_logs_only_failed_scenes_unless_all() {
             .filter_map(|p| p.split('/').next())
             .map(String::from)
             .collect();
-        tokens.dedup();
         tokens.sort();
         tokens.dedup();
         tokens
@@ -203,10 +202,8 @@ fn score_rerun_logs_only_failed_scenes_unless_all() {
     let failed = tmp.0.join("failed.rrd");
     let mut args: Vec<&str> = vec!["score"];
     args.extend(cases.iter().map(|s| s.as_str()));
-    let with = |extra: &[&str]| {
-        let mut a = args.clone();
-        a.extend_from_slice(extra);
-        a
+    let with = |extra: &[&str]| -> Vec<String> {
+        args.iter().chain(extra).map(|s| s.to_string()).collect()
     };
     let out = s2sim(&with(&["--rerun", failed.to_str().unwrap(), "--threads", "2"]));
     let csv = String::from_utf8_lossy(&out.stdout);
@@ -215,7 +212,9 @@ fn score_rerun_logs_only_failed_scenes_unless_all() {
 
     let all = tmp.0.join("all.rrd");
     s2sim(&with(&["--rerun", all.to_str().unwrap(), "--rerun-filter", "all", "--threads", "1"]));
-    assert_eq!(scenes_in(&all), vec![COLLISION_CASE.to_string(), OFF_ROAD_CASE.to_string(), PASSING_CASE.to_string()]);
+    let mut expected = vec![COLLISION_CASE.to_string(), OFF_ROAD_CASE.to_string(), PASSING_CASE.to_string()];
+    expected.sort();
+    assert_eq!(scenes_in(&all), expected);
 
     // A threshold of 0 logs nothing (no PDMS is below 0): the file is still a valid, empty recording.
     let none = tmp.0.join("none.rrd");

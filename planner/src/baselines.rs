@@ -134,14 +134,62 @@ impl Planner for PdmClosedPlanner {
 /// The registry's names, in the order they are listed.
 pub const PLANNER_NAMES: [&str; 3] = ["constant-velocity", "log-replay", "pdm-closed"];
 
+/// Every name [`planner_with_options`] knows in this build: [`PLANNER_NAMES`], plus `ego-mlp` (which needs a
+/// checkpoint) in a build with the `torch` feature.
+pub fn planner_names() -> Vec<&'static str> {
+    #[allow(unused_mut)]
+    let mut names = PLANNER_NAMES.to_vec();
+    #[cfg(feature = "torch")]
+    names.push(crate::ego_mlp::NAME);
+    names
+}
+
 /// An unknown planner name.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
-#[error("unknown planner `{name}`; valid names: {}", PLANNER_NAMES.join(", "))]
+#[error("unknown planner `{name}`; valid names: {}", planner_names().join(", "))]
 pub struct UnknownPlanner {
     pub name: String,
 }
 
-/// The planner registered under `name`.
+/// What some planners need beyond their name (today: the checkpoint of the learned planner `ego-mlp`).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct PlannerOptions {
+    /// A model checkpoint (`--checkpoint FILE`).
+    pub checkpoint: Option<std::path::PathBuf>,
+}
+
+/// Why [`planner_with_options`] gave no planner.
+#[derive(Debug, thiserror::Error)]
+pub enum PlannerLookupError {
+    #[error(transparent)]
+    Unknown(#[from] UnknownPlanner),
+    #[error("planner `{0}` needs a checkpoint: pass --checkpoint FILE (written by `s2sim train`)")]
+    NeedsCheckpoint(String),
+    #[error("planner `{0}` takes no checkpoint (--checkpoint is for learned planners: ego-mlp)")]
+    TakesNoCheckpoint(String),
+    #[error("planner `{planner}`: {message}")]
+    Checkpoint { planner: String, message: String },
+}
+
+/// The planner registered under `name`, built with `options`: [`planner_by_name`]'s planners (no options), and in a
+/// build with the `torch` feature `ego-mlp` loaded from `options.checkpoint`.
+pub fn planner_with_options(name: &str, options: &PlannerOptions) -> Result<Box<dyn Planner>, PlannerLookupError> {
+    #[cfg(feature = "torch")]
+    if name == crate::ego_mlp::NAME {
+        let path = options.checkpoint.as_ref().ok_or_else(|| PlannerLookupError::NeedsCheckpoint(name.into()))?;
+        return crate::ego_mlp::EgoMlpPlanner::load(path)
+            .map(|p| Box::new(p) as Box<dyn Planner>)
+            .map_err(|e| PlannerLookupError::Checkpoint { planner: name.into(), message: e.to_string() });
+    }
+    let planner = planner_by_name(name)?;
+    if options.checkpoint.is_some() {
+        return Err(PlannerLookupError::TakesNoCheckpoint(name.into()));
+    }
+    Ok(planner)
+}
+
+/// The planner registered under `name`, for the planners that need no options ([`PLANNER_NAMES`]); learned
+/// planners come from [`planner_with_options`].
 pub fn planner_by_name(name: &str) -> Result<Box<dyn Planner>, UnknownPlanner> {
     match name {
         "constant-velocity" => Ok(Box::new(ConstantVelocity)),
@@ -325,8 +373,23 @@ mod tests {
         for name in PLANNER_NAMES {
             assert_eq!(planner_by_name(name).unwrap().name(), name);
         }
-        let e = planner_by_name("ego-mlp").err().unwrap();
-        assert_eq!(e.to_string(), "unknown planner `ego-mlp`; valid names: constant-velocity, log-replay, pdm-closed");
+        let e = planner_by_name("no-such-planner").err().unwrap();
+        let valid = if cfg!(feature = "torch") { "constant-velocity, log-replay, pdm-closed, ego-mlp" } else { "constant-velocity, log-replay, pdm-closed" };
+        assert_eq!(e.to_string(), format!("unknown planner `no-such-planner`; valid names: {valid}"));
+        // Options: a checkpoint is refused by planners that take none; ego-mlp needs one (torch builds) or is
+        // unknown (default build).
+        let ckpt = PlannerOptions { checkpoint: Some("m.safetensors".into()) };
+        let e = planner_with_options("constant-velocity", &ckpt).err().unwrap();
+        assert!(matches!(e, PlannerLookupError::TakesNoCheckpoint(_)), "{e}");
+        assert_eq!(planner_with_options("log-replay", &PlannerOptions::default()).unwrap().name(), "log-replay");
+        let e = planner_with_options("ego-mlp", &PlannerOptions::default()).err().unwrap();
+        if cfg!(feature = "torch") {
+            assert_eq!(e.to_string(), "planner `ego-mlp` needs a checkpoint: pass --checkpoint FILE (written by `s2sim train`)");
+            let e = planner_with_options("ego-mlp", &ckpt).err().unwrap().to_string();
+            assert!(e.starts_with("planner `ego-mlp`: checkpoint m.safetensors: cannot read"), "{e}");
+        } else {
+            assert!(matches!(e, PlannerLookupError::Unknown(_)), "{e}");
+        }
     }
 
     #[test]

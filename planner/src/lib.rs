@@ -6,12 +6,16 @@
 //! [`baselines`]: constant velocity, log replay of the expert, PDM-Closed as a planner, and
 //! [`planner_by_name`], the registry.
 //!
+//! `ego_mlp` (feature `torch`): the learned ego-state-only planner `ego-mlp` (tch), its training and checkpoints.
+//!
 //! [`pdm_closed`]: NAVSIM v1.1's PDM-Closed as run inside metric caching (the EP reference of the PDM score), built
 //! from [`path`] (`PDMPath`), [`idm`] (`BatchIDMPolicy`), [`forecast`] (`PDMObservation`) and [`corridor`] (the
 //! leading-agent search corridor).
 
 pub mod baselines;
 pub mod corridor;
+#[cfg(feature = "torch")]
+pub mod ego_mlp;
 pub mod forecast;
 pub mod idm;
 pub mod interface;
@@ -19,6 +23,9 @@ pub mod path;
 pub mod pdm_closed;
 pub mod strtree;
 
-pub use baselines::{planner_by_name, ConstantVelocity, LogReplay, PdmClosedPlanner, UnknownPlanner, PLANNER_NAMES};
+pub use baselines::{
+    planner_by_name, planner_names, planner_with_options, ConstantVelocity, LogReplay, PdmClosedPlanner, PlannerLookupError,
+    PlannerOptions, UnknownPlanner, PLANNER_NAMES,
+};
 pub use interface::{plan_scenario, plan_scenarios, Access, CameraInputs, PlanError, Planner, PlannerInput};
 pub use pdm_closed::{pdm_closed, reference_states_41, PdmClosedError, PdmClosedOutput, ProposalSummary};

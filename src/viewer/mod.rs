@@ -55,7 +55,7 @@ impl LogFilter {
     pub fn wants(&self, eval: &SceneEvaluation) -> bool {
         match self.filter {
             RerunFilter::All => true,
-            RerunFilter::Failed => eval.candidates.iter().any(|c| !(c.score.pdms >= self.threshold)),
+            RerunFilter::Failed => eval.candidates.iter().any(|c| c.score.pdms < self.threshold || c.score.pdms.is_nan()),
         }
     }
 }
@@ -141,6 +141,9 @@ pub struct ViewArgs {
     /// Worker threads (0 = one per core).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
+    /// Open the recording at this scene time (s): it plays fast up to it, then loops over [t, t + 0.09 s].
+    #[arg(long, value_name = "SECONDS")]
+    pub focus_time: Option<f64>,
 }
 
 /// The `score` flags that add a recording (`#[command(flatten)]`).
@@ -194,7 +197,12 @@ pub fn run_view(opts: &ViewArgs) -> anyhow::Result<bool> {
     }
     let planner = opts.planner.as_deref().map(planner::planner_by_name).transpose()?;
     let inputs = crate::inputs::collect(&opts.paths);
-    let recorder = Recorder::create(&opts.out, LogFilter::ALL)?;
+    #[allow(unused_mut)]
+    let mut recorder = Recorder::create(&opts.out, LogFilter::ALL)?;
+    #[cfg(feature = "viewer")]
+    {
+        recorder.inner.focus_time_s = opts.focus_time;
+    }
     let pool = rayon::ThreadPoolBuilder::new().num_threads(opts.threads).build().context("building the thread pool")?;
     let rows = {
         let observer = recorder.as_observer();

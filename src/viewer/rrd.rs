@@ -65,14 +65,33 @@ pub fn entity_name(s: &str) -> String {
     }
 }
 
-/// World → logged 2D coordinates of one scene.
+/// Margin around the rollouts' bounding box that the map and the objects are cut to (m).
+pub const WINDOW_MARGIN_M: f64 = 20.0;
+
+/// World → logged 2D coordinates of one scene, and the scene window the map and objects are cut to.
 #[derive(Clone, Copy)]
 struct Frame {
     x0: f64,
     y0: f64,
+    min: [f64; 2],
+    max: [f64; 2],
 }
 
 impl Frame {
+    /// Origin at `origin`; window = bounding box of `points` widened by [`WINDOW_MARGIN_M`].
+    fn new(origin: &Pose2, points: impl IntoIterator<Item = (f64, f64)>) -> Frame {
+        let mut min = [origin.x, origin.y];
+        let mut max = min;
+        for (x, y) in points {
+            if x.is_finite() && y.is_finite() {
+                min = [min[0].min(x), min[1].min(y)];
+                max = [max[0].max(x), max[1].max(y)];
+            }
+        }
+        let m = WINDOW_MARGIN_M;
+        Frame { x0: origin.x, y0: origin.y, min: [min[0] - m, min[1] - m], max: [max[0] + m, max[1] + m] }
+    }
+
     fn p(&self, x: f64, y: f64) -> [f32; 2] {
         [(x - self.x0) as f32, (self.y0 - y) as f32]
     }
@@ -81,14 +100,58 @@ impl Frame {
         self.p(p.x, p.y)
     }
 
-    fn closed(&self, ring: &[Point]) -> Vec<[f32; 2]> {
-        let mut v: Vec<[f32; 2]> = ring.iter().map(|p| self.pt(p)).collect();
-        if let (Some(first), Some(last)) = (v.first().copied(), v.last().copied()) {
-            if first != last {
-                v.push(first);
+    fn inside(&self, p: &Point) -> bool {
+        p.x >= self.min[0] && p.x <= self.max[0] && p.y >= self.min[1] && p.y <= self.max[1]
+    }
+
+    /// The parts of a polyline (a ring when `closed`) inside the window (Liang–Barsky per segment), as strips.
+    fn clip(&self, pts: &[Point], closed: bool) -> Vec<Vec<[f32; 2]>> {
+        let mut out: Vec<Vec<[f32; 2]>> = Vec::new();
+        let n = pts.len();
+        let segments = if closed && n > 2 { n } else { n.saturating_sub(1) };
+        let mut last: Option<(f64, f64)> = None;
+        for i in 0..segments {
+            let (a, b) = (pts[i], pts[(i + 1) % n]);
+            let Some((p, q)) = self.clip_segment((a.x, a.y), (b.x, b.y)) else {
+                last = None;
+                continue;
+            };
+            if last != Some(p) {
+                out.push(vec![self.p(p.0, p.1)]);
+            }
+            out.last_mut().expect("strip").push(self.p(q.0, q.1));
+            last = Some(q);
+        }
+        out
+    }
+
+    fn clip_segment(&self, a: (f64, f64), b: (f64, f64)) -> Option<((f64, f64), (f64, f64))> {
+        let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+        let (mut t0, mut t1) = (0.0_f64, 1.0_f64);
+        for (p, q) in [
+            (-dx, a.0 - self.min[0]),
+            (dx, self.max[0] - a.0),
+            (-dy, a.1 - self.min[1]),
+            (dy, self.max[1] - a.1),
+        ] {
+            if p == 0.0 {
+                if q < 0.0 {
+                    return None;
+                }
+            } else {
+                let r = q / p;
+                if p < 0.0 {
+                    t0 = t0.max(r);
+                } else {
+                    t1 = t1.min(r);
+                }
             }
         }
-        v
+        if t0 > t1 {
+            return None;
+        }
+        let at = |t: f64| if t == 0.0 { a } else if t == 1.0 { b } else { (a.0 + t * dx, a.1 + t * dy) };
+        Some((at(t0), at(t1)))
     }
 
     /// A box outline with a heading tick: centre → front middle → FL, RL, RR, FR → front middle.
@@ -105,6 +168,8 @@ pub struct RrdWriter {
     /// Root paths of the scenes logged, for the layout written by [`RrdWriter::finish`].
     scenes: Mutex<Vec<String>>,
     logged: AtomicUsize,
+    /// Scene time (s) the layout opens at, looping over [t, t + 0.09 s] (`view --focus-time`).
+    pub focus_time_s: Option<f64>,
 }
 
 impl RrdWriter {
@@ -116,7 +181,7 @@ impl RrdWriter {
         let rec = rerun::RecordingStreamBuilder::new(APP_ID)
             .save(path)
             .with_context(|| format!("creating the recording {}", path.display()))?;
-        Ok(RrdWriter { rec, scenes: Mutex::new(Vec::new()), logged: AtomicUsize::new(0) })
+        Ok(RrdWriter { rec, scenes: Mutex::new(Vec::new()), logged: AtomicUsize::new(0), focus_time_s: None })
     }
 
     pub fn logged(&self) -> usize {
@@ -129,7 +194,7 @@ impl RrdWriter {
         let r = SceneLogger {
             rec: &self.rec,
             root: &root,
-            frame: Frame { x0: scenario.ego.rear_axle.x, y0: scenario.ego.rear_axle.y },
+            frame: scene_frame(scenario, eval),
             scenario,
             eval,
             signals: eval.candidates.iter().map(|c| signals_of(&c.simulated_states)).collect(),
@@ -146,6 +211,8 @@ impl RrdWriter {
     pub fn finish(self) -> anyhow::Result<()> {
         use rerun::blueprint::{Blueprint, BlueprintActivation, ContainerLike, Horizontal, Spatial2DView, Tabs, TextDocumentView, TimePanel,
                                TimeSeriesView, Vertical};
+        use rerun::blueprint::components::{LoopMode, PanelState, PlayState};
+        use rerun::blueprint::{BlueprintPanel, SelectionPanel};
         let mut scenes = self.scenes.into_inner().expect("scene list");
         scenes.sort();
         if !scenes.is_empty() {
@@ -168,13 +235,25 @@ impl RrdWriter {
                         .with_row_shares([1.0, 1.0, 1.0, 1.0, 2.2])
                         .into(),
                     ])
-                    .with_column_shares([0.62, 0.38])
+                    .with_column_shares([0.6, 0.4])
                     .with_name(name)
                     .into()
                 })
                 .collect();
+            let mut time_panel = TimePanel::new().with_timeline(TIMELINE_TIME);
+            if let Some(t) = self.focus_time_s {
+                // Play fast (reaching t in about half a second), then loop over [t, t + 0.09 s] (the step at t).
+                time_panel = time_panel
+                    .with_time_selection(rerun::time::TimeInt::from_secs(t)..=rerun::time::TimeInt::from_secs(t + 0.09))
+                    .with_loop_mode(LoopMode::Selection)
+                    .with_playback_speed((t / 0.5).max(1.0))
+                    .with_play_state(PlayState::Playing);
+            }
+            // The side panels start collapsed so the scene gets the room (one click reopens them).
             Blueprint::new(Tabs::new(tabs))
-                .with_time_panel(TimePanel::new().with_timeline(TIMELINE_TIME))
+                .with_blueprint_panel(BlueprintPanel::new().with_state(PanelState::Collapsed))
+                .with_selection_panel(SelectionPanel::new().with_state(PanelState::Collapsed))
+                .with_time_panel(time_panel)
                 .send(&self.rec, BlueprintActivation { make_active: true, make_default: true })
                 .context("sending the layout")?;
         }
@@ -226,89 +305,93 @@ impl SceneLogger<'_> {
     fn log_map(&self) -> Res {
         let f = self.frame;
         let map = &self.scenario.map;
-        let mut roadblocks = Vec::new();
-        let mut connectors = Vec::new();
-        let mut lanes = (Vec::new(), Vec::new());
-        let mut lane_connectors = (Vec::new(), Vec::new());
+        // (strips, labels) per layer; a polygon or line cut by the window may give several strips.
+        type Layer = (Vec<Vec<[f32; 2]>>, Vec<String>);
+        let add = |layer: &mut Layer, pts: &[Point], closed: bool, label: &str| {
+            for strip in f.clip(pts, closed) {
+                layer.0.push(strip);
+                layer.1.push(label.to_string());
+            }
+        };
+        let (mut roadblocks, mut connectors, mut intersections, mut carparks): (Layer, Layer, Layer, Layer) =
+            Default::default();
+        let (mut lanes, mut lane_connectors): (Layer, Layer) = Default::default();
         for rb in &map.roadblocks {
-            if rb.connector {
-                connectors.push(f.closed(rb.polygon.ring()));
-            } else {
-                roadblocks.push(f.closed(rb.polygon.ring()));
-            }
+            add(if rb.connector { &mut connectors } else { &mut roadblocks }, rb.polygon.ring(), true, &rb.id);
             for lane in &rb.lanes {
-                let line: Vec<[f32; 2]> = lane.baseline.points().iter().map(|p| f.pt(p)).collect();
-                let target = if rb.connector { &mut lane_connectors } else { &mut lanes };
-                target.0.push(line);
-                target.1.push(lane.id.clone());
+                add(if rb.connector { &mut lane_connectors } else { &mut lanes }, lane.baseline.points(), false, &lane.id);
             }
         }
-        let rings = |areas: &[sim::map::Area]| areas.iter().map(|a| f.closed(a.polygon.ring())).collect::<Vec<_>>();
-        let layers: [(&str, Vec<Vec<[f32; 2]>>, [u8; 3]); 4] = [
-            ("roadblocks", roadblocks, GREY),
-            ("roadblock_connectors", connectors, [110, 110, 160]),
-            ("intersections", rings(&map.intersections), [170, 120, 60]),
-            ("carparks", rings(&map.carparks), [80, 150, 80]),
+        for a in &map.intersections {
+            add(&mut intersections, a.polygon.ring(), true, &a.id);
+        }
+        for a in &map.carparks {
+            add(&mut carparks, a.polygon.ring(), true, &a.id);
+        }
+        let layers: [(&str, Layer, [u8; 3], f32, f32); 6] = [
+            ("drivable/roadblocks", roadblocks, GREY, 0.15, 1.0),
+            ("drivable/roadblock_connectors", connectors, [110, 110, 160], 0.15, 1.0),
+            ("drivable/intersections", intersections, [170, 120, 60], 0.15, 1.0),
+            ("drivable/carparks", carparks, [80, 150, 80], 0.15, 1.0),
+            ("lanes", lanes, [200, 200, 200], 0.06, 2.0),
+            ("lane_connectors", lane_connectors, [150, 150, 220], 0.06, 2.0),
         ];
-        for (name, strips, c) in layers {
-            if !strips.is_empty() {
-                self.rec.log_static(
-                    self.path(&format!("world/map/drivable/{name}")),
-                    &LineStrips2D::new(strips).with_colors([color(c)]).with_radii([0.15]).with_draw_order(1.0),
-                )?;
-            }
-        }
-        for (name, (strips, ids), c) in
-            [("lanes", lanes, [200, 200, 200]), ("lane_connectors", lane_connectors, [150, 150, 220])]
-        {
+        for (name, (strips, ids), c, radius, order) in layers {
             if !strips.is_empty() {
                 self.rec.log_static(
                     self.path(&format!("world/map/{name}")),
                     &LineStrips2D::new(strips)
                         .with_colors([color(c)])
-                        .with_radii([0.06])
+                        .with_radii([radius])
                         .with_labels(ids)
                         .with_show_labels(false)
-                        .with_draw_order(2.0),
+                        .with_draw_order(order),
                 )?;
             }
         }
         // Red traffic lights: the lane connectors they close.
-        let red: Vec<Vec<[f32; 2]>> = self
-            .scenario
-            .traffic_lights
-            .iter()
-            .filter(|t| t.red)
-            .filter_map(|t| map.lane_ref(&t.lane_connector_id))
-            .map(|r| map.lane(r).baseline.points().iter().map(|p| f.pt(p)).collect())
-            .collect();
-        if !red.is_empty() {
+        let mut red: Layer = Default::default();
+        for t in self.scenario.traffic_lights.iter().filter(|t| t.red) {
+            if let Some(r) = map.lane_ref(&t.lane_connector_id) {
+                add(&mut red, map.lane(r).baseline.points(), false, &t.lane_connector_id);
+            }
+        }
+        if !red.0.is_empty() {
             self.rec.log_static(
                 self.path("world/map/red_lights"),
-                &LineStrips2D::new(red).with_colors([color([255, 0, 0])]).with_radii([0.25]).with_draw_order(3.0),
+                &LineStrips2D::new(red.0)
+                    .with_colors([color([255, 0, 0])])
+                    .with_radii([0.25])
+                    .with_labels(red.1)
+                    .with_show_labels(false)
+                    .with_draw_order(3.0),
             )?;
         }
         if let Some(c) = &self.eval.prepared.centerline {
-            let line: Vec<[f32; 2]> = c.line.points().iter().map(|p| f.pt(p)).collect();
-            self.rec.log_static(
-                self.path("world/map/route_centerline"),
-                &LineStrips2D::new([line]).with_colors([color(ROUTE)]).with_radii([0.25]).with_draw_order(3.0),
-            )?;
+            let strips = f.clip(c.line.points(), false);
+            if !strips.is_empty() {
+                self.rec.log_static(
+                    self.path("world/map/route_centerline"),
+                    &LineStrips2D::new(strips).with_colors([color(ROUTE)]).with_radii([0.25]).with_draw_order(3.0),
+                )?;
+            }
         }
         // The scorer's drivable map (polygons within 100 m, by nuPlan layer), for the area checks.
-        let mut by_layer: Vec<(MapLayer, Vec<Vec<[f32; 2]>>, Vec<String>)> = Vec::new();
+        let mut by_layer: Vec<(MapLayer, Layer)> = Vec::new();
         for e in &self.eval.prepared.drivable_map.entries {
-            let slot = match by_layer.iter().position(|(l, _, _)| *l == e.layer) {
+            let slot = match by_layer.iter().position(|(l, _)| *l == e.layer) {
                 Some(i) => i,
                 None => {
-                    by_layer.push((e.layer, Vec::new(), Vec::new()));
+                    by_layer.push((e.layer, Default::default()));
                     by_layer.len() - 1
                 }
             };
-            by_layer[slot].1.push(f.closed(e.polygon.ring()));
-            by_layer[slot].2.push(e.token.clone());
+            add(&mut by_layer[slot].1, e.polygon.ring(), true, &e.token);
         }
-        for (layer, strips, tokens) in by_layer {
+        for (layer, (strips, tokens)) in by_layer {
+            if strips.is_empty() {
+                continue;
+            }
             self.rec.log_static(
                 self.path(&format!("world/map/scorer_drivable_map/{}", layer.as_str().to_ascii_lowercase())),
                 &LineStrips2D::new(strips)
@@ -526,7 +609,8 @@ impl SceneLogger<'_> {
             ("static_objects", |k| !k.is_agent()),
         ];
         for (name, pick) in groups {
-            let boxes: Vec<&ObservedBox> = frame.iter().filter(|b| pick(obs.tracks[b.track].kind)).collect();
+            let boxes: Vec<&ObservedBox> =
+                frame.iter().filter(|b| pick(obs.tracks[b.track].kind) && self.frame.inside(&b.center)).collect();
             let path = self.path(&format!("world/{name}"));
             if boxes.is_empty() {
                 // Clear what an earlier step showed (nothing is logged for a group that never appears).
@@ -635,7 +719,12 @@ impl SceneLogger<'_> {
         }
         self.rec.log(
             self.candidate_path(c, "ttc_projection"),
-            &LineStrips2D::new(strips).with_colors([color(TTC)]).with_radii([0.07]).with_labels(labels).with_draw_order(10.0),
+            &LineStrips2D::new(strips)
+                .with_colors([color(TTC)])
+                .with_radii([0.07])
+                .with_labels(labels)
+                .with_show_labels(false)
+                .with_draw_order(10.0),
         )?;
         if !hit_strips.is_empty() {
             self.rec.log(
@@ -696,6 +785,25 @@ const SIGNALS: [(&str, Option<(f64, f64)>); 7] = [
     ("yaw_accel", Some((-comfort::YAW_ACCEL_ABS_MAX_RADPS2, comfort::YAW_ACCEL_ABS_MAX_RADPS2))),
     ("yaw_rate", Some((-comfort::YAW_RATE_ABS_MAX_RADPS, comfort::YAW_RATE_ABS_MAX_RADPS))),
 ];
+
+/// The scene frame: origin at the ego's initial rear axle, window around every rollout and pose of the scene.
+fn scene_frame(scenario: &Scenario, eval: &SceneEvaluation) -> Frame {
+    let ego = scenario.ego.rear_axle;
+    let mut pts: Vec<(f64, f64)> = Vec::new();
+    for c in &eval.candidates {
+        pts.extend(c.simulated_states.iter().chain(&c.reference_states).map(|s| (s[idx::X], s[idx::Y])));
+    }
+    for c in &scenario.candidates {
+        pts.extend(c.trajectory.poses.iter().map(|p| ego.compose(p)).map(|p| (p.x, p.y)));
+    }
+    if let Some((states, _)) = &eval.reference.rollout {
+        pts.extend(states.iter().map(|s| (s[idx::X], s[idx::Y])));
+    }
+    if let Some(pdm) = &eval.reference.pdm_closed {
+        pts.extend(pdm.trajectory_10hz.iter().map(|p| (p.x, p.y)));
+    }
+    Frame::new(&ego, pts)
+}
 
 /// The comfort signals exactly as the checks see them (smoothed, rounded), one per state.
 fn signals_of(states: &[StateRow]) -> ComfortSignals {

@@ -1,0 +1,229 @@
+//! Tests of the learned planner (feature `torch`).
+
+use super::*;
+use sim::format::parse_scenario;
+
+/// A scene: ego at the origin heading `heading` at `v` m/s on a wide straight road, a straight 2 Hz history, and
+/// an `expert` that follows an arc whose curvature depends on the command (left +0.03, straight 0, right −0.03).
+pub(crate) fn scene(token: &str, log: &str, v: f64, heading: f64, cmd: &str) -> Scenario {
+    let kappa = match cmd {
+        "left" => 0.03,
+        "right" => -0.03,
+        _ => 0.0,
+    };
+    let (s, c) = heading.sin_cos();
+    let w = |x: f64, y: f64| [x * c - y * s, x * s + y * c];
+    let road: Vec<[f64; 2]> = [[-100.0, -100.0], [200.0, -100.0], [200.0, 100.0], [-100.0, 100.0]].iter().map(|p| w(p[0], p[1])).collect();
+    let centerline: Vec<[f64; 2]> = [[-100.0, 0.0], [200.0, 0.0]].iter().map(|p| w(p[0], p[1])).collect();
+    let expert: Vec<[f64; 3]> = (1..=8)
+        .map(|k| {
+            let d = v * 0.5 * k as f64;
+            if kappa == 0.0 {
+                [d, 0.0, 0.0]
+            } else {
+                [(kappa * d).sin() / kappa, (1.0 - (kappa * d).cos()) / kappa, kappa * d]
+            }
+        })
+        .collect();
+    let hist: Vec<[f64; 3]> = (0..4)
+        .map(|k| {
+            let p = w(-(3 - k) as f64 * 0.5 * v, 0.0);
+            [p[0], p[1], heading]
+        })
+        .collect();
+    let j = serde_json::json!({
+        "schema": "s2sim-scenario/1", "token": token, "log_id": log,
+        "ego": {"x": 0.0, "y": 0.0, "heading": heading, "vx": v, "vy": 0.0, "ax": 0.0, "ay": 0.0},
+        "ego_history_xyh_2hz": hist,
+        "driving_command": cmd,
+        "map": {"drivable_areas": [{"id": "road", "type": "roadblock", "polygon": road}],
+                "route_centerline": centerline, "speed_limit_mps": 15.0},
+        "agents": {"frames": (0..11).map(|k| serde_json::json!({"time_s": k as f64 * 0.5, "boxes": []})).collect::<Vec<_>>()},
+        "candidates": [{"name": "expert", "interval_length": 0.5, "poses": expert}],
+        "reference": {"mode": "pdm_closed"}
+    });
+    parse_scenario(j.to_string().as_bytes()).expect("valid scene")
+}
+
+/// `n` scenes over 4 logs, speeds and commands varied deterministically.
+pub(crate) fn samples(n: usize) -> Vec<Sample> {
+    let cmds = ["left", "straight", "right"];
+    (0..n)
+        .map(|i| {
+            let v = 2.0 + (i * 7 % 13) as f64;
+            let s = scene(&format!("s{i:03}"), &format!("log{}", i % 4), v, 0.1 * (i % 5) as f64, cmds[i % 3]);
+            sample_from(&s).unwrap()
+        })
+        .collect()
+}
+
+fn small_opts(epochs: usize) -> TrainOptions {
+    TrainOptions { epochs, seed: 7, val_fraction: 0.25, hidden_dim: 32, hidden_layers: 2, batch_size: 16, ..Default::default() }
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("s2sim-ego-mlp-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+#[test]
+fn features_are_in_the_ego_frame() {
+    // The world heading does not matter: history, velocity and command are ego-frame / body-frame quantities.
+    let a = features(&PlannerInput::agent_view(&scene("a", "l", 8.0, 0.0, "left")));
+    let b = features(&PlannerInput::agent_view(&scene("b", "l", 8.0, 1.3, "left")));
+    for (x, y) in a.iter().zip(&b) {
+        assert!((x - y).abs() < 1e-4, "{a:?} vs {b:?}");
+    }
+    assert_eq!(a[0], -12.0); // oldest history pose: 1.5 s back at 8 m/s
+    assert_eq!(a[12], 8.0);
+    assert_eq!(&a[16..], &[1.0, 0.0, 0.0, 0.0]);
+    assert_eq!(input_feature_names().len(), INPUT_DIM);
+}
+
+#[test]
+fn split_is_log_disjoint_and_deterministic() {
+    let s = samples(40);
+    let a = split_by_log(&s, 3, 0.25).unwrap();
+    assert_eq!(a, split_by_log(&s, 3, 0.25).unwrap());
+    assert!(a.train_logs.iter().all(|l| !a.val_logs.contains(l)));
+    assert_eq!(a.train_tokens.len() + a.val_tokens.len(), 40);
+    for smp in &s {
+        assert_eq!(a.val_logs.contains(&smp.log), a.val_tokens.contains(&smp.token));
+    }
+    assert!(!a.val_logs.is_empty() && !a.train_logs.is_empty());
+    // Some seed picks other validation logs.
+    assert!((0..20).any(|seed| split_by_log(&s, seed, 0.25).unwrap().val_logs != a.val_logs));
+    let one_log: Vec<Sample> = s.iter().filter(|x| x.log == "log0").cloned().collect();
+    let e = split_by_log(&one_log, 0, 0.2).unwrap_err().to_string();
+    assert!(e.contains("at least 2 logs"), "{e}");
+}
+
+#[test]
+fn training_lowers_the_validation_loss_and_keeps_the_best_epoch() {
+    let s = samples(60);
+    let split = split_by_log(&s, 7, 0.25).unwrap();
+    let mut seen = 0;
+    let t = train(&s, &split, &small_opts(60), &mut |_| seen += 1).unwrap();
+    assert_eq!(seen, 60);
+    let info = t.model.meta().training.clone().unwrap();
+    let best = t.history.iter().map(|h| h.val_loss).fold(f64::INFINITY, f64::min);
+    assert_eq!(info.best_val_loss, best);
+    assert!(info.best_val_loss < 0.25 * info.initial_val_loss, "{} → {}", info.initial_val_loss, info.best_val_loss);
+    assert!(t.history[info.best_epoch - 1].best);
+    // The model returned is the best epoch's.
+    let val: Vec<&Sample> = s.iter().filter(|x| split.val_tokens.contains(&x.token)).collect();
+    let (xv, yv) = stack(&val);
+    assert!((l1_loss(&t.model, &xv, &yv) - best).abs() < 1e-9);
+    // Same seed, same result.
+    let t2 = train(&s, &split, &small_opts(60), &mut |_| {}).unwrap();
+    assert_eq!(t2.model.meta().training.clone().unwrap().best_val_loss, best);
+}
+
+#[test]
+fn save_and_load_give_identical_outputs() {
+    let s = samples(24);
+    let split = split_by_log(&s, 1, 0.25).unwrap();
+    let t = train(&s, &split, &small_opts(5), &mut |_| {}).unwrap();
+    let path = tmp("roundtrip").join("m.safetensors");
+    t.model.save(&path).unwrap();
+    let loaded = EgoMlp::load(&path).unwrap();
+    assert_eq!(loaded.meta(), t.model.meta());
+    assert_eq!(loaded.num_parameters(), t.model.num_parameters());
+    let rows: Vec<[f32; INPUT_DIM]> = s.iter().map(|x| x.features).collect();
+    let (a, b) = (t.model.predict(&rows), loaded.predict(&rows));
+    assert_eq!(a, b, "bit-identical outputs after save/load");
+    // Through the planner interface too, single and batched.
+    let planner = EgoMlpPlanner::load(&path).unwrap();
+    let sc = scene("x", "l", 6.0, 0.4, "right");
+    let one = crate::plan_scenario(&planner, &sc, None).unwrap();
+    let batch = crate::plan_scenarios(&planner, &[&sc, &sc], None);
+    // (A batched forward may use other BLAS kernels than batch 1: equal up to float32 rounding.)
+    for (a, b) in batch[0].as_ref().unwrap().poses.iter().zip(&one.poses) {
+        assert!((a.x - b.x).abs() < 1e-4 && (a.y - b.y).abs() < 1e-4 && (a.heading - b.heading).abs() < 1e-5, "{a:?} vs {b:?}");
+    }
+    assert_eq!(batch[0], batch[1]);
+    assert_eq!(crate::plan_scenario(&planner, &sc, None).unwrap(), one, "batch 1 is deterministic");
+    assert_eq!(one.poses.len(), 8);
+    // Saving the loaded model again gives the same bytes.
+    let path2 = path.with_file_name("m2.safetensors");
+    loaded.save(&path2).unwrap();
+    assert_eq!(std::fs::read(&path).unwrap(), std::fs::read(&path2).unwrap());
+}
+
+fn raw_parts(model: &EgoMlp) -> Vec<(String, Vec<usize>, Vec<f32>)> {
+    let m = model.meta();
+    let vars = model.vs.variables();
+    expected_tensors(m.input_dim, m.hidden_dim, m.hidden_layers, m.output_dim)
+        .into_iter()
+        .map(|(n, shape)| {
+            let t = vars[&n].detach().contiguous();
+            let mut d = vec![0f32; t.numel()];
+            t.copy_data(&mut d, t.numel());
+            (n, shape, d)
+        })
+        .collect()
+}
+
+#[test]
+fn missing_or_mismatched_checkpoints_are_clear_errors() {
+    let dir = tmp("errors");
+    let s = samples(16);
+    let split = split_by_log(&s, 1, 0.25).unwrap();
+    let model = train(&s, &split, &small_opts(1), &mut |_| {}).unwrap().model;
+    let err = |p: &Path| EgoMlp::load(p).unwrap_err().to_string();
+
+    let missing = dir.join("nope.safetensors");
+    let e = err(&missing);
+    assert!(e.contains("nope.safetensors") && e.contains("cannot read"), "{e}");
+
+    let junk = dir.join("junk.safetensors");
+    std::fs::write(&junk, b"not a checkpoint at all").unwrap();
+    assert!(err(&junk).contains("not a safetensors file"), "{}", err(&junk));
+
+    // A safetensors file without our metadata.
+    let bare = dir.join("bare.safetensors");
+    let data = [0f32; 4];
+    let bytes: Vec<u8> = data.iter().flat_map(|x| x.to_le_bytes()).collect();
+    let v = safetensors::tensor::TensorView::new(safetensors::Dtype::F32, vec![4], &bytes).unwrap();
+    safetensors::tensor::serialize_to_file(vec![("w", v)], &None, &bare).unwrap();
+    assert!(err(&bare).contains("no `s2sim` metadata"), "{}", err(&bare));
+
+    let parts = raw_parts(&model);
+    // Wrong input dims in the metadata.
+    let mut meta = model.meta().clone();
+    meta.input_dim = 19;
+    let p = dir.join("dims.safetensors");
+    write_checkpoint(&p, &meta, &parts).unwrap();
+    let e = err(&p);
+    assert!(e.contains("input_dim is 19, this build expects 20"), "{e}");
+
+    // Metadata says 64 hidden units, tensors have 32.
+    let mut meta = model.meta().clone();
+    meta.hidden_dim = 64;
+    write_checkpoint(&p, &meta, &parts).unwrap();
+    let e = err(&p);
+    assert!(e.contains("tensor `fc0.weight` has shape [32, 20]") && e.contains("expected [64, 20]"), "{e}");
+
+    // A tensor missing.
+    let fewer: Vec<_> = parts.iter().filter(|(n, _, _)| n != "fc2.bias").cloned().collect();
+    write_checkpoint(&p, model.meta(), &fewer).unwrap();
+    let e = err(&p);
+    assert!(e.contains("missing tensor `fc2.bias`") && e.contains("fc0.weight"), "{e}");
+
+    // An extra tensor.
+    let mut more = parts.clone();
+    more.push(("fc9.weight".into(), vec![2], vec![0.0, 1.0]));
+    write_checkpoint(&p, model.meta(), &more).unwrap();
+    assert!(err(&p).contains("unexpected tensor(s) fc9.weight"), "{}", err(&p));
+
+    // Another format.
+    let mut meta = model.meta().clone();
+    meta.format = "s2sim-ego-mlp/0".into();
+    write_checkpoint(&p, &meta, &parts).unwrap();
+    assert!(err(&p).contains("format is s2sim-ego-mlp/0"), "{}", err(&p));
+
+    // The untouched parts load.
+    write_checkpoint(&p, model.meta(), &parts).unwrap();
+    EgoMlp::load(&p).unwrap();
+}

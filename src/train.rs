@@ -1,0 +1,360 @@
+//! `s2sim train` (the learned ego-state planner `ego-mlp`) and `s2sim compute-report` (a planner's compute cost).
+//! Both need a build with `--features torch` (after `bash scripts/setup.sh && source scripts/env.sh`); without it
+//! they are run errors that say so.
+
+use std::path::PathBuf;
+
+/// `s2sim train`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct TrainArgs {
+    /// Scenario files or folders (recursively) to learn from; scenes need an `expert` candidate (scenes converted
+    /// from real logs carry one) and, for the split, a `log_id`.
+    #[arg(long, required = true, num_args = 1.., value_name = "DIR")]
+    pub scenes: Vec<PathBuf>,
+    /// The checkpoint to write (`.safetensors`); the split goes to `<stem>.split.json`, the loss history to
+    /// `<stem>.history.csv` next to it.
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
+    /// Training epochs; the kept weights are those of the epoch with the lowest validation loss.
+    #[arg(long, default_value_t = 200)]
+    pub epochs: usize,
+    /// Seed of the split, the initialisation and the batch order.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Fraction of scenes (whole logs, chosen by `log_id` from the seed) held out for validation.
+    #[arg(long, default_value_t = 0.2)]
+    pub val_fraction: f64,
+    /// Width of the hidden layers (the defaults, 128 × 1, had the lowest validation L1 of 7 settings tried on the
+    /// scenes converted from ../shared/data, seeds 0–2; docs/ego_mlp.md).
+    #[arg(long, default_value_t = 128)]
+    pub hidden_dim: usize,
+    /// Number of hidden layers.
+    #[arg(long, default_value_t = 1)]
+    pub hidden_layers: usize,
+    #[arg(long, default_value_t = 64)]
+    pub batch_size: usize,
+    /// AdamW learning rate.
+    #[arg(long, default_value_t = 1e-3)]
+    pub lr: f64,
+    /// AdamW weight decay.
+    #[arg(long, default_value_t = 1e-4)]
+    pub weight_decay: f64,
+    /// libtorch threads (results are deterministic for a seed and a thread count).
+    #[arg(long, default_value_t = 1)]
+    pub threads: i32,
+}
+
+/// `s2sim compute-report`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct ComputeReportArgs {
+    /// Scenario files or folders whose agent inputs are planned (default: one synthetic input, ego at rest).
+    pub paths: Vec<PathBuf>,
+    /// The planner (any registry name; parameters are reported for learned planners).
+    #[arg(long, value_name = "NAME")]
+    pub planner: String,
+    /// The planner's checkpoint (`ego-mlp`).
+    #[arg(long, value_name = "FILE")]
+    pub checkpoint: Option<PathBuf>,
+    /// Timed batch-1 calls (after 10% warm-up).
+    #[arg(long, default_value_t = 2000)]
+    pub iterations: usize,
+    /// Batch size of the batched-throughput measurement.
+    #[arg(long, default_value_t = 256)]
+    pub batch: usize,
+    /// libtorch threads (0 = libtorch's default).
+    #[arg(long, default_value_t = 1)]
+    pub threads: i32,
+    /// Write the report (Markdown) here as well as to stdout.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+#[cfg(not(feature = "torch"))]
+const NO_TORCH: &str = "this s2sim was built without the `torch` feature; run `bash scripts/setup.sh && source scripts/env.sh`, then build with `cargo build --release --features torch`";
+
+/// Runs `s2sim train`.
+#[cfg(not(feature = "torch"))]
+pub fn run_train(_args: &TrainArgs) -> anyhow::Result<bool> {
+    anyhow::bail!("{NO_TORCH}")
+}
+
+/// Runs `s2sim compute-report`.
+#[cfg(not(feature = "torch"))]
+pub fn run_compute_report(_args: &ComputeReportArgs) -> anyhow::Result<bool> {
+    anyhow::bail!("{NO_TORCH}")
+}
+
+#[cfg(feature = "torch")]
+pub use with_torch::{run_compute_report, run_train};
+
+/// Peak and current resident memory of this process (`VmHWM`, `VmRSS` of /proc/self/status), KiB.
+pub fn memory_kib() -> (Option<u64>, Option<u64>) {
+    let s = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    let field = |name: &str| {
+        s.lines()
+            .find(|l| l.starts_with(name))
+            .and_then(|l| l.split_whitespace().nth(1))
+            .and_then(|v| v.parse().ok())
+    };
+    (field("VmHWM:"), field("VmRSS:"))
+}
+
+#[cfg(feature = "torch")]
+mod with_torch {
+    use std::io::Write;
+    use std::time::Instant;
+
+    use anyhow::Context;
+    use planner::ego_mlp::{self, EgoMlpPlanner, Sample, TrainOptions};
+    use planner::{plan_scenario, Planner};
+    use rayon::prelude::*;
+
+    use super::{memory_kib, ComputeReportArgs, TrainArgs};
+    use crate::inputs::{collect, load_all, Input};
+
+    fn sidecar(out: &std::path::Path, suffix: &str) -> std::path::PathBuf {
+        let stem = out.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "checkpoint".into());
+        out.with_file_name(format!("{stem}{suffix}"))
+    }
+
+    pub fn run_train(args: &TrainArgs) -> anyhow::Result<bool> {
+        ego_mlp::tch::set_num_threads(args.threads.max(1));
+        let inputs = collect(&args.scenes);
+        let mut problems = Vec::new();
+        let loaded: Vec<Result<Vec<Result<Sample, String>>, String>> = inputs
+            .par_iter()
+            .map(|i| match i {
+                Input::File(p) => load_all(p).map(|ss| ss.iter().map(ego_mlp::sample_from).collect()),
+                Input::Problem { path, error } => Err(format!("{}: {error}", path.display())),
+            })
+            .collect();
+        let mut samples = Vec::new();
+        let mut skipped = Vec::new();
+        for r in loaded {
+            match r {
+                Err(e) => problems.push(e),
+                Ok(v) => {
+                    for s in v {
+                        match s {
+                            Ok(s) => samples.push(s),
+                            Err(e) => skipped.push(e),
+                        }
+                    }
+                }
+            }
+        }
+        for p in &problems {
+            eprintln!("error: {p}");
+        }
+        if !skipped.is_empty() {
+            eprintln!("warning: {} scene(s) left out (first: {})", skipped.len(), skipped[0]);
+        }
+        anyhow::ensure!(!samples.is_empty(), "no scene with an `expert` candidate (8 poses at 0.5 s) in the given paths");
+        samples.sort_by(|a, b| a.token.cmp(&b.token));
+        let split = ego_mlp::split_by_log(&samples, args.seed, args.val_fraction)?;
+        eprintln!(
+            "train: {} scenes ({} logs) for training, {} scenes ({} logs: {}) for validation; seed {}",
+            split.train_tokens.len(),
+            split.train_logs.len(),
+            split.val_tokens.len(),
+            split.val_logs.len(),
+            split.val_logs.join(", "),
+            args.seed
+        );
+        let opts = TrainOptions {
+            epochs: args.epochs,
+            seed: args.seed,
+            val_fraction: args.val_fraction,
+            hidden_dim: args.hidden_dim,
+            hidden_layers: args.hidden_layers,
+            batch_size: args.batch_size,
+            learning_rate: args.lr,
+            weight_decay: args.weight_decay,
+        };
+        let bar = indicatif::ProgressBar::new(args.epochs as u64);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("{spinner} training [{bar:30}] {pos}/{len} epochs ({per_sec}) {msg}")
+                .context("progress bar template")?
+                .progress_chars("=> "),
+        );
+        let mut best = f64::INFINITY;
+        let mut history = String::from("epoch,train_l1,val_l1,best\n");
+        let started = Instant::now();
+        let trained = ego_mlp::train(&samples, &split, &opts, &mut |e| {
+            if e.best {
+                best = e.val_loss;
+            }
+            history.push_str(&format!("{},{:.6},{:.6},{}\n", e.epoch, e.train_loss, e.val_loss, e.best));
+            bar.set_message(format!("train L1 {:.4} · val L1 {:.4} · best val {:.4}", e.train_loss, e.val_loss, best));
+            bar.inc(1);
+        })?;
+        bar.finish_and_clear();
+        let elapsed = started.elapsed().as_secs_f64();
+        if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        }
+        trained.model.save(&args.out)?;
+        let split_path = sidecar(&args.out, ".split.json");
+        let split_json = serde_json::to_string_pretty(&split).context("split to JSON")?;
+        crate::report::write_atomic(&split_path, format!("{split_json}\n").as_bytes())
+            .with_context(|| format!("writing {}", split_path.display()))?;
+        let hist_path = sidecar(&args.out, ".history.csv");
+        crate::report::write_atomic(&hist_path, history.as_bytes()).with_context(|| format!("writing {}", hist_path.display()))?;
+        let info = trained.model.meta().training.clone().expect("trained");
+        eprintln!(
+            "train: {} epochs in {elapsed:.1} s; validation L1 {:.4} (untrained) → {:.4} at epoch {} (kept); {} parameters",
+            info.epochs,
+            info.initial_val_loss,
+            info.best_val_loss,
+            info.best_epoch,
+            trained.model.num_parameters()
+        );
+        eprintln!("train: wrote {}, {}, {}", args.out.display(), split_path.display(), hist_path.display());
+        Ok(problems.is_empty())
+    }
+
+    fn percentile(sorted: &[f64], q: f64) -> f64 {
+        let i = ((sorted.len() - 1) as f64 * q).round() as usize;
+        sorted[i]
+    }
+
+    fn cpu_name() -> String {
+        std::fs::read_to_string("/proc/cpuinfo")
+            .ok()
+            .and_then(|s| s.lines().find(|l| l.starts_with("model name")).and_then(|l| l.split(':').nth(1)).map(|s| s.trim().to_string()))
+            .unwrap_or_else(|| "unknown CPU".into())
+    }
+
+    pub fn run_compute_report(args: &ComputeReportArgs) -> anyhow::Result<bool> {
+        if args.threads > 0 {
+            ego_mlp::tch::set_num_threads(args.threads);
+        }
+        anyhow::ensure!(args.iterations > 0 && args.batch > 0, "--iterations and --batch must be ≥ 1");
+        let (_, rss_start) = memory_kib();
+        let options = planner::PlannerOptions { checkpoint: args.checkpoint.clone() };
+        let planner = planner::planner_with_options(&args.planner, &options)?;
+        let ego = if args.planner == ego_mlp::NAME {
+            Some(EgoMlpPlanner::load(args.checkpoint.as_ref().expect("checked by the registry"))?)
+        } else {
+            None
+        };
+        let (_, rss_loaded) = memory_kib();
+        // Scenes (their agent views are planned), or one synthetic scene.
+        let mut scenes = Vec::new();
+        for i in collect(&args.paths) {
+            match i {
+                Input::File(p) => scenes.extend(load_all(&p).map_err(anyhow::Error::msg)?),
+                Input::Problem { path, error } => anyhow::bail!("{}: {error}", path.display()),
+            }
+        }
+        if scenes.is_empty() {
+            scenes.push(synthetic_scene()?);
+        }
+        let warm = (args.iterations / 10).max(1);
+        let mut lat = Vec::with_capacity(args.iterations);
+        for k in 0..warm + args.iterations {
+            let s = &scenes[k % scenes.len()];
+            let t = Instant::now();
+            let out = plan_scenario(planner.as_ref(), s, None);
+            let dt = t.elapsed().as_secs_f64();
+            out.map_err(|e| anyhow::anyhow!("{}: {e}", s.token))?;
+            if k >= warm {
+                lat.push(dt);
+            }
+        }
+        let total: f64 = lat.iter().sum();
+        lat.sort_by(|a, b| a.partial_cmp(b).expect("finite"));
+        let mut rows: Vec<(String, String)> = vec![
+            ("planner".into(), planner.name().into()),
+            ("checkpoint".into(), args.checkpoint.as_ref().map(|p| p.display().to_string()).unwrap_or_else(|| "—".into())),
+            ("CPU".into(), format!("{} ({} logical CPUs visible)", cpu_name(), std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1))),
+            ("libtorch threads".into(), ego_mlp::tch::get_num_threads().to_string()),
+        ];
+        if let Some(p) = &ego {
+            let (n, meta) = p.with_model(|m| (m.num_parameters(), m.meta().clone()));
+            rows.push(("parameters".into(), format!("{n} ({:.1} KiB as float32)", n as f64 * 4.0 / 1024.0)));
+            rows.push((
+                "architecture".into(),
+                format!("MLP {} → {}×{} (ReLU) → {}", meta.input_dim, meta.hidden_layers, meta.hidden_dim, meta.output_dim),
+            ));
+            let flops = 2 * n;
+            rows.push(("FLOPs per scene (multiply-adds × 2, approx.)".into(), flops.to_string()));
+        }
+        rows.push((
+            format!("batch-1 latency, end to end (features + forward + checks; {} scenes cycled, {} calls)", scenes.len(), lat.len()),
+            format!(
+                "mean {:.1} µs, p50 {:.1} µs, p90 {:.1} µs, p99 {:.1} µs",
+                total / lat.len() as f64 * 1e6,
+                percentile(&lat, 0.5) * 1e6,
+                percentile(&lat, 0.9) * 1e6,
+                percentile(&lat, 0.99) * 1e6
+            ),
+        ));
+        rows.push(("batch-1 throughput".into(), format!("{:.0} scenes/s", lat.len() as f64 / total)));
+        if let Some(p) = &ego {
+            let inputs: Vec<planner::PlannerInput> = scenes.iter().map(planner::PlannerInput::agent_view).collect();
+            let feats: Vec<[f32; ego_mlp::INPUT_DIM]> = (0..args.batch).map(|i| ego_mlp::features(&inputs[i % inputs.len()])).collect();
+            // Forward only, batch 1.
+            let one = [feats[0]];
+            let reps = args.iterations;
+            for _ in 0..warm {
+                p.with_model(|m| m.predict(&one));
+            }
+            let t = Instant::now();
+            for _ in 0..reps {
+                p.with_model(|m| m.predict(&one));
+            }
+            let fwd1 = t.elapsed().as_secs_f64() / reps as f64;
+            rows.push(("batch-1 latency, forward only (tensor in → poses out; mean)".into(), format!("{:.1} µs", fwd1 * 1e6)));
+            // Batched throughput through the planner's batch form.
+            let batch_inputs: Vec<planner::PlannerInput> = (0..args.batch).map(|i| inputs[i % inputs.len()]).collect();
+            let reps_b = (reps / 20).max(5);
+            p.plan_batch(&batch_inputs);
+            let t = Instant::now();
+            for _ in 0..reps_b {
+                let out = p.plan_batch(&batch_inputs);
+                assert_eq!(out.len(), args.batch);
+            }
+            let per_batch = t.elapsed().as_secs_f64() / reps_b as f64;
+            rows.push((
+                format!("batch-{} throughput (plan_batch, features + one forward)", args.batch),
+                format!("{:.0} scenes/s ({:.2} ms per batch)", args.batch as f64 / per_batch, per_batch * 1e3),
+            ));
+        }
+        let (hwm, rss_end) = memory_kib();
+        let mib = |k: Option<u64>| k.map(|k| format!("{:.1} MiB", k as f64 / 1024.0)).unwrap_or_else(|| "n/a".into());
+        rows.push((
+            "peak memory (VmHWM of the whole process: libtorch, scenes loaded, model)".into(),
+            mib(hwm),
+        ));
+        rows.push((
+            "resident memory: at start / after loading the planner / at the end (VmRSS)".into(),
+            format!("{} / {} / {}", mib(rss_start), mib(rss_loaded), mib(rss_end)),
+        ));
+        let mut text = String::from("| quantity | value |\n|---|---|\n");
+        for (k, v) in &rows {
+            text.push_str(&format!("| {k} | {v} |\n"));
+        }
+        std::io::stdout().write_all(text.as_bytes()).context("writing to stdout")?;
+        if let Some(path) = &args.out {
+            crate::report::write_atomic(path, text.as_bytes()).with_context(|| format!("writing {}", path.display()))?;
+        }
+        Ok(true)
+    }
+
+    /// A scene with the ego at rest on a straight road, for reports without scene files.
+    fn synthetic_scene() -> anyhow::Result<sim::Scenario> {
+        let j = serde_json::json!({
+            "schema": "s2sim-scenario/1", "token": "synthetic",
+            "ego": {"x": 0.0, "y": 0.0, "heading": 0.0, "vx": 0.0, "vy": 0.0, "ax": 0.0, "ay": 0.0},
+            "ego_history_xyh_2hz": [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]],
+            "driving_command": "straight",
+            "map": {"drivable_areas": [{"id": "road", "type": "roadblock", "polygon": [[-50.0, -4.0], [200.0, -4.0], [200.0, 4.0], [-50.0, 4.0]]}],
+                    "route_centerline": [[-50.0, 0.0], [200.0, 0.0]], "speed_limit_mps": 12.0},
+            "agents": {"frames": (0..11).map(|k| serde_json::json!({"time_s": k as f64 * 0.5, "boxes": []})).collect::<Vec<_>>()},
+            "candidates": [],
+            "reference": {"mode": "pdm_closed"}
+        });
+        sim::format::parse_scenario(j.to_string().as_bytes()).map_err(|e| anyhow::anyhow!("synthetic scene: {e}"))
+    }
+}
