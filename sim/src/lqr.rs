@@ -113,7 +113,7 @@ pub fn fit_profiles(poses: &[[f64; 3]], p: &LqrParams) -> ReferenceProfiles {
         })
         .collect();
     let y: Vec<f64> = dxy.iter().flat_map(|d| [d.0, d.1]).collect();
-    let (h, rhs) = normal_equations(m, &rows, &y);
+    let (h, rhs) = normal_equations(m, &rows, &y, 2);
     let mut h = h;
     // Jerk penalty λ·RᵀR with R = [0 | B] of size (M−2)×M, B = `_make_banded_difference_matrix(M − 2)`.
     let r = jerk_regulariser(m);
@@ -129,7 +129,7 @@ pub fn fit_profiles(poses: &[[f64; 3]], p: &LqrParams) -> ReferenceProfiles {
 
     // Curvature fit: unknowns (κ0, κ̇_0 .. κ̇_{M-2}); row k of A is v_k·[dt, dt², …, dt² (k times), 0, …].
     let rows: Vec<[f64; 2]> = velocity.iter().map(|v| [v * dt, v * dt2]).collect();
-    let (mut h, rhs) = normal_equations_single(m, &rows, &dh);
+    let (mut h, rhs) = normal_equations(m, &rows, &dh, 1);
     for i in 0..m {
         h[(i, i)] += if i == 0 { p.initial_curvature_penalty } else { p.curvature_rate_penalty };
     }
@@ -144,19 +144,17 @@ pub fn fit_profiles(poses: &[[f64; 3]], p: &LqrParams) -> ReferenceProfiles {
     ReferenceProfiles { velocity_mps: velocity, curvature_per_m: curvature }
 }
 
-/// `AᵀA` and `Aᵀy` of the velocity fit, whose row `r` (displacement `r / 2`) is `[e0, e1, …, e1, 0, …]` with
-/// `r / 2` copies of `e1 = rows[r][1]` after `e0 = rows[r][0]`.
+/// `AᵀA` and `Aᵀy` of a fit whose row `r` is `[e0, e1, …, e1, 0, …]` with `r / rows_per_step` copies of
+/// `e1 = rows[r][1]` after `e0 = rows[r][0]` (the velocity fit has an x and a y row per step, the curvature fit one).
 ///
-/// Entry (i, j) sums rows `r` with `r / 2 ≥ max(i, j)` in ascending order with `fma` (zero rows add nothing);
-/// `Aᵀy[i]` sums `A[r][i]·y[r]` the same way but with a separate multiply and add.
-fn normal_equations(m: usize, rows: &[[f64; 2]], y: &[f64]) -> (DMatrix<f64>, DVector<f64>) {
-    let first_row = |q: usize| 2 * q;
+/// Entry (i, j) sums rows `r` with `r / rows_per_step ≥ max(i, j)` in ascending order with `fma` (zero rows add
+/// nothing); `Aᵀy[i]` sums `A[r][i]·y[r]` the same way with a separate multiply and add.
+fn normal_equations(m: usize, rows: &[[f64; 2]], y: &[f64], rows_per_step: usize) -> (DMatrix<f64>, DVector<f64>) {
     let mut h = DMatrix::<f64>::zeros(m, m);
     for q in 0..m {
         // (0, 0) only for q = 0; (0, q) for q ≥ 1; (i, j) with max(i, j) = q ≥ 1.
         let (mut s00, mut s01, mut s11) = (0.0f64, 0.0f64, 0.0f64);
-        for r in first_row(q)..rows.len() {
-            let [e0, e1] = rows[r];
+        for &[e0, e1] in &rows[q * rows_per_step..] {
             if q == 0 {
                 s00 = e0.mul_add(e0, s00);
             } else {
@@ -178,46 +176,9 @@ fn normal_equations(m: usize, rows: &[[f64; 2]], y: &[f64]) -> (DMatrix<f64>, DV
     let mut rhs = DVector::<f64>::zeros(m);
     for i in 0..m {
         let mut acc = 0.0;
-        for r in first_row(i)..rows.len() {
-            let e = if i == 0 { rows[r][0] } else { rows[r][1] };
-            acc = e * y[r] + acc;
-        }
-        rhs[i] = acc;
-    }
-    (h, rhs)
-}
-
-/// [`normal_equations`] for a fit with one row per displacement (the curvature fit).
-fn normal_equations_single(m: usize, rows: &[[f64; 2]], y: &[f64]) -> (DMatrix<f64>, DVector<f64>) {
-    let mut h = DMatrix::<f64>::zeros(m, m);
-    for q in 0..m {
-        let (mut s00, mut s01, mut s11) = (0.0f64, 0.0f64, 0.0f64);
-        for row in rows.iter().skip(q) {
-            let [e0, e1] = *row;
-            if q == 0 {
-                s00 = e0.mul_add(e0, s00);
-            } else {
-                s01 = e0.mul_add(e1, s01);
-                s11 = e1.mul_add(e1, s11);
-            }
-        }
-        if q == 0 {
-            h[(0, 0)] = s00;
-        } else {
-            h[(0, q)] = s01;
-            h[(q, 0)] = s01;
-            for i in 1..=q {
-                h[(i, q)] = s11;
-                h[(q, i)] = s11;
-            }
-        }
-    }
-    let mut rhs = DVector::<f64>::zeros(m);
-    for i in 0..m {
-        let mut acc = 0.0;
-        for (k, row) in rows.iter().enumerate().skip(i) {
+        for (r, row) in rows.iter().enumerate().skip(i * rows_per_step) {
             let e = if i == 0 { row[0] } else { row[1] };
-            acc = e * y[k] + acc;
+            acc = e * y[r] + acc;
         }
         rhs[i] = acc;
     }
