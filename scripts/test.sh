@@ -6,5 +6,5 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 # shellcheck source=/dev/null
 source scripts/env.sh
-FEATURES="${S2SIM_TEST_FEATURES-viewer torch}"
+FEATURES="${S2SIM_TEST_FEATURES-viewer torch reactive}"
 cargo test --workspace --locked --features "$FEATURES" "$@"

@@ -14,7 +14,9 @@ fn python_ready(test: &str) -> bool {
     if std::env::var("S2SIM_REQUIRE_PYTHON").as_deref() == Ok("1") {
         panic!("{test}: highway-env is not installed in .venv (S2SIM_REQUIRE_PYTHON=1); run `bash scripts/setup.sh`");
     }
-    eprintln!("SKIPPED {test}: highway-env is not installed in .venv; run `bash scripts/setup.sh`");
+    // Straight to the process's stderr, past libtest's capture, so the skip shows in a normal `cargo test`.
+    use std::io::Write;
+    let _ = writeln!(std::io::stderr(), "SKIPPED {test}: highway-env is not installed in .venv; run `bash scripts/setup.sh`");
     false
 }
 
@@ -175,7 +177,8 @@ fn a_missing_python_package_gives_error_rows_not_a_crash() {
         &["--env", "highway", "--planner", "constant-velocity", "--episodes", "2", "--steps", "40"],
     );
     if stdout.lines().any(|l| l.starts_with("highway,") && l.ends_with(',')) {
-        eprintln!("SKIPPED a_missing_python_package_gives_error_rows_not_a_crash: the base interpreter has highway-env");
+        use std::io::Write;
+        let _ = writeln!(std::io::stderr(), "SKIPPED a_missing_python_package_gives_error_rows_not_a_crash: the base interpreter has highway-env");
         return;
     }
     assert_eq!(code, Some(1), "{stdout}\n{stderr}");
