@@ -205,31 +205,8 @@ pub fn sample_from(scenario: &Scenario) -> Result<Sample, String> {
 // Split
 // ---------------------------------------------------------------------------------------------------------------
 
-/// SplitMix64: the seeded generator of the split and the batch order (no dependency, stable across platforms).
-#[derive(Clone, Debug)]
-pub struct SplitMix64(u64);
-
-impl SplitMix64 {
-    pub fn new(seed: u64) -> Self {
-        SplitMix64(seed)
-    }
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    /// Uniform in 0 .. n (n > 0).
-    pub fn below(&mut self, n: usize) -> usize {
-        (self.next_u64() % n as u64) as usize
-    }
-    pub fn shuffle<T>(&mut self, v: &mut [T]) {
-        for i in (1..v.len()).rev() {
-            v.swap(i, self.below(i + 1));
-        }
-    }
-}
+/// The seeded generator (shared with the rest of the project).
+pub use sim::rng::SplitMix64;
 
 /// A log-disjoint train/validation split (written next to the checkpoint as `*.split.json`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -25,6 +25,7 @@ pub mod lqr;
 pub mod map;
 pub mod observation;
 pub mod prepare;
+pub mod rng;
 pub mod route;
 pub mod scenario;
 pub mod simulator;
