@@ -9,11 +9,13 @@ pub mod evaluate;
 pub mod reference_cache;
 pub mod inputs;
 pub mod plan;
+pub mod render;
 pub mod report;
 pub mod run;
 pub mod stress;
 pub mod submission;
 pub mod train;
+pub mod train_s2planner;
 pub mod viewer;
 #[cfg(feature = "reactive")]
 pub mod reactive;

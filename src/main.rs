@@ -86,14 +86,21 @@ enum Command {
     ///
     /// Exit status: 0 when every episode ran, 1 when some ended in an error row, 2 on a run error.
     Stress(s2sim::stress::StressArgs),
-    /// Train the learned ego-state planner `ego-mlp` on scenes with an `expert` candidate (needs `--features torch`):
-    /// log-disjoint train/validation split by `log_id`, L1 loss, the epoch with the lowest validation loss kept.
+    /// Train a learned planner (`ego-mlp`, or `s2planner` with `--planner s2planner`) on scenes with an `expert`
+    /// candidate (needs `--features torch`): log-disjoint train/validation split by `log_id`, the epoch with the
+    /// lowest validation loss kept.
     ///
     /// Exit status: 0 on success, 1 when some input could not be read (training used the rest), 2 on a run error.
     Train(s2sim::train::TrainArgs),
-    /// A planner's compute cost on this CPU: parameters, batch-1 latency and throughput, batched throughput, peak
-    /// memory (needs `--features torch`).
+    /// A planner's compute cost on this CPU: parameters, FLOPs (s2planner), batch-1 latency and throughput,
+    /// batched throughput, peak memory (needs `--features torch`).
     ComputeReport(s2sim::train::ComputeReportArgs),
+    /// Render the three front camera views of scenes (what `s2planner` sees when a scene has no images) as one
+    /// stitched PNG per scene: road surface, lane boundaries and object boxes from the scene itself, a stand-in
+    /// for real images.
+    ///
+    /// Exit status: 0 when every input was read, 1 when some could not be, 2 on a run error.
+    Render(s2sim::render::RenderArgs),
     /// Measure preparation and scoring cost per scene and per trajectory on scenario files (single thread).
     Bench {
         /// Scenario files or folders.
@@ -197,6 +204,7 @@ fn main() -> ExitCode {
         Command::Train(args) => s2sim::train::run_train(&args),
         Command::ComputeReport(args) => s2sim::train::run_compute_report(&args),
         Command::Stress(args) => s2sim::stress::run_stress(&args),
+        Command::Render(args) => s2sim::render::run_render(&args),
         Command::Bench { paths, iterations, out } => run_bench(&BenchOptions { paths, iterations }).and_then(|report| {
             print!("{report}");
             if let Some(path) = out {

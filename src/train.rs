@@ -1,4 +1,5 @@
-//! `s2sim train` (the learned ego-state planner `ego-mlp`) and `s2sim compute-report` (a planner's compute cost).
+//! `s2sim train` (the learned planners `ego-mlp` and, in `crate::train_s2planner`, `s2planner`) and
+//! `s2sim compute-report` (a planner's compute cost).
 //! Both need a build with `--features torch` (after `bash scripts/setup.sh && source scripts/env.sh`); without it
 //! they are run errors that say so.
 
@@ -15,30 +16,42 @@ pub struct TrainArgs {
     /// `<stem>.history.csv` next to it.
     #[arg(long, value_name = "FILE")]
     pub out: PathBuf,
-    /// Training epochs; the kept weights are those of the epoch with the lowest validation loss.
-    #[arg(long, default_value_t = 200)]
-    pub epochs: usize,
+    /// The planner to train: `ego-mlp` (ego state only) or `s2planner` (cameras + ego state; views rendered from
+    /// the scene when it has no images).
+    #[arg(long, default_value = "ego-mlp", value_name = "NAME")]
+    pub planner: String,
+    /// `s2planner`: its configuration, a JSON file or a built-in name (`tiny`, `s16`, `b16`; planner/configs/).
+    #[arg(long, default_value = "tiny", value_name = "FILE|NAME")]
+    pub config: String,
+    /// `s2planner`: start the backbone from DINOv3 weights (safetensors, official or Hugging Face layout).
+    #[arg(long, value_name = "FILE")]
+    pub backbone_checkpoint: Option<PathBuf>,
+    /// Training epochs (default: 200 for ego-mlp, the configuration's for s2planner); the kept weights are those
+    /// of the epoch with the lowest validation loss.
+    #[arg(long)]
+    pub epochs: Option<usize>,
     /// Seed of the split, the initialisation and the batch order.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Fraction of scenes (whole logs, chosen by `log_id` from the seed) held out for validation.
     #[arg(long, default_value_t = 0.2)]
     pub val_fraction: f64,
-    /// Width of the hidden layers (the defaults, 128 × 1, had the lowest validation L1 of 7 settings tried on the
-    /// scenes converted from ../shared/data, seeds 0–2; docs/ego_mlp.md).
+    /// `ego-mlp`: width of the hidden layers (the defaults, 128 × 1, had the lowest validation L1 of 7 settings
+    /// tried on the scenes converted from ../shared/data, seeds 0–2; docs/ego_mlp.md).
     #[arg(long, default_value_t = 128)]
     pub hidden_dim: usize,
-    /// Number of hidden layers.
+    /// `ego-mlp`: number of hidden layers.
     #[arg(long, default_value_t = 1)]
     pub hidden_layers: usize,
-    #[arg(long, default_value_t = 64)]
-    pub batch_size: usize,
-    /// AdamW learning rate.
-    #[arg(long, default_value_t = 1e-3)]
-    pub lr: f64,
-    /// AdamW weight decay.
-    #[arg(long, default_value_t = 1e-4)]
-    pub weight_decay: f64,
+    /// Batch size (default: 64 for ego-mlp, the configuration's for s2planner).
+    #[arg(long)]
+    pub batch_size: Option<usize>,
+    /// AdamW learning rate (default: 1e-3 for ego-mlp, the configuration's for s2planner).
+    #[arg(long)]
+    pub lr: Option<f64>,
+    /// AdamW weight decay (default: 1e-4 for ego-mlp, the configuration's for s2planner).
+    #[arg(long)]
+    pub weight_decay: Option<f64>,
     /// libtorch threads (results are deterministic for a seed and a thread count).
     #[arg(long, default_value_t = 1)]
     pub threads: i32,
@@ -52,9 +65,13 @@ pub struct ComputeReportArgs {
     /// The planner (any registry name; parameters are reported for learned planners).
     #[arg(long, value_name = "NAME")]
     pub planner: String,
-    /// The planner's checkpoint (`ego-mlp`).
+    /// The planner's checkpoint (`ego-mlp`, `s2planner`). Without one, `s2planner` is built from `--config` with
+    /// random weights (compute cost only).
     #[arg(long, value_name = "FILE")]
     pub checkpoint: Option<PathBuf>,
+    /// `s2planner` without a checkpoint: the configuration (a JSON file or `tiny`, `s16`, `b16`).
+    #[arg(long, default_value = "tiny", value_name = "FILE|NAME")]
+    pub config: String,
     /// Timed batch-1 calls (after 10% warm-up).
     #[arg(long, default_value_t = 2000)]
     pub iterations: usize,
@@ -86,6 +103,8 @@ pub fn run_compute_report(_args: &ComputeReportArgs) -> anyhow::Result<bool> {
 
 #[cfg(feature = "torch")]
 pub use with_torch::{run_compute_report, run_train};
+#[cfg(feature = "torch")]
+pub(crate) use with_torch::{cpu_name, percentile, sidecar, synthetic_scene};
 
 /// Peak and current resident memory of this process (`VmHWM`, `VmRSS` of /proc/self/status), KiB.
 pub fn memory_kib() -> (Option<u64>, Option<u64>) {
@@ -112,13 +131,23 @@ mod with_torch {
     use super::{memory_kib, ComputeReportArgs, TrainArgs};
     use crate::inputs::{collect, load_all, Input};
 
-    fn sidecar(out: &std::path::Path, suffix: &str) -> std::path::PathBuf {
+    pub(crate) fn sidecar(out: &std::path::Path, suffix: &str) -> std::path::PathBuf {
         let stem = out.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "checkpoint".into());
         out.with_file_name(format!("{stem}{suffix}"))
     }
 
     pub fn run_train(args: &TrainArgs) -> anyhow::Result<bool> {
         ego_mlp::tch::set_num_threads(args.threads.max(1));
+        if args.planner == planner::s2planner::NAME {
+            return crate::train_s2planner::run_train(args);
+        }
+        anyhow::ensure!(
+            args.planner == ego_mlp::NAME,
+            "`s2sim train --planner {}`: trainable planners are {} and {}",
+            args.planner,
+            ego_mlp::NAME,
+            planner::s2planner::NAME
+        );
         let inputs = collect(&args.scenes);
         let mut problems = Vec::new();
         let loaded: Vec<Result<Vec<Result<Sample, String>>, String>> = inputs
@@ -162,16 +191,16 @@ mod with_torch {
             args.seed
         );
         let opts = TrainOptions {
-            epochs: args.epochs,
+            epochs: args.epochs.unwrap_or(200),
             seed: args.seed,
             val_fraction: args.val_fraction,
             hidden_dim: args.hidden_dim,
             hidden_layers: args.hidden_layers,
-            batch_size: args.batch_size,
-            learning_rate: args.lr,
-            weight_decay: args.weight_decay,
+            batch_size: args.batch_size.unwrap_or(64),
+            learning_rate: args.lr.unwrap_or(1e-3),
+            weight_decay: args.weight_decay.unwrap_or(1e-4),
         };
-        let bar = indicatif::ProgressBar::new(args.epochs as u64);
+        let bar = indicatif::ProgressBar::new(opts.epochs as u64);
         bar.set_style(
             indicatif::ProgressStyle::with_template("{spinner} training [{bar:30}] {pos}/{len} epochs ({per_sec}) {msg}")
                 .context("progress bar template")?
@@ -213,12 +242,12 @@ mod with_torch {
         Ok(problems.is_empty())
     }
 
-    fn percentile(sorted: &[f64], q: f64) -> f64 {
+    pub(crate) fn percentile(sorted: &[f64], q: f64) -> f64 {
         let i = ((sorted.len() - 1) as f64 * q).round() as usize;
         sorted[i]
     }
 
-    fn cpu_name() -> String {
+    pub(crate) fn cpu_name() -> String {
         std::fs::read_to_string("/proc/cpuinfo")
             .ok()
             .and_then(|s| s.lines().find(|l| l.starts_with("model name")).and_then(|l| l.split(':').nth(1)).map(|s| s.trim().to_string()))
@@ -228,6 +257,9 @@ mod with_torch {
     pub fn run_compute_report(args: &ComputeReportArgs) -> anyhow::Result<bool> {
         if args.threads > 0 {
             ego_mlp::tch::set_num_threads(args.threads);
+        }
+        if args.planner == planner::s2planner::NAME {
+            return crate::train_s2planner::run_compute_report(args);
         }
         anyhow::ensure!(args.iterations > 0 && args.batch > 0, "--iterations and --batch must be ≥ 1");
         let (_, rss_start) = memory_kib();
@@ -343,7 +375,7 @@ mod with_torch {
     }
 
     /// A scene with the ego at rest on a straight road, for reports without scene files.
-    fn synthetic_scene() -> anyhow::Result<sim::Scenario> {
+    pub(crate) fn synthetic_scene() -> anyhow::Result<sim::Scenario> {
         let j = serde_json::json!({
             "schema": "s2sim-scenario/1", "token": "synthetic",
             "ego": {"x": 0.0, "y": 0.0, "heading": 0.0, "vx": 0.0, "vy": 0.0, "ax": 0.0, "ay": 0.0},

@@ -251,7 +251,7 @@ fn submission_with_a_missing_and_an_extra_token() {
 fn unknown_planner_name_lists_the_valid_ones() {
     let dir = TempDir::new("unknown");
     write_scenes(dir.path());
-    let valid = if cfg!(feature = "torch") { "constant-velocity, log-replay, pdm-closed, ego-mlp" } else { "constant-velocity, log-replay, pdm-closed" };
+    let valid = if cfg!(feature = "torch") { "constant-velocity, log-replay, pdm-closed, ego-mlp, s2planner" } else { "constant-velocity, log-replay, pdm-closed" };
     let want = &format!("unknown planner `no-such-planner`; valid names: {valid}");
     for args in [
         vec![os("score"), dir.path().as_os_str(), os("--planner"), os("no-such-planner")],

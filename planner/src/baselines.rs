@@ -134,13 +134,13 @@ impl Planner for PdmClosedPlanner {
 /// The registry's names, in the order they are listed.
 pub const PLANNER_NAMES: [&str; 3] = ["constant-velocity", "log-replay", "pdm-closed"];
 
-/// Every name [`planner_with_options`] knows in this build: [`PLANNER_NAMES`], plus `ego-mlp` (which needs a
-/// checkpoint) in a build with the `torch` feature.
+/// Every name [`planner_with_options`] knows in this build: [`PLANNER_NAMES`], plus `ego-mlp` and `s2planner`
+/// (which need a checkpoint) in a build with the `torch` feature.
 pub fn planner_names() -> Vec<&'static str> {
     #[allow(unused_mut)]
     let mut names = PLANNER_NAMES.to_vec();
     #[cfg(feature = "torch")]
-    names.push(crate::ego_mlp::NAME);
+    names.extend([crate::ego_mlp::NAME, crate::s2planner::NAME]);
     names
 }
 
@@ -165,19 +165,26 @@ pub enum PlannerLookupError {
     Unknown(#[from] UnknownPlanner),
     #[error("planner `{0}` needs a checkpoint: pass --checkpoint FILE (written by `s2sim train`)")]
     NeedsCheckpoint(String),
-    #[error("planner `{0}` takes no checkpoint (--checkpoint is for learned planners: ego-mlp)")]
+    #[error("planner `{0}` takes no checkpoint (--checkpoint is for learned planners: ego-mlp, s2planner)")]
     TakesNoCheckpoint(String),
     #[error("planner `{planner}`: {message}")]
     Checkpoint { planner: String, message: String },
 }
 
 /// The planner registered under `name`, built with `options`: [`planner_by_name`]'s planners (no options), and in a
-/// build with the `torch` feature `ego-mlp` loaded from `options.checkpoint`.
+/// build with the `torch` feature `ego-mlp` and `s2planner` loaded from `options.checkpoint`.
 pub fn planner_with_options(name: &str, options: &PlannerOptions) -> Result<Box<dyn Planner>, PlannerLookupError> {
     #[cfg(feature = "torch")]
     if name == crate::ego_mlp::NAME {
         let path = options.checkpoint.as_ref().ok_or_else(|| PlannerLookupError::NeedsCheckpoint(name.into()))?;
         return crate::ego_mlp::EgoMlpPlanner::load(path)
+            .map(|p| Box::new(p) as Box<dyn Planner>)
+            .map_err(|e| PlannerLookupError::Checkpoint { planner: name.into(), message: e.to_string() });
+    }
+    #[cfg(feature = "torch")]
+    if name == crate::s2planner::NAME {
+        let path = options.checkpoint.as_ref().ok_or_else(|| PlannerLookupError::NeedsCheckpoint(name.into()))?;
+        return crate::s2planner::S2PlannerPlanner::load(path)
             .map(|p| Box::new(p) as Box<dyn Planner>)
             .map_err(|e| PlannerLookupError::Checkpoint { planner: name.into(), message: e.to_string() });
     }
@@ -374,7 +381,7 @@ mod tests {
             assert_eq!(planner_by_name(name).unwrap().name(), name);
         }
         let e = planner_by_name("no-such-planner").err().unwrap();
-        let valid = if cfg!(feature = "torch") { "constant-velocity, log-replay, pdm-closed, ego-mlp" } else { "constant-velocity, log-replay, pdm-closed" };
+        let valid = if cfg!(feature = "torch") { "constant-velocity, log-replay, pdm-closed, ego-mlp, s2planner" } else { "constant-velocity, log-replay, pdm-closed" };
         assert_eq!(e.to_string(), format!("unknown planner `no-such-planner`; valid names: {valid}"));
         // Options: a checkpoint is refused by planners that take none; ego-mlp needs one (torch builds) or is
         // unknown (default build).
@@ -387,6 +394,10 @@ mod tests {
             assert_eq!(e.to_string(), "planner `ego-mlp` needs a checkpoint: pass --checkpoint FILE (written by `s2sim train`)");
             let e = planner_with_options("ego-mlp", &ckpt).err().unwrap().to_string();
             assert!(e.starts_with("planner `ego-mlp`: checkpoint m.safetensors: cannot read"), "{e}");
+            let e = planner_with_options("s2planner", &PlannerOptions::default()).err().unwrap().to_string();
+            assert_eq!(e, "planner `s2planner` needs a checkpoint: pass --checkpoint FILE (written by `s2sim train`)");
+            let e = planner_with_options("s2planner", &ckpt).err().unwrap().to_string();
+            assert!(e.starts_with("planner `s2planner`: checkpoint m.safetensors: cannot read"), "{e}");
         } else {
             assert!(matches!(e, PlannerLookupError::Unknown(_)), "{e}");
         }

@@ -13,6 +13,7 @@
 //! leading-agent search corridor).
 
 pub mod baselines;
+pub mod cameras;
 pub mod corridor;
 #[cfg(feature = "torch")]
 pub mod ego_mlp;
@@ -21,6 +22,8 @@ pub mod idm;
 pub mod interface;
 pub mod path;
 pub mod pdm_closed;
+#[cfg(feature = "torch")]
+pub mod s2planner;
 pub mod strtree;
 
 pub use baselines::{

@@ -1,0 +1,260 @@
+//! The model's configuration: one JSON file holds every size, count and loss weight
+//! (`planner/configs/s2planner_{s16,b16,tiny}.json`).
+
+use serde::{Deserialize, Serialize};
+
+/// `format` of a configuration file.
+pub const CONFIG_FORMAT: &str = "s2sim-s2planner-config/1";
+
+/// The whole model and its training objective.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct S2PlannerConfig {
+    /// [`CONFIG_FORMAT`].
+    pub format: String,
+    /// A label for reports (`s2planner-s16`, …).
+    pub name: String,
+    pub image: ImageConfig,
+    pub backbone: BackboneConfig,
+    pub adapter: AdapterConfig,
+    pub decoder: DecoderConfig,
+    pub loss: LossConfig,
+    pub training: TrainingConfig,
+}
+
+/// Each camera's image after resizing; the three front cameras are stitched side by side to `height × 3·width`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ImageConfig {
+    /// Per camera, px; a multiple of 32 so that every feature level splits into whole camera bands.
+    pub width_px: u32,
+    /// px; a multiple of 32.
+    pub height_px: u32,
+}
+
+/// The DINOv3 ViT (official hub configurations: ViT-S/16 = 384 × 12 × 6 heads, ViT-B/16 = 768 × 12 × 12 heads).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BackboneConfig {
+    pub embed_dim: usize,
+    pub depth: usize,
+    pub heads: usize,
+    /// MLP hidden width (4 · embed_dim for S and B).
+    pub ffn_dim: usize,
+    pub patch_size: usize,
+    /// Register ("storage") tokens.
+    pub registers: usize,
+    /// 0-based indices of the blocks whose outputs (after the final LayerNorm) feed the adapter (3 of them).
+    pub taps: Vec<usize>,
+    pub layer_norm_eps: f64,
+    pub rope_base: f64,
+    /// LayerScale init (DINOv3: 1e-5).
+    pub layerscale_init: f64,
+    /// DINOv3's training-time RoPE coordinate rescale (2.0 in pretraining); `null`: off (the default).
+    #[serde(default)]
+    pub rope_rescale_train: Option<f64>,
+}
+
+/// DEIMv2's Spatial Tuning Adapter.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AdapterConfig {
+    /// Width C of the detail CNN (its maps have 2C, 4C, 4C channels at strides 8, 16, 32).
+    pub conv_inplane: usize,
+}
+
+/// The coarse-to-fine trajectory decoder.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DecoderConfig {
+    /// Token width D (also the adapter's output width).
+    pub d_model: usize,
+    pub heads: usize,
+    pub ffn_dim: usize,
+    /// M: trajectory modes.
+    pub modes: usize,
+    /// L: waypoints per mode (8 at 0.5 s for NAVSIM).
+    pub waypoints: usize,
+    /// K: spatial-transformer blocks.
+    pub blocks: usize,
+    /// Sampling points per reference point in trajectory self-attention (5 references: waypoint + 4 corners).
+    pub tsa_points: usize,
+    /// Sampling points per 3-D anchor and level in spatial cross-attention.
+    pub sca_points: usize,
+    /// Pillar heights z_j of the 3-D anchors, m above the ground (ego frame).
+    pub pillar_heights_m: Vec<f64>,
+    /// TSA's reference region: x in [x_min, x_max] forward, y in [y_min, y_max] left (m), normalised to [0, 1].
+    pub tsa_region_m: [f64; 4],
+    /// Ego footprint for the corner references: half length, half width, rear axle → centre (m).
+    pub footprint_m: [f64; 3],
+}
+
+/// The training objective (paper §3.4).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LossConfig {
+    /// α: stage k of K gets weight α^(K−k) in the intermediate min-over-modes loss.
+    pub alpha: f64,
+    /// λ: weight of the BCE score loss in the final-stage loss.
+    pub lambda: f64,
+}
+
+/// Optimiser defaults (the paper's manuscript: Adam(W), lr 1e-4, weight decay 1e-2, gradient clipping at 1).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainingConfig {
+    pub learning_rate: f64,
+    pub weight_decay: f64,
+    pub grad_clip_norm: f64,
+    pub batch_size: usize,
+    pub epochs: usize,
+}
+
+/// A configuration that cannot be built, naming the field.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("config field `{field}`: {message}")]
+pub struct ConfigError {
+    pub field: String,
+    pub message: String,
+}
+
+fn bad(field: &str, message: impl Into<String>) -> ConfigError {
+    ConfigError { field: field.into(), message: message.into() }
+}
+
+impl S2PlannerConfig {
+    /// Parses and validates a configuration file's text; errors name the field.
+    pub fn from_json(text: &str) -> Result<Self, ConfigError> {
+        let de = &mut serde_json::Deserializer::from_str(text);
+        let cfg: S2PlannerConfig = serde_path_to_error_free(de)?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// The built-in configurations (the files in `planner/configs/`): `s16`, `b16`, `tiny`.
+    pub fn builtin(name: &str) -> Option<Self> {
+        let text = match name {
+            "s16" | "s2planner-s16" => include_str!("../../configs/s2planner_s16.json"),
+            "b16" | "s2planner-b16" => include_str!("../../configs/s2planner_b16.json"),
+            "tiny" | "s2planner-tiny" => include_str!("../../configs/s2planner_tiny.json"),
+            _ => return None,
+        };
+        Some(Self::from_json(text).expect("built-in configurations are valid (unit test)"))
+    }
+
+    /// Checks every constraint the model relies on.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        if self.format != CONFIG_FORMAT {
+            return Err(bad("format", format!("must be `{CONFIG_FORMAT}`, got `{}`", self.format)));
+        }
+        let i = &self.image;
+        if i.width_px == 0 || i.width_px % 32 != 0 {
+            return Err(bad("image.width_px", format!("must be a positive multiple of 32, got {}", i.width_px)));
+        }
+        if i.height_px == 0 || i.height_px % 32 != 0 {
+            return Err(bad("image.height_px", format!("must be a positive multiple of 32, got {}", i.height_px)));
+        }
+        let b = &self.backbone;
+        if b.patch_size != 16 {
+            return Err(bad("backbone.patch_size", format!("must be 16 (DINOv3 /16), got {}", b.patch_size)));
+        }
+        if b.heads == 0 || b.embed_dim % b.heads != 0 || (b.embed_dim / b.heads) % 4 != 0 {
+            return Err(bad("backbone.heads", format!("embed_dim / heads must be a multiple of 4 (RoPE), got {} / {}", b.embed_dim, b.heads)));
+        }
+        if b.depth == 0 || b.ffn_dim == 0 {
+            return Err(bad("backbone.depth", "depth and ffn_dim must be ≥ 1"));
+        }
+        if b.taps.len() != 3 || b.taps.iter().any(|&t| t >= b.depth) || b.taps.windows(2).any(|w| w[0] >= w[1]) {
+            return Err(bad("backbone.taps", format!("must be 3 increasing block indices below depth {}, got {:?}", b.depth, b.taps)));
+        }
+        if !(b.layer_norm_eps > 0.0 && b.rope_base > 1.0) {
+            return Err(bad("backbone.rope_base", "layer_norm_eps must be > 0 and rope_base > 1"));
+        }
+        if let Some(r) = b.rope_rescale_train {
+            if !(r >= 1.0) {
+                return Err(bad("backbone.rope_rescale_train", format!("must be ≥ 1 or null, got {r}")));
+            }
+        }
+        if self.adapter.conv_inplane == 0 {
+            return Err(bad("adapter.conv_inplane", "must be ≥ 1"));
+        }
+        let d = &self.decoder;
+        if d.heads == 0 || d.d_model % d.heads != 0 || d.d_model % 2 != 0 {
+            return Err(bad("decoder.heads", format!("d_model ({}) must be even and divisible by heads ({})", d.d_model, d.heads)));
+        }
+        if d.waypoints != crate::interface::NUM_POSES {
+            return Err(bad("decoder.waypoints", format!("must be {} (NAVSIM: 8 poses at 0.5 s), got {}", crate::interface::NUM_POSES, d.waypoints)));
+        }
+        for (f, v) in [("decoder.modes", d.modes), ("decoder.blocks", d.blocks), ("decoder.tsa_points", d.tsa_points), ("decoder.sca_points", d.sca_points), ("decoder.ffn_dim", d.ffn_dim)] {
+            if v == 0 {
+                return Err(bad(f, "must be ≥ 1"));
+            }
+        }
+        if d.pillar_heights_m.is_empty() || d.pillar_heights_m.iter().any(|z| !z.is_finite()) {
+            return Err(bad("decoder.pillar_heights_m", "must hold at least one finite height"));
+        }
+        let r = d.tsa_region_m;
+        if !(r.iter().all(|v| v.is_finite()) && r[1] > r[0] && r[3] > r[2]) {
+            return Err(bad("decoder.tsa_region_m", format!("must be [x_min, x_max, y_min, y_max] with max > min, got {r:?}")));
+        }
+        if !(d.footprint_m.iter().all(|v| v.is_finite()) && d.footprint_m[0] > 0.0 && d.footprint_m[1] > 0.0) {
+            return Err(bad("decoder.footprint_m", "must be [half_length > 0, half_width > 0, rear_axle_to_centre]"));
+        }
+        if !(self.loss.alpha >= 0.0 && self.loss.lambda >= 0.0) {
+            return Err(bad("loss.alpha", "alpha and lambda must be ≥ 0"));
+        }
+        let t = &self.training;
+        if !(t.learning_rate > 0.0 && t.weight_decay >= 0.0 && t.grad_clip_norm > 0.0 && t.batch_size > 0) {
+            return Err(bad("training.learning_rate", "learning_rate > 0, weight_decay ≥ 0, grad_clip_norm > 0, batch_size ≥ 1"));
+        }
+        Ok(())
+    }
+
+    /// 3-D anchors per waypoint query in SCA: (waypoint + 4 corners) × pillar heights.
+    pub fn sca_anchors(&self) -> usize {
+        5 * self.decoder.pillar_heights_m.len()
+    }
+
+    /// Stitched input: (height, 3 · width) px.
+    pub fn stitched_size(&self) -> (i64, i64) {
+        (self.image.height_px as i64, 3 * self.image.width_px as i64)
+    }
+}
+
+/// serde_json with the failing field's path in the message.
+fn serde_path_to_error_free<'de, T: Deserialize<'de>>(de: &mut serde_json::Deserializer<serde_json::de::StrRead<'de>>) -> Result<T, ConfigError> {
+    let v: T = serde_path_to_error::deserialize(&mut *de).map_err(|e| bad(&e.path().to_string(), e.inner().to_string()))?;
+    de.end().map_err(|e| bad(".", format!("trailing characters: {e}")))?;
+    Ok(v)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn builtin_configs_are_valid_and_official_sizes() {
+        let s = S2PlannerConfig::builtin("s16").unwrap();
+        assert_eq!((s.backbone.embed_dim, s.backbone.depth, s.backbone.heads, s.backbone.ffn_dim), (384, 12, 6, 1536));
+        let b = S2PlannerConfig::builtin("b16").unwrap();
+        assert_eq!((b.backbone.embed_dim, b.backbone.depth, b.backbone.heads, b.backbone.ffn_dim), (768, 12, 12, 3072));
+        assert!(S2PlannerConfig::builtin("tiny").is_some());
+        assert!(S2PlannerConfig::builtin("nope").is_none());
+    }
+
+    #[test]
+    fn errors_name_the_field() {
+        let mut v: serde_json::Value = serde_json::from_str(include_str!("../../configs/s2planner_tiny.json")).unwrap();
+        v["image"]["width_px"] = 100.into();
+        let e = S2PlannerConfig::from_json(&v.to_string()).unwrap_err();
+        assert_eq!(e.field, "image.width_px");
+        v["image"]["width_px"] = "wide".into();
+        let e = S2PlannerConfig::from_json(&v.to_string()).unwrap_err();
+        assert_eq!(e.field, "image.width_px", "{e}");
+        let mut v: serde_json::Value = serde_json::from_str(include_str!("../../configs/s2planner_tiny.json")).unwrap();
+        v["decoder"]["waypoints"] = 6.into();
+        assert_eq!(S2PlannerConfig::from_json(&v.to_string()).unwrap_err().field, "decoder.waypoints");
+        v["decoder"]["surprise"] = 1.into();
+        assert!(S2PlannerConfig::from_json(&v.to_string()).unwrap_err().message.contains("unknown field"));
+    }
+}

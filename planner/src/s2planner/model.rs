@@ -1,0 +1,266 @@
+//! The whole model: backbone → adapter → decoder, its checkpoints.
+//!
+//! # Checkpoint format
+//!
+//! One `.safetensors` file with every variable of the model as float32 under its variable name
+//! (`backbone.blocks.0.attn.qkv.weight`, `adapter.fuse.0.conv.weight`, `decoder.blocks.1.sca.attn.value_proj.weight`,
+//! …; the backbone's names are the official DINOv3 keys under `backbone.`), batch-norm running statistics and the
+//! non-trainable buffers included, and the header metadata key `s2sim` holding [`S2PlannerMeta`] as JSON (format,
+//! the full configuration, the backbone's origin, the training summary). Loading builds the model from the stored
+//! configuration and checks every tensor's presence and shape and that there are no others.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use tch::{nn, Device, Kind, Tensor};
+
+use super::checkpoint::{self, CheckpointError, CheckpointLayout, LoadReport};
+use super::config::{ConfigError, S2PlannerConfig};
+use super::decoder::{Decoder, DecoderOutput};
+use super::input::Batch;
+use super::sca::CameraFeatures;
+use super::sta::SpatialTuningAdapter;
+use super::vit::DinoV3Vit;
+
+/// Registry name.
+pub const NAME: &str = "s2planner";
+/// `format` of the checkpoint metadata.
+pub const CHECKPOINT_FORMAT: &str = "s2sim-s2planner/1";
+/// Safetensors metadata key.
+pub const META_KEY: &str = "s2sim";
+/// Variable prefix of the backbone.
+pub const BACKBONE_PREFIX: &str = "backbone.";
+
+/// Checkpoint metadata.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct S2PlannerMeta {
+    pub format: String,
+    pub version: String,
+    pub config: S2PlannerConfig,
+    /// `random init` or the backbone checkpoint it started from.
+    pub backbone_init: String,
+    #[serde(default)]
+    pub training: Option<TrainingSummary>,
+}
+
+/// What training records.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrainingSummary {
+    pub seed: u64,
+    pub epochs: usize,
+    pub best_epoch: usize,
+    pub best_val_loss: f64,
+    pub initial_val_loss: f64,
+    pub train_scenes: usize,
+    pub val_scenes: usize,
+    pub train_logs: Vec<String>,
+    pub val_logs: Vec<String>,
+    pub rendered_views: bool,
+}
+
+/// Errors of the model and its files.
+#[derive(Debug, thiserror::Error)]
+pub enum S2PlannerError {
+    #[error("{0}")]
+    Config(#[from] ConfigError),
+    #[error("{0}")]
+    Backbone(#[from] CheckpointError),
+    #[error("checkpoint {path}: cannot read: {source}")]
+    Read { path: PathBuf, source: std::io::Error },
+    #[error("checkpoint {path}: not a safetensors file: {message}")]
+    NotSafetensors { path: PathBuf, message: String },
+    #[error("checkpoint {path}: no `{META_KEY}` metadata; not an s2sim s2planner checkpoint")]
+    NoMetadata { path: PathBuf },
+    #[error("checkpoint {path}: bad `{META_KEY}` metadata: {message}")]
+    BadMetadata { path: PathBuf, message: String },
+    #[error("checkpoint {path}: {problems}")]
+    Tensors { path: PathBuf, problems: String },
+    #[error("writing checkpoint {path}: {message}")]
+    Write { path: PathBuf, message: String },
+    #[error("{0}")]
+    Data(String),
+    #[error("libtorch: {0}")]
+    Torch(#[from] tch::TchError),
+}
+
+/// Everything the model predicts for a batch.
+pub struct ModelOutput {
+    pub decoder: DecoderOutput,
+    /// The adapter's maps (strides 8, 16, 32).
+    pub features: Vec<Tensor>,
+}
+
+pub struct S2Planner {
+    vs: nn::VarStore,
+    meta: S2PlannerMeta,
+    vit: DinoV3Vit,
+    adapter: SpatialTuningAdapter,
+    decoder: Decoder,
+}
+
+impl std::fmt::Debug for S2Planner {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("S2Planner").field("config", &self.meta.config.name).finish_non_exhaustive()
+    }
+}
+
+impl S2Planner {
+    /// A freshly initialised model (libtorch's global seed decides the init).
+    pub fn new(config: S2PlannerConfig) -> Result<Self, S2PlannerError> {
+        config.validate()?;
+        let vs = nn::VarStore::new(Device::Cpu);
+        let root = vs.root();
+        let vit = DinoV3Vit::new(&(&root / "backbone"), &config.backbone);
+        let adapter = SpatialTuningAdapter::new(&(&root / "adapter"), config.backbone.embed_dim, config.adapter.conv_inplane, config.decoder.d_model);
+        let decoder = Decoder::new(&(&root / "decoder"), &config.decoder, 3);
+        let meta = S2PlannerMeta {
+            format: CHECKPOINT_FORMAT.into(),
+            version: env!("CARGO_PKG_VERSION").into(),
+            config,
+            backbone_init: "random init".into(),
+            training: None,
+        };
+        Ok(S2Planner { vs, meta, vit, adapter, decoder })
+    }
+
+    pub fn config(&self) -> &S2PlannerConfig {
+        &self.meta.config
+    }
+
+    pub fn meta(&self) -> &S2PlannerMeta {
+        &self.meta
+    }
+
+    pub fn set_training_summary(&mut self, t: TrainingSummary) {
+        self.meta.training = Some(t);
+    }
+
+    pub fn var_store(&self) -> &nn::VarStore {
+        &self.vs
+    }
+
+    /// Trainable parameters.
+    pub fn num_parameters(&self) -> usize {
+        self.vs.trainable_variables().iter().map(|t| t.numel()).sum()
+    }
+
+    /// Trainable parameters by top-level part (backbone, adapter, decoder).
+    pub fn parameters_by_part(&self) -> Vec<(String, usize)> {
+        let mut parts: std::collections::BTreeMap<String, usize> = Default::default();
+        for (name, t) in self.vs.variables() {
+            if t.requires_grad() {
+                let part = name.split('.').next().unwrap_or("").to_string();
+                *parts.entry(part).or_default() += t.numel();
+            }
+        }
+        parts.into_iter().collect()
+    }
+
+    /// The backbone's variables by official key.
+    pub fn backbone_vars(&self) -> HashMap<String, Tensor> {
+        self.vs.variables().into_iter().filter_map(|(k, v)| k.strip_prefix(BACKBONE_PREFIX).map(|s| (s.to_string(), v))).collect()
+    }
+
+    /// Loads DINOv3 weights (official or Hugging Face layout) onto the backbone; nothing changes unless every key
+    /// fits.
+    pub fn load_backbone(&mut self, path: &Path) -> Result<(CheckpointLayout, LoadReport), S2PlannerError> {
+        let b = &self.meta.config.backbone;
+        let r = checkpoint::load_backbone(path, &self.backbone_vars(), b.rope_base, b.embed_dim / b.heads)?;
+        self.meta.backbone_init = format!("{} ({:?} layout)", path.display(), r.0);
+        Ok(r)
+    }
+
+    /// The backbone alone (for the fixture check): its taps and final hidden state.
+    pub fn backbone(&self) -> &DinoV3Vit {
+        &self.vit
+    }
+
+    /// Runs the model. `train` switches batch-norm statistics and RoPE rescaling.
+    pub fn forward(&self, batch: &Batch, train: bool) -> ModelOutput {
+        let v = self.vit.forward(&batch.images, train);
+        let features = self.adapter.forward(&v.taps, &batch.images, train);
+        let cams = CameraFeatures { levels: &features, img_from_ego: &batch.img_from_ego, width_px: batch.width_px, height_px: batch.height_px };
+        let decoder = self.decoder.forward(&batch.ego, &cams);
+        ModelOutput { decoder, features }
+    }
+
+    /// The planned trajectory of each scene: the best-scoring mode of the last stage, `[B, L, 3]` as rows of 24.
+    pub fn plan(&self, batch: &Batch) -> Vec<[f32; 24]> {
+        let out = tch::no_grad(|| {
+            let o = self.forward(batch, false).decoder;
+            let last = o.stages.last().unwrap_or(&o.coarse).shallow_clone();
+            let best = o.scores.argmax(1, false);
+            let s = last.size();
+            let ix = best.view([s[0], 1, 1, 1]).expand([s[0], 1, s[2], s[3]], false);
+            last.gather(1, &ix, false).squeeze_dim(1).contiguous()
+        });
+        let b = out.size()[0] as usize;
+        let mut flat = vec![0f32; b * 24];
+        out.to_kind(Kind::Float).copy_data(&mut flat, b * 24);
+        flat.chunks(24).map(|c| c.try_into().expect("chunk of 24")).collect()
+    }
+
+    pub(crate) fn snapshot(&self) -> HashMap<String, Tensor> {
+        self.vs.variables().into_iter().map(|(k, v)| (k, v.detach().copy())).collect()
+    }
+
+    pub(crate) fn restore(&self, snap: &HashMap<String, Tensor>) {
+        for (k, v) in self.vs.variables() {
+            let mut v = v;
+            tch::no_grad(|| v.copy_(&snap[&k]));
+        }
+    }
+
+    /// Writes the checkpoint atomically (temporary file, then rename).
+    pub fn save(&self, path: &Path) -> Result<(), S2PlannerError> {
+        let werr = |message: String| S2PlannerError::Write { path: path.into(), message };
+        let mut vars: Vec<(String, Tensor)> = self.vs.variables().into_iter().collect();
+        vars.sort_by(|a, b| a.0.cmp(&b.0));
+        let mut blobs = Vec::with_capacity(vars.len());
+        for (name, t) in &vars {
+            let t = t.detach().to_kind(Kind::Float).contiguous();
+            let n = t.numel();
+            let mut data = vec![0f32; n];
+            t.copy_data(&mut data, n);
+            let shape: Vec<usize> = t.size().iter().map(|&d| d as usize).collect();
+            blobs.push((name.clone(), shape, data.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>()));
+        }
+        let mut views = Vec::with_capacity(blobs.len());
+        for (name, shape, bytes) in &blobs {
+            let v = safetensors::tensor::TensorView::new(safetensors::Dtype::F32, shape.clone(), bytes).map_err(|e| werr(format!("{e:?}")))?;
+            views.push((name.clone(), v));
+        }
+        let json = serde_json::to_string(&self.meta).map_err(|e| werr(e.to_string()))?;
+        let info = Some(HashMap::from([(META_KEY.to_string(), json)]));
+        let tmp = path.with_extension("safetensors.tmp");
+        safetensors::tensor::serialize_to_file(views, &info, &tmp).map_err(|e| werr(format!("{e:?}")))?;
+        std::fs::rename(&tmp, path).map_err(|e| werr(e.to_string()))
+    }
+
+    /// Reads and checks a checkpoint written by [`Self::save`].
+    pub fn load(path: &Path) -> Result<Self, S2PlannerError> {
+        let bytes = std::fs::read(path).map_err(|source| S2PlannerError::Read { path: path.into(), source })?;
+        let not_st = |e: safetensors::SafeTensorError| S2PlannerError::NotSafetensors { path: path.into(), message: format!("{e:?}") };
+        let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).map_err(not_st)?;
+        let json = header.metadata().as_ref().and_then(|m| m.get(META_KEY)).ok_or_else(|| S2PlannerError::NoMetadata { path: path.into() })?;
+        let meta: S2PlannerMeta =
+            serde_json::from_str(json).map_err(|e| S2PlannerError::BadMetadata { path: path.into(), message: e.to_string() })?;
+        if meta.format != CHECKPOINT_FORMAT {
+            return Err(S2PlannerError::BadMetadata {
+                path: path.into(),
+                message: format!("format is `{}`, this build reads `{CHECKPOINT_FORMAT}`", meta.format),
+            });
+        }
+        meta.config.validate().map_err(|e| S2PlannerError::BadMetadata { path: path.into(), message: e.to_string() })?;
+        let mut model = S2Planner::new(meta.config.clone())?;
+        model.meta = meta;
+        let file = checkpoint::read_safetensors(path).map_err(|e| S2PlannerError::Tensors { path: path.into(), problems: e.to_string() })?;
+        let vars: HashMap<String, Tensor> = model.vs.variables();
+        let report = checkpoint::assign(&vars, &file);
+        if !report.is_complete() {
+            return Err(S2PlannerError::Tensors { path: path.into(), problems: report.problems() });
+        }
+        Ok(model)
+    }
+}

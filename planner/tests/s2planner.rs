@@ -1,0 +1,414 @@
+//! S²Planner (feature `torch`): the DINOv3 ViT against Hugging Face `transformers` (fixture made by
+//! `scripts/make_vit_fixture.py`), official-layout checkpoint loading and its key report, camera-band projection,
+//! the no-camera-hit case, gradients reaching every parameter, a short training run on rendered scenes whose loss
+//! falls, and identical outputs after save/load.
+#![cfg(feature = "torch")]
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use planner::cameras::navsim_front_cameras;
+use planner::s2planner::config::{BackboneConfig, S2PlannerConfig};
+use planner::s2planner::input::{batch_of, scene_input, SceneInput};
+use planner::s2planner::model::S2Planner;
+use planner::s2planner::projection::{footprint_points, pillar_anchors, project, stitched_u};
+use planner::s2planner::sca::{CameraFeatures, SpatialCrossAttention};
+use planner::s2planner::train::{train, TrainOptions, TrainScene};
+use planner::s2planner::vit::DinoV3Vit;
+use planner::PlannerInput;
+use tch::{nn, Kind, Tensor};
+
+fn fixtures() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures")
+}
+
+struct TempDir(PathBuf);
+impl TempDir {
+    fn new(name: &str) -> TempDir {
+        let d = std::env::temp_dir().join(format!("s2sim-s2planner-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        TempDir(d)
+    }
+}
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// A small configuration for tests: 64 × 32 px per camera, a 3-block ViT, 4 modes, 2 refinement blocks.
+fn test_config() -> S2PlannerConfig {
+    let mut c = S2PlannerConfig::builtin("tiny").unwrap();
+    c.name = "test".into();
+    c.image.width_px = 64;
+    c.image.height_px = 32;
+    c.backbone = BackboneConfig { embed_dim: 32, depth: 3, heads: 2, ffn_dim: 64, taps: vec![0, 1, 2], ..c.backbone };
+    c.adapter.conv_inplane = 4;
+    c.decoder.d_model = 32;
+    c.decoder.heads = 4;
+    c.decoder.ffn_dim = 64;
+    c.decoder.modes = 4;
+    c.decoder.blocks = 2;
+    c.validate().unwrap();
+    c
+}
+
+fn fixture_backbone() -> BackboneConfig {
+    BackboneConfig {
+        embed_dim: 32,
+        depth: 3,
+        heads: 2,
+        ffn_dim: 64,
+        patch_size: 16,
+        registers: 4,
+        taps: vec![0, 1, 2],
+        layer_norm_eps: 1e-5,
+        rope_base: 100.0,
+        layerscale_init: 1e-5,
+        rope_rescale_train: None,
+    }
+}
+
+fn read_io() -> HashMap<String, Tensor> {
+    let t = planner::s2planner::checkpoint::read_safetensors(&fixtures().join("dinov3_tiny_io.safetensors")).unwrap();
+    t.into_iter().map(|(k, v)| (k, Tensor::from_slice(&v.data).view(v.shape.as_slice()))).collect()
+}
+
+fn max_abs_diff(a: &Tensor, b: &Tensor) -> f64 {
+    assert_eq!(a.size(), b.size());
+    (a - b).abs().max().double_value(&[])
+}
+
+#[test]
+fn vit_forward_matches_transformers_dinov3_within_1e_4() {
+    let io = read_io();
+    for file in ["dinov3_tiny_hf.safetensors", "dinov3_tiny_official.safetensors"] {
+        let vs = nn::VarStore::new(tch::Device::Cpu);
+        let cfg = fixture_backbone();
+        let vit = DinoV3Vit::new(&vs.root(), &cfg);
+        let vars = vs.variables();
+        let (layout, report) = planner::s2planner::checkpoint::load_backbone(&fixtures().join(file), &vars, 100.0, 16).unwrap();
+        assert!(report.is_complete(), "{file}: {}", report.problems());
+        assert_eq!(report.loaded.len(), 8 + 15 * 3, "{file} ({layout:?})");
+        let out = tch::no_grad(|| vit.forward(&io["pixel_values"], false));
+        // Tolerance 1e-4 (the figure): float32 in both, different kernels.
+        let d = max_abs_diff(&out.last_hidden_state, &io["last_hidden_state"]);
+        assert!(d < 1e-4, "{file}: last_hidden_state differs by {d}");
+        for i in 0..3 {
+            let d = max_abs_diff(&out.taps[i], &io[&format!("tap.{i}")]);
+            assert!(d < 1e-4, "{file}: tap {i} differs by {d}");
+        }
+        // The check can fail: the output depends on the loaded weights.
+        let fresh = DinoV3Vit::new(&nn::VarStore::new(tch::Device::Cpu).root(), &cfg);
+        let other = tch::no_grad(|| fresh.forward(&io["pixel_values"], false));
+        assert!(max_abs_diff(&other.last_hidden_state, &io["last_hidden_state"]) > 1e-2);
+    }
+}
+
+#[test]
+fn vit_rope_and_masked_key_bias_matter() {
+    // The official fixture stores a non-zero key bias (0.7) that bias_mask must cancel: zero the mask's k third
+    // back to one and the output must move away from transformers'.
+    let io = read_io();
+    let vs = nn::VarStore::new(tch::Device::Cpu);
+    let vit = DinoV3Vit::new(&vs.root(), &fixture_backbone());
+    let vars = vs.variables();
+    planner::s2planner::checkpoint::load_backbone(&fixtures().join("dinov3_tiny_official.safetensors"), &vars, 100.0, 16).unwrap();
+    let mask = vars["blocks.0.attn.qkv.bias_mask"].shallow_clone();
+    let _ = tch::no_grad(|| mask.shallow_clone().fill_(1.0));
+    let out = tch::no_grad(|| vit.forward(&io["pixel_values"], false));
+    assert!(max_abs_diff(&out.last_hidden_state, &io["last_hidden_state"]) > 1e-3, "a key bias must change attention");
+}
+
+fn random_official_checkpoint(model: &S2Planner, path: &Path, drop: Option<&str>, extra: Option<&str>, misshape: Option<&str>) {
+    let vars = model.backbone_vars();
+    let mut names: Vec<&String> = vars.keys().collect();
+    names.sort();
+    let mut blobs: Vec<(String, safetensors::Dtype, Vec<usize>, Vec<u8>)> = Vec::new();
+    for n in names {
+        if Some(n.as_str()) == drop {
+            continue;
+        }
+        let mut shape: Vec<usize> = vars[n].size().iter().map(|&d| d as usize).collect();
+        if Some(n.as_str()) == misshape {
+            shape[0] += 1;
+        }
+        let count: usize = shape.iter().product();
+        if n == "rope_embed.periods" {
+            // bf16, as the official checkpoints store it.
+            let bytes = (0..count).flat_map(|i| ((100f32.powf(i as f32 / count as f32).to_bits() >> 16) as u16).to_le_bytes()).collect();
+            blobs.push((n.clone(), safetensors::Dtype::BF16, shape, bytes));
+        } else {
+            let bytes = (0..count).flat_map(|i| (((i * 7919) % 1000) as f32 * 1e-4).to_le_bytes()).collect();
+            blobs.push((n.clone(), safetensors::Dtype::F32, shape, bytes));
+        }
+    }
+    if let Some(e) = extra {
+        blobs.push((e.to_string(), safetensors::Dtype::F32, vec![2], vec![0; 8]));
+    }
+    let views: Vec<(String, safetensors::tensor::TensorView)> = blobs
+        .iter()
+        .map(|(n, dt, s, b)| (n.clone(), safetensors::tensor::TensorView::new(*dt, s.clone(), b).unwrap()))
+        .collect();
+    safetensors::tensor::serialize_to_file(views, &None, path).unwrap();
+}
+
+#[test]
+fn synthetic_official_vits16_checkpoint_loads_and_bad_keys_are_named() {
+    let dir = TempDir::new("official");
+    let mut model = S2Planner::new(S2PlannerConfig::builtin("s16").unwrap()).unwrap();
+    assert_eq!(model.backbone_vars().len(), 188, "the official ViT-S/16 layout has 188 keys");
+    let good = dir.0.join("vits16.safetensors");
+    random_official_checkpoint(&model, &good, None, None, None);
+    let (layout, report) = model.load_backbone(&good).unwrap();
+    assert_eq!(format!("{layout:?}"), "Official");
+    assert_eq!(report.loaded.len(), 188);
+    let w = model.backbone_vars()["blocks.3.mlp.fc1.weight"].get(0).get(1).double_value(&[]);
+    assert!((w - 7919.0 % 1000.0 * 1e-4).abs() < 1e-7, "weights copied ({w})");
+    let p = model.backbone_vars()["rope_embed.periods"].get(15).double_value(&[]);
+    let bf16 = f32::from_bits((100f32.powf(15.0 / 16.0).to_bits() >> 16) << 16) as f64;
+    assert_eq!(p, bf16, "bf16 periods widened exactly");
+
+    let bad = dir.0.join("bad.safetensors");
+    random_official_checkpoint(&model, &bad, Some("blocks.7.ls2.gamma"), Some("head.weight"), Some("blocks.2.attn.proj.weight"));
+    let e = model.load_backbone(&bad).unwrap_err().to_string();
+    assert!(e.contains("missing keys: blocks.7.ls2.gamma"), "{e}");
+    assert!(e.contains("unexpected keys: head.weight"), "{e}");
+    assert!(e.contains("mis-shaped key blocks.2.attn.proj.weight: expected [384, 384], file has [385, 384]"), "{e}");
+    let e = S2Planner::new(test_config()).unwrap().load_backbone(&good).unwrap_err().to_string();
+    assert!(e.contains("mis-shaped key"), "a ViT-S file does not fit a smaller backbone: {e}");
+}
+
+#[test]
+fn projection_into_camera_bands() {
+    let cams = navsim_front_cameras(512, 288);
+    // Ahead: the front camera only, at its band's centre; in stitched coordinates the middle of the image.
+    let ahead = [30.0, 0.0, 1.5];
+    let uv = cams[1].project_normalized(ahead).expect("front camera sees it");
+    assert!((uv[0] - 0.5).abs() < 0.02, "{uv:?}");
+    assert!((stitched_u(1, uv[0], 3) - 0.5).abs() < 0.01);
+    assert!(cams[0].project_normalized(ahead).is_none() && cams[2].project_normalized(ahead).is_none());
+    // Front-left and front-right points land in their own bands' images.
+    assert!(cams[0].project_normalized([10.0, 10.0, 1.0]).is_some());
+    assert!(cams[2].project_normalized([10.0, -10.0, 1.0]).is_some());
+    // Behind: invalid everywhere.
+    for c in &cams {
+        assert!(c.project_normalized([-20.0, 0.0, 1.5]).is_none());
+    }
+    // The tensor projection agrees with the f64 one.
+    let pts = [[30.0f32, 0.0, 1.5], [10.0, 10.0, 1.0], [-20.0, 0.0, 1.5], [12.0, -3.0, 0.0]];
+    let t = Tensor::from_slice(&pts.concat()).view([1, 1, 4, 3]);
+    let p: Vec<f32> = cams.iter().flat_map(|c| c.img_from_ego().concat().into_iter().map(|v| v as f32)).collect();
+    let (uv, valid) = project(&t, &Tensor::from_slice(&p).view([1, 3, 3, 4]), 512.0, 288.0);
+    for (ci, c) in cams.iter().enumerate() {
+        for (pi, q) in pts.iter().enumerate() {
+            let want = c.project_normalized([q[0] as f64, q[1] as f64, q[2] as f64]);
+            let v = valid.get(0).get(ci as i64).get(0).get(pi as i64).int64_value(&[]) != 0;
+            assert_eq!(v, want.is_some(), "camera {ci} point {pi}");
+            if let Some(w) = want {
+                let u = uv.get(0).get(ci as i64).get(0).get(pi as i64).get(0).double_value(&[]);
+                assert!((u - w[0]).abs() < 1e-4);
+            }
+        }
+    }
+}
+
+#[test]
+fn references_are_waypoint_and_footprint_corners_at_every_height() {
+    let traj = Tensor::from_slice(&[10f32, 2.0, std::f32::consts::FRAC_PI_2]).view([1, 1, 1, 3]);
+    let pts = footprint_points(&traj, 2.0, 1.0, 1.5);
+    let v: Vec<f32> = Vec::try_from(pts.flatten(0, -1)).unwrap();
+    // waypoint, then FL, FR, RR, RL about the centre (10, 3.5) facing +y.
+    let want = [10.0, 2.0, 9.0, 5.5, 11.0, 5.5, 11.0, 1.5, 9.0, 1.5];
+    for (a, b) in v.iter().zip(want) {
+        assert!((a - b).abs() < 1e-5, "{v:?}");
+    }
+    let a = pillar_anchors(&pts, &[0.0, 1.0, 2.0]);
+    assert_eq!(a.size(), vec![1, 1, 15, 3]);
+    let z: Vec<f32> = Vec::try_from(a.select(3, 2).flatten(0, -1)).unwrap();
+    assert_eq!(&z[..6], &[0.0, 1.0, 2.0, 0.0, 1.0, 2.0]);
+}
+
+#[test]
+fn no_camera_hit_leaves_the_query_unchanged() {
+    tch::manual_seed(0);
+    let cfg = test_config();
+    let vs = nn::VarStore::new(tch::Device::Cpu);
+    let sca = SpatialCrossAttention::new(&vs.root(), &cfg.decoder, 3);
+    let cams = navsim_front_cameras(64, 32);
+    let p: Vec<f32> = cams.iter().flat_map(|c| c.img_from_ego().concat().into_iter().map(|v| v as f32)).collect();
+    let p = Tensor::from_slice(&p).view([1, 3, 3, 4]);
+    let d = cfg.decoder.d_model as i64;
+    let levels = [Tensor::randn([1, d, 4, 24], (Kind::Float, tch::Device::Cpu)), Tensor::randn([1, d, 2, 12], (Kind::Float, tch::Device::Cpu)), Tensor::randn([1, d, 1, 6], (Kind::Float, tch::Device::Cpu))];
+    let feats = CameraFeatures { levels: &levels, img_from_ego: &p, width_px: 64.0, height_px: 32.0 };
+    let (m, l) = (cfg.decoder.modes as i64, cfg.decoder.waypoints as i64);
+    let q = Tensor::randn([1, m * l, d], (Kind::Float, tch::Device::Cpu));
+    // Every waypoint far behind the car: no anchor is seen by any camera.
+    let behind = Tensor::from_slice(&[-60f32, 0.0, 0.0]).view([1, 1, 1, 3]).expand([1, m, l, 3], false).contiguous();
+    let (out, hit) = tch::no_grad(|| sca.forward(&q, &behind, &feats));
+    assert_eq!(hit.sum(Kind::Float).double_value(&[]), 0.0);
+    assert_eq!(max_abs_diff(&out, &q), 0.0, "no camera hit: the query passes unchanged");
+    // Ahead: the front camera is hit and the query changes.
+    let ahead = Tensor::from_slice(&[15f32, 0.0, 0.0]).view([1, 1, 1, 3]).expand([1, m, l, 3], false).contiguous();
+    let (out, hit) = tch::no_grad(|| sca.forward(&q, &ahead, &feats));
+    assert_eq!(hit.get(0).get(1).sum(Kind::Float).double_value(&[]), (m * l) as f64, "front camera hit by every query");
+    assert!(max_abs_diff(&out, &q) > 1e-4);
+}
+
+/// `n` scenes over 3 logs on a wide road with a parked car; the expert follows an arc whose curvature depends on
+/// the driving command, at the current speed.
+fn scenes(n: usize) -> Vec<sim::Scenario> {
+    use serde_json::json;
+    let cmds = ["left", "straight", "right"];
+    (0..n)
+        .map(|i| {
+            let v = 3.0 + (i * 5 % 11) as f64;
+            let gap = 12.0 + (i * 13 % 30) as f64;
+            let cmd = cmds[i % 3];
+            let kappa = match cmd {
+                "left" => 0.04,
+                "right" => -0.04,
+                _ => 0.0,
+            };
+            let expert: Vec<[f64; 3]> = (1..=8)
+                .map(|k| {
+                    let d = v * 0.5 * k as f64;
+                    if kappa == 0.0 {
+                        [d, 0.0, 0.0]
+                    } else {
+                        [(kappa * d).sin() / kappa, (1.0 - (kappa * d).cos()) / kappa, kappa * d]
+                    }
+                })
+                .collect();
+            let hist: Vec<[f64; 3]> = (0..4).map(|k| [-((3 - k) as f64) * 0.5 * v, 0.0, 0.0]).collect();
+            let car = json!({"id": "car", "type": "vehicle", "x": gap, "y": 6.0, "heading": 0.0, "length": 4.5, "width": 2.0, "height": 1.6, "vx": 0.0, "vy": 0.0});
+            let frames: Vec<_> = (0..11).map(|k| json!({"time_s": k as f64 * 0.5, "boxes": [car.clone()]})).collect();
+            let j = json!({
+                "schema": "s2sim-scenario/1", "token": format!("s{i:03}"), "log_id": format!("log{}", i % 4),
+                "ego": {"x": 0.0, "y": 0.0, "heading": 0.0, "vx": v, "vy": 0.0, "ax": 0.0, "ay": 0.0},
+                "ego_history_xyh_2hz": hist, "driving_command": cmd,
+                "map": {"drivable_areas": [{"id": "road", "type": "roadblock", "polygon": [[-50.0, -30.0], [200.0, -30.0], [200.0, 30.0], [-50.0, 30.0]]}],
+                        "route_centerline": [[-50.0, 0.0], [200.0, 0.0]], "speed_limit_mps": 15.0},
+                "agents": {"frames": frames},
+                "candidates": [{"name": "expert", "interval_length": 0.5, "poses": expert}],
+                "reference": {"mode": "pdm_closed"}
+            });
+            sim::format::parse_scenario(j.to_string().as_bytes()).unwrap()
+        })
+        .collect()
+}
+
+fn prepared(cfg: &S2PlannerConfig, ss: &[sim::Scenario]) -> Vec<SceneInput> {
+    ss.iter().map(|s| scene_input(&PlannerInput::agent_view(s), &cfg.image).unwrap()).collect()
+}
+
+#[test]
+fn gradients_reach_every_parameter() {
+    tch::manual_seed(1);
+    let cfg = test_config();
+    let model = S2Planner::new(cfg.clone()).unwrap();
+    let ss = scenes(2);
+    let inputs = prepared(&cfg, &ss);
+    let refs: Vec<&SceneInput> = inputs.iter().collect();
+    let batch = batch_of(&refs);
+    let gt: Vec<f32> = ss.iter().flat_map(|s| planner::ego_mlp::sample_from(s).unwrap().target).collect();
+    let gt = Tensor::from_slice(&gt).view([2, 8, 3]);
+    let mut opt = tch::nn::OptimizerConfig::build(nn::AdamW::default(), model.var_store(), 1e-3).unwrap();
+    // One step first: zero-initialised layers (deformable offsets and weights) block gradients to what feeds
+    // them until they move, as in Deformable-DETR.
+    for step in 0..2 {
+        let o = model.forward(&batch, true).decoder;
+        let l = planner::s2planner::loss::loss(&cfg.loss, &o.coarse, &o.stages, &o.scores, &gt);
+        opt.zero_grad();
+        l.total.backward();
+        if step == 0 {
+            opt.step();
+        }
+    }
+    let mut dead = Vec::new();
+    let vars = model.var_store().variables();
+    let mut names: Vec<&String> = vars.keys().collect();
+    names.sort();
+    let mut trainable = 0;
+    for n in names {
+        let v = &vars[n];
+        if !v.requires_grad() {
+            continue;
+        }
+        trainable += 1;
+        let g = v.grad();
+        if !g.defined() || g.abs().sum(Kind::Float).double_value(&[]) == 0.0 {
+            dead.push(n.clone());
+        }
+    }
+    assert!(trainable > 100, "{trainable}");
+    assert!(dead.is_empty(), "parameters without gradient: {dead:?}");
+    // Buffers stay out of training.
+    for b in ["backbone.mask_token", "backbone.rope_embed.periods", "backbone.blocks.0.attn.qkv.bias_mask"] {
+        assert!(!vars[b].requires_grad(), "{b}");
+    }
+}
+
+#[test]
+fn short_training_on_rendered_scenes_lowers_the_loss_and_save_load_is_identical() {
+    tch::manual_seed(2);
+    tch::set_num_threads(1);
+    let cfg = test_config();
+    let mut model = S2Planner::new(cfg.clone()).unwrap();
+    let ss = scenes(24);
+    let inputs = prepared(&cfg, &ss);
+    assert!(inputs.iter().all(|i| i.rendered));
+    let samples: Vec<_> = ss.iter().map(|s| planner::ego_mlp::sample_from(s).unwrap()).collect();
+    let split = planner::ego_mlp::split_by_log(&samples, 0, 0.3).unwrap();
+    let data: Vec<TrainScene> = samples.into_iter().zip(inputs).map(|(sample, input)| TrainScene { sample, input }).collect();
+    let opts = TrainOptions { epochs: 16, seed: 0, batch_size: 8, learning_rate: 3e-3, weight_decay: 1e-2, grad_clip_norm: 1.0 };
+    let mut logs = Vec::new();
+    let history = train(&mut model, &data, &split, &opts, &mut |e| logs.push(e.clone())).unwrap();
+    assert_eq!(history.len(), 16);
+    let (first, last) = (history[0].train_loss, history[15].train_loss);
+    assert!(last < 0.8 * first, "training loss {first} → {last}: {:?}", history.iter().map(|e| e.train_loss).collect::<Vec<_>>());
+    let t = model.meta().training.clone().unwrap();
+    assert!(t.best_val_loss < t.initial_val_loss && t.rendered_views);
+
+    // Save → load → identical plans (bit for bit) and identical variables.
+    let dir = TempDir::new("saveload");
+    let path = dir.0.join("m.safetensors");
+    model.save(&path).unwrap();
+    let back = S2Planner::load(&path).unwrap();
+    assert_eq!(back.meta(), model.meta());
+    let refs: Vec<&SceneInput> = data.iter().take(5).map(|d| &d.input).collect();
+    let b = batch_of(&refs);
+    assert_eq!(model.plan(&b), back.plan(&b));
+    let (a, z) = (model.var_store().variables(), back.var_store().variables());
+    assert_eq!(a.len(), z.len());
+    for (k, v) in &a {
+        assert_eq!(max_abs_diff(v, &z[k]), 0.0, "{k}");
+    }
+    // A damaged file is refused with the tensor named.
+    let bad = dir.0.join("bad.safetensors");
+    let bytes = std::fs::read(&path).unwrap();
+    std::fs::write(&bad, &bytes[..bytes.len() / 2]).unwrap();
+    assert!(S2Planner::load(&bad).unwrap_err().to_string().contains("not a safetensors file"));
+}
+
+#[test]
+fn planner_plans_a_scene_through_the_interface() {
+    tch::manual_seed(3);
+    let model = S2Planner::new(test_config()).unwrap();
+    let p = planner::s2planner::S2PlannerPlanner::from_model(model);
+    let ss = scenes(3);
+    let refs: Vec<&sim::Scenario> = ss.iter().collect();
+    let out = planner::plan_scenarios(&p, &refs, None);
+    assert_eq!(out.len(), 3);
+    for r in &out {
+        let t = r.as_ref().unwrap();
+        assert_eq!(t.poses.len(), 8);
+    }
+    // One scene alone plans the same as in a batch.
+    let one = planner::plan_scenario(&p, &ss[1], None).unwrap();
+    let a = &out[1].as_ref().unwrap().poses;
+    for (x, y) in a.iter().zip(&one.poses) {
+        assert!((x.x - y.x).abs() < 1e-4 && (x.y - y.y).abs() < 1e-4);
+    }
+}
