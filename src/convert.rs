@@ -89,6 +89,11 @@ pub enum ConvertCommand {
         /// corpus's recipe).
         #[arg(long, value_enum, default_value_t = Footprint::Recorded)]
         ego_footprint: Footprint,
+        /// Also write windows whose recorded ego footprint leaves the lanelet map's drivable area during the current
+        /// frame + 4 s (by default they are dropped and listed: the data-quality filter, the scorer's DAC test
+        /// applied to the recording).
+        #[arg(long)]
+        keep_off_map_egos: bool,
     },
     /// Pack scenario JSON files (or folders) into MCAP (`--mcap FILE` or `--out DIR --format mcap`).
     Json {
@@ -124,7 +129,7 @@ fn mcap_log(path: &Path) -> Result<ConvertedLog, String> {
         let token = raw.token.or(raw.name).unwrap_or_else(|| format!("{}_{i}", stem(path)));
         scenes.push(ConvertedScene { token, time_ns: m.time_ns, json: m.json });
     }
-    Ok(ConvertedLog { log_id: stem(path), scenes, warnings: Vec::new() })
+    Ok(ConvertedLog { log_id: stem(path), scenes, dropped: Vec::new(), warnings: Vec::new() })
 }
 
 /// Runs `s2sim convert`; `Ok(false)` when some source failed (each failure was reported on stderr).
@@ -135,12 +140,21 @@ pub fn run_convert(cmd: ConvertCommand) -> anyhow::Result<bool> {
             let r = logs.iter().map(|l| (l.clone(), convert_log(l, &opts).map_err(|e| e.to_string()))).collect();
             (output, r, "argoverse2")
         }
-        ConvertCommand::Commonroad { files, output, min_track_s, stride_s, agents_2hz, ego_footprint } => {
+        ConvertCommand::Commonroad {
+            files,
+            output,
+            min_track_s,
+            stride_s,
+            agents_2hz,
+            ego_footprint,
+            keep_off_map_egos,
+        } => {
             let ego_footprint = match ego_footprint {
                 Footprint::Recorded => EgoFootprint::Recorded,
                 Footprint::Pacifica => EgoFootprint::Pacifica,
             };
-            let opts = CommonRoadOptions { min_track_s, stride_s, agents_10hz: !agents_2hz, ego_footprint };
+            let opts =
+                CommonRoadOptions { min_track_s, stride_s, agents_10hz: !agents_2hz, ego_footprint, keep_off_map_egos };
             let r = files.iter().map(|f| (f.clone(), convert_file(f, &opts).map_err(|e| e.to_string()))).collect();
             (output, r, "commonroad")
         }
@@ -158,7 +172,8 @@ pub fn run_convert(cmd: ConvertCommand) -> anyhow::Result<bool> {
                 }
             }
             let name = paths.first().map(|p| stem(p)).unwrap_or_else(|| "scenes".into());
-            let mut r = vec![(PathBuf::from(&name), Ok(ConvertedLog { log_id: name, scenes, warnings: Vec::new() }))];
+            let log = ConvertedLog { log_id: name.clone(), scenes, dropped: Vec::new(), warnings: Vec::new() };
+            let mut r = vec![(PathBuf::from(&name), Ok(log))];
             r.extend(failed);
             (output, r, "json")
         }
@@ -173,6 +188,7 @@ pub fn run_convert(cmd: ConvertCommand) -> anyhow::Result<bool> {
     let mut ok = true;
     let mut all: Vec<SceneMessage> = Vec::new();
     let mut total = 0usize;
+    let mut dropped = 0usize;
     if let Some(dir) = &output.out {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
@@ -202,14 +218,36 @@ pub fn run_convert(cmd: ConvertCommand) -> anyhow::Result<bool> {
                     }
                 }
                 all.extend(messages(&log.scenes));
-                eprintln!("{}: {} scenes", src.display(), log.scenes.len());
+                for d in &log.dropped {
+                    eprintln!("dropped: {}: {}", d.token, d.reason);
+                }
+                dropped += log.dropped.len();
+                if log.dropped.is_empty() {
+                    eprintln!("{}: {} scenes", src.display(), log.scenes.len());
+                } else {
+                    eprintln!(
+                        "{}: {} scenes, {} window{} dropped (recorded ego off the map)",
+                        src.display(),
+                        log.scenes.len(),
+                        log.dropped.len(),
+                        if log.dropped.len() == 1 { "" } else { "s" }
+                    );
+                }
             }
         }
     }
     if let Some(p) = &output.mcap {
         write_scenes(p, &all, source).map_err(anyhow::Error::msg)?;
     }
-    eprintln!("{total} scenes written");
+    if dropped == 0 {
+        eprintln!("{total} scenes written");
+    } else {
+        eprintln!(
+            "{total} scenes written; {dropped} window{} dropped because the recorded ego footprint leaves the map's \
+             drivable area within the window (--keep-off-map-egos keeps them)",
+            if dropped == 1 { "" } else { "s" }
+        );
+    }
     Ok(ok)
 }
 

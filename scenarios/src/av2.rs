@@ -544,7 +544,7 @@ pub fn convert_log(dir: &Path, opts: &Av2Options) -> Result<ConvertedLog, Conver
     if scenes.is_empty() {
         return Err(ConvertError::new(dir, format!("no scene could be built: {}", warnings.join("; "))));
     }
-    Ok(ConvertedLog { log_id, scenes, warnings })
+    Ok(ConvertedLog { log_id, scenes, dropped: Vec::new(), warnings })
 }
 
 #[allow(clippy::too_many_arguments)]

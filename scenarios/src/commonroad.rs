@@ -16,7 +16,10 @@
 //!   change over ±0.1 s); a window starts at a step with ≥ 1.5 s of history and ≥ 4 s of future, then every
 //!   `stride_s`;
 //! * **agents**: every other obstacle at 2 Hz (or 10 Hz), velocity = speed × (cos θ, sin θ), height 1.5 m;
-//! * **route** and **driving command** as for AV2: lanes the recorded ego drives through, extended ≥ 100 m.
+//! * **route** and **driving command** as for AV2: lanes the recorded ego drives through, extended ≥ 100 m;
+//! * **data-quality filter** (as NAVSIM / OpenScene filter their scenes): a window is written only when the
+//!   recorded ego's footprint stays on the map's drivable area over the window's current frame and 4 s of future
+//!   ([`recorded_footprint_off_map`], the same test as the scorer's DAC); `keep_off_map_egos` turns it off.
 
 use std::collections::{BTreeMap, HashMap, HashSet};
 use std::path::Path;
@@ -28,8 +31,8 @@ use sim::scenario::{AgentBox, AgentKind};
 use sim::VehicleParameters;
 
 use crate::realmap::{
-    centerline, convex_hull, finish_scene, intersection_areas, polygon_of, raw_roadblocks, relative_pose,
-    simple_ring, wrap, ConvertError, ConvertedLog, ConvertedScene, LaneGraph, MapLane, P,
+    centerline, convex_hull, finish_scene_parsed, intersection_areas, polygon_of, raw_roadblocks, relative_pose,
+    simple_ring, wrap, ConvertError, ConvertedLog, ConvertedScene, DroppedWindow, LaneGraph, MapLane, P,
 };
 
 /// Conversion settings.
@@ -43,6 +46,8 @@ pub struct CommonRoadOptions {
     pub agents_10hz: bool,
     /// The promoted ego's footprint.
     pub ego_footprint: EgoFootprint,
+    /// Write windows whose recorded ego footprint leaves the drivable area too (the data-quality filter off).
+    pub keep_off_map_egos: bool,
 }
 
 /// Which footprint a promoted CommonRoad ego gets.
@@ -58,7 +63,13 @@ pub enum EgoFootprint {
 
 impl Default for CommonRoadOptions {
     fn default() -> Self {
-        CommonRoadOptions { min_track_s: 5.5, stride_s: 1.0, agents_10hz: true, ego_footprint: EgoFootprint::Recorded }
+        CommonRoadOptions {
+            min_track_s: 5.5,
+            stride_s: 1.0,
+            agents_10hz: true,
+            ego_footprint: EgoFootprint::Recorded,
+            keep_off_map_egos: false,
+        }
     }
 }
 
@@ -506,6 +517,7 @@ pub fn convert_file(path: &Path, opts: &CommonRoadOptions) -> Result<ConvertedLo
     let stride = ((opts.stride_s * steps_per_s as f64).round() as i64).max(1);
     let short = sc.benchmark.trim_start_matches("USA_").trim_start_matches("DEU_").trim_end_matches("_T-1").to_string();
     let mut scenes = Vec::new();
+    let mut dropped = Vec::new();
     let mut longest = 0.0f64;
     for ego in &sc.obstacles {
         let (first, last) = (ego.states[0].step, ego.states[ego.states.len() - 1].step);
@@ -516,23 +528,84 @@ pub fn convert_file(path: &Path, opts: &CommonRoadOptions) -> Result<ConvertedLo
         let mut t0 = first + hist;
         while t0 + fut <= last {
             match scene(path, &sc, &map, ego, t0, &short, opts) {
-                Ok(s) => scenes.push(s),
+                Ok((s, None)) => scenes.push(s),
+                Ok((s, Some(off))) if opts.keep_off_map_egos => {
+                    warnings.push(format!("kept {} (--keep-off-map-egos): {off}", s.token));
+                    scenes.push(s);
+                }
+                Ok((s, Some(off))) => dropped.push(DroppedWindow { token: s.token, reason: off.to_string() }),
                 Err(e) => warnings.push(format!("skipped ego {} at step {t0}: {e}", ego.id)),
             }
             t0 += stride;
         }
     }
     if scenes.is_empty() {
+        let why = if dropped.is_empty() {
+            format!("no recorded car has ≥ {} s of continuous track (longest track {longest:.1} s)", opts.min_track_s)
+        } else {
+            format!(
+                "all {} windows have the recorded ego off the lanelet map (--keep-off-map-egos keeps them)",
+                dropped.len()
+            )
+        };
         return Err(ConvertError::new(
             path,
             format!(
-                "no scene: no recorded car has ≥ {} s of continuous track (longest track {longest:.1} s){}",
-                opts.min_track_s,
+                "no scene: {why}{}",
                 if warnings.is_empty() { String::new() } else { format!("; {}", warnings.join("; ")) }
             ),
         ));
     }
-    Ok(ConvertedLog { log_id: sc.benchmark.clone(), scenes, warnings })
+    Ok(ConvertedLog { log_id: sc.benchmark.clone(), scenes, dropped, warnings })
+}
+
+/// Where a window's recorded ego footprint leaves the drivable area (see [`recorded_footprint_off_map`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct OffMap {
+    /// Time after the window's current frame of the first 10 Hz state with a corner off the drivable area, s.
+    pub first_off_s: f64,
+    /// The largest distance of such a corner from the nearest drivable polygon over the window, m.
+    pub worst_outside_m: f64,
+}
+
+impl std::fmt::Display for OffMap {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "recorded ego footprint leaves the lanelet map's drivable area at +{:.1} s ", self.first_off_s)?;
+        if self.worst_outside_m.is_finite() {
+            write!(f, "(worst corner {:.2} m outside)", self.worst_outside_m)
+        } else {
+            write!(f, "(no drivable polygon within 100 m)")
+        }
+    }
+}
+
+/// The data-quality filter for ego promotion. The recorded rear-axle poses `poses` (10 Hz, the window's current
+/// frame first) with `scene`'s scoring footprint are tested exactly as the scorer's DAC tests a rollout
+/// (`scorer::ego_area`): the drivable map is NAVSIM's 100 m `PDMDrivableMap` around the ego centre at the current
+/// frame, and every corner must lie strictly inside a roadblock, intersection or car-park polygon. `None` when the
+/// footprint stays on the drivable area at every pose. Only the recording and the map are looked at.
+pub fn recorded_footprint_off_map(scene: &sim::scenario::Scenario, poses: &[[f64; 3]], dt_s: f64) -> Option<OffMap> {
+    use sim::drivable_map::DrivableMap;
+    use sim::geometry::{Point, Quad};
+    let vehicle = scene.scoring_vehicle();
+    let map = DrivableMap::build(&scene.map, &sim::prepare::ego_center(scene));
+    let drivable: Vec<&sim::geometry::Polygon> =
+        map.entries.iter().filter(|e| e.layer.is_drivable()).map(|e| &e.polygon).collect();
+    let d = vehicle.rear_axle_to_center();
+    let mut off: Option<OffMap> = None;
+    for (k, p) in poses.iter().enumerate() {
+        let center = Point::new(p[0] + d * p[2].cos(), p[1] + d * p[2].sin());
+        let quad = Quad::from_center(&center, p[2], vehicle.length(), vehicle.width);
+        for c in &quad.corners {
+            if drivable.iter().any(|poly| poly.contains_point(c)) {
+                continue;
+            }
+            let outside = drivable.iter().map(|poly| poly.distance_to_point(c)).fold(f64::INFINITY, f64::min);
+            let o = off.get_or_insert(OffMap { first_off_s: k as f64 * dt_s, worst_outside_m: 0.0 });
+            o.worst_outside_m = o.worst_outside_m.max(outside);
+        }
+    }
+    off
 }
 
 fn rear_axle(s: &State, v: &VehicleParameters) -> [f64; 3] {
@@ -548,7 +621,7 @@ fn scene(
     t0: i64,
     short: &str,
     opts: &CommonRoadOptions,
-) -> Result<ConvertedScene, ConvertError> {
+) -> Result<(ConvertedScene, Option<OffMap>), ConvertError> {
     let st = |k: i64| ego.at(k).ok_or_else(|| ConvertError::new(path, format!("ego {} has no state at step {k}", ego.id)));
     let s0 = *st(t0)?;
     let vehicle = match opts.ego_footprint {
@@ -639,8 +712,11 @@ fn scene(
         candidates: Some(vec![RawTrajectory { name: Some("expert".into()), interval_length: 0.5, poses: expert, float32: false }]),
         reference: RawReference::PdmClosed,
     };
-    let json = finish_scene(&raw, path)?;
-    Ok(ConvertedScene { token, time_ns: (t0.max(0) as u64) * 100_000_000, json })
+    let (json, parsed) = finish_scene_parsed(&raw, path)?;
+    // The filter's poses: the current frame and the 4 s future at 10 Hz, what the scorer's 41 states cover.
+    let window: Vec<[f64; 3]> = (t0..=t0 + 40).map(|k| st(k).map(|s| rear_axle(s))).collect::<Result<_, _>>()?;
+    let off = recorded_footprint_off_map(&parsed, &window, sc.dt);
+    Ok((ConvertedScene { token, time_ns: (t0.max(0) as u64) * 100_000_000, json }, off))
 }
 
 #[cfg(test)]
@@ -668,8 +744,12 @@ mod tests {
     }
 
     fn state(tag: &str, t: i64, x: f64, v: f64) -> String {
+        state_at(tag, t, x, 0.0, v)
+    }
+
+    fn state_at(tag: &str, t: i64, x: f64, y: f64, v: f64) -> String {
         format!(
-            "<{tag}><position><point><x>{x}</x><y>0.0</y></point></position><orientation><exact>0.0</exact></orientation><time><exact>{t}</exact></time><velocity><exact>{v}</exact></velocity><acceleration><exact>0.0</exact></acceleration></{tag}>"
+            "<{tag}><position><point><x>{x}</x><y>{y}</y></point></position><orientation><exact>0.0</exact></orientation><time><exact>{t}</exact></time><velocity><exact>{v}</exact></velocity><acceleration><exact>0.0</exact></acceleration></{tag}>"
         )
     }
 
@@ -678,6 +758,16 @@ mod tests {
         format!(
             "<dynamicObstacle id=\"{id}\"><type>car</type><shape><rectangle><length>4.5</length><width>1.8</width></rectangle></shape>{}<trajectory>{traj}</trajectory></dynamicObstacle>",
             state("initialState", 0, x0, v)
+        )
+    }
+
+    /// A car at `x0` drifting sideways at `vy` m/s (heading kept at 0, as NGSIM's jittery tracks do).
+    fn drifting(id: u32, x0: f64, v: f64, vy: f64, steps: i64) -> String {
+        let s = |tag: &str, t: i64| state_at(tag, t, x0 + v * 0.1 * t as f64, vy * 0.1 * t as f64, v);
+        let traj: String = (1..steps).map(|t| s("state", t)).collect();
+        format!(
+            "<dynamicObstacle id=\"{id}\"><type>car</type><shape><rectangle><length>4.5</length><width>1.8</width></rectangle></shape>{}<trajectory>{traj}</trajectory></dynamicObstacle>",
+            s("initialState", 0)
         )
     }
 
@@ -718,6 +808,44 @@ mod tests {
         assert_eq!(s.agents.frames.len(), 11);
         assert!((s.ego.rear_axle.x - (12.0 - 1.461)).abs() < 1e-9);
         assert_eq!(s.vehicle, VehicleParameters::PACIFICA);
+    }
+
+    #[test]
+    fn windows_with_the_recorded_ego_off_the_map_are_dropped() {
+        // The map is one 3.6 m wide road (y ∈ [−1.8, 1.8]); car 10 drives along its middle. Car 13 (1.8 m wide)
+        // drifts left at 0.22 m/s from y = 0: its left corners cross y = 1.8 after 4.09 s, so its only window
+        // (step 15: current frame 1.5 s, future to 5.5 s) leaves the map. Car 14 drifts at 0.105 m/s and stays on
+        // the road until 8.57 s: its windows at steps 15 … 45 end by 8.5 s and are kept, the one at 55 is not.
+        let xml = scenario(
+            &(obstacle(10, 0.0, 8.0, 60) + &drifting(13, 30.0, 8.0, 0.22, 60) + &drifting(14, -40.0, 8.0, 0.105, 100)),
+        );
+        let p = tmp("offmap.xml", &xml);
+        let log = convert_file(&p, &CommonRoadOptions::default()).unwrap();
+        let tokens: Vec<&str> = log.scenes.iter().map(|s| s.token.as_str()).collect();
+        assert_eq!(
+            tokens,
+            ["cr_Test-1_1_o10_t015", "cr_Test-1_1_o14_t015", "cr_Test-1_1_o14_t025", "cr_Test-1_1_o14_t035", "cr_Test-1_1_o14_t045"],
+            "{:?}",
+            log.dropped
+        );
+        let dropped: Vec<&str> = log.dropped.iter().map(|d| d.token.as_str()).collect();
+        assert_eq!(dropped, ["cr_Test-1_1_o13_t015", "cr_Test-1_1_o14_t055"]);
+        // Car 13's left corners are first outside at the 10 Hz state 4.1 s = +2.6 s after its current frame; by
+        // 5.5 s they are 0.9 + 0.22 · 5.5 − 1.8 = 0.31 m beyond the edge.
+        let r = &log.dropped[0].reason;
+        assert!(r.contains("at +2.6 s") && r.contains("0.31 m outside"), "{r}");
+        assert!(log.warnings.is_empty(), "{:?}", log.warnings);
+        // The filter off: every window is written, and each off-map one is named in a warning.
+        let keep = CommonRoadOptions { keep_off_map_egos: true, ..Default::default() };
+        let all = convert_file(&p, &keep).unwrap();
+        assert_eq!(all.scenes.len(), 7);
+        assert!(all.dropped.is_empty());
+        assert_eq!(all.warnings.len(), 2, "{:?}", all.warnings);
+        assert!(all.warnings[0].starts_with("kept cr_Test-1_1_o13_t015 (--keep-off-map-egos): recorded ego footprint"));
+        // Only off-map windows: a file whose every window is off the map is an error saying so.
+        let p = tmp("alloff.xml", &scenario(&drifting(13, 30.0, 8.0, 0.22, 60)));
+        let e = convert_file(&p, &CommonRoadOptions::default()).unwrap_err().to_string();
+        assert!(e.contains("alloff.xml") && e.contains("all 1 windows have the recorded ego off the lanelet map"), "{e}");
     }
 
     #[test]

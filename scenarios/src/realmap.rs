@@ -45,23 +45,41 @@ pub struct ConvertedScene {
     pub json: Vec<u8>,
 }
 
-/// A converted log or file: its id, the scenes in time order, and non-fatal notes.
+/// A converted log or file: its id, the scenes in time order, the windows a data-quality filter left out, and
+/// non-fatal notes.
 #[derive(Clone, Debug)]
 pub struct ConvertedLog {
     pub log_id: String,
     pub scenes: Vec<ConvertedScene>,
+    /// Windows that were cut but not written, in the order they were cut (CommonRoad: recorded ego off the map).
+    pub dropped: Vec<DroppedWindow>,
     pub warnings: Vec<String>,
+}
+
+/// A window a converter's data-quality filter left out: the token it would have had and why.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DroppedWindow {
+    pub token: String,
+    pub reason: String,
 }
 
 /// Serialises a raw scene, then checks it against the native format's own validation so a converter can never
 /// write a file `s2sim score` rejects.
 pub fn finish_scene(raw: &sim::format::RawScenario, path: &Path) -> Result<Vec<u8>, ConvertError> {
+    finish_scene_parsed(raw, path).map(|(json, _)| json)
+}
+
+/// [`finish_scene`], also returning the scene as `s2sim score` reads it.
+pub fn finish_scene_parsed(
+    raw: &sim::format::RawScenario,
+    path: &Path,
+) -> Result<(Vec<u8>, sim::scenario::Scenario), ConvertError> {
     let json = serde_json::to_vec_pretty(raw)
         .map_err(|e| ConvertError::new(path, format!("cannot serialise scene: {e}")))?;
-    sim::format::parse_scenario(&json).map_err(|e| {
+    let scenario = sim::format::parse_scenario(&json).map_err(|e| {
         ConvertError::new(path, format!("scene `{}` fails validation: {e}", raw.token.as_deref().unwrap_or("?")))
     })?;
-    Ok(json)
+    Ok((json, scenario))
 }
 
 // ---------------------------------------------------------------------------------------------------------------
