@@ -36,6 +36,11 @@ pub struct StressArgs {
     /// Write the per-episode CSV here (atomically) instead of to stdout; the summary table goes to stdout.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Also write a Rerun recording of every episode that ran to this file: lanes, other vehicles, the executed
+    /// ego, the planner's trajectory at each replanning step and the metric events, on the `sim_time` timeline
+    /// (needs a build with `--features "reactive viewer"`).
+    #[arg(long, value_name = "FILE.rrd")]
+    pub rerun: Option<PathBuf>,
 }
 
 /// Runs `s2sim stress`; `Ok(false)` when some episode ended in an error row.

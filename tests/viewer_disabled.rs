@@ -20,3 +20,15 @@ fn view_and_rerun_say_to_rebuild_with_the_feature() {
     }
     assert!(!tmp.exists(), "no recording is written");
 }
+
+/// `stress --rerun` in a build with `reactive` but without `viewer`: refused before any episode runs.
+#[cfg(feature = "reactive")]
+#[test]
+fn stress_rerun_says_to_rebuild_with_the_viewer_feature() {
+    let tmp = std::env::temp_dir().join(format!("s2sim-stress-rerun-disabled-{}.rrd", std::process::id()));
+    let rrd = tmp.to_str().unwrap();
+    let (code, err) = run(&["stress", "--env", "highway", "--episodes", "1", "--steps", "40", "--rerun", rrd]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("--features \"reactive viewer\""), "{err}");
+    assert!(!tmp.exists(), "no recording is written");
+}

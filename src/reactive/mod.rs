@@ -46,7 +46,58 @@ use sim::{EgoState, Point, Polygon, Pose2, VehicleParameters, DT_S};
 
 use crate::stress::StressArgs;
 
+#[cfg(feature = "viewer")]
+pub mod rrd;
+
 const HELPER: &str = include_str!("helper.py");
+
+/// `--rerun`'s recording: [`rrd::EpisodeWriter`] with the viewer, a refusal without it.
+struct EpisodeLog {
+    #[cfg(feature = "viewer")]
+    inner: rrd::EpisodeWriter,
+}
+
+impl EpisodeLog {
+    /// Creates the file; without the `viewer` feature the error says how to rebuild, before any episode runs.
+    fn create(path: &Path) -> anyhow::Result<EpisodeLog> {
+        #[cfg(feature = "viewer")]
+        {
+            Ok(EpisodeLog { inner: rrd::EpisodeWriter::create(path)? })
+        }
+        #[cfg(not(feature = "viewer"))]
+        {
+            let _ = path;
+            anyhow::bail!(
+                "`stress --rerun` needs Rerun support: this s2sim was built without the `viewer` feature; rebuild \
+                 with `cargo build --release --features \"reactive viewer\"`"
+            )
+        }
+    }
+
+    #[allow(unused_variables)]
+    fn log(&mut self, c: &EpisodeConfig, index: usize, e: &Episode, planner: &str) -> anyhow::Result<()> {
+        #[cfg(feature = "viewer")]
+        {
+            self.inner.log_episode(c, index, e, planner)
+        }
+        #[cfg(not(feature = "viewer"))]
+        {
+            Ok(())
+        }
+    }
+
+    /// Writes the layout and flushes; returns the number of episodes logged.
+    fn finish(self) -> anyhow::Result<usize> {
+        #[cfg(feature = "viewer")]
+        {
+            self.inner.finish()
+        }
+        #[cfg(not(feature = "viewer"))]
+        {
+            Ok(0)
+        }
+    }
+}
 
 /// The ego as s2sim sees highway-env's 5 m × 2 m car: rear axle 1 m from the rear bumper, 3 m wheel base.
 pub const EGO: VehicleParameters = VehicleParameters {
@@ -116,6 +167,36 @@ pub struct WindowScore {
     pub collisions: usize,
     /// First off-road step inside the window.
     pub first_off_road_step: Option<usize>,
+    /// Every step of the window (0 … 40, relative to its start) whose footprint is off the drivable area.
+    pub off_road_steps: Vec<usize>,
+    /// Every contact the scorer considered, in order.
+    pub collision_events: Vec<WindowCollision>,
+    /// First step (relative to the window start) where TTC is violated.
+    pub ttc_violation_step: Option<usize>,
+    /// The route centerline the window's progress is measured along (NAVSIM's, from the window's map).
+    pub centerline: Vec<Point>,
+}
+
+/// One contact of a window's rollout with another vehicle, as the scorer saw it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct WindowCollision {
+    /// Step relative to the window start.
+    pub step: usize,
+    /// The other vehicle's track (`hw<id>`).
+    pub track: String,
+    /// The scorer's collision type (`ActiveFront`, `Lateral`, …).
+    pub kind: String,
+    pub at_fault: bool,
+}
+
+/// One replanning step: the planner's trajectory as the tracker followed it (world = s2sim frame, rear axle).
+#[derive(Clone, Debug, PartialEq)]
+pub struct PlanRecord {
+    pub step: usize,
+    /// The planner's 8 poses at 0.5 … 4.0 s, composed with the ego pose of that step.
+    pub poses: Vec<Pose2>,
+    /// The 41 reference states interpolated from them (what the LQR tracker follows), `[x, y, heading]`.
+    pub reference: Vec<[f64; 3]>,
 }
 
 /// One episode run and scored.
@@ -129,6 +210,12 @@ pub struct Episode {
     /// Snapshots, one per state.
     pub snapshots: Vec<Snapshot>,
     pub windows: Vec<WindowScore>,
+    /// The local map each window was scored against, by window start step.
+    pub window_maps: Vec<(usize, Map)>,
+    /// The planner's trajectory at every replanning step that produced one.
+    pub plans: Vec<PlanRecord>,
+    /// The replanning steps where the planner failed (the previous plan was kept).
+    pub plan_failure_steps: Vec<usize>,
     pub plan_failures: usize,
     /// Seconds spent in s2sim (planning, tracking, scene building, scoring) and inside Python calls.
     pub ours_s: f64,
@@ -488,7 +575,8 @@ pub fn run_episode(c: &EpisodeConfig, planner: &dyn Planner) -> Result<Episode, 
     let mut snapshots = vec![first];
     let mut maps: BTreeMap<usize, Map> = BTreeMap::new();
     let mut tracker: Option<(LqrTracker, usize)> = None;
-    let mut plan_failures = 0;
+    let mut plans = Vec::new();
+    let mut plan_failure_steps = Vec::new();
     let token = |step: usize| format!("{}-d{}-a{}-s{}-t{step}", c.env, c.density, c.aggressiveness, c.seed);
     let local_map = |tm: &mut Timer, states: &[StateRow], step: usize| -> Result<Map, String> {
         let (cx, cy) = center_of(&states[step]);
@@ -507,11 +595,16 @@ pub fn run_episode(c: &EpisodeConfig, planner: &dyn Planner) -> Result<Episode, 
                 match plan_scenario(planner, &scn, None) {
                     Ok(traj) => {
                         let refs = reference_states(&scn.ego, &traj);
-                        let poses = refs.iter().map(|s| [s[idx::X], s[idx::Y], s[idx::HEADING]]).collect();
+                        let poses: Vec<[f64; 3]> = refs.iter().map(|s| [s[idx::X], s[idx::Y], s[idx::HEADING]]).collect();
+                        plans.push(PlanRecord {
+                            step,
+                            poses: traj.poses.iter().map(|p| scn.ego.rear_axle.compose(p)).collect(),
+                            reference: poses.clone(),
+                        });
                         tracker = Some((LqrTracker::new(poses, LqrParams::navsim(EGO.wheel_base)), 0));
                     }
                     Err(e) => {
-                        plan_failures += 1;
+                        plan_failure_steps.push(step);
                         if tracker.is_none() {
                             return Err(format!("step {step}: planner {}: {e}", planner.name()));
                         }
@@ -546,11 +639,13 @@ pub fn run_episode(c: &EpisodeConfig, planner: &dyn Planner) -> Result<Episode, 
         starts.push(n - WINDOW_STEPS);
     }
     let mut windows = Vec::new();
+    let mut window_maps = Vec::new();
     for s in starts {
         let map = match maps.remove(&s) {
             Some(m) => m,
             None => local_map(&mut tm, &states, s)?,
         };
+        window_maps.push((s, map.clone()));
         let t = Instant::now();
         let frames: Vec<Vec<AgentBox>> =
             snapshots[s..(s + sim::NUM_OBSERVATION_FRAMES).min(snapshots.len())].iter().map(agent_boxes).collect();
@@ -560,7 +655,19 @@ pub fn run_episode(c: &EpisodeConfig, planner: &dyn Planner) -> Result<Episode, 
     let env_crashed = snapshots.iter().any(|s| s.ego.crashed);
     let _ = start;
     drop(ep);
-    Ok(Episode { states, env_ego, snapshots, windows, plan_failures, ours_s: tm.ours, env_s: tm.env, env_crashed })
+    Ok(Episode {
+        states,
+        env_ego,
+        snapshots,
+        windows,
+        window_maps,
+        plans,
+        plan_failures: plan_failure_steps.len(),
+        plan_failure_steps,
+        ours_s: tm.ours,
+        env_s: tm.env,
+        env_crashed,
+    })
 }
 
 fn score_window(scn: Scenario, states: &[StateRow], start_step: usize) -> Result<WindowScore, String> {
@@ -586,6 +693,20 @@ fn score_window(scn: Scenario, states: &[StateRow], start_step: usize) -> Result
         at_fault_collisions: m.collision.events.iter().filter(|e| e.at_fault).count(),
         collisions: m.collision.events.len(),
         first_off_road_step: m.first_off_road_step(),
+        off_road_steps: m.ego_areas.iter().enumerate().filter(|(_, a)| a.non_drivable_area).map(|(k, _)| k).collect(),
+        collision_events: m
+            .collision
+            .events
+            .iter()
+            .map(|e| WindowCollision {
+                step: e.step,
+                track: prepared.observation.tracks[e.track].token.clone(),
+                kind: format!("{:?}", e.kind),
+                at_fault: e.at_fault,
+            })
+            .collect(),
+        ttc_violation_step: m.ttc_detail.first_violation_step,
+        centerline: prepared.centerline.as_ref().map(|c| c.line.points().to_vec()).unwrap_or_default(),
     })
 }
 
@@ -623,7 +744,14 @@ pub fn summarize(e: &Episode) -> EpisodeSummary {
 // The sweep
 
 /// Runs the whole grid, one row per episode, in a fixed order (env, density, aggressiveness, episode).
-pub fn run_sweep(args: &StressArgs, planner: &dyn Planner, on_row: &mut dyn FnMut(&EpisodeRow)) -> anyhow::Result<Vec<EpisodeRow>> {
+///
+/// `on_episode` sees every episode that ran (with its index within its cell) before it is summarised.
+pub fn run_sweep(
+    args: &StressArgs,
+    planner: &dyn Planner,
+    on_row: &mut dyn FnMut(&EpisodeRow),
+    on_episode: &mut dyn FnMut(&EpisodeConfig, usize, &Episode),
+) -> anyhow::Result<Vec<EpisodeRow>> {
     let replan_every = (10.0 / args.replan_hz).round();
     if !(args.replan_hz > 0.0) || (replan_every * args.replan_hz - 10.0).abs() > 1e-9 || replan_every < 1.0 {
         anyhow::bail!("--replan-hz {}: 10 / rate must be a whole number of 0.1 s steps (10, 5, 2, 1, 0.5 …)", args.replan_hz);
@@ -646,7 +774,10 @@ pub fn run_sweep(args: &StressArgs, planner: &dyn Planner, on_row: &mut dyn FnMu
                         fail_at_step: None,
                         stage_obstacle_ahead_m: None,
                     };
-                    let result = run_episode(&config, planner).map(|ep| summarize(&ep));
+                    let result = run_episode(&config, planner).map(|ep| {
+                        on_episode(&config, e, &ep);
+                        summarize(&ep)
+                    });
                     let row = EpisodeRow { config, planner: planner.name().to_string(), result };
                     on_row(&row);
                     rows.push(row);
@@ -723,13 +854,36 @@ pub fn render_summary(rows: &[EpisodeRow]) -> String {
 /// `s2sim stress`.
 pub fn run_stress(args: &StressArgs) -> anyhow::Result<bool> {
     let planner = planner::planner_by_name(&args.planner).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut recorder = match &args.rerun {
+        Some(path) => Some(EpisodeLog::create(path)?),
+        None => None,
+    };
     let t = Instant::now();
-    let rows = run_sweep(args, planner.as_ref(), &mut |r| {
-        if let Err(e) = &r.result {
-            eprintln!("stress: {} seed {}: {e}", r.config.env, r.config.seed);
-        }
-    })?;
+    let mut log_error: Option<anyhow::Error> = None;
+    let rows = run_sweep(
+        args,
+        planner.as_ref(),
+        &mut |r| {
+            if let Err(e) = &r.result {
+                eprintln!("stress: {} seed {}: {e}", r.config.env, r.config.seed);
+            }
+        },
+        &mut |c, i, e| {
+            if let Some(rec) = recorder.as_mut() {
+                if let Err(err) = rec.log(c, i, e, planner.name()) {
+                    log_error.get_or_insert(err);
+                }
+            }
+        },
+    )?;
     let wall = t.elapsed().as_secs_f64();
+    if let Some(e) = log_error {
+        return Err(e.context("writing the Rerun recording"));
+    }
+    if let (Some(rec), Some(path)) = (recorder, &args.rerun) {
+        let n = rec.finish()?;
+        eprintln!("rerun: {n} episodes logged to {} (open with `rerun {}`)", path.display(), path.display());
+    }
     let csv = render_csv(&rows);
     match &args.out {
         Some(p) => crate::report::write_atomic(p, csv.as_bytes()).map_err(|e| anyhow::anyhow!("writing {}: {e}", p.display()))?,
