@@ -188,3 +188,30 @@ fn a_missing_python_package_gives_error_rows_not_a_crash() {
         assert!(r.contains("ModuleNotFoundError") && r.contains("scripts/setup.sh"), "{r}");
     }
 }
+
+#[test]
+fn roundabout_route_centerline_runs_through_the_entry_and_past_the_exit() {
+    if !python_ready("roundabout_route_centerline_runs_through_the_entry_and_past_the_exit") {
+        return;
+    }
+    // The ego starts 2.5 m before the end of the straight access lane `ser>ses`, then takes the sine entry
+    // `ses>se`, the roundabout's outer lane and the exit `nx>nxs` (its planned route), which goes on as `nxs>nxr`.
+    // Seeds 0 and 2: before the lane-linking fix the window-0 centerline ended 4.5 m ahead (PDM-Closed braked to
+    // 3 m of progress in 4 s) and seed 2 left the road.
+    for seed in [0, 2] {
+        let e = episode(&config("roundabout", seed, 120), "pdm-closed");
+        assert_in_step(&e, "roundabout");
+        let w0 = &e.windows[0];
+        let line = sim::Polyline::new(w0.centerline.clone());
+        let s0 = &e.states[0];
+        let ahead = line.length() - line.project(&sim::Point::new(s0[idx::X], s0[idx::Y]));
+        assert!(ahead > 100.0, "seed {seed}: window-0 centerline ends {ahead:.1} m ahead of the ego");
+        assert!(w0.raw_progress_m > 15.0, "seed {seed}: window 0 progress {:.1} m", w0.raw_progress_m);
+        // The last window's centerline reaches past the exit node (y = 50 m, s2sim frame) onto `nxs>nxr`.
+        let last = e.windows.last().unwrap();
+        let far = last.centerline.iter().map(|p| p.y).fold(f64::MIN, f64::max);
+        assert!(far > 100.0, "seed {seed}: the last window's centerline stops at y = {far:.1} m");
+        let s = summarize(&e);
+        assert_eq!(s.dac, 1.0, "seed {seed}: {s:?}");
+    }
+}

@@ -120,7 +120,8 @@ class Episode:
 
     def lanes(self, x, y, radius, step_m):
         """Every lane with a part within `radius` of (x, y): (from, to, index, centre, left, right, speed_limit,
-        width), polylines sampled every `step_m` over the part of the lane within reach."""
+        width, next), polylines sampled every `step_m` over the part of the lane within reach, `next` the lanes
+        highway-env lets a vehicle take after this one ([`_next_lanes`]) as `from>to>index`."""
         out = []
         graph = self.u.road.network.graph
         for fr in graph:
@@ -134,20 +135,24 @@ class Episode:
                         lo, hi = 0.0, lane.length
                     if hi - lo < 0.5:
                         continue
-                    # Consecutive lanes overlap by 0.5 m, as real map polygons do: the scorer's point-in-polygon
-                    # test is strict, so a corner exactly on the seam between two lanes would read as off-road.
-                    lo, hi = lo - 0.5, hi + 0.5
+                    # The centreline covers the lane itself, [lo, hi], so it ends where the next lane starts: the
+                    # Rust side links lanes by these endpoints, and NAVSIM's centerline concatenates them.
                     n = max(2, int(math.ceil((hi - lo) / step_m)) + 1)
                     ss = [lo + (hi - lo) * k / (n - 1) for k in range(n)]
                     c = [lane.position(s, 0.0) for s in ss]
                     if min((p[0] - x) ** 2 + (p[1] - y) ** 2 for p in c) > radius * radius:
                         continue
-                    left = [lane.position(s, -lane.width_at(s) / 2) for s in ss]
-                    right = [lane.position(s, lane.width_at(s) / 2) for s in ss]
+                    # The polygons of consecutive lanes overlap by 0.5 m, as real map polygons do: the scorer's
+                    # point-in-polygon test is strict, so a corner exactly on the seam between two lanes would read
+                    # as off-road. (Extending the centreline too would put its ends 1 m apart, past the 1 m linking
+                    # tolerance on straight seams, and zig-zag the concatenated route centreline back 1 m at each.)
+                    ss_poly = [lo - 0.5] + ss + [hi + 0.5]
+                    left = [lane.position(s, -lane.width_at(s) / 2) for s in ss_poly]
+                    right = [lane.position(s, lane.width_at(s) / 2) for s in ss_poly]
                     f = lambda pts: [(float(p[0]), float(p[1])) for p in pts]
                     out.append((str(fr), str(to), i, f(c), f(left), f(right),
                                 float(lane.speed_limit) if lane.speed_limit is not None else -1.0,
-                                float(lane.width_at(ss[0]))))
+                                float(lane.width_at(ss[0])), _next_lanes(graph, fr, to, i)))
         return out
 
     def route(self, horizon):
@@ -167,6 +172,17 @@ class Episode:
                 edges.append((r[0], r[1]))
         li = cur
         if idx is not None:
+            # Past the planned destination the road may go on (the roundabout's exit lane `nx>nxs` continues as
+            # `nxs>nxr`): follow it while there is exactly one edge that continues a lane of the last one (starts
+            # where it ends, heading within 45°), so the route and its centerline do not stop at the destination
+            # node, where PDM-Closed would brake to a halt. No randomness is drawn.
+            graph = net.graph
+            while len(edges) < horizon:
+                a, b = edges[-1]
+                nexts = [c for c in graph.get(b, {}) if (b, c) not in edges and _continues(graph, a, b, c)]
+                if len(nexts) != 1:
+                    break
+                edges.append((b, nexts[0]))
             return [(str(a), str(b)) for a, b in edges]
         while len(edges) < horizon:
             try:
@@ -182,6 +198,43 @@ class Episode:
 
     def close(self):
         self.env.close()
+
+
+def _next_lanes(graph, a, b, i):
+    """The lanes a vehicle on lane (a, b, i) can go on to, as highway-env's `RoadNetwork.next_lane` chooses them:
+    on every road (b, c) leaving its end node, the same lane index when both roads have as many lanes, else the
+    lane closest to where this lane ends. So the inner lane of a two-lane roundabout leads to the one-lane exit,
+    as it does for highway-env's own vehicles, though its end is a lane width from the exit's start. Roads that turn
+    back (heading change ≥ 90°, e.g. an intersection's exit node also feeding its entry) and lanes starting more than
+    a lane width + 1 m away are left out."""
+    lane = graph[a][b][i]
+    end, h = lane.position(lane.length, 0.0), lane.heading_at(lane.length)
+    out = []
+    for c, lanes in graph.get(b, {}).items():
+        if c == a:
+            continue
+        if len(lanes) == len(graph[a][b]):
+            j = i
+        else:
+            j = min(range(len(lanes)), key=lambda k: lanes[k].distance(end))
+        nxt = lanes[j]
+        start, hn = nxt.position(0.0, 0.0), nxt.heading_at(0.0)
+        dh = abs((hn - h + math.pi) % (2 * math.pi) - math.pi)
+        if dh < math.pi / 2 and math.hypot(start[0] - end[0], start[1] - end[1]) < lane.width_at(lane.length) + 1.0:
+            out.append(f"{b}>{c}>{j}")
+    return out
+
+
+def _continues(graph, a, b, c):
+    """Whether some lane of edge b>c starts within 1 m of the end of a lane of a>b, heading within 45°."""
+    for lane in graph[a][b]:
+        end, h = lane.position(lane.length, 0.0), lane.heading_at(lane.length)
+        for nxt in graph[b][c]:
+            start, hn = nxt.position(0.0, 0.0), nxt.heading_at(0.0)
+            dh = abs((hn - h + math.pi) % (2 * math.pi) - math.pi)
+            if math.hypot(start[0] - end[0], start[1] - end[1]) < 1.0 and dh < math.pi / 4:
+                return True
+    return False
 
 
 def _stage_obstacle(self, distance):

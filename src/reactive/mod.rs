@@ -112,6 +112,9 @@ pub const EGO: VehicleParameters = VehicleParameters {
 const MAP_RADIUS_M: f64 = 150.0;
 /// Lane sampling step, m.
 const LANE_STEP_M: f64 = 4.0;
+/// Largest gap between a lane's end and the start of a lane it leads to (a lane width + 1 m, as `helper.py`
+/// allows; highway-env's lanes are 4 m wide), m.
+const LINK_MAX_GAP_M: f64 = 5.0;
 /// Steps per scoring window (4 s).
 pub const WINDOW_STEPS: usize = 40;
 
@@ -327,7 +330,7 @@ fn helper(py: Python<'_>) -> Result<Bound<'_, PyModule>, String> {
 type EgoTuple = (f64, f64, f64, f64, f64, f64, bool, String, String, i64);
 type OtherTuple = (i64, f64, f64, f64, f64, f64, f64, bool);
 type SnapTuple = (f64, EgoTuple, Vec<OtherTuple>);
-type LaneTuple = (String, String, i64, Vec<(f64, f64)>, Vec<(f64, f64)>, Vec<(f64, f64)>, f64, f64);
+type LaneTuple = (String, String, i64, Vec<(f64, f64)>, Vec<(f64, f64)>, Vec<(f64, f64)>, f64, f64, Vec<String>);
 
 fn snapshot_of(t: SnapTuple) -> Snapshot {
     let (time_s, e, others) = t;
@@ -423,7 +426,11 @@ fn polygon(points: Vec<Point>) -> Polygon {
 }
 
 /// The local map from highway-env's lanes: one roadblock per lane edge `from>to`, one lane per lane index, lane
-/// `A` → lane `B` when A's centreline ends within 1 m of B's start; the route is the ego's route edges.
+/// `A` → lane `B` when highway-env lets a vehicle go on from A to B (`helper.py` `_next_lanes`: the next lane
+/// `RoadNetwork.next_lane` picks on each road leaving A's end node; so the inner lane of a two-lane roundabout
+/// leads to its exit) and B is in the local map and starts within [`LINK_MAX_GAP_M`] of where A's sampled
+/// centreline ends (a lane cut off by the map radius before its end links to nothing). The route is the ego's route
+/// edges.
 fn build_map(lanes: &[LaneTuple], route: &[(String, String)]) -> Result<Map, String> {
     let mut edges: BTreeMap<(String, String), Vec<&LaneTuple>> = BTreeMap::new();
     for l in lanes {
@@ -443,7 +450,7 @@ fn build_map(lanes: &[LaneTuple], route: &[(String, String)]) -> Result<Map, Str
             let id = lane_id(l);
             let outgoing = starts
                 .iter()
-                .filter(|(oid, p)| *oid != id && (p - end).norm() < 1.0)
+                .filter(|(oid, p)| *oid != id && l.8.contains(oid) && (p - end).norm() < LINK_MAX_GAP_M)
                 .map(|(oid, _)| oid.clone())
                 .collect();
             inputs.push(LaneInput {
