@@ -3,7 +3,8 @@
 //! * `s2sim convert av2 LOG_DIR... --out DIR` writes `DIR/TOKEN.json` per scene;
 //! * `--format mcap` writes `DIR/LOG.mcap` per log instead; `--mcap FILE` writes every scene of the run into one
 //!   MCAP file (layout: `docs/mcap.md`);
-//! * `s2sim convert commonroad FILE.xml... --out DIR` likewise;
+//! * `s2sim convert commonroad FILE.xml... --out DIR` likewise, dropping (and listing on stderr) the windows whose
+//!   recorded ego footprint leaves the lanelet map's drivable area (`--keep-off-map-egos` keeps them);
 //! * `s2sim convert json FILE_OR_DIR... --mcap FILE` packs scenario files into one MCAP file, and
 //!   `s2sim convert mcap FILE.mcap... --out DIR` unpacks MCAP logs into `TOKEN.json` files (byte-identical to what
 //!   was packed).
