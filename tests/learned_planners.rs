@@ -1,0 +1,307 @@
+//! The learned planners end to end through the CLI. `ego-mlp`: `s2sim train` on a small folder (log-disjoint
+//! split written out, validation loss falls, deterministic for a seed), `score --planner ego-mlp --checkpoint`,
+//! `compute-report`, and the run errors for a missing checkpoint. `s2planner`: `train --planner s2planner` with a
+//! configuration file (deterministic for a seed), `score --planner s2planner`, `compute-report`, and planning every
+//! converted real scene of `../shared/data`. Needs `--features torch` (after `bash scripts/setup.sh && source
+//! scripts/env.sh`); without it, `train` must say how to get it.
+
+use std::path::{Path, PathBuf};
+
+#[allow(dead_code)]
+mod common;
+use std::process::{Command, Output};
+
+struct TempDir(PathBuf);
+
+impl TempDir {
+    fn new(name: &str) -> TempDir {
+        let dir = std::env::temp_dir().join(format!("s2sim-ego-mlp-cli-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        TempDir(dir)
+    }
+    fn path(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+fn s2sim(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_s2sim")).args(args).output().expect("run s2sim")
+}
+
+#[cfg(not(feature = "torch"))]
+#[test]
+fn without_the_torch_feature_train_says_how_to_get_it() {
+    let dir = TempDir::new("nofeature");
+    let out_path = dir.path().join("m.safetensors");
+    let out = s2sim(&["train", "--scenes", dir.path().to_str().unwrap(), "--out", out_path.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("built without the `torch` feature") && stderr.contains("scripts/setup.sh"), "{stderr}");
+    let out = s2sim(&["compute-report", "--planner", "ego-mlp"]);
+    assert_eq!(out.status.code(), Some(2));
+}
+
+/// `n` scenes on a wide straight road over 4 logs: the expert follows an arc whose curvature depends on the
+/// command, at the current speed.
+#[cfg(feature = "torch")]
+fn write_scenes(dir: &Path, n: usize) {
+    use serde_json::json;
+    let cmds = ["left", "straight", "right"];
+    for i in 0..n {
+        let v = 2.0 + (i * 7 % 13) as f64;
+        let cmd = cmds[i % 3];
+        let kappa = match cmd {
+            "left" => 0.03,
+            "right" => -0.03,
+            _ => 0.0,
+        };
+        let expert: Vec<[f64; 3]> = (1..=8)
+            .map(|k| {
+                let d = v * 0.5 * k as f64;
+                if kappa == 0.0 {
+                    [d, 0.0, 0.0]
+                } else {
+                    [(kappa * d).sin() / kappa, (1.0 - (kappa * d).cos()) / kappa, kappa * d]
+                }
+            })
+            .collect();
+        let hist: Vec<[f64; 3]> = (0..4).map(|k| [-((3 - k) as f64) * 0.5 * v, 0.0, 0.0]).collect();
+        let frames: Vec<_> = (0..11).map(|k| json!({"time_s": k as f64 * 0.5, "boxes": []})).collect();
+        let j = json!({
+            "schema": "s2sim-scenario/1", "token": format!("s{i:03}"), "log_id": format!("log{}", i % 4),
+            "ego": {"x": 0.0, "y": 0.0, "heading": 0.0, "vx": v, "vy": 0.0, "ax": 0.0, "ay": 0.0},
+            "ego_history_xyh_2hz": hist,
+            "driving_command": cmd,
+            "map": {"drivable_areas": [{"id": "road", "type": "roadblock",
+                                        "polygon": [[-100.0, -100.0], [200.0, -100.0], [200.0, 100.0], [-100.0, 100.0]]}],
+                    "route_centerline": [[-100.0, 0.0], [200.0, 0.0]], "speed_limit_mps": 15.0},
+            "agents": {"frames": frames},
+            "candidates": [{"name": "expert", "interval_length": 0.5, "poses": expert}],
+            "reference": {"mode": "pdm_closed"}
+        });
+        std::fs::write(dir.join(format!("s{i:03}.json")), j.to_string()).unwrap();
+    }
+}
+
+#[cfg(feature = "torch")]
+#[test]
+fn train_then_score_and_report_through_the_cli() {
+    let dir = TempDir::new("train");
+    let scenes = dir.path().join("scenes");
+    std::fs::create_dir_all(&scenes).unwrap();
+    write_scenes(&scenes, 48);
+    let ckpt = dir.path().join("m.safetensors");
+    let (sc, ck) = (scenes.to_str().unwrap(), ckpt.to_str().unwrap());
+    let train = |out: &str| {
+        s2sim(&["train", "--scenes", sc, "--out", out, "--epochs", "60", "--seed", "3", "--val-fraction", "0.25", "--hidden-dim", "32", "--hidden-layers", "2"])
+    };
+    let out = train(ck);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{stderr}");
+    assert!(stderr.contains("(kept)"), "{stderr}");
+
+    // The split: log-disjoint, every scene on one side, written next to the checkpoint.
+    let split: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.path().join("m.split.json")).unwrap()).unwrap();
+    assert_eq!(split["key"], "log_id");
+    let logs = |k: &str| split[k].as_array().unwrap().iter().map(|v| v.as_str().unwrap().to_string()).collect::<Vec<_>>();
+    let (tl, vl) = (logs("train_logs"), logs("val_logs"));
+    assert!(!tl.is_empty() && !vl.is_empty() && tl.iter().all(|l| !vl.contains(l)), "{split}");
+    assert_eq!(logs("train_tokens").len() + logs("val_tokens").len(), 48);
+    for t in logs("val_tokens") {
+        let i: usize = t[1..].parse().unwrap();
+        assert!(vl.contains(&format!("log{}", i % 4)), "{t} is in a validation log");
+    }
+
+    // The validation loss falls: the best epoch is far below the first.
+    let hist = std::fs::read_to_string(dir.path().join("m.history.csv")).unwrap();
+    let val: Vec<f64> = hist.lines().skip(1).map(|l| l.split(',').nth(2).unwrap().parse().unwrap()).collect();
+    assert_eq!(val.len(), 60);
+    let best = val.iter().copied().fold(f64::INFINITY, f64::min);
+    assert!(best < 0.5 * val[0], "validation L1 {} → best {best}", val[0]);
+
+    // Same seed, same checkpoint (libtorch on 1 thread).
+    let again = dir.path().join("again.safetensors");
+    assert_eq!(train(again.to_str().unwrap()).status.code(), Some(0));
+    assert_eq!(std::fs::read(&ckpt).unwrap(), std::fs::read(&again).unwrap(), "training is deterministic for a seed");
+
+    // Scoring the planner: one valid row per scene, named ego-mlp.
+    let out = s2sim(&["score", sc, "--planner", "ego-mlp", "--checkpoint", ck]);
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(stdout.lines().skip(1).filter(|l| l.contains(",ego-mlp,true,")).count(), 48, "{stdout}");
+
+    // The compute report.
+    let out = s2sim(&["compute-report", sc, "--planner", "ego-mlp", "--checkpoint", ck, "--iterations", "50", "--batch", "16"]);
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    let report = String::from_utf8_lossy(&out.stdout);
+    for want in ["| parameters | ", "batch-1 latency", "batch-1 throughput", "batch-16 throughput", "peak memory"] {
+        assert!(report.contains(want), "{want} missing in\n{report}");
+    }
+    // 20 → 32 → 32 → 24.
+    assert!(report.contains(&format!("| parameters | {} ", 20 * 32 + 32 + 32 * 32 + 32 + 32 * 24 + 24)), "{report}");
+
+    // Run errors: no checkpoint, a missing one, a checkpoint for a planner that takes none.
+    for (args, want) in [
+        (vec!["score", sc, "--planner", "ego-mlp"], "planner `ego-mlp` needs a checkpoint: pass --checkpoint FILE"),
+        (vec!["score", sc, "--planner", "ego-mlp", "--checkpoint", "/nonexistent/m.safetensors"], "checkpoint /nonexistent/m.safetensors: cannot read"),
+        (vec!["score", sc, "--planner", "constant-velocity", "--checkpoint", ck], "planner `constant-velocity` takes no checkpoint"),
+        (vec!["score", sc, "--planner", "ego-mlp", "--checkpoint", dir.path().join("m.split.json").to_str().unwrap()], "not a safetensors file"),
+    ] {
+        let out = s2sim(&args);
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains(want), "{args:?}: {stderr}");
+    }
+}
+
+/// A small S²Planner configuration (64 × 32 px per camera, a 3-block ViT) as a file.
+#[cfg(feature = "torch")]
+fn small_s2planner_config(dir: &Path) -> PathBuf {
+    let mut c: serde_json::Value = serde_json::from_str(include_str!("../planner/configs/s2planner_tiny.json")).unwrap();
+    c["name"] = "small".into();
+    c["image"] = serde_json::json!({"width_px": 64, "height_px": 32});
+    c["backbone"]["embed_dim"] = 32.into();
+    c["backbone"]["depth"] = 3.into();
+    c["backbone"]["ffn_dim"] = 64.into();
+    c["backbone"]["taps"] = serde_json::json!([0, 1, 2]);
+    c["adapter"]["conv_inplane"] = 4.into();
+    c["decoder"]["d_model"] = 32.into();
+    c["decoder"]["ffn_dim"] = 64.into();
+    c["decoder"]["modes"] = 4.into();
+    c["training"]["batch_size"] = 8.into();
+    let path = dir.join("small.json");
+    std::fs::write(&path, c.to_string()).unwrap();
+    path
+}
+
+#[cfg(feature = "torch")]
+#[test]
+fn s2planner_train_score_and_report_through_the_cli() {
+    let dir = TempDir::new("s2planner");
+    let scenes = dir.path().join("scenes");
+    std::fs::create_dir_all(&scenes).unwrap();
+    write_scenes(&scenes, 16);
+    let cfg = small_s2planner_config(dir.path());
+    let (sc, cf) = (scenes.to_str().unwrap(), cfg.to_str().unwrap());
+    let ckpt = dir.path().join("s2p.safetensors");
+    let train = |out: &Path| s2sim(&["train", "--planner", "s2planner", "--config", cf, "--scenes", sc, "--out", out.to_str().unwrap(), "--epochs", "3", "--seed", "1"]);
+    let out = train(&ckpt);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{stderr}");
+    assert!(stderr.contains("16 with rendered views") && stderr.contains("(kept)"), "{stderr}");
+    let hist = std::fs::read_to_string(dir.path().join("s2p.history.csv")).unwrap();
+    assert_eq!(hist.lines().next(), Some("epoch,train_loss,val_loss,val_pred_l1,best"));
+    assert_eq!(hist.lines().count(), 4);
+    assert!(dir.path().join("s2p.split.json").exists());
+    // Same seed, same checkpoint (libtorch on 1 thread).
+    let again = dir.path().join("again.safetensors");
+    assert_eq!(train(&again).status.code(), Some(0));
+    assert_eq!(std::fs::read(&ckpt).unwrap(), std::fs::read(&again).unwrap(), "training is deterministic for a seed");
+
+    // Scoring: one valid row per scene, named s2planner.
+    let ck = ckpt.to_str().unwrap();
+    let out = s2sim(&["score", sc, "--planner", "s2planner", "--checkpoint", ck]);
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(stdout.lines().skip(1).filter(|l| l.contains(",s2planner,true,")).count(), 16, "{stdout}");
+
+    // The compute report, with a checkpoint and from a configuration alone.
+    for args in [vec!["compute-report", sc, "--planner", "s2planner", "--checkpoint", ck, "--iterations", "3"], vec!["compute-report", "--planner", "s2planner", "--config", cf, "--iterations", "3"]] {
+        let out = s2sim(&args);
+        assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+        let report = String::from_utf8_lossy(&out.stdout);
+        for want in ["| parameters (trainable) | ", "GFLOPs per scene", "batch-1 latency, end to end", "of which: forward", "peak memory", "configuration `small`"] {
+            assert!(report.contains(want), "{want} missing in\n{report}");
+        }
+    }
+
+    // Run errors.
+    for (args, want) in [
+        (vec!["score", sc, "--planner", "s2planner"], "planner `s2planner` needs a checkpoint"),
+        (vec!["score", sc, "--planner", "s2planner", "--checkpoint", dir.path().join("s2p.split.json").to_str().unwrap()], "not a safetensors file"),
+        (vec!["train", "--planner", "s2planner", "--config", "/nonexistent/c.json", "--scenes", sc, "--out", "/tmp/x.safetensors"], "neither a built-in configuration"),
+        (vec!["train", "--planner", "nope", "--scenes", sc, "--out", "/tmp/x.safetensors"], "trainable planners are ego-mlp and s2planner"),
+    ] {
+        let out = s2sim(&args);
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains(want), "{args:?}: {stderr}");
+    }
+    // A configuration with a bad field names it.
+    let bad = dir.path().join("bad.json");
+    std::fs::write(&bad, std::fs::read_to_string(&cfg).unwrap().replace("\"modes\":4", "\"modes\":0")).unwrap();
+    let out = s2sim(&["train", "--planner", "s2planner", "--config", bad.to_str().unwrap(), "--scenes", sc, "--out", "/tmp/x.safetensors"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("config field `decoder.modes`"), "{}", String::from_utf8_lossy(&out.stderr));
+}
+
+/// The acceptance figure: S²Planner plans for every converted real scene of `../shared/data` (a one-epoch model
+/// of the small configuration; README's table has the scores of a trained one).
+#[cfg(feature = "torch")]
+#[test]
+fn s2planner_plans_every_converted_real_scene() {
+    let Some(data) = common::shared_dir("data") else { return };
+    let dir = TempDir::new("s2planner-real");
+    let conv = |args: &[&str]| {
+        let out = s2sim(args);
+        assert_eq!(out.status.code(), Some(0), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
+    };
+    let mut av2: Vec<String> = std::fs::read_dir(data.join("av2"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.is_dir())
+        .map(|p| p.to_str().unwrap().to_string())
+        .collect();
+    av2.sort();
+    let mut cr: Vec<String> = std::fs::read_dir(data.join("commonroad"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "xml"))
+        .map(|p| p.to_str().unwrap().to_string())
+        .collect();
+    cr.sort();
+    let out_av2 = dir.path().join("scenes/av2");
+    let out_cr = dir.path().join("scenes/cr");
+    let mut a: Vec<&str> = vec!["convert", "av2"];
+    a.extend(av2.iter().map(|s| s.as_str()));
+    a.extend(["--out", out_av2.to_str().unwrap()]);
+    conv(&a);
+    let mut c: Vec<&str> = vec!["convert", "commonroad"];
+    c.extend(cr.iter().map(|s| s.as_str()));
+    c.extend(["--out", out_cr.to_str().unwrap()]);
+    conv(&c);
+    let scenes = dir.path().join("scenes");
+    let n = walk(&scenes);
+    assert!(n > 300, "{n} converted scenes");
+    let cfg = small_s2planner_config(dir.path());
+    let ckpt = dir.path().join("s2p.safetensors");
+    conv(&["train", "--planner", "s2planner", "--config", cfg.to_str().unwrap(), "--scenes", scenes.to_str().unwrap(), "--out", ckpt.to_str().unwrap(), "--epochs", "1"]);
+    let out = s2sim(&["score", scenes.to_str().unwrap(), "--planner", "s2planner", "--checkpoint", ckpt.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let rows = stdout.lines().skip(1).filter(|l| l.contains(",s2planner,")).count();
+    let valid = stdout.lines().skip(1).filter(|l| l.contains(",s2planner,true,")).count();
+    assert_eq!((rows, valid), (n, n), "every scene planned and scored");
+}
+
+#[cfg(feature = "torch")]
+fn walk(dir: &Path) -> usize {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                walk(&p)
+            } else {
+                usize::from(p.extension().is_some_and(|x| x == "json"))
+            }
+        })
+        .sum()
+}
