@@ -61,9 +61,51 @@ pub fn collect(paths: &[PathBuf]) -> Vec<Input> {
     out
 }
 
-/// Loads a scenario, with the file named in the error.
+/// Loads a scenario (and its camera images), with the file named in the error.
 pub fn load(path: &Path) -> Result<Scenario, String> {
-    load_scenario(path).map_err(|e| format!("{}: {e}", path.display()))
+    let mut s = load_scenario(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    attach_camera_images(&mut s, path)?;
+    Ok(s)
+}
+
+/// Reads the PNG images a scene's `cameras` name, relative to the folder of `scene_file` (the scene's JSON or
+/// MCAP file). 8-bit or 16-bit RGB, RGBA, grey or grey-alpha; alpha is dropped. Errors name the file and field.
+pub fn attach_camera_images(scenario: &mut Scenario, scene_file: &Path) -> Result<(), String> {
+    let Some(cams) = scenario.cameras.as_mut() else { return Ok(()) };
+    let base = scene_file.parent().unwrap_or(Path::new("."));
+    for (i, cam) in cams.cameras.iter_mut().enumerate() {
+        let path = base.join(&cam.image);
+        let err = |m: String| format!("{}: cameras[{i}].image: {}: {m}", scene_file.display(), path.display());
+        let file = std::fs::File::open(&path).map_err(|e| err(format!("cannot read: {e}")))?;
+        let mut dec = png::Decoder::new(std::io::BufReader::new(file));
+        dec.set_transformations(png::Transformations::EXPAND | png::Transformations::STRIP_16);
+        let mut reader = dec.read_info().map_err(|e| err(format!("not a PNG image: {e}")))?;
+        let mut buf = vec![0; reader.output_buffer_size().ok_or_else(|| err("image too large".into()))?];
+        let info = reader.next_frame(&mut buf).map_err(|e| err(format!("corrupt PNG image: {e}")))?;
+        let px = &buf[..info.buffer_size()];
+        let channels = match info.color_type {
+            png::ColorType::Rgb => 3,
+            png::ColorType::Rgba => 4,
+            png::ColorType::Grayscale => 1,
+            png::ColorType::GrayscaleAlpha => 2,
+            other => return Err(err(format!("unsupported colour type {other:?}"))),
+        };
+        let mut rgb = Vec::with_capacity(info.width as usize * info.height as usize * 3);
+        for p in px.chunks_exact(channels) {
+            if channels >= 3 {
+                rgb.extend_from_slice(&p[..3]);
+            } else {
+                rgb.extend_from_slice(&[p[0], p[0], p[0]]);
+            }
+        }
+        if info.width == 0 || info.height == 0 {
+            return Err(err("empty image".into()));
+        }
+        cam.width = info.width;
+        cam.height = info.height;
+        cam.rgb = rgb;
+    }
+    Ok(())
 }
 
 /// Loads every scene of a file, in file order: one for a `*.json` file, all messages on `/s2sim/scene` for an
@@ -78,7 +120,10 @@ pub fn load_all(path: &Path) -> Result<Vec<Scenario>, String> {
         .iter()
         .enumerate()
         .map(|(i, m)| {
-            sim::format::parse_scenario(&m.json).map_err(|e| format!("{}: message {i} on /s2sim/scene: {e}", path.display()))
+            let mut s =
+                sim::format::parse_scenario(&m.json).map_err(|e| format!("{}: message {i} on /s2sim/scene: {e}", path.display()))?;
+            attach_camera_images(&mut s, path)?;
+            Ok(s)
         })
         .collect()
 }

@@ -211,6 +211,11 @@ fn s2planner_train_score_and_report_through_the_cli() {
     assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert_eq!(stdout.lines().skip(1).filter(|l| l.contains(",s2planner,true,")).count(), 16, "{stdout}");
+    // Bit-identical rows for any --threads.
+    for t in ["1", "2"] {
+        let again = s2sim(&["score", sc, "--planner", "s2planner", "--checkpoint", ck, "--threads", t]);
+        assert_eq!(again.stdout, out.stdout, "--threads {t}");
+    }
 
     // The compute report, with a checkpoint and from a configuration alone.
     for args in [vec!["compute-report", sc, "--planner", "s2planner", "--checkpoint", ck, "--iterations", "3"], vec!["compute-report", "--planner", "s2planner", "--config", cf, "--iterations", "3"]] {
@@ -221,6 +226,42 @@ fn s2planner_train_score_and_report_through_the_cli() {
             assert!(report.contains(want), "{want} missing in\n{report}");
         }
     }
+
+    // A scene with real camera images (PNG files beside it) is planned from them; a missing image is an error row
+    // naming the file and the field, and the batch goes on.
+    let cams_dir = dir.path().join("with_cameras");
+    std::fs::create_dir_all(&cams_dir).unwrap();
+    let scene: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(scenes.join("s000.json")).unwrap()).unwrap();
+    let calib = planner::cameras::navsim_front_cameras(192, 108);
+    let mut cams = Vec::new();
+    for (k, c) in calib.iter().enumerate() {
+        let png = cams_dir.join(format!("{}.png", c.name));
+        let mut bytes = Vec::new();
+        {
+            let mut enc = png::Encoder::new(&mut bytes, 192, 108);
+            enc.set_color(png::ColorType::Rgb);
+            enc.set_depth(png::BitDepth::Eight);
+            let mut w = enc.write_header().unwrap();
+            let px: Vec<u8> = (0..192 * 108).flat_map(|i| [(i % 251) as u8, (80 * k) as u8, 40]).collect();
+            w.write_image_data(&px).unwrap();
+        }
+        std::fs::write(&png, bytes).unwrap();
+        cams.push(serde_json::json!({"name": c.name, "image": format!("{}.png", c.name), "intrinsics": c.intrinsics,
+            "sensor2lidar_rotation": c.sensor2lidar_rotation, "sensor2lidar_translation": c.sensor2lidar_translation}));
+    }
+    let mut good = scene.clone();
+    good["token"] = "real_images".into();
+    good["cameras"] = serde_json::Value::Array(cams.clone());
+    std::fs::write(cams_dir.join("real_images.json"), good.to_string()).unwrap();
+    let mut bad = good.clone();
+    bad["token"] = "missing_image".into();
+    bad["cameras"][1]["image"] = "nope.png".into();
+    std::fs::write(cams_dir.join("missing_image.json"), bad.to_string()).unwrap();
+    let out = s2sim(&["score", cams_dir.to_str().unwrap(), "--planner", "s2planner", "--checkpoint", ck]);
+    assert_eq!(out.status.code(), Some(1), "{}", String::from_utf8_lossy(&out.stderr));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.lines().any(|l| l.starts_with("real_images,s2planner,true,")), "{stdout}");
+    assert!(stdout.contains("cameras[1].image") && stdout.contains("nope.png"), "{stdout}");
 
     // Run errors.
     for (args, want) in [

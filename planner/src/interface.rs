@@ -9,8 +9,8 @@
 //! the stand-in for perception is the *current frame* of the scene: agent boxes at t = 0, traffic lights, the map
 //! (with the mission, `route_roadblock_ids`, as a nuPlan planner gets it). [`PlannerInput`] holds exactly that and
 //! nothing else: the agent frames after t = 0, the candidates and the EP reference are not reachable from it, so a
-//! planner cannot leak the future by construction. Camera inputs are an optional field; no scene format carries
-//! images yet, so it is `None` today.
+//! planner cannot leak the future by construction. Camera inputs are the scene's `cameras` (current frame), when it
+//! has them.
 //!
 //! # Privileged planners
 //!
@@ -32,26 +32,7 @@ pub const NUM_POSES: usize = 8;
 /// Interval between output poses, s.
 pub const INTERVAL_LENGTH_S: f64 = 0.5;
 
-/// One camera image of the current frame with its calibration (NAVSIM `Camera`).
-#[derive(Clone, Debug, PartialEq)]
-pub struct Camera {
-    /// `cam_f0`, `cam_l0`, … (NAVSIM's names).
-    pub name: String,
-    pub width: u32,
-    pub height: u32,
-    /// Row-major RGB, `width · height · 3` bytes.
-    pub rgb: Vec<u8>,
-    pub intrinsics: [[f64; 3]; 3],
-    pub sensor2lidar_rotation: [[f64; 3]; 3],
-    pub sensor2lidar_translation: [f64; 3],
-    pub distortion: Vec<f64>,
-}
-
-/// The camera inputs of the current frame.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct CameraInputs {
-    pub cameras: Vec<Camera>,
-}
+pub use sim::scenario::{Camera, CameraInputs};
 
 /// What a planner needs beyond the agent input.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -101,7 +82,7 @@ impl<'a> PlannerInput<'a> {
             map: &scenario.map,
             traffic_lights: &scenario.traffic_lights,
             agents: scenario.agents.frames.first().map(|f| f.as_slice()).unwrap_or(&[]),
-            cameras: None,
+            cameras: scenario.cameras.as_ref(),
             privileged: None,
         }
     }
@@ -166,7 +147,7 @@ impl<'a> PlannerInput<'a> {
         self.agents
     }
 
-    /// Camera inputs of the current frame (`None`: no scene format carries them yet).
+    /// Camera inputs of the current frame (`None` when the scene has none).
     pub fn cameras(&self) -> Option<&'a CameraInputs> {
         self.cameras
     }

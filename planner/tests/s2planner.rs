@@ -412,3 +412,55 @@ fn planner_plans_a_scene_through_the_interface() {
         assert!((x.x - y.x).abs() < 1e-4 && (x.y - y.y).abs() < 1e-4);
     }
 }
+
+#[test]
+fn real_camera_images_replace_rendered_views() {
+    let cfg = test_config();
+    let mut s = scenes(1).remove(0);
+    let full = navsim_front_cameras(192, 108);
+    let colours = [[200u8, 0, 0], [0, 200, 0], [0, 0, 200]];
+    let cams: Vec<planner::interface::Camera> = full
+        .iter()
+        .zip(colours)
+        .map(|(c, rgb)| planner::interface::Camera {
+            name: c.name.clone(),
+            image: format!("{}.png", c.name),
+            width: 192,
+            height: 108,
+            rgb: rgb.iter().copied().cycle().take(192 * 108 * 3).collect(),
+            intrinsics: c.intrinsics,
+            sensor2lidar_rotation: c.sensor2lidar_rotation,
+            sensor2lidar_translation: c.sensor2lidar_translation,
+            distortion: Vec::new(),
+        })
+        .collect();
+    s.cameras = Some(planner::interface::CameraInputs { cameras: cams.clone() });
+    let input = scene_input(&PlannerInput::agent_view(&s), &cfg.image).unwrap();
+    assert!(!input.rendered);
+    let w = cfg.image.width_px;
+    for (band, rgb) in colours.iter().enumerate() {
+        assert_eq!(&input.stitched.pixel(band as u32 * w + w / 2, 16), rgb, "band {band} holds camera {band}'s image");
+    }
+    // Calibrations follow the resize: 192 × 108 → 64 × 32 equals NAVSIM's cameras built for 64 × 32.
+    for (got, want) in input.calibrations.iter().zip(navsim_front_cameras(64, 32)) {
+        for i in 0..3 {
+            for j in 0..3 {
+                assert!((got.intrinsics[i][j] - want.intrinsics[i][j]).abs() < 1e-9);
+            }
+        }
+    }
+    // Without them the views are rendered, and differ.
+    let mut plain = s.clone();
+    plain.cameras = None;
+    let rendered = scene_input(&PlannerInput::agent_view(&plain), &cfg.image).unwrap();
+    assert!(rendered.rendered && rendered.stitched != input.stitched);
+    // A missing front-right camera and an unloaded image are errors that say so.
+    let mut two = s.clone();
+    two.cameras.as_mut().unwrap().cameras.pop();
+    let e = scene_input(&PlannerInput::agent_view(&two), &cfg.image).unwrap_err().to_string();
+    assert!(e.contains("no `cam_r0`"), "{e}");
+    let mut unloaded = s.clone();
+    unloaded.cameras.as_mut().unwrap().cameras[1].rgb.clear();
+    let e = scene_input(&PlannerInput::agent_view(&unloaded), &cfg.image).unwrap_err().to_string();
+    assert!(e.contains("`cam_f0`'s image `cam_f0.png` is not loaded"), "{e}");
+}

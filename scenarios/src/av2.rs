@@ -683,6 +683,7 @@ fn scene(
             float32: false,
         }]),
         reference: RawReference::PdmClosed,
+        cameras: None,
     };
     let _ = warnings;
     let json = finish_scene(&raw, dir)?;

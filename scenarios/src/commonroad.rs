@@ -711,6 +711,7 @@ fn scene(
         trajectory: None,
         candidates: Some(vec![RawTrajectory { name: Some("expert".into()), interval_length: 0.5, poses: expert, float32: false }]),
         reference: RawReference::PdmClosed,
+        cameras: None,
     };
     let (json, parsed) = finish_scene_parsed(&raw, path)?;
     // The filter's poses: the current frame and the 4 s future at 10 Hz, what the scorer's 41 states cover.

@@ -21,7 +21,7 @@ use serde::{Deserialize, Serialize};
 use crate::geometry::{Point, Polygon};
 use crate::map::{Area, LaneInput, Map, RoadblockInput};
 use crate::scenario::{
-    AgentBox, AgentFrames, Candidate, DrivingCommand, Reference, Scenario, TrafficLight, Trajectory, VehicleScope,
+    AgentBox, AgentFrames, Camera, CameraInputs, Candidate, DrivingCommand, Reference, Scenario, TrafficLight, Trajectory, VehicleScope,
 };
 use crate::state::{EgoState, Pose2};
 use crate::vehicle::VehicleParameters;
@@ -210,6 +210,19 @@ pub struct RawSource {
     pub other: serde_json::Map<String, serde_json::Value>,
 }
 
+/// One camera of the native schema: a PNG image (path relative to the scene file) and NAVSIM's calibration.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawCamera {
+    pub name: String,
+    pub image: String,
+    pub intrinsics: [[f64; 3]; 3],
+    pub sensor2lidar_rotation: [[f64; 3]; 3],
+    pub sensor2lidar_translation: [f64; 3],
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub distortion: Vec<f64>,
+}
+
 /// A scenario file of either schema, as parsed.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -247,6 +260,45 @@ pub struct RawScenario {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub candidates: Option<Vec<RawTrajectory>>,
     pub reference: RawReference,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cameras: Option<Vec<RawCamera>>,
+}
+
+/// Validates the cameras (names unique and non-empty, an image path each, finite calibrations with a pinhole K).
+fn cameras(raw: Vec<RawCamera>) -> Result<CameraInputs> {
+    let mut seen = std::collections::BTreeSet::new();
+    let mut out = Vec::with_capacity(raw.len());
+    for (i, c) in raw.into_iter().enumerate() {
+        let f = |name: &str| format!("cameras[{i}].{name}");
+        if c.name.is_empty() || !seen.insert(c.name.clone()) {
+            return Err(FormatError::new(f("name"), format!("must be non-empty and unique, got `{}`", c.name)));
+        }
+        if c.image.is_empty() {
+            return Err(FormatError::new(f("image"), "must name a PNG file (relative to the scene file)"));
+        }
+        let k = &c.intrinsics;
+        if !k.iter().flatten().all(|v| v.is_finite()) || !(k[0][0] > 0.0 && k[1][1] > 0.0) || k[1][0] != 0.0 || k[2] != [0.0, 0.0, 1.0] {
+            return Err(FormatError::new(f("intrinsics"), "must be a finite pinhole K [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0"));
+        }
+        if !c.sensor2lidar_rotation.iter().flatten().all(|v| v.is_finite()) {
+            return Err(FormatError::new(f("sensor2lidar_rotation"), "must be finite"));
+        }
+        if !c.sensor2lidar_translation.iter().all(|v| v.is_finite()) {
+            return Err(FormatError::new(f("sensor2lidar_translation"), "must be finite"));
+        }
+        out.push(Camera {
+            name: c.name,
+            image: c.image,
+            width: 0,
+            height: 0,
+            rgb: Vec::new(),
+            intrinsics: c.intrinsics,
+            sensor2lidar_rotation: c.sensor2lidar_rotation,
+            sensor2lidar_translation: c.sensor2lidar_translation,
+            distortion: c.distortion,
+        });
+    }
+    Ok(CameraInputs { cameras: out })
 }
 
 // ---------------------------------------------------------------------------------------------------------------
@@ -692,7 +744,12 @@ impl RawScenario {
             (None, Some(h)) => history("source.ego_history_xyh_2hz", h)?,
             (None, None) => Vec::new(),
         };
+        let cameras = match self.cameras {
+            None => None,
+            Some(raw) => Some(cameras(raw)?),
+        };
         Ok(Scenario {
+            cameras,
             token,
             log_id: self.log_id,
             ego,
@@ -743,5 +800,28 @@ mod tests {
         assert_eq!(parse_scenario(bad.as_bytes()).unwrap_err().field, "(file)");
         let bad = MINIMAL.replace("\"dt\": 0.5", "\"dt\": 0.25");
         assert_eq!(parse_scenario(bad.as_bytes()).unwrap_err().field, "agents.dt");
+    }
+
+    #[test]
+    fn cameras_parse_and_errors_name_the_field() {
+        let cam = |name: &str, k00: f64| {
+            format!(
+                r#"{{"name": "{name}", "image": "{name}.png", "intrinsics": [[{k00}, 0, 960], [0, 1545, 560], [0, 0, 1]],
+                   "sensor2lidar_rotation": [[0, 0, 1], [-1, 0, 0], [0, -1, 0]], "sensor2lidar_translation": [1.6, 0, 1.5]}}"#
+            )
+        };
+        let with = |cams: &str| MINIMAL.replace(r#""reference":"#, &format!(r#""cameras": [{cams}], "reference":"#));
+        let s = parse_scenario(with(&format!("{}, {}", cam("cam_f0", 1545.0), cam("cam_l0", 1545.0))).as_bytes()).unwrap();
+        let c = s.cameras.unwrap();
+        assert_eq!(c.cameras.len(), 2);
+        assert_eq!((c.cameras[1].name.as_str(), c.cameras[1].image.as_str()), ("cam_l0", "cam_l0.png"));
+        assert!(!c.is_loaded(), "images are read by the CLI's loader");
+        assert!(parse_scenario(MINIMAL.as_bytes()).unwrap().cameras.is_none());
+        let e = parse_scenario(with(&format!("{}, {}", cam("cam_f0", 1545.0), cam("cam_f0", 1545.0))).as_bytes()).unwrap_err();
+        assert_eq!(e.field, "cameras[1].name");
+        let e = parse_scenario(with(&cam("cam_f0", -3.0)).as_bytes()).unwrap_err();
+        assert_eq!(e.field, "cameras[0].intrinsics");
+        let e = parse_scenario(with(&cam("cam_f0", 1545.0).replace("\"image\": \"cam_f0.png\", ", "")).as_bytes()).unwrap_err();
+        assert!(e.field.starts_with("cameras[0]"), "{e}");
     }
 }

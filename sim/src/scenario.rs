@@ -120,6 +120,42 @@ pub enum DrivingCommand {
     Unknown,
 }
 
+/// One camera of the current frame (NAVSIM's `Camera`): its calibration and, once loaded, its image.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Camera {
+    /// `cam_f0`, `cam_l0`, … (NAVSIM's names).
+    pub name: String,
+    /// The image file as the scene names it (a PNG path relative to the scene file); empty for images made in
+    /// memory.
+    pub image: String,
+    /// Pixel size and row-major RGB (`width · height · 3` bytes); 0 × 0 and empty until the image is loaded
+    /// (s2sim's scene loader does it).
+    pub width: u32,
+    pub height: u32,
+    pub rgb: Vec<u8>,
+    /// K, in pixels of the image.
+    pub intrinsics: [[f64; 3]; 3],
+    /// Camera axes in the ego (rear-axle) frame, as columns.
+    pub sensor2lidar_rotation: [[f64; 3]; 3],
+    /// Camera position in the ego frame, m.
+    pub sensor2lidar_translation: [f64; 3],
+    /// Distortion coefficients as given (unused by s2sim's planners, as by NAVSIM's).
+    pub distortion: Vec<f64>,
+}
+
+/// The camera inputs of the current frame.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct CameraInputs {
+    pub cameras: Vec<Camera>,
+}
+
+impl CameraInputs {
+    /// Whether every camera's image has been loaded.
+    pub fn is_loaded(&self) -> bool {
+        self.cameras.iter().all(|c| c.width > 0 && c.height > 0 && c.rgb.len() == c.width as usize * c.height as usize * 3)
+    }
+}
+
 /// One scene, validated.
 #[derive(Clone, Debug)]
 pub struct Scenario {
@@ -138,6 +174,8 @@ pub struct Scenario {
     pub driving_command: Option<DrivingCommand>,
     pub candidates: Vec<Candidate>,
     pub reference: Reference,
+    /// Camera images of the current frame with their calibrations, when the scene has them.
+    pub cameras: Option<CameraInputs>,
 }
 
 impl Scenario {

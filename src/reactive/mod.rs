@@ -540,6 +540,7 @@ fn scene(token: String, map: Map, states: &[StateRow], step: usize, frames: Vec<
         driving_command: None,
         candidates: Vec::new(),
         reference: Reference::Progress { raw_progress_m: 0.0 },
+        cameras: None,
     }
 }
 

@@ -37,6 +37,13 @@ pub fn scene_input(input: &PlannerInput, image: &ImageConfig) -> Result<SceneInp
                 let have: Vec<&str> = cams.cameras.iter().map(|c| c.name.as_str()).collect();
                 PlanError::Other(format!("scene `{}` carries camera images but no `{name}` (it has: {})", input.token(), have.join(", ")))
             })?;
+            if cam.rgb.is_empty() {
+                return Err(PlanError::Other(format!(
+                    "scene `{}`: camera `{name}`'s image `{}` is not loaded (s2sim's scene loader reads it relative to the scene file)",
+                    input.token(),
+                    cam.image
+                )));
+            }
             if cam.rgb.len() != cam.width as usize * cam.height as usize * 3 || cam.width == 0 || cam.height == 0 {
                 return Err(PlanError::Other(format!(
                     "scene `{}`: camera `{name}` has {} bytes for {} × {} RGB",

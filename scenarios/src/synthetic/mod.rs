@@ -469,6 +469,7 @@ fn finalize(spec: &SceneSpec, opts: &Options) -> RawScenario {
         trajectory: None,
         candidates: Some(candidates),
         reference,
+        cameras: None,
     }
 }
 
