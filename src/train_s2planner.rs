@@ -102,6 +102,8 @@ pub fn run_train(args: &TrainArgs) -> anyhow::Result<bool> {
         learning_rate: args.lr.unwrap_or(cfg.training.learning_rate),
         weight_decay: args.weight_decay.unwrap_or(cfg.training.weight_decay),
         grad_clip_norm: cfg.training.grad_clip_norm,
+        final_learning_rate: cfg.training.final_learning_rate,
+        decay_power: cfg.training.decay_power,
     };
     let bar = indicatif::ProgressBar::new(opts.epochs as u64);
     bar.set_style(

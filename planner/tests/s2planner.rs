@@ -362,7 +362,7 @@ fn short_training_on_rendered_scenes_lowers_the_loss_and_save_load_is_identical(
     let samples: Vec<_> = ss.iter().map(|s| planner::ego_mlp::sample_from(s).unwrap()).collect();
     let split = planner::ego_mlp::split_by_log(&samples, 0, 0.3).unwrap();
     let data: Vec<TrainScene> = samples.into_iter().zip(inputs).map(|(sample, input)| TrainScene { sample, input }).collect();
-    let opts = TrainOptions { epochs: 16, seed: 0, batch_size: 8, learning_rate: 3e-3, weight_decay: 1e-2, grad_clip_norm: 1.0 };
+    let opts = TrainOptions { epochs: 16, seed: 0, batch_size: 8, learning_rate: 3e-3, weight_decay: 1e-2, grad_clip_norm: 1.0, final_learning_rate: None, decay_power: 1.0 };
     let mut logs = Vec::new();
     let history = train(&mut model, &data, &split, &opts, &mut |e| logs.push(e.clone())).unwrap();
     assert_eq!(history.len(), 16);
@@ -463,4 +463,17 @@ fn real_camera_images_replace_rendered_views() {
     unloaded.cameras.as_mut().unwrap().cameras[1].rgb.clear();
     let e = scene_input(&PlannerInput::agent_view(&unloaded), &cfg.image).unwrap_err().to_string();
     assert!(e.contains("`cam_f0`'s image `cam_f0.png` is not loaded"), "{e}");
+}
+
+#[test]
+fn polynomial_learning_rate_decay() {
+    use planner::s2planner::train::learning_rate_at;
+    let mut o = TrainOptions { epochs: 1, seed: 0, batch_size: 1, learning_rate: 1e-4, weight_decay: 0.0, grad_clip_norm: 1.0, final_learning_rate: None, decay_power: 1.0 };
+    assert_eq!(learning_rate_at(&o, 50, 100), 1e-4);
+    o.final_learning_rate = Some(1e-5);
+    assert!((learning_rate_at(&o, 0, 100) - 1e-4).abs() < 1e-18);
+    assert!((learning_rate_at(&o, 50, 100) - 5.5e-5).abs() < 1e-15);
+    assert!((learning_rate_at(&o, 100, 100) - 1e-5).abs() < 1e-18);
+    o.decay_power = 2.0;
+    assert!((learning_rate_at(&o, 50, 100) - (9e-5 * 0.25 + 1e-5)).abs() < 1e-15);
 }

@@ -99,15 +99,26 @@ pub struct LossConfig {
     pub lambda: f64,
 }
 
-/// Optimiser defaults (the paper's manuscript: Adam(W), lr 1e-4, weight decay 1e-2, gradient clipping at 1).
+/// Optimiser defaults (the paper's manuscript: Adam(W), lr 1e-4 with polynomial decay to 1e-5, weight decay 1e-2,
+/// gradient clipping at 1).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrainingConfig {
     pub learning_rate: f64,
+    /// Polynomial decay over all optimiser steps: `lr(t) = (lr − lr_end)·(1 − t/T)^power + lr_end`; `null`: constant.
+    #[serde(default)]
+    pub final_learning_rate: Option<f64>,
+    /// The decay's power (1: linear).
+    #[serde(default = "one")]
+    pub decay_power: f64,
     pub weight_decay: f64,
     pub grad_clip_norm: f64,
     pub batch_size: usize,
     pub epochs: usize,
+}
+
+fn one() -> f64 {
+    1.0
 }
 
 /// A configuration that cannot be built, naming the field.
@@ -206,6 +217,14 @@ impl S2PlannerConfig {
         let t = &self.training;
         if !(t.learning_rate > 0.0 && t.weight_decay >= 0.0 && t.grad_clip_norm > 0.0 && t.batch_size > 0) {
             return Err(bad("training.learning_rate", "learning_rate > 0, weight_decay ≥ 0, grad_clip_norm > 0, batch_size ≥ 1"));
+        }
+        if let Some(f) = t.final_learning_rate {
+            if !(f >= 0.0 && f <= t.learning_rate) {
+                return Err(bad("training.final_learning_rate", format!("must be in [0, learning_rate], got {f}")));
+            }
+        }
+        if !(t.decay_power > 0.0 && t.decay_power.is_finite()) {
+            return Err(bad("training.decay_power", format!("must be > 0, got {}", t.decay_power)));
         }
         Ok(())
     }

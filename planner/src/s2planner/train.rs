@@ -1,7 +1,8 @@
 //! Training on scenes with an `expert` candidate (`s2sim train --planner s2planner`).
 //!
 //! Views are prepared once per scene (rendered, or the scene's own images). Each epoch shuffles the training
-//! scenes with [`SplitMix64`], runs AdamW with gradient clipping on the paper's objective ([`super::loss`]), and
+//! scenes with [`SplitMix64`], runs AdamW with gradient clipping (and, when configured, polynomial learning-rate
+//! decay) on the paper's objective ([`super::loss`]), and
 //! evaluates the validation scenes in eval mode; the weights of the epoch with the lowest validation loss are kept
 //! (selection on validation only). Deterministic for a seed and a libtorch thread count.
 
@@ -31,6 +32,20 @@ pub struct TrainOptions {
     pub learning_rate: f64,
     pub weight_decay: f64,
     pub grad_clip_norm: f64,
+    /// Polynomial decay to this rate over all steps (`None`: constant).
+    pub final_learning_rate: Option<f64>,
+    pub decay_power: f64,
+}
+
+/// The learning rate at optimiser step `step` of `total`.
+pub fn learning_rate_at(opts: &TrainOptions, step: usize, total: usize) -> f64 {
+    match opts.final_learning_rate {
+        None => opts.learning_rate,
+        Some(end) => {
+            let frac = 1.0 - (step as f64 / total.max(1) as f64).min(1.0);
+            (opts.learning_rate - end) * frac.powf(opts.decay_power) + end
+        }
+    }
 }
 
 /// One epoch.
@@ -91,6 +106,8 @@ pub fn train(
     let mut rng = SplitMix64::new(opts.seed ^ 0x52_504C_414E);
     let mut order: Vec<usize> = (0..train_s.len()).collect();
     let mut history = Vec::with_capacity(opts.epochs);
+    let total_steps = opts.epochs * train_s.len().div_ceil(opts.batch_size);
+    let mut step = 0usize;
     for epoch in 1..=opts.epochs {
         rng.shuffle(&mut order);
         let mut sum = 0.0;
@@ -100,6 +117,8 @@ pub fn train(
             let b = batch_of(&inputs);
             let o = model.forward(&b, true).decoder;
             let l = loss(&model.config().loss, &o.coarse, &o.stages, &o.scores, &targets(&batch_scenes));
+            opt.set_lr(learning_rate_at(opts, step, total_steps));
+            step += 1;
             opt.zero_grad();
             l.total.backward();
             opt.clip_grad_norm(opts.grad_clip_norm);
