@@ -4,6 +4,7 @@
 //! The simulator lives in the `sim` crate, the metrics in `scorer`, the planners in `planner`.
 
 pub mod bench;
+pub mod compare;
 pub mod convert;
 pub mod evaluate;
 pub mod reference_cache;

@@ -95,6 +95,12 @@ enum Command {
     /// A planner's compute cost on this CPU: parameters, FLOPs (s2planner), batch-1 latency and throughput,
     /// batched throughput, peak memory (needs `--features torch`).
     ComputeReport(s2sim::train::ComputeReportArgs),
+    /// Compare two scoring runs scene by scene (paired): per metric the two means, the mean difference with a
+    /// seeded bootstrap 95 % interval, and how many scenes got better, worse or tied; `--split` keeps one side of
+    /// a training split (e.g. the held-out logs).
+    ///
+    /// Exit status: 0 on success, 2 on a run error.
+    Compare(s2sim::compare::CompareArgs),
     /// Render the three front camera views of scenes (what `s2planner` sees when a scene has no images) as one
     /// stitched PNG per scene: road surface, lane boundaries and object boxes from the scene itself, a stand-in
     /// for real images.
@@ -205,6 +211,7 @@ fn main() -> ExitCode {
         Command::ComputeReport(args) => s2sim::train::run_compute_report(&args),
         Command::Stress(args) => s2sim::stress::run_stress(&args),
         Command::Render(args) => s2sim::render::run_render(&args),
+        Command::Compare(args) => s2sim::compare::run_compare(&args),
         Command::Bench { paths, iterations, out } => run_bench(&BenchOptions { paths, iterations }).and_then(|report| {
             print!("{report}");
             if let Some(path) = out {
