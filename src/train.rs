@@ -104,7 +104,7 @@ pub fn run_compute_report(_args: &ComputeReportArgs) -> anyhow::Result<bool> {
 #[cfg(feature = "torch")]
 pub use with_torch::{run_compute_report, run_train};
 #[cfg(feature = "torch")]
-pub(crate) use with_torch::{cpu_name, percentile, sidecar, synthetic_scene};
+pub(crate) use with_torch::{cpu_name, create_out_dir, percentile, report_left_out, report_scenes, write_sidecars};
 
 /// Peak and current resident memory of this process (`VmHWM`, `VmRSS` of /proc/self/status), KiB.
 pub fn memory_kib() -> (Option<u64>, Option<u64>) {
@@ -134,6 +134,55 @@ mod with_torch {
     pub(crate) fn sidecar(out: &std::path::Path, suffix: &str) -> std::path::PathBuf {
         let stem = out.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "checkpoint".into());
         out.with_file_name(format!("{stem}{suffix}"))
+    }
+
+    /// Prints the inputs that could not be read (errors) and the scenes left out of training (a warning).
+    pub(crate) fn report_left_out(problems: &[String], skipped: &[String]) {
+        for p in problems {
+            eprintln!("error: {p}");
+        }
+        if !skipped.is_empty() {
+            eprintln!("warning: {} scene(s) left out (first: {})", skipped.len(), skipped[0]);
+        }
+    }
+
+    /// Creates the folder the checkpoint `out` goes into.
+    pub(crate) fn create_out_dir(out: &std::path::Path) -> anyhow::Result<()> {
+        if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        }
+        Ok(())
+    }
+
+    /// Writes the split (`<stem>.split.json`) and the loss history (`<stem>.history.csv`) next to the checkpoint
+    /// `out`, atomically; returns their paths.
+    pub(crate) fn write_sidecars(
+        out: &std::path::Path,
+        split: &ego_mlp::Split,
+        history: &str,
+    ) -> anyhow::Result<(std::path::PathBuf, std::path::PathBuf)> {
+        let split_path = sidecar(out, ".split.json");
+        let split_json = serde_json::to_string_pretty(split).context("split to JSON")?;
+        crate::report::write_atomic(&split_path, format!("{split_json}\n").as_bytes())
+            .with_context(|| format!("writing {}", split_path.display()))?;
+        let hist_path = sidecar(out, ".history.csv");
+        crate::report::write_atomic(&hist_path, history.as_bytes()).with_context(|| format!("writing {}", hist_path.display()))?;
+        Ok((split_path, hist_path))
+    }
+
+    /// The scenes of a compute report (their agent views are planned), or one synthetic scene when none is given.
+    pub(crate) fn report_scenes(paths: &[std::path::PathBuf]) -> anyhow::Result<Vec<sim::Scenario>> {
+        let mut scenes = Vec::new();
+        for i in collect(paths) {
+            match i {
+                Input::File(p) => scenes.extend(load_all(&p).map_err(anyhow::Error::msg)?),
+                Input::Problem { path, error } => anyhow::bail!("{}: {error}", path.display()),
+            }
+        }
+        if scenes.is_empty() {
+            scenes.push(synthetic_scene()?);
+        }
+        Ok(scenes)
     }
 
     pub fn run_train(args: &TrainArgs) -> anyhow::Result<bool> {
@@ -172,12 +221,7 @@ mod with_torch {
                 }
             }
         }
-        for p in &problems {
-            eprintln!("error: {p}");
-        }
-        if !skipped.is_empty() {
-            eprintln!("warning: {} scene(s) left out (first: {})", skipped.len(), skipped[0]);
-        }
+        report_left_out(&problems, &skipped);
         anyhow::ensure!(!samples.is_empty(), "no scene with an `expert` candidate (8 poses at 0.5 s) in the given paths");
         samples.sort_by(|a, b| a.token.cmp(&b.token));
         let split = ego_mlp::split_by_log(&samples, args.seed, args.val_fraction)?;
@@ -219,16 +263,9 @@ mod with_torch {
         })?;
         bar.finish_and_clear();
         let elapsed = started.elapsed().as_secs_f64();
-        if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        }
+        create_out_dir(&args.out)?;
         trained.model.save(&args.out)?;
-        let split_path = sidecar(&args.out, ".split.json");
-        let split_json = serde_json::to_string_pretty(&split).context("split to JSON")?;
-        crate::report::write_atomic(&split_path, format!("{split_json}\n").as_bytes())
-            .with_context(|| format!("writing {}", split_path.display()))?;
-        let hist_path = sidecar(&args.out, ".history.csv");
-        crate::report::write_atomic(&hist_path, history.as_bytes()).with_context(|| format!("writing {}", hist_path.display()))?;
+        let (split_path, hist_path) = write_sidecars(&args.out, &split, &history)?;
         let info = trained.model.meta().training.clone().expect("trained");
         eprintln!(
             "train: {} epochs in {elapsed:.1} s; validation L1 {:.4} (untrained) → {:.4} at epoch {} (kept); {} parameters",
@@ -271,17 +308,7 @@ mod with_torch {
             None
         };
         let (_, rss_loaded) = memory_kib();
-        // Scenes (their agent views are planned), or one synthetic scene.
-        let mut scenes = Vec::new();
-        for i in collect(&args.paths) {
-            match i {
-                Input::File(p) => scenes.extend(load_all(&p).map_err(anyhow::Error::msg)?),
-                Input::Problem { path, error } => anyhow::bail!("{}: {error}", path.display()),
-            }
-        }
-        if scenes.is_empty() {
-            scenes.push(synthetic_scene()?);
-        }
+        let scenes = report_scenes(&args.paths)?;
         let warm = (args.iterations / 10).max(1);
         let mut lat = Vec::with_capacity(args.iterations);
         for k in 0..warm + args.iterations {

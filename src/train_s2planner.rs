@@ -16,7 +16,7 @@ use planner::ego_mlp::tch;
 use rayon::prelude::*;
 
 use crate::inputs::{collect, load_all, Input};
-use crate::train::{cpu_name, memory_kib, percentile, sidecar, synthetic_scene, ComputeReportArgs, TrainArgs};
+use crate::train::{cpu_name, create_out_dir, memory_kib, percentile, report_left_out, report_scenes, write_sidecars, ComputeReportArgs, TrainArgs};
 
 /// A configuration from a file or a built-in name.
 pub fn resolve_config(spec: &str) -> anyhow::Result<S2PlannerConfig> {
@@ -68,12 +68,7 @@ pub fn run_train(args: &TrainArgs) -> anyhow::Result<bool> {
             Err(e) => skipped.push(e),
         }
     }
-    for p in &problems {
-        eprintln!("error: {p}");
-    }
-    if !skipped.is_empty() {
-        eprintln!("warning: {} scene(s) left out (first: {})", skipped.len(), skipped[0]);
-    }
+    report_left_out(&problems, &skipped);
     anyhow::ensure!(!data.is_empty(), "no scene with an `expert` candidate (8 poses at 0.5 s) in the given paths");
     data.sort_by(|a, b| a.sample.token.cmp(&b.sample.token));
     let samples: Vec<Sample> = data.iter().map(|d| d.sample.clone()).collect();
@@ -120,15 +115,9 @@ pub fn run_train(args: &TrainArgs) -> anyhow::Result<bool> {
     })?;
     bar.finish_and_clear();
     let elapsed = started.elapsed().as_secs_f64();
-    if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    }
+    create_out_dir(&args.out)?;
     model.save(&args.out)?;
-    let split_path = sidecar(&args.out, ".split.json");
-    let split_json = serde_json::to_string_pretty(&split).context("split to JSON")?;
-    crate::report::write_atomic(&split_path, format!("{split_json}\n").as_bytes()).with_context(|| format!("writing {}", split_path.display()))?;
-    let hist_path = sidecar(&args.out, ".history.csv");
-    crate::report::write_atomic(&hist_path, history.as_bytes()).with_context(|| format!("writing {}", hist_path.display()))?;
+    let (split_path, hist_path) = write_sidecars(&args.out, &split, &history)?;
     let info = model.meta().training.clone().context("training summary")?;
     eprintln!(
         "train: {} epochs in {elapsed:.1} s; validation loss {:.4} (untrained) → {:.4} at epoch {} (kept); {} parameters",
@@ -154,16 +143,7 @@ pub fn run_compute_report(args: &ComputeReportArgs) -> anyhow::Result<bool> {
     };
     let (_, rss_loaded) = memory_kib();
     let cfg = model.config().clone();
-    let mut scenes = Vec::new();
-    for i in collect(&args.paths) {
-        match i {
-            Input::File(p) => scenes.extend(load_all(&p).map_err(anyhow::Error::msg)?),
-            Input::Problem { path, error } => anyhow::bail!("{}: {error}", path.display()),
-        }
-    }
-    if scenes.is_empty() {
-        scenes.push(synthetic_scene()?);
-    }
+    let scenes = report_scenes(&args.paths)?;
     let warm = (args.iterations / 10).max(1);
     let (mut prep, mut fwd, mut total) = (Vec::new(), Vec::new(), Vec::new());
     for k in 0..warm + args.iterations {

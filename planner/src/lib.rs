@@ -25,6 +25,8 @@ pub mod pdm_closed;
 #[cfg(feature = "torch")]
 pub mod s2planner;
 pub mod strtree;
+#[cfg(feature = "torch")]
+pub mod weights;
 
 pub use baselines::{
     planner_by_name, planner_names, planner_with_options, ConstantVelocity, LogReplay, PdmClosedPlanner, PlannerLookupError,

@@ -202,14 +202,11 @@ impl S2Planner {
     }
 
     pub(crate) fn snapshot(&self) -> HashMap<String, Tensor> {
-        self.vs.variables().into_iter().map(|(k, v)| (k, v.detach().copy())).collect()
+        crate::weights::snapshot(&self.vs)
     }
 
     pub(crate) fn restore(&self, snap: &HashMap<String, Tensor>) {
-        for (k, v) in self.vs.variables() {
-            let mut v = v;
-            tch::no_grad(|| v.copy_(&snap[&k]));
-        }
+        crate::weights::restore(&self.vs, snap)
     }
 
     /// Writes the checkpoint atomically (temporary file, then rename).
