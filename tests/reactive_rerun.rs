@@ -5,12 +5,14 @@
 //! `S2SIM_REQUIRE_PYTHON=1`, when it fails.
 #![cfg(all(feature = "reactive", feature = "viewer"))]
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use s2sim::reactive::rrd::{episode_root, EpisodeWriter};
 use s2sim::reactive::{highway_env_installed, run_episode, EpisodeConfig};
-use serde_json::Value;
+use common::rrd::{entity, floats, ints, read_back};
 
 /// `.venv/bin/python` with rerun-sdk 0.36.3 and highway-env, or `None` after a loud message.
 fn python(test: &str) -> Option<PathBuf> {
@@ -30,27 +32,6 @@ fn python(test: &str) -> Option<PathBuf> {
     use std::io::Write;
     let _ = writeln!(std::io::stderr(), "SKIPPED {test}: .venv lacks rerun-sdk==0.36.3 or highway-env; run `bash scripts/setup.sh`");
     None
-}
-
-fn read_back(py: &Path, rrd: &Path) -> Value {
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/read_rrd.py");
-    let out = Command::new(py).arg(&script).arg(rrd).output().expect("run read_rrd.py");
-    assert!(out.status.success(), "read_rrd.py failed: {}", String::from_utf8_lossy(&out.stderr));
-    serde_json::from_slice(&out.stdout).expect("read_rrd.py prints JSON")
-}
-
-fn entity<'a>(rec: &'a Value, path: &str) -> &'a Value {
-    let e = &rec["entities"][path];
-    assert!(e.is_object(), "entity {path} missing; recording has {:?}", rec["entities"].as_object().map(|m| m.keys().collect::<Vec<_>>()));
-    e
-}
-
-fn ints(v: &Value) -> Vec<i64> {
-    v.as_array().expect("array").iter().map(|x| x.as_i64().expect("int")).collect()
-}
-
-fn floats(v: &Value) -> Vec<f64> {
-    v.as_array().expect("array").iter().map(|x| x.as_f64().expect("number")).collect()
 }
 
 fn temp(name: &str) -> PathBuf {

@@ -10,9 +10,9 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use common::rrd::{entity, floats, ints, read_back};
 use common::{read_json, shared_dir};
 use s2sim::evaluate::evaluate_scene;
-use serde_json::Value;
 use sim::format::load_scenario;
 
 const COLLISION_CASE: &str = "lead_vehicle_000"; // NC 0: at-fault collision at 2.4 s, TTC fails at 1.5 s
@@ -66,27 +66,6 @@ fn s2sim<S: AsRef<std::ffi::OsStr> + std::fmt::Debug>(args: &[S]) -> std::proces
         String::from_utf8_lossy(&out.stderr)
     );
     out
-}
-
-fn read_back(py: &Path, rrd: &Path) -> Value {
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/read_rrd.py");
-    let out = Command::new(py).arg(&script).arg(rrd).output().expect("run read_rrd.py");
-    assert!(out.status.success(), "read_rrd.py failed: {}", String::from_utf8_lossy(&out.stderr));
-    serde_json::from_slice(&out.stdout).expect("read_rrd.py prints JSON")
-}
-
-fn entity<'a>(rec: &'a Value, path: &str) -> &'a Value {
-    let e = &rec["entities"][path];
-    assert!(e.is_object(), "entity {path} missing; recording has {:?}", rec["entities"].as_object().map(|m| m.keys().collect::<Vec<_>>()));
-    e
-}
-
-fn ints(v: &Value) -> Vec<i64> {
-    v.as_array().expect("array").iter().map(|x| x.as_i64().expect("int")).collect()
-}
-
-fn floats(v: &Value) -> Vec<f64> {
-    v.as_array().expect("array").iter().map(|x| x.as_f64().expect("number")).collect()
 }
 
 fn scene_paths(token: &str) -> Vec<String> {

@@ -3,6 +3,8 @@
 
 use std::path::PathBuf;
 
+pub mod rrd;
+
 /// `../shared/golden/navsim-v1.1` beside the clone, or `None` (after a loud message) when it is missing.
 /// With `S2SIM_REQUIRE_SHARED=1` (set by `.ci/run`) a missing folder fails the test instead.
 pub fn shared_dir(sub: &str) -> Option<PathBuf> {
