@@ -59,4 +59,16 @@ fi
 if [ "${S2SIM_SKIP_LIBTORCH:-0}" != "1" ]; then
   bash scripts/setup_libtorch.sh "$PWD/.libtorch" "$PWD/.libtorch-wheels"
 fi
+# Headless Chromium for the report's browser test (tests/report.rs), from the distribution's packages (Debian:
+# `chromium`). Installed only when missing and apt-get can run (root); otherwise the test skips loudly (and fails
+# under .ci/run, which sets S2SIM_REQUIRE_BROWSER=1). Set S2SIM_SKIP_BROWSER=1 to leave it out.
+if [ "${S2SIM_SKIP_BROWSER:-0}" != "1" ] && ! command -v chromium >/dev/null 2>&1; then
+  if command -v apt-get >/dev/null 2>&1 && [ "$(id -u)" = "0" ]; then
+    DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends chromium >/dev/null \
+      || { apt-get update >/dev/null && DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends chromium >/dev/null; }
+  else
+    echo "setup: warning: no chromium and no apt-get as root; the report's browser test will skip" >&2
+  fi
+fi
+command -v chromium >/dev/null 2>&1 && echo "setup: $(chromium --version 2>/dev/null | head -1)"
 echo "setup: done"

@@ -103,6 +103,18 @@ pub enum ConvertCommand {
         #[command(flatten)]
         output: OutputArgs,
     },
+    /// NAVSIM metric caches (`run_metric_caching.py`'s folder) → native scenes: ego, observation boxes, drivable
+    /// polygons, the cached PDM-Closed trajectory as the reference (`docs/navsim.md` says what a cache lacks).
+    NavsimCache {
+        /// The cache folder (`<log>/<type>/<token>/metric_cache.pkl`, `metadata/*.csv`).
+        dir: PathBuf,
+        #[command(flatten)]
+        output: OutputArgs,
+        /// Put this submission's trajectory in each scene as its candidate (default: the cached PDM-Closed
+        /// trajectory at 0.5 s, named `pdm_closed_cached`).
+        #[arg(long, value_name = "FILE")]
+        submission: Option<PathBuf>,
+    },
     /// Unpack MCAP scenario logs into JSON files (`--out DIR`).
     Mcap {
         #[arg(required = true)]
@@ -116,8 +128,22 @@ fn stem(p: &Path) -> String {
     p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "log".into())
 }
 
+fn stem_of_dir(p: &Path) -> String {
+    p.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "log".into())
+}
+
+/// The shortest prefix length (at least `min` characters) of `name` that no other distinct name of `all` shares.
+fn unique_prefix_len(name: &str, all: &[String], min: usize) -> usize {
+    let chars: Vec<char> = name.chars().collect();
+    let mut len = min;
+    while len < chars.len() && all.iter().any(|o| o != name && o.chars().take(len).eq(chars[..len].iter().copied())) {
+        len += 1;
+    }
+    len
+}
+
 fn json_scene(path: &Path) -> Result<ConvertedScene, String> {
-    let bytes = std::fs::read(path).map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
+    let bytes = sim::limits::read_file(path).map_err(|e| format!("{}: {e}", path.display()))?;
     let s = sim::format::parse_scenario(&bytes).map_err(|e| format!("{}: {e}", path.display()))?;
     Ok(ConvertedScene { token: s.token, time_ns: 0, json: bytes })
 }
@@ -137,8 +163,16 @@ fn mcap_log(path: &Path) -> Result<ConvertedLog, String> {
 pub fn run_convert(cmd: ConvertCommand) -> anyhow::Result<bool> {
     let (output, results, source): (OutputArgs, Vec<(PathBuf, Result<ConvertedLog, String>)>, &str) = match cmd {
         ConvertCommand::Av2 { logs, output, stride_s, agents_10hz } => {
-            let opts = Av2Options { stride_s, agents_10hz, ..Default::default() };
-            let r = logs.iter().map(|l| (l.clone(), convert_log(l, &opts).map_err(|e| e.to_string()))).collect();
+            let names: Vec<String> = logs.iter().map(|l| stem_of_dir(l)).collect();
+            let r = logs
+                .iter()
+                .zip(&names)
+                .map(|(l, name)| {
+                    // Tokens use the log name's first 8 characters, more when another log of the run shares them.
+                    let opts = Av2Options { stride_s, agents_10hz, token_chars: unique_prefix_len(name, &names, 8), ..Default::default() };
+                    (l.clone(), convert_log(l, &opts).map_err(|e| e.to_string()))
+                })
+                .collect();
             (output, r, "argoverse2")
         }
         ConvertCommand::Commonroad {
@@ -182,6 +216,7 @@ pub fn run_convert(cmd: ConvertCommand) -> anyhow::Result<bool> {
             let r = files.iter().map(|f| (f.clone(), mcap_log(f))).collect();
             (output, r, "mcap")
         }
+        ConvertCommand::NavsimCache { dir, output, submission } => (output, navsim_logs(&dir, submission.as_deref())?, "navsim"),
     };
     if output.out.is_none() && output.mcap.is_none() {
         bail!("give --out DIR and/or --mcap FILE");
@@ -190,6 +225,8 @@ pub fn run_convert(cmd: ConvertCommand) -> anyhow::Result<bool> {
     let mut all: Vec<SceneMessage> = Vec::new();
     let mut total = 0usize;
     let mut dropped = 0usize;
+    let mut written = std::collections::HashSet::new();
+    let mut failed_writes = 0usize;
     if let Some(dir) = &output.out {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
@@ -205,16 +242,31 @@ pub fn run_convert(cmd: ConvertCommand) -> anyhow::Result<bool> {
                 }
                 total += log.scenes.len();
                 if let Some(dir) = &output.out {
+                    // Names from tokens stay inside DIR; a scene that cannot be written is reported and the rest go on.
+                    let mut write = |token: &str, ext: &str, data: &dyn Fn(&Path) -> Result<(), String>| {
+                        let result = sim::output::path_in(dir, token, ext).and_then(|p| {
+                            if !written.insert(p.clone()) {
+                                return Err(format!(
+                                    "{}: another scene of this run was written there (token `{}`); not overwritten",
+                                    p.display(),
+                                    sim::limits::clip(token)
+                                ));
+                            }
+                            data(&p)
+                        });
+                        if let Err(e) = result {
+                            eprintln!("error: {}: {e}", src.display());
+                            failed_writes += 1;
+                        }
+                    };
                     match output.format {
                         OutFormat::Json => {
                             for s in &log.scenes {
-                                let p = dir.join(format!("{}.json", s.token));
-                                write_atomic(&p, &s.json).with_context(|| format!("writing {}", p.display()))?;
+                                write(&s.token, ".json", &|p| write_atomic(p, &s.json).map_err(|e| format!("writing {}: {e}", p.display())));
                             }
                         }
                         OutFormat::Mcap => {
-                            let p = dir.join(format!("{}.mcap", log.log_id));
-                            write_scenes(&p, &messages(&log.scenes), source).map_err(anyhow::Error::msg)?;
+                            write(&log.log_id, ".mcap", &|p| write_scenes(p, &messages(&log.scenes), source));
                         }
                     }
                 }
@@ -240,6 +292,10 @@ pub fn run_convert(cmd: ConvertCommand) -> anyhow::Result<bool> {
     if let Some(p) = &output.mcap {
         write_scenes(p, &all, source).map_err(anyhow::Error::msg)?;
     }
+    if failed_writes > 0 {
+        eprintln!("{failed_writes} file{} not written (see above)", if failed_writes == 1 { "" } else { "s" });
+        ok = false;
+    }
     if dropped == 0 {
         eprintln!("{total} scenes written");
     } else {
@@ -252,6 +308,57 @@ pub fn run_convert(cmd: ConvertCommand) -> anyhow::Result<bool> {
     Ok(ok)
 }
 
+/// Every token of a navsim cache folder as a scene (one log named after the folder), and one error per token
+/// that cannot be converted.
+fn navsim_logs(dir: &Path, submission: Option<&Path>) -> anyhow::Result<Vec<(PathBuf, Result<ConvertedLog, String>)>> {
+    use scenarios::navsim::to_scene::{scene_json, SceneCandidate};
+    let listing = scenarios::navsim::list_cache(dir).map_err(anyhow::Error::msg)?;
+    let sub = submission.map(crate::submission::Submission::load).transpose().map_err(anyhow::Error::msg)?;
+    let mut scenes = Vec::new();
+    let mut out = Vec::new();
+    for w in &listing.warnings {
+        eprintln!("warning: {w}");
+    }
+    for e in &listing.entries {
+        let r = (|| -> Result<ConvertedScene, String> {
+            let file = e.file.as_ref().map_err(|m| m.clone())?;
+            let cache = scenarios::navsim::read_metric_cache(file).map_err(|m| m.to_string())?;
+            let cand = match &sub {
+                Some(s) => {
+                    let t = s.trajectories.get(&e.token).ok_or_else(|| format!("{}: the submission has no trajectory for {}", file.display(), e.token))?;
+                    Some(SceneCandidate { name: s.planner.clone(), poses: t.poses.clone(), interval_length_s: t.interval_length, float32: t.float32 })
+                }
+                None => None,
+            };
+            let json = scene_json(&e.token, &cache, cand.as_ref()).map_err(|m| format!("{}: {m}", file.display()))?;
+            Ok(ConvertedScene { token: e.token.clone(), time_ns: cache.ego.time_us.max(0) as u64 * 1000, json })
+        })();
+        match r {
+            Ok(s) => scenes.push(s),
+            Err(m) => out.push((dir.join(&e.token), Err(m))),
+        }
+    }
+    out.insert(0, (dir.to_path_buf(), Ok(ConvertedLog { log_id: stem_of_dir(dir), scenes, dropped: Vec::new(), warnings: Vec::new() })));
+    Ok(out)
+}
+
 fn messages(scenes: &[ConvertedScene]) -> Vec<SceneMessage> {
     scenes.iter().map(|s| SceneMessage { time_ns: s.time_ns, json: s.json.clone() }).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::unique_prefix_len;
+
+    #[test]
+    fn av2_token_prefixes_grow_only_where_logs_share_them() {
+        let names: Vec<String> =
+            ["7fab2350-aaaa", "7fab2350-abcd", "01bb304d-7bd8"].iter().map(|s| s.to_string()).collect();
+        assert_eq!(unique_prefix_len(&names[0], &names, 8), 11);
+        assert_eq!(unique_prefix_len(&names[1], &names, 8), 11);
+        assert_eq!(unique_prefix_len(&names[2], &names, 8), 8);
+        // The same log twice is not a conflict (it is one log).
+        let same = vec!["7fab2350-aaaa".to_string(), "7fab2350-aaaa".to_string()];
+        assert_eq!(unique_prefix_len(&same[0], &same, 8), 8);
+    }
 }

@@ -24,8 +24,9 @@ impl Row {
         self.result.is_ok()
     }
 
+    /// An invalid row; quoted values in `error` are cut short (sim::limits::clip_quoted) so a cell stays small.
     pub fn invalid(token: impl Into<String>, candidate: impl Into<String>, error: impl Into<String>) -> Row {
-        Row { token: token.into(), candidate: candidate.into(), result: Err(error.into()) }
+        Row { token: token.into(), candidate: candidate.into(), result: Err(sim::limits::clip_quoted(&error.into())) }
     }
 }
 
@@ -180,6 +181,24 @@ pub fn evaluate_scene_cached(scenario: &Scenario, cache: Option<&ReferenceCache>
     Ok(SceneEvaluation { prepared, reference, candidates })
 }
 
+/// A score whose every number is finite, or the error naming the first that is not: a valid row never holds NaN
+/// or ±inf (extreme but finite inputs, e.g. a centerline coordinate of 1e300, can still overflow inside).
+pub fn checked_finite(s: PdmScore) -> Result<PdmScore, String> {
+    let fields = [
+        ("no_at_fault_collisions", s.nc),
+        ("drivable_area_compliance", s.dac),
+        ("driving_direction_compliance", s.ddc),
+        ("ego_progress", s.ep),
+        ("time_to_collision", s.ttc),
+        ("comfort", s.comfort),
+        ("score", s.pdms),
+    ];
+    match fields.iter().find(|(_, v)| !v.is_finite()) {
+        None => Ok(s),
+        Some((name, v)) => Err(format!("{name} is {v}: the scene's numbers overflow the arithmetic (check its coordinates)")),
+    }
+}
+
 /// The rows of one scene (one per candidate; one invalid row named `*` when the scene has no candidate).
 pub fn scene_rows(scenario: &Scenario, cache: Option<&ReferenceCache>) -> Vec<Row> {
     scene_rows_observed(scenario, cache, None)
@@ -201,9 +220,24 @@ pub fn scene_rows_observed(scenario: &Scenario, cache: Option<&ReferenceCache>, 
             ev
             .candidates
             .into_iter()
-            .map(|c| Row { token: scenario.token.clone(), candidate: c.name, result: Ok(c.score) })
+            .map(|c| Row { token: scenario.token.clone(), candidate: c.name, result: checked_finite(c.score) })
             .collect()
         }
         Err(e) => scenario.candidates.iter().map(|c| Row::invalid(&scenario.token, &c.name, e.clone())).collect(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_non_finite_score_is_an_error_naming_the_metric() {
+        let ok = PdmScore { nc: 1.0, dac: 1.0, ddc: 1.0, ep: 0.5, ttc: 1.0, comfort: 1.0, pdms: 0.79 };
+        assert_eq!(checked_finite(ok), Ok(ok));
+        let e = checked_finite(PdmScore { ep: f64::NAN, pdms: f64::NAN, ..ok }).unwrap_err();
+        assert!(e.starts_with("ego_progress is NaN"), "{e}");
+        let e = checked_finite(PdmScore { ttc: f64::INFINITY, ..ok }).unwrap_err();
+        assert!(e.starts_with("time_to_collision is inf"), "{e}");
     }
 }

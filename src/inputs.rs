@@ -13,9 +13,9 @@ pub enum Input {
 }
 
 /// Whether a file name is a scenario file: `*.json` except the golden corpus's `*.expected.json`, or an MCAP
-/// scenario log `*.mcap`.
+/// scenario log `*.mcap` (case-insensitive; names that are not UTF-8 are read lossily).
 pub fn is_scenario_file(path: &Path) -> bool {
-    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
+    let name = path.file_name().map(|n| n.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
     (name.ends_with(".json") && !name.ends_with(".expected.json")) || is_mcap_file(path)
 }
 
@@ -24,41 +24,159 @@ pub fn is_mcap_file(path: &Path) -> bool {
     path.extension().is_some_and(|e| e.eq_ignore_ascii_case("mcap"))
 }
 
-fn walk(dir: &Path, out: &mut Vec<PathBuf>) -> std::io::Result<()> {
-    let mut entries: Vec<PathBuf> = std::fs::read_dir(dir)?.filter_map(|e| e.ok()).map(|e| e.path()).collect();
-    entries.sort();
-    for p in entries {
-        if p.is_dir() {
-            walk(&p, out)?;
-        } else if is_scenario_file(&p) {
-            out.push(p);
-        }
-    }
-    Ok(())
+/// How folders are searched.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct WalkOptions {
+    /// Follow symbolic links inside folders (each folder is entered once, so link loops end). Paths named on the
+    /// command line are always followed.
+    pub follow_symlinks: bool,
 }
 
-/// Expands files and folders (recursively, sorted) into inputs. Missing paths, unreadable or empty folders become
-/// problems so the batch can report them and go on.
-pub fn collect(paths: &[PathBuf]) -> Vec<Input> {
-    let mut out = Vec::new();
-    for p in paths {
-        if p.is_dir() {
-            let mut files = Vec::new();
-            match walk(p, &mut files) {
-                Err(e) => out.push(Input::Problem { path: p.clone(), error: format!("cannot read folder: {e}") }),
-                Ok(()) if files.is_empty() => out.push(Input::Problem {
-                    path: p.clone(),
-                    error: "folder holds no scenario files (*.json, *.mcap)".into(),
-                }),
-                Ok(()) => out.extend(files.into_iter().map(Input::File)),
+struct Walker {
+    opts: WalkOptions,
+    /// Folders entered, by (device, inode), when following links.
+    #[cfg(unix)]
+    seen: std::collections::HashSet<(u64, u64)>,
+    out: Vec<Input>,
+    files: usize,
+}
+
+impl Walker {
+    /// Whether the folder is entered for the first time (always true when links are not followed: then the tree
+    /// has no cycles).
+    fn first_visit(&mut self, meta: &std::fs::Metadata) -> bool {
+        #[cfg(unix)]
+        if self.opts.follow_symlinks {
+            use std::os::unix::fs::MetadataExt;
+            return self.seen.insert((meta.dev(), meta.ino()));
+        }
+        let _ = meta;
+        true
+    }
+
+    fn problem(&mut self, path: PathBuf, error: String) {
+        self.out.push(Input::Problem { path, error });
+    }
+
+    /// Sorted entries of `dir`: unreadable folders and entries become problems, and the rest are still searched.
+    fn walk(&mut self, dir: &Path) {
+        let rd = match std::fs::read_dir(dir) {
+            Ok(rd) => rd,
+            Err(e) => return self.problem(dir.to_path_buf(), format!("cannot read folder: {e}")),
+        };
+        let mut entries = Vec::new();
+        for e in rd {
+            match e {
+                Ok(e) => entries.push(e),
+                Err(e) => self.problem(dir.to_path_buf(), format!("cannot read a folder entry: {e}")),
             }
-        } else if p.exists() {
-            out.push(Input::File(p.clone()));
-        } else {
-            out.push(Input::Problem { path: p.clone(), error: "no such file or folder".into() });
+        }
+        entries.sort_by_key(|e| e.file_name());
+        for e in entries {
+            let p = e.path();
+            let ty = match e.file_type() {
+                Ok(t) => t,
+                Err(err) => {
+                    if is_scenario_file(&p) {
+                        self.problem(p, format!("cannot read: {err}"));
+                    }
+                    continue;
+                }
+            };
+            if ty.is_symlink() {
+                if !self.opts.follow_symlinks {
+                    // Not followed (a link `self -> .` would repeat the tree forever); named so it is not lost.
+                    let target_is_dir = std::fs::metadata(&p).is_ok_and(|m| m.is_dir());
+                    if target_is_dir || is_scenario_file(&p) {
+                        self.problem(p, "symbolic link not followed (use --follow-symlinks)".into());
+                    }
+                    continue;
+                }
+                match std::fs::metadata(&p) {
+                    Ok(m) if m.is_dir() => {
+                        if self.first_visit(&m) {
+                            self.walk(&p);
+                        }
+                    }
+                    Ok(m) => self.file(p, &m),
+                    Err(err) if is_scenario_file(&p) => self.problem(p, format!("broken symbolic link: {err}")),
+                    Err(_) => {}
+                }
+            } else if ty.is_dir() {
+                match std::fs::metadata(&p) {
+                    Ok(m) if !self.first_visit(&m) => {}
+                    _ => self.walk(&p),
+                }
+            } else {
+                match std::fs::symlink_metadata(&p) {
+                    Ok(m) => self.file(p, &m),
+                    Err(err) if is_scenario_file(&p) => self.problem(p, format!("cannot read: {err}")),
+                    Err(_) => {}
+                }
+            }
         }
     }
-    out
+
+    /// A non-folder entry: a scenario file if regular; a FIFO, socket or device named like one is a problem.
+    fn file(&mut self, p: PathBuf, meta: &std::fs::Metadata) {
+        if !is_scenario_file(&p) {
+            return;
+        }
+        if meta.is_file() {
+            self.files += 1;
+            self.out.push(Input::File(p));
+        } else {
+            let kind = sim::limits::file_kind(meta);
+            self.problem(p, format!("not a regular file ({kind}), not read"));
+        }
+    }
+}
+
+static FOLLOW_SYMLINKS: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// Whether [`collect`] follows symbolic links inside folders (the CLI's `--follow-symlinks`; off by default).
+pub fn set_follow_symlinks(on: bool) {
+    FOLLOW_SYMLINKS.store(on, std::sync::atomic::Ordering::Relaxed);
+}
+
+/// Expands files and folders (recursively, sorted by name) into inputs, following symbolic links inside folders
+/// only after [`set_follow_symlinks`]`(true)`. Missing paths, unreadable or empty folders and sub-folders, and entries that are not regular files
+/// become problems so the batch can report them and go on.
+pub fn collect(paths: &[PathBuf]) -> Vec<Input> {
+    collect_with(paths, WalkOptions { follow_symlinks: FOLLOW_SYMLINKS.load(std::sync::atomic::Ordering::Relaxed) })
+}
+
+/// [`collect`] with options.
+pub fn collect_with(paths: &[PathBuf], opts: WalkOptions) -> Vec<Input> {
+    let mut w = Walker {
+        opts,
+        #[cfg(unix)]
+        seen: Default::default(),
+        out: Vec::new(),
+        files: 0,
+    };
+    for p in paths {
+        match std::fs::metadata(p) {
+            Ok(m) if m.is_dir() => {
+                let before = (w.out.len(), w.files);
+                if w.first_visit(&m) {
+                    w.walk(p);
+                }
+                // Nothing found and nothing wrong: say so (problems found speak for themselves).
+                if w.out.len() == before.0 && w.files == before.1 {
+                    w.problem(p.clone(), "folder holds no scenario files (*.json, *.mcap)".into());
+                }
+            }
+            Ok(m) if m.is_file() => w.out.push(Input::File(p.clone())),
+            Ok(m) => {
+                let kind = sim::limits::file_kind(&m);
+                w.problem(p.clone(), format!("not a regular file ({kind}), not read"));
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => w.problem(p.clone(), "no such file or folder".into()),
+            Err(e) => w.problem(p.clone(), format!("cannot read: {e}")),
+        }
+    }
+    w.out
 }
 
 /// Loads a scenario (and its camera images), with the file named in the error.

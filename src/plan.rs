@@ -109,9 +109,18 @@ pub fn score_inputs_from(
     observer: Option<SceneObserver>,
 ) -> Vec<Row> {
     let name = source.candidate_name().unwrap_or("*").to_string();
-    map_scenes(inputs, on_done, &|token, e| Row::invalid(token, name.clone(), e), &|s| {
-        scene_rows_from(s, source, cache, observer)
-    })
+    let per_input: Vec<Vec<Row>> = inputs
+        .par_iter()
+        .map(|input| {
+            let one = std::slice::from_ref(input);
+            let rows = map_scenes(one, &|| {}, &|token, e| Row::invalid(token, name.clone(), e), &|s| {
+                scene_rows_from(s, source, cache, observer)
+            });
+            on_done();
+            crate::run::name_the_file(input, rows)
+        })
+        .collect();
+    per_input.into_iter().flatten().collect()
 }
 
 /// Submission tokens that no scored row names (for the "extra tokens" warning), sorted.
@@ -184,11 +193,12 @@ pub fn plan_inputs(inputs: &[Input], planner: &dyn Planner, on_done: &(dyn Fn() 
 #[derive(clap::Args, Debug, Clone, Default)]
 pub struct SourceArgs {
     /// Run this planner on every scene and score its output instead of the files' candidates; rows carry the
-    /// planner's name as candidate. One of: constant-velocity, log-replay, pdm-closed, and ego-mlp (needs
-    /// `--checkpoint`; builds with `--features torch`).
+    /// planner's name as candidate. One of: constant-velocity, log-replay, pdm-closed, and the learned ego-mlp
+    /// and s2planner (they need `--checkpoint` and a build with `--features torch`).
     #[arg(long, value_name = "NAME", conflicts_with = "submission")]
     pub planner: Option<String>,
-    /// The planner's checkpoint (learned planners: `ego-mlp`, a `.safetensors` file written by `s2sim train`).
+    /// The planner's checkpoint, for the learned planners: a `.safetensors` file written by `s2sim train`
+    /// (`ego-mlp`) or `s2sim train --planner s2planner` (`s2planner`).
     #[arg(long, value_name = "FILE", requires = "planner")]
     pub checkpoint: Option<std::path::PathBuf>,
     /// Score the trajectories of this submission file (`s2sim-submission/1`, see docs/submission.md) instead of the
@@ -255,15 +265,21 @@ pub struct PlanArgs {
     /// Scenario files or folders (searched recursively).
     #[arg(required = true)]
     pub paths: Vec<std::path::PathBuf>,
-    /// The planner: constant-velocity, log-replay, pdm-closed, ego-mlp (needs `--checkpoint`; `--features torch`).
+    /// The planner: constant-velocity, log-replay, pdm-closed, ego-mlp or s2planner (the last two need
+    /// `--checkpoint` and a build with `--features torch`).
     #[arg(long, value_name = "NAME")]
     pub planner: String,
-    /// The planner's checkpoint (learned planners: `ego-mlp`).
+    /// The planner's checkpoint (learned planners: `ego-mlp`, `s2planner`; written by `s2sim train`).
     #[arg(long, value_name = "FILE")]
     pub checkpoint: Option<std::path::PathBuf>,
-    /// The submission file to write (atomically).
-    #[arg(long, value_name = "FILE")]
-    pub out: std::path::PathBuf,
+    /// The submission file to write (atomically), s2sim's JSON (`s2sim-submission/1`).
+    #[arg(long, value_name = "FILE", required_unless_present = "navsim_submission")]
+    pub out: Option<std::path::PathBuf>,
+    /// Also (or instead) write navsim's submission pickle (`submission.pkl`: navsim's `Trajectory` classes,
+    /// numpy float32 poses), read by navsim's own `run_pdm_score_from_submission.py` and by
+    /// `s2sim score --navsim-cache DIR --submission FILE.pkl`.
+    #[arg(long, value_name = "FILE.pkl")]
+    pub navsim_submission: Option<std::path::PathBuf>,
     /// Worker threads (0 = one per core). The file does not depend on it.
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
@@ -275,16 +291,20 @@ pub fn run_plan(args: &PlanArgs) -> anyhow::Result<bool> {
     use anyhow::Context;
     let planner = planner::planner_with_options(&args.planner, &planner::PlannerOptions { checkpoint: args.checkpoint.clone() })?;
     let inputs = crate::inputs::collect(&args.paths);
-    let bar = indicatif::ProgressBar::new(inputs.len() as u64);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{spinner} planning [{bar:40}] {pos}/{len} files ({per_sec}, eta {eta})")
-            .context("progress bar template")?
-            .progress_chars("=> "),
-    );
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(args.threads).build().context("building the thread pool")?;
-    let run = pool.install(|| plan_inputs(&inputs, planner.as_ref(), &|| bar.inc(1)));
-    bar.finish_and_clear();
-    crate::report::write_atomic(&args.out, &run.submission.to_json()).with_context(|| format!("writing {}", args.out.display()))?;
+    let bar = crate::progress::Progress::new(inputs.len(), "planning", "files")?;
+    let pool = crate::run::thread_pool(args.threads)?;
+    let run = pool.install(|| plan_inputs(&inputs, planner.as_ref(), &|| bar.inc()));
+    bar.finish();
+    let mut written = Vec::new();
+    if let Some(out) = &args.out {
+        crate::report::write_atomic(out, &run.submission.to_json()).with_context(|| format!("writing {}", out.display()))?;
+        written.push(out.display().to_string());
+    }
+    if let Some(out) = &args.navsim_submission {
+        let bytes = navsim_submission_bytes(&run.submission).with_context(|| format!("writing {}", out.display()))?;
+        crate::report::write_atomic(out, &bytes).with_context(|| format!("writing {}", out.display()))?;
+        written.push(out.display().to_string());
+    }
     for p in &run.problems {
         eprintln!("error: {p}");
     }
@@ -293,7 +313,19 @@ pub fn run_plan(args: &PlanArgs) -> anyhow::Result<bool> {
         planner.name(),
         run.planned,
         run.problems.len(),
-        args.out.display()
+        written.join(" and ")
     );
     Ok(run.problems.is_empty())
+}
+
+/// A submission as navsim's pickle (tokens sorted; all trajectories must share one interval, as a navsim
+/// `TrajectorySampling` per file does in practice).
+pub fn navsim_submission_bytes(submission: &Submission) -> anyhow::Result<Vec<u8>> {
+    let interval = submission.trajectories.values().next().map(|t| t.interval_length).unwrap_or(0.5);
+    if let Some((token, t)) = submission.trajectories.iter().find(|(_, t)| t.interval_length != interval) {
+        anyhow::bail!("trajectory of {token} has interval {} s, others {interval} s", t.interval_length);
+    }
+    let trajectories: Vec<(String, Vec<[f64; 3]>)> =
+        submission.trajectories.iter().map(|(k, t)| (k.clone(), t.poses.clone())).collect();
+    Ok(scenarios::navsim::write_submission(&submission.planner, &trajectories, interval))
 }

@@ -19,6 +19,7 @@ pub const CACHE_SCHEMA: &str = "s2sim-reference-cache/1";
 
 /// What the scorer needs of a reference, plus the PDM-Closed trajectory for inspection.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct CachedReference {
     pub schema: String,
     pub s2sim_version: String,
@@ -31,6 +32,25 @@ pub struct CachedReference {
     pub dac: f64,
     /// PDM-Closed's 51 poses at 0.1 s (world frame, rear axle), empty for other reference modes.
     pub pdm_closed_trajectory_10hz: Vec<[f64; 3]>,
+}
+
+/// Most progress a 4 s reference can make (metres): 4 s at 250 m/s, far past any road vehicle.
+pub const MAX_REFERENCE_PROGRESS_M: f64 = 1000.0;
+
+impl CachedReference {
+    /// Whether a well-formed entry is also a possible one, so that a tampered or bit-rotted entry is recomputed
+    /// rather than trusted: NC ∈ {0, 0.5, 1}, DAC ∈ {0, 1}, raw progress finite in [0, 1000 m] (the EP reference
+    /// is never negative: NAVSIM clips it at 0), the weighted progress exactly raw · NC · DAC as the scorer
+    /// computes it, and the PDM-Closed trajectory finite (51 poses, or none for other reference modes).
+    pub fn plausible(&self) -> bool {
+        let raw_ok = self.raw_progress_m.is_finite() && (0.0..=MAX_REFERENCE_PROGRESS_M).contains(&self.raw_progress_m);
+        let nc_ok = [0.0, 0.5, 1.0].contains(&self.nc);
+        let dac_ok = [0.0, 1.0].contains(&self.dac);
+        let weighted_ok = self.weighted_progress_m.to_bits() == (self.raw_progress_m * (self.nc * self.dac)).to_bits();
+        let traj = &self.pdm_closed_trajectory_10hz;
+        let traj_ok = traj.len() <= 1000 && traj.iter().flatten().all(|v| v.is_finite());
+        raw_ok && nc_ok && dac_ok && weighted_ok && traj_ok
+    }
 }
 
 struct KeyHasher(Sha256);
@@ -154,10 +174,10 @@ impl ReferenceCache {
 
     /// The entry for `key`, if present and well-formed for this s2sim version.
     pub fn get(&self, key: &str) -> Option<CachedReference> {
-        let bytes = std::fs::read(self.path(key)).ok()?;
+        let bytes = sim::limits::read_file(&self.path(key)).ok()?;
         let entry: CachedReference = serde_json::from_slice(&bytes).ok()?;
         (entry.schema == CACHE_SCHEMA && entry.key == key && entry.s2sim_version == env!("CARGO_PKG_VERSION")
-            && entry.weighted_progress_m.is_finite())
+            && entry.plausible())
         .then_some(entry)
     }
 

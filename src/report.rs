@@ -27,6 +27,8 @@ pub const CSV_COLUMNS: [&str; 11] = [
 pub enum Format {
     Csv,
     Json,
+    /// navsim's result CSV columns (`crate::navsim_csv`).
+    NavsimCsv,
 }
 
 /// Mean of each metric over valid rows, and counts.
@@ -102,7 +104,8 @@ fn json_row(r: &Row) -> JsonRow<'_> {
     }
 }
 
-fn csv_field(s: &str) -> String {
+/// One CSV field, quoted (RFC 4180) when it holds a comma, quote or line break.
+pub fn csv_field(s: &str) -> String {
     if s.contains([',', '"', '\n', '\r']) {
         format!("\"{}\"", s.replace('"', "\"\""))
     } else {
@@ -158,6 +161,7 @@ pub fn render(rows: &[Row], format: Format) -> String {
             out.push('\n');
             out
         }
+        Format::NavsimCsv => crate::navsim_csv::render_navsim_csv(rows),
         Format::Json => {
             #[derive(Serialize)]
             struct Doc<'a> {
@@ -173,19 +177,75 @@ pub fn render(rows: &[Row], format: Format) -> String {
     }
 }
 
-/// Writes `contents` to `path` atomically: a temp file beside it, flushed and synced, then renamed over it.
+/// Writes `contents` to `path` atomically ([`sim::output::write_atomic`]): a temp file beside it with a name unique
+/// to the process, thread and call, flushed and synced, then renamed over it; anything but a regular file (a
+/// device, FIFO, folder or symbolic link) is refused, and the temp file is removed on error.
 pub fn write_atomic(path: &Path, contents: &[u8]) -> std::io::Result<()> {
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "out".into());
-    let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(contents)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
+    sim::output::write_atomic(path, contents)
+}
+
+/// Checks before a run that `--out` can be written at its end ([`sim::output::check_writable`]).
+pub fn check_writable(path: &Path) -> std::io::Result<()> {
+    sim::output::check_writable(path)
+}
+
+static STDOUT_CLOSED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// Run first thing in `main`: notes whether the caller started us with stdout closed, so that [`write_stdout`]
+/// fails instead of losing the rows. Rust's runtime reopens a closed fd 0–2 on `/dev/null` read-write before
+/// `main` (so no file can take its number); a `/dev/null` stdout opened read-write is taken for that (Linux, from
+/// `/proc/self/fd*`; a shell's `>/dev/null` opens it write-only). Elsewhere nothing is detected.
+pub fn guard_std_fds() {
+    let target = std::fs::read_link("/proc/self/fd/1").ok();
+    let flags = std::fs::read_to_string("/proc/self/fdinfo/1").ok().and_then(|info| {
+        info.lines().find_map(|l| l.strip_prefix("flags:").and_then(|v| u32::from_str_radix(v.trim(), 8).ok()))
+    });
+    let reopened = target.as_deref() == Some(Path::new("/dev/null")) && flags.is_some_and(|f| f & 0o3 == 0o2);
+    STDOUT_CLOSED.store(reopened, std::sync::atomic::Ordering::Relaxed);
+}
+
+/// Writes rows to stdout, failing (instead of silently succeeding, as Rust's stdout does) when stdout is closed.
+pub fn write_stdout(contents: &[u8]) -> std::io::Result<()> {
+    if STDOUT_CLOSED.load(std::sync::atomic::Ordering::Relaxed) {
+        return Err(std::io::Error::new(std::io::ErrorKind::BrokenPipe, "stdout is closed"));
     }
-    result
+    let mut out = std::io::stdout().lock();
+    out.flush()?;
+    #[cfg(unix)]
+    {
+        use std::os::fd::AsFd;
+        // A duplicate of fd 1 fails with EBADF when it is closed; writes through it report EPIPE and the like.
+        let fd = out.as_fd().try_clone_to_owned()?;
+        let mut f = std::fs::File::from(fd);
+        f.write_all(contents)?;
+        return f.flush();
+    }
+    #[allow(unreachable_code)]
+    {
+        out.write_all(contents)?;
+        out.flush()
+    }
+}
+
+/// Writes a line to stderr, ignoring failure: a closed or broken stderr must not turn a finished run into a panic.
+pub fn note(line: &str) {
+    let _ = writeln!(std::io::stderr(), "{line}");
+}
+
+/// Makes a panic from printing to a broken stderr (`eprintln!` deep in a library, stderr a closed pipe) end the
+/// process with status 2 and no message, instead of the panic's 101.
+pub fn quiet_broken_stderr() {
+    let default = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let msg = info
+            .payload()
+            .downcast_ref::<String>()
+            .map(String::as_str)
+            .or_else(|| info.payload().downcast_ref::<&str>().copied())
+            .unwrap_or("");
+        if msg.starts_with("failed printing to stderr") {
+            std::process::exit(2);
+        }
+        default(info);
+    }));
 }

@@ -34,10 +34,37 @@ pub fn score_inputs_observed(
                 },
             };
             on_done();
-            rows
+            name_the_file(input, rows)
         })
         .collect();
     per_input.into_iter().flatten().collect()
+}
+
+/// Every invalid row of `input` names its file: scene-level errors ("no centerline", "no candidate") are
+/// prefixed with the path unless they already hold it.
+pub fn name_the_file(input: &Input, mut rows: Vec<Row>) -> Vec<Row> {
+    if let Input::File(path) = input {
+        let shown = path.display().to_string();
+        for r in &mut rows {
+            if let Err(e) = &mut r.result {
+                if !e.contains(&shown) {
+                    *e = format!("{shown}: {e}");
+                }
+            }
+        }
+    }
+    rows
+}
+
+/// Most worker threads a run may ask for (`--threads`): beyond it threads only cost start-up time and memory.
+pub const MAX_THREADS: usize = 1024;
+
+/// The worker pool of a run: `threads` threads (0 = one per core), at most [`MAX_THREADS`].
+pub fn thread_pool(threads: usize) -> anyhow::Result<rayon::ThreadPool> {
+    if threads > MAX_THREADS {
+        anyhow::bail!("--threads {threads}: at most {MAX_THREADS} worker threads (0 = one per core)");
+    }
+    rayon::ThreadPoolBuilder::new().num_threads(threads).build().map_err(|e| anyhow::anyhow!("building the thread pool: {e}"))
 }
 
 /// Convenience: collect and score paths on a pool of `threads` threads (0 = all cores).
@@ -62,7 +89,10 @@ pub fn prepare_inputs(
                     Err(e) => vec![(fallback_token(path), Err(e))],
                     Ok(scenes) => scenes
                         .par_iter()
-                        .map(|scenario| (scenario.token.clone(), evaluate_reference(scenario, cache)))
+                        .map(|scenario| {
+                            let r = evaluate_reference(scenario, cache).map_err(|e| format!("{}: {e}", path.display()));
+                            (scenario.token.clone(), r)
+                        })
                         .collect(),
                 },
             };

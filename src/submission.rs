@@ -58,16 +58,29 @@ pub struct Submission {
     /// Scene token → why the planner produced no trajectory for it (optional; written by `s2sim plan`).
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub failures: BTreeMap<String, String>,
+    /// Token → why its entry of a navsim submission pickle cannot be used (a bad array): that row's error.
+    #[serde(skip)]
+    pub unusable: BTreeMap<String, String>,
 }
 
 impl Submission {
     pub fn new(planner: impl Into<String>) -> Self {
-        Submission { schema: SUBMISSION_SCHEMA.into(), planner: planner.into(), trajectories: BTreeMap::new(), failures: BTreeMap::new() }
+        Submission {
+            schema: SUBMISSION_SCHEMA.into(),
+            planner: planner.into(),
+            trajectories: BTreeMap::new(),
+            failures: BTreeMap::new(),
+            unusable: BTreeMap::new(),
+        }
     }
 
     /// Parses and checks a submission (schema, non-empty planner name). Trajectories are checked when used, so
     /// that one bad entry only invalidates its scene's row.
     pub fn parse(bytes: &[u8]) -> Result<Submission, String> {
+        if scenarios::navsim::submission::looks_like_pickle(bytes) {
+            let s = scenarios::navsim::parse_submission(bytes).map_err(|e| format!("not a navsim submission pickle: {e}"))?;
+            return Ok(Self::from_navsim(s));
+        }
         let s: Submission = serde_json::from_slice(bytes).map_err(|e| format!("not a submission file: {e}"))?;
         if s.schema != SUBMISSION_SCHEMA {
             return Err(format!("schema: unknown schema `{}` (expected `{SUBMISSION_SCHEMA}`)", s.schema));
@@ -78,9 +91,32 @@ impl Submission {
         Ok(s)
     }
 
+    /// A navsim submission pickle's trajectories (its `team_name` names the rows' candidate). A token listed in
+    /// several `predictions` dicts keeps the last, as navsim's merge of the dicts does.
+    pub fn from_navsim(n: scenarios::navsim::NavsimSubmission) -> Submission {
+        let name = if n.team_name.is_empty() { "submission".to_string() } else { n.team_name.clone() };
+        let mut s = Submission::new(name);
+        for (token, t) in n.predictions {
+            s.trajectories.remove(&token);
+            s.unusable.remove(&token);
+            match t {
+                Ok(t) => {
+                    s.trajectories.insert(
+                        token,
+                        SubmittedTrajectory { interval_length: t.interval_length_s, poses: t.poses, float32: t.float32 },
+                    );
+                }
+                Err(e) => {
+                    s.unusable.insert(token, e);
+                }
+            }
+        }
+        s
+    }
+
     /// Reads a submission file.
     pub fn load(path: &Path) -> Result<Submission, String> {
-        let bytes = std::fs::read(path).map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
+        let bytes = sim::limits::read_file(path).map_err(|e| format!("{}: {e}", path.display()))?;
         Self::parse(&bytes).map_err(|e| format!("{}: {e}", path.display()))
     }
 
@@ -111,6 +147,9 @@ impl Submission {
 
     /// The trajectory for `token`, or why there is none (the row error).
     pub fn trajectory_for(&self, token: &str) -> Result<Trajectory, String> {
+        if let Some(e) = self.unusable.get(token) {
+            return Err(format!("submission: {e}"));
+        }
         match self.trajectories.get(token) {
             Some(t) => t.to_trajectory().map_err(|e| format!("submission: trajectories.{token}: {e}")),
             None => match self.failures.get(token) {

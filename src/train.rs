@@ -244,12 +244,7 @@ mod with_torch {
             learning_rate: args.lr.unwrap_or(1e-3),
             weight_decay: args.weight_decay.unwrap_or(1e-4),
         };
-        let bar = indicatif::ProgressBar::new(opts.epochs as u64);
-        bar.set_style(
-            indicatif::ProgressStyle::with_template("{spinner} training [{bar:30}] {pos}/{len} epochs ({per_sec}) {msg}")
-                .context("progress bar template")?
-                .progress_chars("=> "),
-        );
+        let bar = crate::progress::Progress::new(opts.epochs, "training", "epochs")?;
         let mut best = f64::INFINITY;
         let mut history = String::from("epoch,train_l1,val_l1,best\n");
         let started = Instant::now();
@@ -259,9 +254,9 @@ mod with_torch {
             }
             history.push_str(&format!("{},{:.6},{:.6},{}\n", e.epoch, e.train_loss, e.val_loss, e.best));
             bar.set_message(format!("train L1 {:.4} · val L1 {:.4} · best val {:.4}", e.train_loss, e.val_loss, best));
-            bar.inc(1);
+            bar.inc();
         })?;
-        bar.finish_and_clear();
+        bar.finish();
         let elapsed = started.elapsed().as_secs_f64();
         create_out_dir(&args.out)?;
         trained.model.save(&args.out)?;

@@ -100,20 +100,15 @@ pub fn run_train(args: &TrainArgs) -> anyhow::Result<bool> {
         final_learning_rate: cfg.training.final_learning_rate,
         decay_power: cfg.training.decay_power,
     };
-    let bar = indicatif::ProgressBar::new(opts.epochs as u64);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{spinner} training [{bar:30}] {pos}/{len} epochs ({elapsed}) {msg}")
-            .context("progress bar template")?
-            .progress_chars("=> "),
-    );
+    let bar = crate::progress::Progress::new(opts.epochs, "training", "epochs")?;
     let mut history = String::from("epoch,train_loss,val_loss,val_pred_l1,best\n");
     let started = Instant::now();
     train(&mut model, &data, &split, &opts, &mut |e| {
         history.push_str(&format!("{},{:.6},{:.6},{:.6},{}\n", e.epoch, e.train_loss, e.val_loss, e.val_pred_l1, e.best));
         bar.set_message(format!("train {:.3} · val {:.3} · val planned L1 {:.3}", e.train_loss, e.val_loss, e.val_pred_l1));
-        bar.inc(1);
+        bar.inc();
     })?;
-    bar.finish_and_clear();
+    bar.finish();
     let elapsed = started.elapsed().as_secs_f64();
     create_out_dir(&args.out)?;
     model.save(&args.out)?;

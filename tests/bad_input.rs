@@ -1,4 +1,4 @@
-//! Black-box tests of `s2sim score` on bad inputs: every bad file or path gives one invalid row (candidate `*`)
+//! Black-box tests of `s2sim score` on bad inputs: every bad file or folder gives one invalid row (candidate `*`)
 //! whose error names the file and the JSON field, the exit status is 1, and the rest of the batch still scores.
 
 use std::path::{Path, PathBuf};
@@ -301,8 +301,10 @@ fn unreadable_file() {
     let r = row(&rows, "locked");
     assert_eq!((r["valid"].clone(), r["candidate"].clone()), (json!(false), json!("*")), "{r}");
     let err = r["error"].as_str().unwrap();
+    // (A symbolic link inside a folder is not followed, so the root fallback is reported as such.)
     assert!(
-        err.contains(&target.display().to_string()) && err.contains("(file)") && err.contains("cannot read"),
+        err.contains(&target.display().to_string())
+            && ((err.contains("(file)") && err.contains("cannot read")) || err.contains("symbolic link not followed")),
         "{err}"
     );
     assert_eq!(code, 1);
@@ -310,17 +312,16 @@ fn unreadable_file() {
 
 #[test]
 fn path_that_does_not_exist() {
+    // A mistyped path is not bad input but a bad command line: a run error naming it, before any scoring
+    // (tests/first_hour.rs covers the other commands).
     let dir = TempDir::new("missing_path");
     let good = dir.write("good.json", text(&good_scene("good")));
     let missing = dir.path().join("no_such_scene.json");
-    let (code, rows) = score(&[&good, &missing]);
-    assert_eq!(rows.len(), 2);
-    assert_eq!(row(&rows, "good")["valid"], true);
-    let r = row(&rows, "no_such_scene");
-    assert_eq!((r["valid"].clone(), r["candidate"].clone()), (json!(false), json!("*")), "{r}");
-    let err = r["error"].as_str().unwrap();
-    assert!(err.contains(&missing.display().to_string()) && err.contains("no such file"), "{err}");
-    assert_eq!(code, 1);
+    let out = run(&["--format".as_ref(), "json".as_ref(), good.as_os_str(), missing.as_os_str()]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains(&format!("{}: no such file or folder", missing.display())), "{err}");
+    assert!(out.stdout.is_empty(), "no rows: {}", String::from_utf8_lossy(&out.stdout));
 }
 
 #[test]

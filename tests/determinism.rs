@@ -1,7 +1,7 @@
 //! The output of `s2sim score` does not depend on the number of worker threads: byte-identical CSV and JSON with
 //! `--threads 1` and `--threads 2`, on the golden corpus and on the shipped scenes.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 use std::process::Command;

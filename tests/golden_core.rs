@@ -5,7 +5,7 @@
 //! simulated and interpolated states within 1e-6 at all 41 steps; centerline within 1e-9; map tokens and route
 //! lanes equal.
 
-mod common;
+use crate::common;
 
 use common::{f, golden_cases, read_json};
 use s2sim::evaluate::evaluate_scene;

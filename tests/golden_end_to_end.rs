@@ -1,7 +1,7 @@
 //! The golden corpus as given (`reference.mode = pdm_closed`): our PDM-Closed is the EP reference, end to end.
 //! NC, DAC, DDC, TTC, C exact; EP and PDMS within 1e-6; the reference's own NC, DAC and raw progress too.
 
-mod common;
+use crate::common;
 
 use common::{f, golden_cases, read_json};
 use s2sim::evaluate::evaluate_scene;

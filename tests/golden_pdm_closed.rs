@@ -5,7 +5,7 @@
 //! Tolerances: trajectory 1e-6 m / 1e-6 rad; NC, DAC, DDC, TTC, C exact; EP, score and raw progress within 1e-6;
 //! internal states within 1e-6.
 
-mod common;
+use crate::common;
 
 use common::{f, golden_cases, read_json};
 use sim::format::parse_raw;

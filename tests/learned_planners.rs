@@ -8,7 +8,7 @@
 use std::path::{Path, PathBuf};
 
 #[allow(dead_code)]
-mod common;
+use crate::common;
 use std::process::{Command, Output};
 
 struct TempDir(PathBuf);

@@ -169,16 +169,40 @@ fn cli_sweep_goes_on_after_an_error_row() {
     assert!(stdout.contains("| merge | 1 | 0 | 1 | 0 |"), "{stdout}");
 }
 
+/// `PATH` without the folders of virtual environments (a `pyvenv.cfg` beside them): an embedded interpreter finds
+/// its prefix through the `python3` on `PATH`, so with `.venv/bin` there (as `source scripts/env.sh` puts it) it
+/// would use the venv whatever `S2SIM_VENV` says.
+fn path_without_venvs() -> std::ffi::OsString {
+    let path = std::env::var_os("PATH").unwrap_or_default();
+    let kept: Vec<std::path::PathBuf> =
+        std::env::split_paths(&path).filter(|d| !d.parent().is_some_and(|v| v.join("pyvenv.cfg").is_file())).collect();
+    std::env::join_paths(kept).expect("PATH entries came from PATH")
+}
+
 #[test]
 fn a_missing_python_package_gives_error_rows_not_a_crash() {
-    // No venv at all: the embedded interpreter has no highway-env (the base interpreter has none either here).
-    let (code, stdout, stderr) = stress_cli(
-        Some("/nonexistent-s2sim-venv"),
-        &["--env", "highway", "--planner", "constant-velocity", "--episodes", "2", "--steps", "40"],
-    );
+    // No venv at all, and none reachable through PATH, VIRTUAL_ENV or PYTHONPATH: the embedded interpreter is the
+    // base one, without highway-env (`bash scripts/setup.sh` installs it only into .venv).
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_s2sim"))
+        .args(["stress", "--env", "highway", "--planner", "constant-velocity", "--episodes", "2", "--steps", "40"])
+        .env("S2SIM_VENV", "/nonexistent-s2sim-venv")
+        .env("PATH", path_without_venvs())
+        .env_remove("VIRTUAL_ENV")
+        .env_remove("PYTHONPATH")
+        .env_remove("PYTHONHOME")
+        .env("PYTHONNOUSERSITE", "1")
+        .output()
+        .expect("running s2sim stress");
+    let (code, stdout, stderr) = (out.status.code(), String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    // Should the base interpreter itself have highway-env, this test cannot check anything: say so, and fail
+    // where the Python side is required (CI) instead of passing.
     if stdout.lines().any(|l| l.starts_with("highway,") && l.ends_with(',')) {
+        let why = "the base interpreter (outside .venv) imports highway-env, so no package is missing";
+        if std::env::var("S2SIM_REQUIRE_PYTHON").as_deref() == Ok("1") {
+            panic!("a_missing_python_package_gives_error_rows_not_a_crash: {why}\n{stdout}");
+        }
         use std::io::Write;
-        let _ = writeln!(std::io::stderr(), "SKIPPED a_missing_python_package_gives_error_rows_not_a_crash: the base interpreter has highway-env");
+        let _ = writeln!(std::io::stderr(), "SKIPPED a_missing_python_package_gives_error_rows_not_a_crash: {why}");
         return;
     }
     assert_eq!(code, Some(1), "{stdout}\n{stderr}");

@@ -5,7 +5,7 @@
 //! `S2SIM_REQUIRE_PYTHON=1`, when it fails.
 #![cfg(all(feature = "reactive", feature = "viewer"))]
 
-mod common;
+use crate::common;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;

@@ -8,7 +8,7 @@
 //! total 313/333 = 94.0 %, below the 95 % aim: the overall assertion fails without the filter. The remaining six
 //! failures are explained in `docs/real_data.md`.
 
-mod common;
+use crate::common;
 
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};

@@ -1,6 +1,6 @@
 //! The reference cache: same scores with and without it, keyed on everything but the candidates.
 
-mod common;
+use crate::common;
 
 use s2sim::evaluate::evaluate_scene_cached;
 use s2sim::reference_cache::{scene_key, ReferenceCache};

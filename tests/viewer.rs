@@ -5,7 +5,7 @@
 //! `../shared` unless `S2SIM_REQUIRE_SHARED=1`.
 #![cfg(feature = "viewer")]
 
-mod common;
+use crate::common;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;

@@ -169,6 +169,25 @@ pub enum PlannerLookupError {
     TakesNoCheckpoint(String),
     #[error("planner `{planner}`: {message}")]
     Checkpoint { planner: String, message: String },
+    #[error("{}", needs_feature_message(.planner, .feature))]
+    NeedsFeature { planner: String, feature: &'static str },
+}
+
+/// The planners that exist only in a build with a cargo feature: `(name, feature)`. In a build without it, asking
+/// for one is [`PlannerLookupError::NeedsFeature`], which says how to rebuild, not "unknown planner".
+pub const FEATURE_GATED_PLANNERS: [(&str, &str); 2] = [("ego-mlp", "torch"), ("s2planner", "torch")];
+
+/// The error text for a planner (or command) that needs the cargo feature `feature`, which this build lacks.
+pub fn needs_feature_message(what: &str, feature: &str) -> String {
+    let setup = match feature {
+        "torch" => "run `bash scripts/setup.sh && source scripts/env.sh` (libtorch), then ",
+        "reactive" => "run `bash scripts/setup.sh` (highway-env), then ",
+        _ => "",
+    };
+    format!(
+        "planner `{what}` needs a build with the `{feature}` feature, which this s2sim lacks: {setup}rebuild with \
+         `cargo build --release --features {feature}` (or `cargo install --path . --features {feature}`)"
+    )
 }
 
 /// The planner registered under `name`, built with `options`: [`planner_by_name`]'s planners (no options), and in a
@@ -187,6 +206,10 @@ pub fn planner_with_options(name: &str, options: &PlannerOptions) -> Result<Box<
         return crate::s2planner::S2PlannerPlanner::load(path)
             .map(|p| Box::new(p) as Box<dyn Planner>)
             .map_err(|e| PlannerLookupError::Checkpoint { planner: name.into(), message: e.to_string() });
+    }
+    if let Some((_, feature)) = FEATURE_GATED_PLANNERS.iter().find(|(n, _)| *n == name) {
+        // Reached only without the feature: with it, the learned planners returned above.
+        return Err(PlannerLookupError::NeedsFeature { planner: name.into(), feature: *feature });
     }
     let planner = planner_by_name(name)?;
     if options.checkpoint.is_some() {
@@ -399,8 +422,26 @@ mod tests {
             let e = planner_with_options("s2planner", &ckpt).err().unwrap().to_string();
             assert!(e.starts_with("planner `s2planner`: checkpoint m.safetensors: cannot read"), "{e}");
         } else {
-            assert!(matches!(e, PlannerLookupError::Unknown(_)), "{e}");
+            // A default build names the feature to rebuild with instead of "unknown planner".
+            for name in ["ego-mlp", "s2planner"] {
+                let e = planner_with_options(name, &PlannerOptions::default()).err().unwrap();
+                assert!(matches!(e, PlannerLookupError::NeedsFeature { feature: "torch", .. }), "{e}");
+                assert!(e.to_string().contains("--features torch"), "{e}");
+            }
         }
+    }
+
+    #[test]
+    fn a_feature_gated_planner_names_the_feature() {
+        // Whatever this build's features: the message of the error a build without `torch` gives.
+        let e = PlannerLookupError::NeedsFeature { planner: "s2planner".into(), feature: "torch" }.to_string();
+        assert!(e.starts_with("planner `s2planner` needs a build with the `torch` feature"), "{e}");
+        assert!(e.contains("cargo build --release --features torch") && e.contains("scripts/setup.sh"), "{e}");
+        assert!(!e.contains("unknown planner"), "{e}");
+        let names: Vec<&str> = FEATURE_GATED_PLANNERS.iter().map(|(n, _)| *n).collect();
+        assert_eq!(names, ["ego-mlp", "s2planner"]);
+        #[cfg(feature = "torch")]
+        assert_eq!(names, [crate::ego_mlp::NAME, crate::s2planner::NAME]);
     }
 
     #[test]

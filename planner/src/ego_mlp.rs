@@ -68,6 +68,8 @@ pub enum EgoMlpError {
     NoMetadata { path: PathBuf },
     #[error("checkpoint {path}: bad `{META_KEY}` metadata: {message}")]
     BadMetadata { path: PathBuf, message: String },
+    #[error("checkpoint {path}: {}", crate::checkpoint_owner::wrong_planner_message(.written_by, NAME))]
+    WrongPlanner { path: PathBuf, written_by: String },
     #[error("checkpoint {path}: {what} is {got}, this build expects {want}")]
     Mismatch { path: PathBuf, what: String, want: String, got: String },
     #[error("checkpoint {path}: missing tensor `{name}` (shape {shape:?}); it has: {available}")]
@@ -89,6 +91,9 @@ pub enum EgoMlpError {
 pub struct EgoMlpMeta {
     /// [`CHECKPOINT_FORMAT`].
     pub format: String,
+    /// The planner that wrote it ([`NAME`]); absent in checkpoints written before the field existed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub planner: Option<String>,
     /// The s2sim (planner crate) version that wrote it.
     pub version: String,
     pub input_dim: usize,
@@ -390,6 +395,9 @@ impl EgoMlp {
             .as_ref()
             .and_then(|m| m.get(META_KEY))
             .ok_or_else(|| EgoMlpError::NoMetadata { path: path.into() })?;
+        if let Some(other) = crate::checkpoint_owner::written_by(json).filter(|p| p != NAME) {
+            return Err(EgoMlpError::WrongPlanner { path: path.into(), written_by: other });
+        }
         let meta: EgoMlpMeta =
             serde_json::from_str(json).map_err(|e| EgoMlpError::BadMetadata { path: path.into(), message: e.to_string() })?;
         let mismatch = |what: &str, want: String, got: String| EgoMlpError::Mismatch { path: path.into(), what: what.into(), want, got };
@@ -575,6 +583,7 @@ pub fn train(samples: &[Sample], split: &Split, opts: &TrainOptions, on_epoch: &
     let (out_mean, out_std) = mean_std(&train_s.iter().map(|s| &s.target[..]).collect::<Vec<_>>(), OUTPUT_DIM, 1e-2);
     let meta = EgoMlpMeta {
         format: CHECKPOINT_FORMAT.into(),
+        planner: Some(NAME.into()),
         version: env!("CARGO_PKG_VERSION").into(),
         input_dim: INPUT_DIM,
         hidden_dim: opts.hidden_dim,

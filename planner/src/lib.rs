@@ -14,6 +14,8 @@
 
 pub mod baselines;
 pub mod cameras;
+#[cfg(feature = "torch")]
+pub mod checkpoint_owner;
 pub mod corridor;
 #[cfg(feature = "torch")]
 pub mod ego_mlp;
@@ -30,7 +32,8 @@ pub mod weights;
 
 pub use baselines::{
     planner_by_name, planner_names, planner_with_options, ConstantVelocity, LogReplay, PdmClosedPlanner, PlannerLookupError,
-    PlannerOptions, UnknownPlanner, PLANNER_NAMES,
+    PlannerOptions, UnknownPlanner, FEATURE_GATED_PLANNERS, PLANNER_NAMES,
+    needs_feature_message,
 };
 pub use interface::{plan_scenario, plan_scenarios, Access, CameraInputs, PlanError, Planner, PlannerInput};
 pub use pdm_closed::{pdm_closed, reference_states_41, PdmClosedError, PdmClosedOutput, ProposalSummary};

@@ -20,7 +20,6 @@
 //!   driving command from it.
 
 use std::collections::{BTreeMap, HashMap, HashSet};
-use std::fs::File;
 use std::path::{Path, PathBuf};
 
 use arrow_array::{Array, ArrayRef, RecordBatch};
@@ -46,11 +45,14 @@ pub struct Av2Options {
     pub map_radius_m: f64,
     /// Agents at 10 Hz (51 frames) instead of 2 Hz (11 frames).
     pub agents_10hz: bool,
+    /// Characters of the log name in scene tokens (`av2_<first N>_t…`); at least 8. `s2sim convert` raises it
+    /// when two logs of one run share their first 8 characters, so their tokens stay distinct.
+    pub token_chars: usize,
 }
 
 impl Default for Av2Options {
     fn default() -> Self {
-        Av2Options { stride_s: 1.0, agent_radius_m: 60.0, map_radius_m: 120.0, agents_10hz: false }
+        Av2Options { stride_s: 1.0, agent_radius_m: 60.0, map_radius_m: 120.0, agents_10hz: false, token_chars: 8 }
     }
 }
 
@@ -81,8 +83,9 @@ pub fn category_kind(category: &str) -> Option<AgentKind> {
 
 /// Reads all record batches of a Feather v2 (Arrow IPC file) file.
 pub fn read_feather(path: &Path) -> Result<Vec<RecordBatch>, ConvertError> {
-    let file = File::open(path).map_err(|e| ConvertError::new(path, format!("cannot open: {e}")))?;
-    let reader = arrow_ipc::reader::FileReader::try_new(file, None)
+    // Size-checked and regular files only (sim::limits), then parsed from memory.
+    let bytes = sim::limits::read_file(path).map_err(|e| ConvertError::new(path, e))?;
+    let reader = arrow_ipc::reader::FileReader::try_new(std::io::Cursor::new(bytes), None)
         .map_err(|e| ConvertError::new(path, format!("not a readable Feather v2 / Arrow IPC file: {e}")))?;
     reader
         .collect::<Result<Vec<_>, _>>()
@@ -317,7 +320,7 @@ fn read_map(dir: &Path, warnings: &mut Vec<String>) -> Result<(PathBuf, Av2Map),
         .first()
         .cloned()
         .ok_or_else(|| ConvertError::new(&map_dir, "no map file `log_map_archive_*.json`"))?;
-    let bytes = std::fs::read(&path).map_err(|e| ConvertError::new(&path, format!("cannot read: {e}")))?;
+    let bytes = sim::limits::read_file(&path).map_err(|e| ConvertError::new(&path, e))?;
     let v: Value = serde_json::from_slice(&bytes).map_err(|e| ConvertError::new(&path, format!("malformed JSON: {e}")))?;
     let segs = v
         .get("lane_segments")
@@ -640,7 +643,7 @@ fn scene(
     }
 
     let t_rel = (t0 - times[0]) as f64 * 1e-9;
-    let short: String = log_id.chars().take(8).collect();
+    let short: String = log_id.chars().take(opts.token_chars.max(8)).collect();
     let token = format!("av2_{short}_{}", time_tag(t_rel));
     let mut other = serde_json::Map::new();
     other.insert("dataset".into(), "Argoverse 2 Sensor (CC BY-NC-SA 4.0, Argo AI)".into());
@@ -682,7 +685,7 @@ fn scene(
             poses: expert,
             float32: false,
         }]),
-        reference: RawReference::PdmClosed,
+        reference: RawReference::PdmClosed {},
         cameras: None,
     };
     let _ = warnings;
@@ -709,7 +712,7 @@ mod tests {
             cols.iter().map(|(n, a)| Field::new(*n, a.data_type().clone(), false)).collect::<Vec<_>>(),
         ));
         let batch = RecordBatch::try_new(schema.clone(), cols.into_iter().map(|c| c.1).collect()).unwrap();
-        let mut w = arrow_ipc::writer::FileWriter::try_new(File::create(path).unwrap(), &schema).unwrap();
+        let mut w = arrow_ipc::writer::FileWriter::try_new(std::fs::File::create(path).unwrap(), &schema).unwrap();
         if batch.num_rows() > 0 {
             w.write(&batch).unwrap();
         }

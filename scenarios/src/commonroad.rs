@@ -280,7 +280,7 @@ struct Scenario {
 
 fn read_scenario(path: &Path) -> Result<Scenario, ConvertError> {
     let e = |m: String| ConvertError::new(path, m);
-    let bytes = std::fs::read(path).map_err(|x| e(format!("cannot read: {x}")))?;
+    let bytes = sim::limits::read_file(path).map_err(e)?;
     let text = String::from_utf8(bytes).map_err(|_| e("not UTF-8 text".into()))?;
     let root = parse_xml(&text).map_err(e)?;
     if root.name != "commonRoad" {
@@ -290,8 +290,12 @@ fn read_scenario(path: &Path) -> Result<Scenario, ConvertError> {
         .attr("benchmarkID")
         .map(str::to_string)
         .unwrap_or_else(|| path.file_stem().unwrap_or_default().to_string_lossy().into_owned());
-    let dt: f64 = root.attr("timeStepSize").and_then(|s| s.parse().ok()).unwrap_or(0.1);
-    if (dt - 0.1).abs() > 1e-9 {
+    let dt: f64 = match root.attr("timeStepSize") {
+        None => 0.1,
+        Some(s) => s.trim().parse().map_err(|_| e(format!("timeStepSize `{}` is not a number", sim::limits::clip(s))))?,
+    };
+    // Written so that NaN fails too.
+    if !((dt - 0.1).abs() <= 1e-9) {
         return Err(e(format!("timeStepSize {dt}: only 0.1 s recordings are supported")));
     }
     let mut lanelets = Vec::new();
@@ -516,9 +520,12 @@ pub fn convert_file(path: &Path, opts: &CommonRoadOptions) -> Result<ConvertedLo
     let min_steps = (opts.min_track_s * steps_per_s as f64 - 1e-6).ceil() as i64;
     let stride = ((opts.stride_s * steps_per_s as f64).round() as i64).max(1);
     let short = sc.benchmark.trim_start_matches("USA_").trim_start_matches("DEU_").trim_end_matches("_T-1").to_string();
-    let mut scenes = Vec::new();
+    let mut scenes: Vec<ConvertedScene> = Vec::new();
     let mut dropped = Vec::new();
     let mut longest = 0.0f64;
+    // The scenes are held until written: bounded, so a huge recording is an error, not an exhausted machine.
+    let budget = sim::limits::max_file_bytes().saturating_mul(4);
+    let mut held = 0u64;
     for ego in &sc.obstacles {
         let (first, last) = (ego.states[0].step, ego.states[ego.states.len() - 1].step);
         longest = longest.max((last - first) as f64 * sc.dt);
@@ -527,6 +534,7 @@ pub fn convert_file(path: &Path, opts: &CommonRoadOptions) -> Result<ConvertedLo
         }
         let mut t0 = first + hist;
         while t0 + fut <= last {
+            let before = scenes.len();
             match scene(path, &sc, &map, ego, t0, &short, opts) {
                 Ok((s, None)) => scenes.push(s),
                 Ok((s, Some(off))) if opts.keep_off_map_egos => {
@@ -537,6 +545,20 @@ pub fn convert_file(path: &Path, opts: &CommonRoadOptions) -> Result<ConvertedLo
                 Err(e) => warnings.push(format!("skipped ego {} at step {t0}: {e}", ego.id)),
             }
             t0 += stride;
+            if scenes.len() > before {
+                held = held.saturating_add(scenes.last().map_or(0, |s| s.json.len() as u64));
+            }
+            if held > budget {
+                return Err(ConvertError::new(
+                    path,
+                    format!(
+                        "its scenes would hold more than {} MiB in memory (4 × the file size limit) after {} scenes; \
+                         convert with a larger --stride-s or --min-track-s, split the file, or raise --max-file-mb",
+                        budget >> 20,
+                        scenes.len()
+                    ),
+                ));
+            }
         }
     }
     if scenes.is_empty() {
@@ -710,7 +732,7 @@ fn scene(
         driving_command: Some(command),
         trajectory: None,
         candidates: Some(vec![RawTrajectory { name: Some("expert".into()), interval_length: 0.5, poses: expert, float32: false }]),
-        reference: RawReference::PdmClosed,
+        reference: RawReference::PdmClosed {},
         cameras: None,
     };
     let (json, parsed) = finish_scene_parsed(&raw, path)?;
@@ -809,6 +831,16 @@ mod tests {
         assert_eq!(s.agents.frames.len(), 11);
         assert!((s.ego.rear_axle.x - (12.0 - 1.461)).abs() < 1e-9);
         assert_eq!(s.vehicle, VehicleParameters::PACIFICA);
+    }
+
+    #[test]
+    fn time_step_sizes_other_than_0_1_are_refused_nan_included() {
+        let xml = scenario(&obstacle(10, 0.0, 8.0, 60));
+        for (bad, needle) in [("NaN", "timeStepSize NaN"), ("0.2", "timeStepSize 0.2"), ("fast", "not a number")] {
+            let p = tmp(&format!("dt_{bad}.xml"), &xml.replace("timeStepSize=\"0.1\"", &format!("timeStepSize=\"{bad}\"")));
+            let e = convert_file(&p, &CommonRoadOptions::default()).unwrap_err().to_string();
+            assert!(e.contains(needle), "{bad}: {e}");
+        }
     }
 
     #[test]

@@ -5,4 +5,5 @@ pub mod synthetic;
 pub mod av2;
 pub mod commonroad;
 pub mod mcap_io;
+pub mod navsim;
 pub mod realmap;

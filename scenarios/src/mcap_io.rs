@@ -12,7 +12,6 @@
 //! the order it was written in.
 
 use std::collections::BTreeMap;
-use std::io::BufWriter;
 use std::path::Path;
 
 /// Topic of the scene channel.
@@ -55,12 +54,29 @@ pub struct SceneMessage {
 /// Writes scenes (in order) to `path` as one MCAP file; `source` goes into the `s2sim` metadata record.
 pub fn write_scenes(path: &Path, scenes: &[SceneMessage], source: &str) -> Result<(), String> {
     let err = |e: mcap::McapError| format!("{}: cannot write MCAP: {e}", path.display());
-    let file = std::fs::File::create(path).map_err(|e| format!("{}: cannot create: {e}", path.display()))?;
+    // Through the safe writer: atomic, never over a non-regular file.
+    let mut failure: Option<String> = None;
+    sim::output::write_atomic_with(path, |out| {
+        write_scenes_to(out, scenes, source).map_err(|e| {
+            let io = std::io::Error::other(err(e));
+            failure = Some(io.to_string());
+            io
+        })
+    })
+    .map_err(|e| failure.unwrap_or_else(|| format!("{}: cannot write: {e}", path.display())))
+}
+
+fn write_scenes_to<W: std::io::Write + std::io::Seek>(
+    out: W,
+    scenes: &[SceneMessage],
+    source: &str,
+) -> Result<(), mcap::McapError> {
+    let err = |e: mcap::McapError| e;
     let mut w = mcap::WriteOptions::new()
         .profile(PROFILE)
         .library(format!("s2sim/{}", env!("CARGO_PKG_VERSION")))
         .compression(Some(mcap::Compression::Zstd))
-        .create(BufWriter::new(file))
+        .create(out)
         .map_err(err)?;
     let schema = w.add_schema(SCENE_SCHEMA_NAME, "jsonschema", SCENE_JSON_SCHEMA.as_bytes()).map_err(err)?;
     let channel = w.add_channel(schema, SCENE_TOPIC, SCENE_ENCODING, &BTreeMap::new()).map_err(err)?;
@@ -85,26 +101,97 @@ pub fn write_scenes(path: &Path, scenes: &[SceneMessage], source: &str) -> Resul
 /// Reads the scene messages of an MCAP file in file order. Errors name the file; a file without any message on
 /// [`SCENE_TOPIC`] is an error too.
 pub fn read_scenes(path: &Path) -> Result<Vec<SceneMessage>, String> {
-    let buf = std::fs::read(path).map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
+    let buf = sim::limits::read_file(path).map_err(|e| format!("{}: {e}", path.display()))?;
     read_scenes_from(&buf).map_err(|e| format!("{}: {e}", path.display()))
 }
 
-/// [`read_scenes`] on bytes.
+/// Checks the top-level record lengths of an MCAP file before the `mcap` crate reads it: every record fits in the
+/// file, and every chunk's uncompressed size is at most the file size limit ([`sim::limits::max_file_bytes`]), so a
+/// corrupt length field cannot make the reader reserve gigabytes.
+pub fn check_record_lengths(buf: &[u8]) -> Result<(), String> {
+    const MAGIC: &[u8] = b"\x89MCAP0\r\n";
+    if buf.len() < MAGIC.len() || &buf[..MAGIC.len()] != MAGIC {
+        return Err("not a readable MCAP file: bad magic".into());
+    }
+    let limit = sim::limits::max_file_bytes();
+    let u64_at = |at: usize| -> Option<u64> { buf.get(at..at + 8).map(|b| u64::from_le_bytes(b.try_into().unwrap_or([0; 8]))) };
+    let mut at = MAGIC.len();
+    while at < buf.len() {
+        let op = buf[at];
+        let Some(len) = u64_at(at + 1) else {
+            return Err(format!("corrupt MCAP record at byte {at}: truncated header"));
+        };
+        let content = at + 9;
+        let remaining = (buf.len() - content.min(buf.len())) as u64;
+        if len > remaining {
+            return Err(format!("corrupt MCAP record at byte {at}: length {len} runs past the end of the file ({remaining} bytes left)"));
+        }
+        if op == 0x0F {
+            // Footer: the trailing magic follows.
+            return Ok(());
+        }
+        if op == 0x06 {
+            // Chunk: message_start_time, message_end_time, uncompressed_size, ...
+            let size = u64_at(content + 16).ok_or_else(|| format!("corrupt MCAP chunk at byte {at}: truncated"))?;
+            if size > limit {
+                return Err(format!(
+                    "corrupt or oversized MCAP chunk at byte {at}: uncompressed size {size} bytes is over the size limit of {limit} bytes (--max-file-mb)"
+                ));
+            }
+        }
+        at = content + len as usize;
+    }
+    Ok(())
+}
+
+/// [`read_scenes`] on bytes. Read with `mcap`'s sans-io reader and a record length limit (the size of the file
+/// or the file size limit, whichever is larger: chunk contents may exceed the file), because its `MessageStream`
+/// sets none inside chunks and so trusts any length field it decompresses.
 pub fn read_scenes_from(buf: &[u8]) -> Result<Vec<SceneMessage>, String> {
-    let stream = mcap::MessageStream::new(buf).map_err(|e| format!("not a readable MCAP file: {e}"))?;
+    use mcap::records::Record;
+    use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
+    check_record_lengths(buf)?;
+    let limit = (sim::limits::max_file_bytes().min(usize::MAX as u64) as usize).max(buf.len());
+    let mut reader = LinearReader::new_with_options(LinearReaderOptions::default().with_record_length_limit(limit));
+    let mut rest = buf;
+    let mut channels: BTreeMap<u16, (String, String)> = BTreeMap::new();
     let mut out = Vec::new();
-    for (i, m) in stream.enumerate() {
-        let m = m.map_err(|e| format!("corrupt MCAP record after {i} messages: {e}"))?;
-        if m.channel.topic != SCENE_TOPIC {
-            continue;
+    let mut records = 0usize;
+    while let Some(event) = reader.next_event() {
+        let event = event.map_err(|e| format!("corrupt MCAP record after {} messages: {e}", out.len()))?;
+        match event {
+            LinearReadEvent::ReadRequest(need) => {
+                let len = need.min(rest.len());
+                reader.insert(len).copy_from_slice(&rest[..len]);
+                reader.notify_read(len);
+                rest = &rest[len..];
+            }
+            LinearReadEvent::Record { data, opcode } => {
+                records += 1;
+                let record = mcap::parse_record(opcode, data)
+                    .map_err(|e| format!("corrupt MCAP record {records} (after {} messages): {e}", out.len()))?;
+                match record {
+                    Record::Channel(c) => {
+                        channels.insert(c.id, (c.topic, c.message_encoding));
+                    }
+                    Record::Message { header, data } => {
+                        let (topic, encoding) = channels.get(&header.channel_id).ok_or_else(|| {
+                            format!("corrupt MCAP record after {} messages: message on unknown channel {}", out.len(), header.channel_id)
+                        })?;
+                        if topic != SCENE_TOPIC {
+                            continue;
+                        }
+                        if encoding != SCENE_ENCODING {
+                            return Err(format!(
+                                "channel {SCENE_TOPIC} has message encoding `{encoding}`, expected `{SCENE_ENCODING}`"
+                            ));
+                        }
+                        out.push(SceneMessage { time_ns: header.log_time, json: data.into_owned() });
+                    }
+                    _ => {}
+                }
+            }
         }
-        if m.channel.message_encoding != SCENE_ENCODING {
-            return Err(format!(
-                "channel {SCENE_TOPIC} has message encoding `{}`, expected `{SCENE_ENCODING}`",
-                m.channel.message_encoding
-            ));
-        }
-        out.push(SceneMessage { time_ns: m.log_time, json: m.data.into_owned() });
     }
     if out.is_empty() {
         return Err(format!("no messages on topic {SCENE_TOPIC} (not an s2sim scenario log)"));
@@ -131,6 +218,31 @@ mod tests {
             .collect();
         write_scenes(&p, &scenes, "test").unwrap();
         assert_eq!(read_scenes(&p).unwrap(), scenes);
+        std::fs::remove_dir_all(&d).ok();
+    }
+
+    /// A chunk whose uncompressed-size field claims 4 GiB, or a record whose length runs past the end, is refused
+    /// before anything is reserved.
+    #[test]
+    fn corrupt_length_fields_are_refused() {
+        let d = tmp("lengths");
+        let p = d.join("a.mcap");
+        write_scenes(&p, &[SceneMessage { time_ns: 0, json: b"{}".to_vec() }], "t").unwrap();
+        let bytes = std::fs::read(&p).unwrap();
+        assert!(check_record_lengths(&bytes).is_ok());
+        // Find the chunk record (opcode 0x06) by walking the records.
+        let mut at = 8;
+        while bytes[at] != 0x06 {
+            at += 9 + u64::from_le_bytes(bytes[at + 1..at + 9].try_into().unwrap()) as usize;
+        }
+        let mut big = bytes.clone();
+        big[at + 9 + 16..at + 9 + 24].copy_from_slice(&(4u64 << 30).to_le_bytes());
+        let e = read_scenes_from(&big).unwrap_err();
+        assert!(e.contains("uncompressed size 4294967296"), "{e}");
+        let mut long = bytes.clone();
+        long[at + 1..at + 9].copy_from_slice(&(1u64 << 40).to_le_bytes());
+        let e = read_scenes_from(&long).unwrap_err();
+        assert!(e.contains("runs past the end"), "{e}");
         std::fs::remove_dir_all(&d).ok();
     }
 

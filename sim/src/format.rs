@@ -197,7 +197,9 @@ pub struct RawTrajectory {
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(tag = "mode", rename_all = "snake_case", deny_unknown_fields)]
 pub enum RawReference {
-    PdmClosed,
+    /// A struct variant (not a unit one) so that `deny_unknown_fields` applies: serde ignores extra keys of
+    /// internally tagged unit variants.
+    PdmClosed {},
     Progress { raw_progress_m: f64 },
     Poses { interval_length: f64, poses: Vec<[f64; 3]> },
 }
@@ -307,7 +309,7 @@ fn cameras(raw: Vec<RawCamera>) -> Result<CameraInputs> {
 
 /// Reads and validates a scenario file (either schema).
 pub fn load_scenario(path: &Path) -> Result<Scenario> {
-    let bytes = std::fs::read(path).map_err(|e| FormatError::new("(file)", format!("cannot read: {e}")))?;
+    let bytes = crate::limits::read_file(path).map_err(|e| FormatError::new("(file)", e))?;
     parse_scenario(&bytes)
 }
 
@@ -333,17 +335,23 @@ pub fn parse_raw(bytes: &[u8]) -> Result<RawScenario> {
         if let Some(key) = message.strip_prefix("missing field `").and_then(|m| m.split('`').next()) {
             field = if field == "(file)" { key.to_string() } else { format!("{field}.{key}") };
         }
-        FormatError::new(field, message)
+        FormatError::new(field, crate::limits::clip_quoted(&message))
     })?;
     de.end().map_err(|e| FormatError::new("(file)", format!("malformed JSON: {e}")))?;
     Ok(raw)
 }
 
+/// Largest magnitude a scene number may have: UTM coordinates stay below 1e7 m, and past about 1e150 the
+/// scorer's squared distances overflow to inf and NaN. 1e9 leaves every intermediate far from overflow.
+pub const MAX_ABS_VALUE: f64 = 1e9;
+
 fn finite(field: impl FnOnce() -> String, v: f64) -> Result<f64> {
-    if v.is_finite() {
-        Ok(v)
-    } else {
+    if !v.is_finite() {
         Err(FormatError::new(field(), format!("must be finite, got {v}")))
+    } else if v.abs() > MAX_ABS_VALUE {
+        Err(FormatError::new(field(), format!("must be within ±{MAX_ABS_VALUE:e}, got {v:e}")))
+    } else {
+        Ok(v)
     }
 }
 
@@ -361,6 +369,12 @@ fn points(field: &str, pts: &[[f64; 2]]) -> Result<Vec<Point>> {
 fn polygon(field: &str, pts: &[[f64; 2]]) -> Result<Polygon> {
     if pts.is_empty() {
         return Err(FormatError::new(field, "polygon is empty"));
+    }
+    if pts.len() > crate::limits::MAX_POLYGON_VERTICES {
+        return Err(FormatError::new(
+            field,
+            format!("polygon has {} vertices, more than the limit of {}", pts.len(), crate::limits::MAX_POLYGON_VERTICES),
+        ));
     }
     let ring = points(field, pts)?;
     Polygon::new(ring).map_err(|e| FormatError::new(field, e.to_string()))
@@ -421,6 +435,16 @@ fn check_box(field: &str, b: &AgentBox) -> Result<()> {
     }
     if b.id.is_empty() {
         return Err(FormatError::new(format!("{field}.id"), "track id is empty"));
+    }
+    short_str(|| format!("{field}.id"), &b.id)?;
+    Ok(())
+}
+
+/// Ids, tokens and names are at most [`crate::limits::MAX_STRING_BYTES`] long.
+fn short_str(field: impl FnOnce() -> String, s: &str) -> Result<()> {
+    let max = crate::limits::MAX_STRING_BYTES;
+    if s.len() > max {
+        return Err(FormatError::new(field(), format!("is {} bytes long, more than the limit of {max}", s.len())));
     }
     Ok(())
 }
@@ -501,6 +525,12 @@ impl RawAgents {
             ));
         }
         for (i, frame) in frames.iter().enumerate() {
+            if frame.len() > crate::limits::MAX_AGENTS_PER_FRAME {
+                return Err(FormatError::new(
+                    format!("agents.frames[{i}]"),
+                    format!("{} boxes in one frame, more than the limit of {}", frame.len(), crate::limits::MAX_AGENTS_PER_FRAME),
+                ));
+            }
             let mut seen = std::collections::HashSet::new();
             for (j, b) in frame.iter().enumerate() {
                 let field = if native { format!("agents.frames[{i}].boxes[{j}]") } else { format!("agents.frames[{i}][{j}]") };
@@ -584,8 +614,10 @@ fn build_map(raw: RawMap) -> Result<Map> {
             for (ri, rb) in m.roadblocks.into_iter().enumerate() {
                 let f = format!("map.roadblocks[{ri}]");
                 let mut lanes = Vec::with_capacity(rb.lanes.len());
+                short_str(|| format!("{f}.id"), &rb.id)?;
                 for (li, l) in rb.lanes.into_iter().enumerate() {
                     let lf = format!("{f}.lanes[{li}]");
+                    short_str(|| format!("{lf}.id"), &l.id)?;
                     lanes.push(LaneInput {
                         polygon: polygon(&format!("{lf}.polygon"), &l.polygon)?,
                         centerline: points(&format!("{lf}.centerline"), &l.centerline)?,
@@ -684,6 +716,7 @@ impl RawScenario {
         if token.is_empty() {
             return Err(FormatError::new(if native { "token" } else { "name" }, "is empty"));
         }
+        short_str(|| (if native { "token" } else { "name" }).into(), &token)?;
         let e = &self.ego;
         for (name, v) in [("x", e.x), ("y", e.y), ("heading", e.heading), ("vx", e.vx), ("vy", e.vy), ("ax", e.ax), ("ay", e.ay)]
         {
@@ -711,6 +744,7 @@ impl RawScenario {
             for (i, c) in self.candidates.unwrap_or_default().into_iter().enumerate() {
                 let f = format!("candidates[{i}]");
                 let name = c.name.clone().ok_or_else(|| FormatError::new(format!("{f}.name"), "missing field `name`"))?;
+                short_str(|| format!("{f}.name"), &name)?;
                 if name.is_empty() || !names.insert(name.clone()) {
                     return Err(FormatError::new(format!("{f}.name"), format!("candidate name `{name}` is empty or repeated")));
                 }
@@ -727,7 +761,7 @@ impl RawScenario {
             });
         }
         let reference = match self.reference {
-            RawReference::PdmClosed => Reference::PdmClosed,
+            RawReference::PdmClosed {} => Reference::PdmClosed,
             RawReference::Progress { raw_progress_m } => {
                 let x = finite(|| "reference.raw_progress_m".into(), raw_progress_m)?;
                 if x < 0.0 {
@@ -800,6 +834,45 @@ mod tests {
         assert_eq!(parse_scenario(bad.as_bytes()).unwrap_err().field, "(file)");
         let bad = MINIMAL.replace("\"dt\": 0.5", "\"dt\": 0.25");
         assert_eq!(parse_scenario(bad.as_bytes()).unwrap_err().field, "agents.dt");
+    }
+
+    /// Every object of a scene rejects keys it does not know (a `vX` instead of `vx` would otherwise score with a
+    /// zero velocity), naming the key's object.
+    #[test]
+    fn unknown_keys_are_rejected_everywhere() {
+        let one_box = r#"{"id": "a", "type": "vehicle", "x": 10, "y": 0, "heading": 0, "length": 4, "width": 2, "height": 1.5, "vx": 1, "vy": 0}"#;
+        let with_box = |b: &str| MINIMAL.replace("\"frames\": [[],", &format!("\"frames\": [[{b}],"));
+        assert!(parse_scenario(with_box(one_box).as_bytes()).is_ok());
+        let cases = [
+            (with_box(&one_box.replace("\"vx\"", "\"vX\"").replace("\"vy\"", "\"vY\"")), "agents.frames[0][0]"),
+            (with_box(&one_box.replace("\"vy\": 0", "\"vy\": 0, \"colour\": \"red\"")), "agents.frames[0][0]"),
+            (MINIMAL.replace("\"raw_progress_m\": 4.0", "\"raw_progress_m\": 4.0, \"extra\": 1"), "reference"),
+            (MINIMAL.replace("{\"mode\": \"progress\", \"raw_progress_m\": 4.0}", "{\"mode\": \"pdm_closed\", \"raw_progress_m\": 4.0}"), "reference"),
+            (MINIMAL.replace("\"reference\":", "\"traffic_lights\": [{\"lane_connector_id\": \"c\", \"red\": true, \"x\": 1}], \"reference\":"), "traffic_lights[0]"),
+            (
+                MINIMAL.replace(
+                    "\"reference\":",
+                    "\"vehicle\": {\"width\": 2, \"front_length\": 4, \"rear_length\": 1, \"wheel_base\": 3, \"cog_position_from_rear_axle\": 1.5, \"height\": 1.7, \"mass\": 2000}, \"reference\":",
+                ),
+                "vehicle",
+            ),
+        ];
+        for (text, field) in cases {
+            let e = parse_scenario(text.as_bytes()).expect_err(&text);
+            assert!(e.field.starts_with(field) && e.message.contains("unknown field"), "{field}: {e}");
+        }
+        let pdm = MINIMAL.replace("{\"mode\": \"progress\", \"raw_progress_m\": 4.0}", "{\"mode\": \"pdm_closed\"}");
+        assert!(matches!(parse_scenario(pdm.as_bytes()).unwrap().reference, Reference::PdmClosed));
+    }
+
+    /// Finite but absurd numbers (1e300 m) are rejected before they can overflow the scorer's arithmetic.
+    #[test]
+    fn absurd_magnitudes_are_rejected() {
+        let bad = MINIMAL.replace("[[-50,0],[100,0]]", "[[-50,0],[1e300,0]]");
+        let e = parse_scenario(bad.as_bytes()).unwrap_err();
+        assert_eq!(e.field, "map.route_centerline[1][0]", "{e}");
+        let ok = MINIMAL.replace("[[-50,0],[100,0]]", "[[-50,0],[9.9e8,0]]");
+        assert!(parse_scenario(ok.as_bytes()).is_ok());
     }
 
     #[test]

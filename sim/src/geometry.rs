@@ -157,6 +157,10 @@ pub enum PolygonError {
     ZeroArea,
     #[error("polygon edges {0} and {1} cross (self-intersecting ring)")]
     SelfIntersecting(usize, usize),
+    /// Neither the grid (within its budget) nor the sweep line (its orientation tests overflowed) could decide;
+    /// only for coordinates near 1e150 and beyond, which the scene reader refuses first.
+    #[error("polygon of {0} vertices could not be checked for self-intersection (more than {1} candidate edge pairs, and the sweep line's arithmetic overflowed)")]
+    TooIntricate(usize, usize),
 }
 
 impl Polygon {
@@ -190,10 +194,33 @@ impl Polygon {
         if poly.signed_area() == 0.0 {
             return Err(PolygonError::ZeroArea);
         }
-        if let Some((i, j)) = poly.first_self_intersection() {
-            return Err(PolygonError::SelfIntersecting(i, j));
+        match poly.self_intersection_checked() {
+            Ok(None) => Ok(poly),
+            Ok(Some((i, j))) => Err(PolygonError::SelfIntersecting(i, j)),
+            Err(work) => Err(PolygonError::TooIntricate(poly.ring.len(), work)),
         }
-        Ok(poly)
+    }
+
+    /// [`Polygon::first_self_intersection`] within a work budget: `Err(budget)` when the grid would have to look at
+    /// more than `budget` (edge, cell) entries and edge pairs and the ring is too long for the quadratic scan.
+    fn self_intersection_checked(&self) -> Result<Option<(usize, usize)>, usize> {
+        let n = self.ring.len();
+        if n < 4 {
+            return Ok(None);
+        }
+        if n <= GRID_MIN_VERTICES {
+            return Ok(self.first_self_intersection_quadratic());
+        }
+        let budget = GRID_WORK_PER_VERTEX.saturating_mul(n).saturating_add(GRID_WORK_BASE);
+        match first_crossing_grid(&self.ring, &self.aabb, budget) {
+            Some(found) => Ok(found),
+            None if n <= QUADRATIC_MAX_VERTICES => Ok(self.first_self_intersection_quadratic()),
+            // Edges crowded in some cells (a densified circle, a star of a million spikes): a Shamos–Hoey sweep,
+            // O(n log n), with the scan's crossing test; the pair it names is the leftmost crossing rather than the
+            // first by index. It gives up only where orient overflows (|coordinates| ~ 1e150, refused by the
+            // scene reader long before).
+            None => crossing_sweep(&self.ring).ok_or(budget),
+        }
     }
 
     /// A rectangle from its four corners in order.
@@ -228,7 +255,22 @@ impl Polygon {
     /// The first pair of non-adjacent edges that cross properly (each strictly separates the other's endpoints), if
     /// any. Rings that only touch themselves (a repeated vertex, collinear overlaps), as lanelet rings built from
     /// left + reversed right bounds often do, are accepted: shapely evaluates them the same way.
+    ///
+    /// Near-linear: edges are bucketed in a uniform grid of about one cell per vertex by their bounding boxes and
+    /// only pairs sharing a cell are tested (each pair once, in the cell holding the minimum corner of their
+    /// boxes' overlap), with exactly the quadratic scan's tests, so the answer (the lexicographically first
+    /// crossing pair) is the same. Past the grid's work budget, rings of up to 20 000 vertices get the quadratic
+    /// scan and longer ones a sweep line (same tests, same accept/reject).
     pub fn first_self_intersection(&self) -> Option<(usize, usize)> {
+        match self.self_intersection_checked() {
+            Ok(found) => found,
+            Err(_) => self.first_self_intersection_quadratic(),
+        }
+    }
+
+    /// The reference definition of [`Polygon::first_self_intersection`]: every pair of non-adjacent edges whose
+    /// bounding boxes meet, in order.
+    pub fn first_self_intersection_quadratic(&self) -> Option<(usize, usize)> {
         let n = self.ring.len();
         if n < 4 {
             return None;
@@ -372,6 +414,238 @@ impl Polygon {
     pub fn area(&self) -> f64 {
         self.signed_area().abs()
     }
+}
+
+/// Rings up to this many vertices are checked by the quadratic scan (cheaper than a grid).
+const GRID_MIN_VERTICES: usize = 64;
+/// Work budget of the grid test: (edge, cell) entries plus candidate pairs, per vertex and in all.
+const GRID_WORK_PER_VERTEX: usize = 32;
+const GRID_WORK_BASE: usize = 4_000_000;
+/// Past the grid's budget, rings up to this size still get the (exact, quadratic) scan: about 0.2 s.
+const QUADRATIC_MAX_VERTICES: usize = 20_000;
+
+/// Cell index of `v` in `[lo, hi]` split into `count` cells: monotone in `v` (halving is exact and correctly
+/// rounded arithmetic is monotone), so a value inside an interval maps between the interval ends' cells. Halves
+/// keep `hi − lo` finite for coordinates near ±f64::MAX.
+#[inline]
+fn cell_index(v: f64, lo: f64, hi: f64, count: usize) -> usize {
+    let span = hi * 0.5 - lo * 0.5;
+    if count <= 1 || !(span > 0.0) {
+        return 0;
+    }
+    let k = ((v * 0.5 - lo * 0.5) / span * count as f64).floor();
+    if k > 0.0 {
+        (k as usize).min(count - 1)
+    } else {
+        0
+    }
+}
+
+/// The lexicographically first pair `(i, j)`, `i < j`, of non-adjacent, non-degenerate edges of `ring` whose
+/// bounding boxes meet and which cross properly — the quadratic scan's answer — found through a uniform grid.
+/// `None` when more than `budget` (edge, cell) entries or candidate pairs would be needed.
+fn first_crossing_grid(ring: &[Point], aabb: &Aabb, budget: usize) -> Option<Option<(usize, usize)>> {
+    let n = ring.len();
+    let (w, h) = (aabb.max.x * 0.5 - aabb.min.x * 0.5, aabb.max.y * 0.5 - aabb.min.y * 0.5);
+    // About one cell per vertex, shaped like the bounding box (`as` saturates: inf → n, NaN → 0 → 1).
+    let gx = ((n as f64 * w / h).sqrt().round() as usize).clamp(1, n);
+    let gy = n.div_ceil(gx).clamp(1, n);
+    let cell = |p: &Point| (cell_index(p.x, aabb.min.x, aabb.max.x, gx), cell_index(p.y, aabb.min.y, aabb.max.y, gy));
+    let edge = |i: usize| (&ring[i], &ring[(i + 1) % n]);
+    // Per edge: its box and its cell range (None for a zero-length edge, which the scan skips).
+    let mut boxes: Vec<Option<(Aabb, [usize; 4])>> = Vec::with_capacity(n);
+    let mut counts = vec![0usize; gx * gy + 1];
+    let mut work = 0usize;
+    for i in 0..n {
+        let (a, b) = edge(i);
+        if a == b {
+            boxes.push(None);
+            continue;
+        }
+        let bb = Aabb::from_points([a, b]);
+        let (x0, y0) = cell(&bb.min);
+        let (x1, y1) = cell(&bb.max);
+        work = work.saturating_add((x1 - x0 + 1).saturating_mul(y1 - y0 + 1));
+        if work > budget {
+            return None;
+        }
+        for y in y0..=y1 {
+            for x in x0..=x1 {
+                counts[y * gx + x + 1] += 1;
+            }
+        }
+        boxes.push(Some((bb, [x0, y0, x1, y1])));
+    }
+    for k in 1..counts.len() {
+        counts[k] += counts[k - 1];
+    }
+    // Cell k's edges are entries[counts[k]..counts[k + 1]], in increasing edge order.
+    let mut entries = vec![0u32; counts[gx * gy]];
+    let mut fill = counts.clone();
+    for (i, b) in boxes.iter().enumerate() {
+        if let Some((_, [x0, y0, x1, y1])) = b {
+            for y in *y0..=*y1 {
+                for x in *x0..=*x1 {
+                    entries[fill[y * gx + x]] = i as u32;
+                    fill[y * gx + x] += 1;
+                }
+            }
+        }
+    }
+    let mut best: Option<(usize, usize)> = None;
+    for k in 0..gx * gy {
+        let list = &entries[counts[k]..counts[k + 1]];
+        for (p, &i) in list.iter().enumerate() {
+            let i = i as usize;
+            let Some((bi, _)) = &boxes[i] else { continue };
+            for &j in &list[p + 1..] {
+                let j = j as usize;
+                work += 1;
+                if work > budget {
+                    return None;
+                }
+                if j < i + 2 || (i == 0 && j == n - 1) || best.is_some_and(|b| (i, j) >= b) {
+                    continue;
+                }
+                let Some((bj, _)) = &boxes[j] else { continue };
+                if !bi.intersects(bj) {
+                    continue;
+                }
+                // Test each pair once: in the cell of the overlap's minimum corner (inside both edges' ranges).
+                let corner = Point::new(bi.min.x.max(bj.min.x), bi.min.y.max(bj.min.y));
+                let (cx, cy) = cell(&corner);
+                if cy * gx + cx != k {
+                    continue;
+                }
+                let ((a, b), (c, d)) = (edge(i), edge(j));
+                if segments_cross_properly(a, b, c, d) {
+                    best = Some((i, j));
+                }
+            }
+        }
+    }
+    Some(best)
+}
+
+fn cmp_points(p: &Point, q: &Point) -> std::cmp::Ordering {
+    use std::cmp::Ordering::Equal;
+    p.x.partial_cmp(&q.x).unwrap_or(Equal).then(p.y.partial_cmp(&q.y).unwrap_or(Equal))
+}
+
+/// An edge in the sweep's status: ordered bottom to top. Both edges are active (their x-ranges overlap at the
+/// sweep line) and, before the first crossing, do not cross, so the one that starts later lies wholly on one side
+/// of the other's line near its start: that side decides (its end point breaks a tie, the edge index a collinear
+/// one). Antisymmetric by construction (orient's arguments swapped negate it exactly).
+#[derive(Clone, Copy)]
+struct SweepKey<'a> {
+    segs: &'a [(Point, Point)],
+    i: u32,
+}
+
+impl Ord for SweepKey<'_> {
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        use std::cmp::Ordering::*;
+        if self.i == other.i {
+            return Equal;
+        }
+        let (a, b) = (&self.segs[self.i as usize], &self.segs[other.i as usize]);
+        let side = |s: &(Point, Point), p: &Point, q: &Point| {
+            let o = orient(&s.0, &s.1, p);
+            if o != 0.0 {
+                o
+            } else {
+                orient(&s.0, &s.1, q)
+            }
+        };
+        let above = if cmp_points(&a.0, &b.0) != Less { side(b, &a.0, &a.1) } else { -side(a, &b.0, &b.1) };
+        if above > 0.0 {
+            Greater
+        } else if above < 0.0 {
+            Less
+        } else {
+            self.i.cmp(&other.i)
+        }
+    }
+}
+
+impl PartialOrd for SweepKey<'_> {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+impl PartialEq for SweepKey<'_> {
+    fn eq(&self, other: &Self) -> bool {
+        self.i == other.i
+    }
+}
+
+impl Eq for SweepKey<'_> {}
+
+/// Shamos–Hoey: whether two non-adjacent, non-degenerate edges cross properly (the quadratic scan's test, on the
+/// quadratic scan's argument order), checking only edges that become neighbours in the sweep's status. Touching
+/// is no crossing and keeps the status order consistent, so the leftmost crossing is found. `Some(None)`: simple;
+/// `Some(Some((i, j)))`: a crossing pair; `None`: the status went inconsistent (rounding at a near-degenerate
+/// configuration), no answer.
+fn crossing_sweep(ring: &[Point]) -> Option<Option<(usize, usize)>> {
+    use std::collections::BTreeSet;
+    use std::ops::Bound::{Excluded, Unbounded};
+    let n = ring.len();
+    let edge = |i: usize| (&ring[i], &ring[(i + 1) % n]);
+    let mut ids = Vec::with_capacity(n);
+    let mut segs = Vec::with_capacity(n);
+    let mut events: Vec<(Point, bool, u32)> = Vec::with_capacity(2 * n);
+    for i in 0..n {
+        let (a, b) = edge(i);
+        if a == b {
+            continue;
+        }
+        let (l, r) = if cmp_points(a, b) == std::cmp::Ordering::Greater { (*b, *a) } else { (*a, *b) };
+        let k = segs.len() as u32;
+        segs.push((l, r));
+        ids.push(i);
+        events.push((l, true, k));
+        events.push((r, false, k));
+    }
+    // By point; at one point removals first (edges meeting at a vertex only touch), then by edge.
+    events.sort_unstable_by(|x, y| cmp_points(&x.0, &y.0).then(x.1.cmp(&y.1)).then(x.2.cmp(&y.2)));
+    let check = |p: u32, q: u32| -> Option<(usize, usize)> {
+        let (i, j) = (ids[p as usize].min(ids[q as usize]), ids[p as usize].max(ids[q as usize]));
+        if j < i + 2 || (i == 0 && j == n - 1) {
+            return None;
+        }
+        let ((a, b), (c, d)) = (edge(i), edge(j));
+        (Aabb::from_points([a, b]).intersects(&Aabb::from_points([c, d])) && segments_cross_properly(a, b, c, d))
+            .then_some((i, j))
+    };
+    let mut status: BTreeSet<SweepKey> = BTreeSet::new();
+    for (_, insert, k) in events {
+        let key = SweepKey { segs: &segs, i: k };
+        if insert {
+            if !status.insert(key) {
+                return None;
+            }
+            let below = status.range(..key).next_back().map(|s| s.i);
+            let above = status.range((Excluded(key), Unbounded)).next().map(|s| s.i);
+            for other in [below, above].into_iter().flatten() {
+                if let Some(found) = check(k, other) {
+                    return Some(Some(found));
+                }
+            }
+        } else {
+            let below = status.range(..key).next_back().map(|s| s.i);
+            let above = status.range((Excluded(key), Unbounded)).next().map(|s| s.i);
+            if !status.remove(&key) {
+                return None;
+            }
+            if let (Some(p), Some(q)) = (below, above) {
+                if let Some(found) = check(p, q) {
+                    return Some(Some(found));
+                }
+            }
+        }
+    }
+    Some(None)
 }
 
 fn strip_index(y: f64, aabb: &Aabb, count: usize) -> usize {
@@ -632,6 +906,111 @@ mod tests {
         assert!(matches!(Polygon::new(vec![Point::new(0.0, 0.0), Point::new(1.0, 1.0)]), Err(PolygonError::TooFewVertices(2))));
         let flat = vec![Point::new(0.0, 0.0), Point::new(1.0, 0.0), Point::new(2.0, 0.0)];
         assert!(matches!(Polygon::new(flat), Err(PolygonError::ZeroArea)));
+    }
+
+    /// Random rings of every kind the grid must agree on with the quadratic scan: star-shaped (valid), random
+    /// walks (crossing), snapped to a coarse lattice (repeated vertices, collinear overlaps, touching), huge
+    /// coordinates, zero-length edges.
+    #[test]
+    fn grid_crossing_test_agrees_with_the_quadratic_scan() {
+        let mut rng = crate::rng::SplitMix64::new(17);
+        let mut crossing = 0;
+        let mut sweep_gave_up = 0;
+        for case in 0..1500 {
+            let n = 4 + rng.below(if case % 10 == 0 { 600 } else { 160 });
+            let kind = case % 5;
+            let scale = if case % 7 == 0 { 1e300 } else { 10.0 };
+            let mut ring: Vec<Point> = (0..n)
+                .map(|k| {
+                    let t = k as f64 / n as f64 * std::f64::consts::TAU;
+                    match kind {
+                        0 => {
+                            let r = rng.range(0.5, 1.0);
+                            Point::new(r * t.cos(), r * t.sin())
+                        }
+                        1 => Point::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0)),
+                        2 => Point::new(rng.below(6) as f64, rng.below(6) as f64),
+                        3 => {
+                            let r = if k % 2 == 0 { 1.0 } else { 0.9 + 0.2 * rng.next_f64() };
+                            Point::new(r * t.cos(), r * t.sin())
+                        }
+                        _ => Point::new(t.cos() + 0.05 * rng.range(-1.0, 1.0), t.sin() + 0.05 * rng.range(-1.0, 1.0)),
+                    }
+                })
+                .map(|p| Point::new(p.x * scale, p.y * scale))
+                .collect();
+            if case % 3 == 0 && n > 5 {
+                let k = rng.below(n - 1);
+                ring[k + 1] = ring[k]; // a zero-length edge
+            }
+            let poly = Polygon::new_unchecked(ring);
+            let quadratic = poly.first_self_intersection_quadratic();
+            crossing += quadratic.is_some() as usize;
+            assert_eq!(poly.first_self_intersection(), quadratic, "case {case} (kind {kind}, {n} vertices)");
+            let budget = GRID_WORK_PER_VERTEX * n + GRID_WORK_BASE;
+            assert_eq!(first_crossing_grid(poly.ring(), poly.aabb(), budget), Some(quadratic), "case {case}: grid itself");
+            // The sweep agrees on crossing or not (it may name another crossing pair), or gives up.
+            if let Some(swept) = crossing_sweep(poly.ring()) {
+                assert_eq!(swept.is_some(), quadratic.is_some(), "case {case} (kind {kind}, {n} vertices): sweep {swept:?}");
+                if let Some((i, j)) = swept {
+                    let ring = poly.ring();
+                    let e = |k: usize| (&ring[k], &ring[(k + 1) % n]);
+                    assert!(segments_cross_properly(e(i).0, e(i).1, e(j).0, e(j).1), "case {case}");
+                }
+            } else {
+                // Only where orient overflows (coordinates of 1e300, refused by the scene reader anyway).
+                assert_eq!(scale, 1e300, "case {case} (kind {kind}, {n} vertices): the sweep gave up");
+                sweep_gave_up += 1;
+            }
+        }
+        assert!(sweep_gave_up < 300, "the sweep gave up on {sweep_gave_up} rings");
+        assert!(crossing > 300 && crossing < 1300, "both outcomes exercised: {crossing} crossing of 1500");
+    }
+
+    /// Million-vertex rings (a densified circle, a lane-like strip with one straight and one dense side, a star of
+    /// long spikes) are checked without the quadratic scan: by the grid, or past its budget by the sweep.
+    #[test]
+    fn million_vertex_rings_are_checked_in_near_linear_time() {
+        let n = 1_000_000;
+        let circle: Vec<Point> = (0..n)
+            .map(|k| {
+                let t = k as f64 / n as f64 * std::f64::consts::TAU;
+                Point::new(100.0 * t.cos(), 100.0 * t.sin())
+            })
+            .collect();
+        // Its edges crowd along a curve (a few hundred per grid cell): the sweep decides.
+        assert!(Polygon::new(circle.clone()).is_ok());
+        let mut pinched = circle;
+        pinched[250_000] = Point::new(-150.0, 0.0);
+        assert!(matches!(Polygon::new(pinched), Err(PolygonError::SelfIntersecting(..))));
+        let mut strip: Vec<Point> = (0..n - 2).map(|k| Point::new(k as f64 * 1e-3, 1.0 + 0.1 * (k as f64).sin())).collect();
+        strip.push(Point::new(1000.0, -1.0));
+        strip.push(Point::new(0.0, -1.0));
+        let strip = Polygon::new(strip).expect("valid strip");
+        assert!(strip.first_self_intersection().is_none());
+        // A bow tie in the middle of the dense side is found, and named as the scan would.
+        let mut bow: Vec<Point> = strip.ring().to_vec();
+        bow[500_000] = Point::new(500.0, -5.0);
+        assert!(matches!(Polygon::new(bow), Err(PolygonError::SelfIntersecting(..))));
+        // A star of a million long spikes (edge boxes overlapping en masse): past the grid's budget, the sweep.
+        let mut rng = crate::rng::SplitMix64::new(5);
+        let star: Vec<Point> = (0..n)
+            .map(|k| {
+                let t = k as f64 / n as f64 * std::f64::consts::TAU;
+                let r = rng.range(0.5, 1.0);
+                Point::new(r * t.cos(), r * t.sin())
+            })
+            .collect();
+        let star = Polygon::new_unchecked(star);
+        let budget = GRID_WORK_PER_VERTEX * n + GRID_WORK_BASE;
+        assert_eq!(first_crossing_grid(star.ring(), star.aabb(), budget), None, "over the grid's budget");
+        let strip_budget = GRID_WORK_PER_VERTEX * strip.ring().len() + GRID_WORK_BASE;
+        assert_eq!(first_crossing_grid(strip.ring(), strip.aabb(), strip_budget), Some(None), "the strip: the grid");
+        assert_eq!(crossing_sweep(star.ring()), Some(None));
+        assert!(Polygon::new(star.ring().to_vec()).is_ok());
+        let mut crossed = star.ring().to_vec();
+        crossed[300_000] = Point::new(-3.0 * crossed[300_000].x, -3.0 * crossed[300_000].y); // a spike out the far side
+        assert!(matches!(Polygon::new(crossed), Err(PolygonError::SelfIntersecting(..))));
     }
 
     #[test]

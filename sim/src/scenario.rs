@@ -40,6 +40,7 @@ impl AgentKind {
 
 /// One object box at one time, world frame.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct AgentBox {
     /// Track token.
     pub id: String,
@@ -105,6 +106,7 @@ pub enum VehicleScope {
 
 /// A traffic light on a lane connector at t = 0.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct TrafficLight {
     pub lane_connector_id: String,
     pub red: bool,

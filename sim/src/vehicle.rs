@@ -4,6 +4,7 @@ use serde::{Deserialize, Serialize};
 
 /// Dimensions of the ego vehicle, all in metres. The reference point of the ego state is the rear axle.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct VehicleParameters {
     /// Full width of the body.
     pub width: f64,

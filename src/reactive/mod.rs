@@ -890,7 +890,7 @@ pub fn run_stress(args: &StressArgs) -> anyhow::Result<bool> {
     }
     if let (Some(rec), Some(path)) = (recorder, &args.rerun) {
         let n = rec.finish()?;
-        eprintln!("rerun: {n} episodes logged to {} (open with `rerun {}`)", path.display(), path.display());
+        eprintln!("rerun: {n} episodes logged to {} ({})", path.display(), crate::viewer::open_hint(path));
     }
     let csv = render_csv(&rows);
     match &args.out {

@@ -31,6 +31,31 @@ pub const FEATURE_MISSING: &str = "this s2sim was built without Rerun support: r
 /// Whether this build can write recordings.
 pub const ENABLED: bool = cfg!(feature = "viewer");
 
+/// How to open `file` from a shell, as the commands print it: `open with `rerun FILE`` when a `rerun` is on
+/// `PATH` (e.g. after `source scripts/env.sh`), else with the `.venv/bin/rerun` that `bash scripts/setup.sh`
+/// installs (in the current folder or the clone this binary was built from), else how to get one.
+pub fn open_hint(file: &Path) -> String {
+    let venvs = [PathBuf::from(".venv"), Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv")];
+    open_hint_in(file, std::env::var_os("PATH").as_deref(), &venvs)
+}
+
+/// [`open_hint`] for a given `PATH` value and candidate venv folders (in order).
+pub fn open_hint_in(file: &Path, path_var: Option<&std::ffi::OsStr>, venvs: &[PathBuf]) -> String {
+    let on_path = path_var.is_some_and(|v| std::env::split_paths(v).any(|d| d.join("rerun").is_file()));
+    let command = if on_path {
+        Some("rerun".to_string())
+    } else {
+        venvs.iter().map(|v| v.join("bin").join("rerun")).find(|p| p.is_file()).map(|p| p.display().to_string())
+    };
+    match command {
+        Some(c) => format!("open with `{c} {}`", file.display()),
+        None => format!(
+            "open with `rerun {}` after `bash scripts/setup.sh`, which installs it as .venv/bin/rerun (no `rerun` on PATH)",
+            file.display()
+        ),
+    }
+}
+
 /// Which scored scenes `score --rerun` logs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum RerunFilter {
@@ -135,7 +160,7 @@ pub struct ViewArgs {
     /// (one of: constant-velocity, log-replay, pdm-closed).
     #[arg(long)]
     pub planner: Option<String>,
-    /// The recording to write (open it with `rerun FILE.rrd`).
+    /// The recording to write (open it with `rerun FILE.rrd`; `bash scripts/setup.sh` installs .venv/bin/rerun).
     #[arg(long, default_value = "s2sim.rrd")]
     pub out: PathBuf,
     /// Worker threads (0 = one per core).
@@ -175,7 +200,7 @@ impl RerunArgs {
         let n = recorder.logged();
         let path = self.rerun.as_ref().map(|p| p.display().to_string()).unwrap_or_default();
         recorder.finish().with_context(|| format!("writing {path}"))?;
-        eprintln!("rerun: {n} scenes logged to {path} (open with `rerun {path}`)");
+        eprintln!("rerun: {n} scenes logged to {path} ({})", open_hint(Path::new(&path)));
         Ok(())
     }
 }
@@ -203,7 +228,7 @@ pub fn run_view(opts: &ViewArgs) -> anyhow::Result<bool> {
     {
         recorder.inner.focus_time_s = opts.focus_time;
     }
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(opts.threads).build().context("building the thread pool")?;
+    let pool = crate::run::thread_pool(opts.threads)?;
     let rows = {
         let observer = recorder.as_observer();
         let observer: SceneObserver = &observer;
@@ -233,6 +258,37 @@ pub fn run_view(opts: &ViewArgs) -> anyhow::Result<bool> {
             }
         }
     }
-    eprintln!("{logged} scenes logged to {} (open with `rerun {}`)", opts.out.display(), opts.out.display());
+    eprintln!("{logged} scenes logged to {} ({})", opts.out.display(), open_hint(&opts.out));
     Ok(ok)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn open_hint_names_the_rerun_that_exists() {
+        let root = std::env::temp_dir().join(format!("s2sim-open-hint-{}", std::process::id()));
+        let venv = root.join("venv");
+        let other = root.join("other-bin");
+        std::fs::create_dir_all(venv.join("bin")).unwrap();
+        std::fs::create_dir_all(&other).unwrap();
+        std::fs::write(venv.join("bin").join("rerun"), "").unwrap();
+        let file = Path::new("s2sim.rrd");
+        let missing = root.join("no-venv");
+        // Not on PATH, but in the venv: the venv's path.
+        let path_var = std::env::join_paths([&other]).unwrap();
+        let venv_rerun = venv.join("bin").join("rerun");
+        assert_eq!(
+            open_hint_in(file, Some(&path_var), &[missing.clone(), venv.clone()]),
+            format!("open with `{} s2sim.rrd`", venv_rerun.display())
+        );
+        // On PATH: plain `rerun`.
+        let path_var = std::env::join_paths([&other, &venv.join("bin")]).unwrap();
+        assert_eq!(open_hint_in(file, Some(&path_var), &[venv.clone()]), "open with `rerun s2sim.rrd`");
+        // Nowhere: how to install it.
+        let hint = open_hint_in(file, None, &[missing]);
+        assert!(hint.contains("bash scripts/setup.sh") && hint.contains(".venv/bin/rerun"), "{hint}");
+        std::fs::remove_dir_all(&root).unwrap();
+    }
 }

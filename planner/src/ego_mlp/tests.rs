@@ -223,7 +223,50 @@ fn missing_or_mismatched_checkpoints_are_clear_errors() {
     write_checkpoint(&p, &meta, &parts).unwrap();
     assert!(err(&p).contains("format is s2sim-ego-mlp/0"), "{}", err(&p));
 
-    // The untouched parts load.
+    // The untouched parts load, and the metadata names the planner that wrote it.
     write_checkpoint(&p, model.meta(), &parts).unwrap();
-    EgoMlp::load(&p).unwrap();
+    assert_eq!(EgoMlp::load(&p).unwrap().meta().planner.as_deref(), Some(NAME));
+
+    // A checkpoint written before the `planner` field existed still loads.
+    let mut meta = model.meta().clone();
+    meta.planner = None;
+    write_checkpoint(&p, &meta, &parts).unwrap();
+    let json = safetensors_metadata(&p);
+    assert!(!json.contains("\"planner\""), "{json}");
+    assert_eq!(EgoMlp::load(&p).unwrap().meta().planner, None);
+}
+
+/// The `s2sim` metadata JSON of a safetensors file.
+fn safetensors_metadata(path: &Path) -> String {
+    let bytes = std::fs::read(path).unwrap();
+    let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
+    header.metadata().as_ref().unwrap()[META_KEY].clone()
+}
+
+#[test]
+fn a_checkpoint_of_the_other_learned_planner_is_refused_by_name() {
+    let dir = tmp("other-planner");
+    // An s2planner checkpoint's metadata (with and without the `planner` field, which older files lack): ego-mlp
+    // says who wrote it instead of serde's first missing field.
+    let bytes: Vec<u8> = [0f32; 4].iter().flat_map(|x| x.to_le_bytes()).collect();
+    for meta in [
+        r#"{"format": "s2sim-s2planner/1", "planner": "s2planner", "version": "0.1.0", "config": {}}"#,
+        r#"{"format": "s2sim-s2planner/1", "version": "0.1.0", "config": {}}"#,
+    ] {
+        let p = dir.join("s2p.safetensors");
+        let v = safetensors::tensor::TensorView::new(safetensors::Dtype::F32, vec![4], &bytes).unwrap();
+        let info = Some(HashMap::from([(META_KEY.to_string(), meta.to_string())]));
+        safetensors::tensor::serialize_to_file(vec![("w", v)], &info, &p).unwrap();
+        let e = EgoMlp::load(&p).unwrap_err().to_string();
+        assert!(e.contains("this checkpoint was written by s2planner, not ego-mlp") && e.contains("--planner s2planner"), "{e}");
+        assert!(!e.contains("missing field"), "{e}");
+    }
+    // And the other way round: s2planner given an ego-mlp checkpoint.
+    let s = samples(16);
+    let split = split_by_log(&s, 1, 0.25).unwrap();
+    let model = train(&s, &split, &small_opts(1), &mut |_| {}).unwrap().model;
+    let p = dir.join("ego.safetensors");
+    model.save(&p).unwrap();
+    let e = crate::s2planner::S2Planner::load(&p).unwrap_err().to_string();
+    assert!(e.contains("this checkpoint was written by ego-mlp, not s2planner") && e.contains("--planner ego-mlp"), "{e}");
 }

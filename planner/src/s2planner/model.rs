@@ -36,6 +36,9 @@ pub const BACKBONE_PREFIX: &str = "backbone.";
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct S2PlannerMeta {
     pub format: String,
+    /// The planner that wrote it ([`NAME`]); absent in checkpoints written before the field existed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub planner: Option<String>,
     pub version: String,
     pub config: S2PlannerConfig,
     /// `random init` or the backbone checkpoint it started from.
@@ -74,6 +77,8 @@ pub enum S2PlannerError {
     NoMetadata { path: PathBuf },
     #[error("checkpoint {path}: bad `{META_KEY}` metadata: {message}")]
     BadMetadata { path: PathBuf, message: String },
+    #[error("checkpoint {path}: {}", crate::checkpoint_owner::wrong_planner_message(.written_by, NAME))]
+    WrongPlanner { path: PathBuf, written_by: String },
     #[error("checkpoint {path}: {problems}")]
     Tensors { path: PathBuf, problems: String },
     #[error("writing checkpoint {path}: {message}")]
@@ -116,6 +121,7 @@ impl S2Planner {
         let decoder = Decoder::new(&(&root / "decoder"), &config.decoder, 3);
         let meta = S2PlannerMeta {
             format: CHECKPOINT_FORMAT.into(),
+            planner: Some(NAME.into()),
             version: env!("CARGO_PKG_VERSION").into(),
             config,
             backbone_init: "random init".into(),
@@ -241,6 +247,9 @@ impl S2Planner {
         let not_st = |e: safetensors::SafeTensorError| S2PlannerError::NotSafetensors { path: path.into(), message: format!("{e:?}") };
         let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).map_err(not_st)?;
         let json = header.metadata().as_ref().and_then(|m| m.get(META_KEY)).ok_or_else(|| S2PlannerError::NoMetadata { path: path.into() })?;
+        if let Some(other) = crate::checkpoint_owner::written_by(json).filter(|p| p != NAME) {
+            return Err(S2PlannerError::WrongPlanner { path: path.into(), written_by: other });
+        }
         let meta: S2PlannerMeta =
             serde_json::from_str(json).map_err(|e| S2PlannerError::BadMetadata { path: path.into(), message: e.to_string() })?;
         if meta.format != CHECKPOINT_FORMAT {

@@ -439,7 +439,7 @@ fn finalize(spec: &SceneSpec, opts: &Options) -> RawScenario {
         })
         .collect();
     let reference = match opts.reference {
-        ReferenceMode::PdmClosed => RawReference::PdmClosed,
+        ReferenceMode::PdmClosed => RawReference::PdmClosed {},
         ReferenceMode::Poses => {
             let lf = spec
                 .candidates

@@ -1,0 +1,164 @@
+//! Input size limits, so that memory and time stay bounded on any input: a hostile or broken file gets an error
+//! naming it, never an abort or a hang.
+//!
+//! * **File size** ([`max_file_bytes`]): every scene, MCAP, CommonRoad XML, AV2 map and cache file is checked
+//!   against it *before* it is read (file metadata, then a read bounded to the limit, so a link to `/dev/zero` or a
+//!   growing file cannot run away). Default 256 MiB; `S2SIM_MAX_FILE_MB` or the CLI's `--max-file-mb` change it.
+//! * **Per scene** (fixed, far above anything recorded): [`MAX_POLYGON_VERTICES`], [`MAX_AGENTS_PER_FRAME`],
+//!   [`MAX_STRING_BYTES`] for ids and tokens, and [`MAX_ERROR_VALUE_CHARS`] for quoting an offending value in an
+//!   error.
+//!
+//! Only regular files are read: a FIFO, socket or device named `*.json` is an error, not a blocked read.
+
+use std::io::Read;
+use std::path::Path;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+/// Default file size limit, MiB.
+pub const DEFAULT_MAX_FILE_MB: u64 = 256;
+/// Vertices of one polygon (lane, roadblock, drivable area).
+pub const MAX_POLYGON_VERTICES: usize = 2_000_000;
+/// Boxes in one agent frame.
+pub const MAX_AGENTS_PER_FRAME: usize = 10_000;
+/// Bytes of one id, token or name.
+pub const MAX_STRING_BYTES: usize = 4096;
+/// Characters of an offending value quoted in an error message.
+pub const MAX_ERROR_VALUE_CHARS: usize = 200;
+
+/// 0 = not set yet (read `S2SIM_MAX_FILE_MB` on first use).
+static MAX_FILE_BYTES: AtomicU64 = AtomicU64::new(0);
+
+/// Sets the file size limit (MiB; 0 is taken as 1 byte, i.e. every non-empty file is refused).
+pub fn set_max_file_mb(mb: u64) {
+    MAX_FILE_BYTES.store(mb.saturating_mul(1 << 20).max(1), Ordering::Relaxed);
+}
+
+/// The file size limit in bytes: what [`set_max_file_mb`] set, else `S2SIM_MAX_FILE_MB`, else the default.
+pub fn max_file_bytes() -> u64 {
+    let v = MAX_FILE_BYTES.load(Ordering::Relaxed);
+    if v != 0 {
+        return v;
+    }
+    let mb = std::env::var("S2SIM_MAX_FILE_MB").ok().and_then(|s| s.trim().parse::<u64>().ok()).unwrap_or(DEFAULT_MAX_FILE_MB);
+    set_max_file_mb(mb);
+    MAX_FILE_BYTES.load(Ordering::Relaxed)
+}
+
+fn mb(bytes: u64) -> String {
+    format!("{:.1} MiB", bytes as f64 / (1u64 << 20) as f64)
+}
+
+/// Reads a whole regular file of at most [`max_file_bytes`]. Errors (without the path: callers name it) say why:
+/// not a regular file, over the limit, or the I/O error.
+pub fn read_file(path: &Path) -> Result<Vec<u8>, String> {
+    let limit = max_file_bytes();
+    let meta = std::fs::metadata(path).map_err(|e| format!("cannot read: {e}"))?;
+    if !meta.is_file() {
+        return Err(format!("cannot read: not a regular file ({})", file_kind(&meta)));
+    }
+    if meta.len() > limit {
+        return Err(format!(
+            "file is {}, over the size limit of {} (raise it with --max-file-mb or S2SIM_MAX_FILE_MB)",
+            mb(meta.len()),
+            mb(limit)
+        ));
+    }
+    let file = std::fs::File::open(path).map_err(|e| format!("cannot read: {e}"))?;
+    // The file may have been swapped since the metadata call: check what was opened, and bound the read anyway.
+    let opened = file.metadata().map_err(|e| format!("cannot read: {e}"))?;
+    if !opened.is_file() {
+        return Err(format!("cannot read: not a regular file ({})", file_kind(&opened)));
+    }
+    let mut buf = Vec::with_capacity(opened.len().min(limit) as usize);
+    file.take(limit + 1).read_to_end(&mut buf).map_err(|e| format!("cannot read: {e}"))?;
+    if buf.len() as u64 > limit {
+        return Err(format!("file grew past the size limit of {} while being read", mb(limit)));
+    }
+    Ok(buf)
+}
+
+/// What a non-regular file is, in words.
+pub fn file_kind(meta: &std::fs::Metadata) -> &'static str {
+    let t = meta.file_type();
+    if t.is_dir() {
+        return "a folder";
+    }
+    if t.is_symlink() {
+        return "a symbolic link";
+    }
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::FileTypeExt;
+        if t.is_fifo() {
+            return "a FIFO";
+        }
+        if t.is_socket() {
+            return "a socket";
+        }
+        if t.is_char_device() || t.is_block_device() {
+            return "a device";
+        }
+    }
+    "not a regular file"
+}
+
+/// `s` cut to [`MAX_ERROR_VALUE_CHARS`] characters (with an ellipsis and the full length when cut), for quoting
+/// user values in error messages.
+pub fn clip(s: &str) -> String {
+    let mut it = s.char_indices();
+    match it.nth(MAX_ERROR_VALUE_CHARS) {
+        None => s.to_string(),
+        Some((end, _)) => format!("{}… ({} bytes)", &s[..end], s.len()),
+    }
+}
+
+/// An error message with every backtick-quoted value cut to [`MAX_ERROR_VALUE_CHARS`] characters and the text
+/// around them to 1000, so that an error cell stays short whatever the input held.
+pub fn clip_quoted(s: &str) -> String {
+    if s.len() <= 2 * MAX_ERROR_VALUE_CHARS {
+        return s.to_string();
+    }
+    let mut out = String::new();
+    for (k, part) in s.split('`').enumerate() {
+        if k > 0 {
+            out.push('`');
+        }
+        if k % 2 == 1 {
+            out.push_str(&clip(part));
+        } else {
+            match part.char_indices().nth(1000) {
+                None => out.push_str(part),
+                Some((end, _)) => {
+                    out.push_str(&part[..end]);
+                    out.push('…');
+                }
+            }
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn clip_cuts_long_values_on_char_boundaries() {
+        assert_eq!(clip("short"), "short");
+        let long = "é".repeat(1000);
+        let c = clip(&long);
+        assert!(c.starts_with(&"é".repeat(MAX_ERROR_VALUE_CHARS)) && c.ends_with("(2000 bytes)"), "{c}");
+        let msg = format!("unknown variant `{}`, expected `vehicle`", "x".repeat(3_000_000));
+        let c = clip_quoted(&msg);
+        assert!(c.len() < 400 && c.starts_with("unknown variant `xxx") && c.ends_with("expected `vehicle`"), "{c}");
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn devices_and_folders_are_refused_before_reading() {
+        let e = read_file(Path::new("/dev/zero")).unwrap_err();
+        assert!(e.contains("not a regular file (a device)"), "{e}");
+        let e = read_file(Path::new("/")).unwrap_err();
+        assert!(e.contains("a folder"), "{e}");
+    }
+}
