@@ -219,6 +219,10 @@ Examples:
     pub const CONVERT_MCAP: &str = "\
 Examples:
   s2sim convert mcap scenes.mcap --out unpacked/";
+    pub const CONVERT_NAVSIM_CACHE: &str = "\
+Examples:
+  s2sim convert navsim-cache exp/metric_cache --out D/navsim
+  s2sim convert navsim-cache exp/metric_cache --out D/navsim --submission submission.pkl";
     pub const STRESS: &str = "\
 Examples (build with --features reactive, after bash scripts/setup.sh):
   s2sim stress --env highway --planner pdm-closed --episodes 10 --seed 0 --density 0.5 1 2
@@ -261,6 +265,7 @@ fn command() -> clap::Command {
             .mut_subcommand("commonroad", |s| s.after_help(examples::CONVERT_COMMONROAD))
             .mut_subcommand("json", |s| s.after_help(examples::CONVERT_JSON))
             .mut_subcommand("mcap", |s| s.after_help(examples::CONVERT_MCAP))
+            .mut_subcommand("navsim-cache", |s| s.after_help(examples::CONVERT_NAVSIM_CACHE))
     })
 }
 

@@ -107,7 +107,7 @@ fn score_out_prints_the_first_invalid_reasons_on_stderr() {
 }
 
 /// Every subcommand (and each `convert` source) as typed before `--help`.
-const SUBCOMMANDS: [&[&str]; 17] = [
+const SUBCOMMANDS: [&[&str]; 19] = [
     &[],
     &["score"],
     &["plan"],
@@ -123,6 +123,8 @@ const SUBCOMMANDS: [&[&str]; 17] = [
     &["compute-report"],
     &["compare"],
     &["render"],
+    &["report"],
+    &["convert", "navsim-cache"],
     &["bench"],
     &["help"],
 ];
