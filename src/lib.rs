@@ -23,5 +23,6 @@ pub mod submission;
 pub mod train;
 pub mod train_s2planner;
 pub mod viewer;
+pub mod vocabulary;
 #[cfg(feature = "reactive")]
 pub mod reactive;

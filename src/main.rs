@@ -47,6 +47,12 @@ enum Command {
         /// `run_pdm_score_from_submission.py` does; tokens in the metadata's order.
         #[arg(long, value_name = "DIR", requires = "submission", conflicts_with_all = ["paths", "cache", "planner"])]
         navsim_cache: Option<PathBuf>,
+        /// Score these N proposals on every scene instead of its candidates (a `.npy` (N, 8, 3) array in the ego
+        /// frame, or JSON): every sub-metric per scene × proposal, streamed to `--out F.npz` (arrays `nc`, `dac`,
+        /// `ddc`, `ep`, `ttc`, `comfort`, `pdms`, `raw_progress_m` of shape (scenes, N), `tokens`, `valid`,
+        /// `errors`) or `--out F.csv`; a scene's proposals are scored on all threads.
+        #[arg(long, value_name = "FILE", requires = "out", conflicts_with_all = ["planner", "submission", "navsim_cache"])]
+        vocabulary: Option<PathBuf>,
         /// Write the result here (atomically) instead of to stdout.
         #[arg(long)]
         out: Option<PathBuf>,
@@ -180,6 +186,7 @@ Examples:
   s2sim score D --planner s2planner --checkpoint s2p.safetensors   # build with --features torch
   s2sim score D --submission my_planner.json
   s2sim score --navsim-cache exp/metric_cache --submission submission.pkl --format navsim-csv
+  s2sim score D --vocabulary vocab_8192.npy --out targets.npz --cache C       # per scene x proposal
   s2sim score D --rerun failed.rrd                                 # build with --features viewer";
     pub const PLAN: &str = "\
 Examples:
@@ -349,6 +356,35 @@ fn score(
     Ok(s.invalid == 0)
 }
 
+/// `score PATH... --vocabulary FILE --out F.npz|F.csv`: every scene × proposal, streamed.
+fn score_vocabulary(vocab: &std::path::Path, paths: Vec<PathBuf>, out: &std::path::Path, threads: usize, cache: Option<PathBuf>) -> anyhow::Result<bool> {
+    let mut all = paths.clone();
+    all.push(vocab.to_path_buf());
+    require_existing(&all)?;
+    let vocabulary = s2sim::vocabulary::read_vocabulary(vocab)?;
+    sim::output::check_writable(out).with_context(|| format!("{}: cannot be written", out.display()))?;
+    let inputs = collect(&paths);
+    let cache = open_cache(&cache)?;
+    let bar = Progress::new(inputs.len(), "scoring", "files")?;
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().context("building the thread pool")?;
+    let n = vocabulary.proposals.len();
+    let (invalid, scenes) = pool.install(|| -> anyhow::Result<(usize, usize)> {
+        let counted = std::cell::Cell::new(0usize);
+        let tick = || bar.inc();
+        let iter = s2sim::vocabulary::score_inputs(&inputs, &vocabulary, cache.as_ref(), &tick).inspect(|s| {
+            counted.set(counted.get() + 1);
+            if let Err(e) = &s.result {
+                eprintln!("invalid: {}: {e}", s.token);
+            }
+        });
+        let invalid = s2sim::vocabulary::write_scores(out, n, iter)?;
+        Ok((invalid, counted.get()))
+    })?;
+    bar.finish();
+    eprintln!("{scenes} scenes × {n} proposals: {} scenes invalid; wrote {}", invalid, out.display());
+    Ok(invalid == 0)
+}
+
 /// `score --navsim-cache DIR --submission FILE`: NAVSIM's metric caches scored against a submission.
 fn score_navsim(
     dir: &std::path::Path,
@@ -432,7 +468,10 @@ fn main() -> ExitCode {
         Command::Score { navsim_cache: Some(dir), out, format, threads, source, .. } => {
             score_navsim(&dir, out, format, threads, &source)
         }
-        Command::Score { paths, out, format, threads, cache, rerun, source, navsim_cache: None } => {
+        Command::Score { vocabulary: Some(vocab), paths, out: Some(out), threads, cache, .. } => {
+            score_vocabulary(&vocab, paths, &out, threads, cache)
+        }
+        Command::Score { paths, out, format, threads, cache, rerun, source, navsim_cache: None, .. } => {
             score(paths, out, format, threads, cache, rerun, source)
         }
         Command::Plan(args) => require_existing(&args.paths).and_then(|()| s2sim::plan::run_plan(&args)),

@@ -384,16 +384,29 @@ fn closed_pipes_give_exit_codes_not_panics() {
     // stdout closed: the rows cannot be written, so the run fails (status 2), it does not report success.
     let o = Command::new("sh").arg("-c").arg("exec \"$0\" score \"$1\" >&-").arg(env!("CARGO_BIN_EXE_s2sim")).arg(&scene).output().unwrap();
     assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
-    // stdout and stderr into a pipe closed after the first bytes: status 2, never the panic's 101.
+    // stdout and stderr into a pipe closed after the first byte, with more rows than a pipe buffers (300
+    // candidates with long names, ~200 kB): the rows cannot all be written, status 2 — never the panic's 101 from
+    // reporting it on stderr.
+    let dir = TempDir::new("pipes");
+    let mut v = shipped("suburb_tight_corner");
+    let first = v["candidates"][0].clone();
+    v["candidates"] = (0..300)
+        .map(|i| {
+            let mut c = first.clone();
+            c["name"] = Value::from(format!("c{i}_{}", "x".repeat(600)));
+            c
+        })
+        .collect();
+    let big = dir.write("big.json", text(&v));
     let o = Command::new("bash")
         .arg("-c")
-        .arg("\"$0\" score \"$1\" \"$1\" \"$1\" 2>&1 | head -c 1 >/dev/null; echo \"${PIPESTATUS[0]}\"")
+        .arg("\"$0\" score \"$1\" 2>&1 | head -c 1 >/dev/null; echo \"${PIPESTATUS[0]}\"")
         .arg(env!("CARGO_BIN_EXE_s2sim"))
-        .arg(&scene)
+        .arg(&big)
         .output()
         .unwrap();
     let status: i32 = String::from_utf8_lossy(&o.stdout).trim().parse().unwrap();
-    assert!(status != 101 && status != 0, "status {status}");
+    assert_eq!(status, 2, "{}", String::from_utf8_lossy(&o.stderr));
     // stderr alone closed as a pipe: the rows are complete and the status is the run's.
     let mut child = Command::new(env!("CARGO_BIN_EXE_s2sim"))
         .arg("score")

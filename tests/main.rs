@@ -24,3 +24,4 @@ mod reference_cache;
 mod report;
 mod viewer;
 mod viewer_disabled;
+mod vocabulary;
