@@ -216,6 +216,11 @@ fn s2planner_train_score_and_report_through_the_cli() {
         let again = s2sim(&["score", sc, "--planner", "s2planner", "--checkpoint", ck, "--threads", t]);
         assert_eq!(again.stdout, out.stdout, "--threads {t}");
     }
+    // Given to the other learned planner, the checkpoint is refused by the name of the planner that wrote it.
+    let out = s2sim(&["score", sc, "--planner", "ego-mlp", "--checkpoint", ck]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("this checkpoint was written by s2planner, not ego-mlp; use it with `--planner s2planner`"), "{stderr}");
 
     // The compute report, with a checkpoint and from a configuration alone.
     for args in [vec!["compute-report", sc, "--planner", "s2planner", "--checkpoint", ck, "--iterations", "3"], vec!["compute-report", "--planner", "s2planner", "--config", cf, "--iterations", "3"]] {
