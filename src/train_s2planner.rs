@@ -42,8 +42,6 @@ pub fn run_train(args: &TrainArgs) -> anyhow::Result<bool> {
             Input::Problem { path, error } => Err(format!("{}: {error}", path.display())),
         })
         .collect();
-    let bar = indicatif::ProgressBar::new(0);
-    bar.set_style(indicatif::ProgressStyle::with_template("{spinner} preparing views [{bar:30}] {pos}/{len} scenes").context("progress bar template")?);
     let mut scenes = Vec::new();
     for r in loaded {
         match r {
@@ -51,17 +49,17 @@ pub fn run_train(args: &TrainArgs) -> anyhow::Result<bool> {
             Err(e) => problems.push(e),
         }
     }
-    bar.set_length(scenes.len() as u64);
+    let bar = crate::progress::Progress::new(scenes.len(), "preparing views", "scenes")?;
     let prepared: Vec<Result<TrainScene, String>> = scenes
         .par_iter()
         .map(|s| {
             let sample: Sample = ego_mlp::sample_from(s)?;
             let input = scene_input(&PlannerInput::agent_view(s), &cfg.image).map_err(|e| format!("{}: {e}", s.token))?;
-            bar.inc(1);
+            bar.inc();
             Ok(TrainScene { sample, input })
         })
         .collect();
-    bar.finish_and_clear();
+    bar.finish();
     for p in prepared {
         match p {
             Ok(t) => data.push(t),
