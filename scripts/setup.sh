@@ -59,6 +59,21 @@ fi
 if [ "${S2SIM_SKIP_LIBTORCH:-0}" != "1" ]; then
   bash scripts/setup_libtorch.sh "$PWD/.libtorch" "$PWD/.libtorch-wheels"
 fi
+# The Python package `s2sim` (python/: a pyo3 extension built by maturin, abi3 for CPython >= 3.9), installed into
+# .venv in editable mode with pytest for its tests (tests/python_api.rs runs python/tests). Its own cargo workspace
+# and target folder (S2SIM_PY_TARGET_DIR, default ~/.cache/s2sim/pytarget): ~6 CPU-minutes cold, seconds after.
+# Set S2SIM_SKIP_PYTHON_PACKAGE=1 to leave it out (the Python API test then skips loudly).
+MATURIN_VERSION="1.16.0"
+PYTEST_VERSION="9.2.0"
+if [ "${S2SIM_SKIP_PYTHON_PACKAGE:-0}" != "1" ]; then
+  if ! .venv/bin/python -c "import importlib.metadata as m, sys; sys.exit(m.version('maturin') != '$MATURIN_VERSION' or m.version('pytest') != '$PYTEST_VERSION')" 2>/dev/null; then
+    .venv/bin/pip install --quiet "maturin==$MATURIN_VERSION" "pytest==$PYTEST_VERSION"
+  fi
+  VIRTUAL_ENV="$PWD/.venv" CARGO_TARGET_DIR="${S2SIM_PY_TARGET_DIR:-$HOME/.cache/s2sim/pytarget}" \
+    .venv/bin/maturin develop --release --manifest-path python/Cargo.toml >/dev/null 2>.venv/maturin.log \
+    || { cat .venv/maturin.log >&2; echo "setup: building the Python package failed" >&2; exit 1; }
+  .venv/bin/python -c "import s2sim; print('setup: python s2sim', s2sim.__version__)"
+fi
 # Headless Chromium for the report's browser test (tests/report.rs), from the distribution's packages (Debian:
 # `chromium`). Installed only when missing and apt-get can run (root); otherwise the test skips loudly (and fails
 # under .ci/run, which sets S2SIM_REQUIRE_BROWSER=1). Set S2SIM_SKIP_BROWSER=1 to leave it out.

@@ -168,9 +168,15 @@ impl ProposalScore {
     };
 }
 
-/// Scores every proposal against one scene, in parallel on the current rayon pool (results in proposal order).
-/// `Err` when the scene cannot be scored (no centerline, PDM-Closed impossible, a non-finite result).
-pub fn score_proposals(scenario: &Scenario, proposals: &[Trajectory], cache: Option<&ReferenceCache>) -> Result<Vec<ProposalScore>, String> {
+/// A scene made ready for scoring proposals: prepared once, its EP reference computed once.
+pub struct ScenePlan {
+    pub prepared: sim::prepare::PreparedScene,
+    /// The reference's raw progress · NC · DAC, what EP is normalised with.
+    pub reference_weighted_progress_m: f64,
+}
+
+/// Prepares `scenario` and computes (or takes from `cache`) its EP reference.
+pub fn plan_scene(scenario: &Scenario, cache: Option<&ReferenceCache>) -> Result<ScenePlan, String> {
     let prepared = sim::prepare::prepare(scenario).map_err(|e| e.to_string())?;
     let ctx = scene_context(scenario, &prepared)?;
     let reference = match cache.and_then(|c| c.get(&scene_key(scenario))) {
@@ -183,6 +189,13 @@ pub fn score_proposals(scenario: &Scenario, proposals: &[Trajectory], cache: Opt
             r.weighted_progress_m
         }
     };
+    Ok(ScenePlan { prepared, reference_weighted_progress_m: reference })
+}
+
+/// Scores proposals against a planned scene, in parallel on the current rayon pool (results in proposal order).
+pub fn score_planned(scenario: &Scenario, plan: &ScenePlan, proposals: &[Trajectory]) -> Result<Vec<ProposalScore>, String> {
+    let ctx = scene_context(scenario, &plan.prepared)?;
+    let reference = plan.reference_weighted_progress_m;
     let scores: Vec<ProposalScore> = proposals
         .par_iter()
         .map(|t| {
@@ -196,6 +209,12 @@ pub fn score_proposals(scenario: &Scenario, proposals: &[Trajectory], cache: Opt
         return Err(format!("proposal {i}: a score is not finite (the scene's numbers overflow the arithmetic)"));
     }
     Ok(scores)
+}
+
+/// Scores every proposal against one scene ([`plan_scene`] then [`score_planned`]). `Err` when the scene cannot
+/// be scored (no centerline, PDM-Closed impossible, a non-finite result).
+pub fn score_proposals(scenario: &Scenario, proposals: &[Trajectory], cache: Option<&ReferenceCache>) -> Result<Vec<ProposalScore>, String> {
+    score_planned(scenario, &plan_scene(scenario, cache)?, proposals)
 }
 
 /// One scene's outcome.

@@ -17,6 +17,7 @@ mod mcap_io;
 mod mcap_python;
 mod navsim_cache;
 mod planners;
+mod python_api;
 mod reactive;
 mod reactive_rerun;
 mod real_data;

@@ -1,0 +1,262 @@
+//! The Python binding of s2sim (`import s2sim`): scenes loaded once, scored many times, from a training loop.
+//!
+//! The Rust side takes and returns plain values (bytes of little-endian float64 for arrays); `s2sim/__init__.py`
+//! turns them into numpy arrays. Every call that scores releases the GIL and runs on rayon threads; errors are
+//! `ValueError`s carrying the same messages as the CLI's invalid rows.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use sim::scenario::{Scenario, Trajectory};
+use sim::Pose2;
+
+/// One scene, parsed and validated (the file's first scene; `load_scenes` returns every scene of MCAP logs).
+#[pyclass(frozen, module = "s2sim")]
+struct Scene {
+    scenario: Arc<Scenario>,
+    path: String,
+    /// Prepared and its EP reference computed on the first `score_proposals`, reused by later calls.
+    plan: std::sync::OnceLock<Result<Arc<s2sim::vocabulary::ScenePlan>, String>>,
+}
+
+impl Scene {
+    fn new(scenario: Scenario, path: String) -> Scene {
+        Scene { scenario: Arc::new(scenario), path, plan: std::sync::OnceLock::new() }
+    }
+}
+
+#[pymethods]
+impl Scene {
+    /// The scene token (rows are keyed by it).
+    #[getter]
+    fn token(&self) -> String {
+        self.scenario.token.clone()
+    }
+
+    /// The recording it comes from, if known.
+    #[getter]
+    fn log_id(&self) -> Option<String> {
+        self.scenario.log_id.clone()
+    }
+
+    /// The file it was read from.
+    #[getter]
+    fn path(&self) -> String {
+        self.path.clone()
+    }
+
+    /// The ego state: rear-axle pose (world) and body-frame velocity and acceleration.
+    #[getter]
+    fn ego<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let e = &self.scenario.ego;
+        let d = PyDict::new(py);
+        d.set_item("x", e.rear_axle.x)?;
+        d.set_item("y", e.rear_axle.y)?;
+        d.set_item("heading", e.rear_axle.heading)?;
+        d.set_item("vx", e.vx_mps)?;
+        d.set_item("vy", e.vy_mps)?;
+        d.set_item("ax", e.ax_mps2)?;
+        d.set_item("ay", e.ay_mps2)?;
+        d.set_item("time_us", e.time_us)?;
+        Ok(d)
+    }
+
+    /// The 2 Hz ego history `[x, y, heading]` (world frame), oldest first; empty when the scene has none.
+    #[getter]
+    fn ego_history(&self) -> Vec<[f64; 3]> {
+        self.scenario.ego_history.iter().map(|p| [p.x, p.y, p.heading]).collect()
+    }
+
+    /// The driving command (`left`, `straight`, `right`, `unknown`) or None.
+    #[getter]
+    fn driving_command(&self) -> Option<String> {
+        self.scenario.driving_command.map(|c| format!("{c:?}").to_lowercase())
+    }
+
+    /// The agents at the current frame: `(id, type, x, y, heading, length, width, vx, vy)`, world frame.
+    #[getter]
+    fn agents_now(&self) -> Vec<(String, String, f64, f64, f64, f64, f64, f64, f64)> {
+        self.scenario
+            .agents
+            .frames
+            .first()
+            .map(|f| f.iter().map(|b| (b.id.clone(), b.kind.as_str().to_string(), b.x, b.y, b.heading, b.length, b.width, b.vx, b.vy)).collect())
+            .unwrap_or_default()
+    }
+
+    /// The names of the scene's candidate trajectories.
+    #[getter]
+    fn candidates(&self) -> Vec<String> {
+        self.scenario.candidates.iter().map(|c| c.name.clone()).collect()
+    }
+
+    fn __repr__(&self) -> String {
+        format!("Scene(token={:?}, path={:?})", self.scenario.token, self.path)
+    }
+}
+
+fn load(path: &str) -> PyResult<Vec<Scenario>> {
+    s2sim::inputs::load_all(&PathBuf::from(path)).map_err(PyValueError::new_err)
+}
+
+/// Reads one scene file (`.json` or a one-scene `.mcap`).
+#[pyfunction]
+fn load_scene(path: &str) -> PyResult<Scene> {
+    let mut scenes = load(path)?;
+    if scenes.len() != 1 {
+        return Err(PyValueError::new_err(format!("{path}: holds {} scenes; use load_scenes", scenes.len())));
+    }
+    Ok(Scene::new(scenes.remove(0), path.to_string()))
+}
+
+/// Reads scene files and folders (recursively, sorted), every scene of each; the first bad file raises.
+#[pyfunction]
+fn load_scenes(paths: Vec<String>) -> PyResult<Vec<Scene>> {
+    let inputs = s2sim::inputs::collect(&paths.iter().map(PathBuf::from).collect::<Vec<_>>());
+    let mut out = Vec::new();
+    for input in inputs {
+        match input {
+            s2sim::inputs::Input::File(p) => {
+                let shown = p.display().to_string();
+                for s in s2sim::inputs::load_all(&p).map_err(PyValueError::new_err)? {
+                    out.push(Scene::new(s, shown.clone()));
+                }
+            }
+            s2sim::inputs::Input::Problem { path, error } => {
+                return Err(PyValueError::new_err(format!("{}: {error}", path.display())));
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// The thread pool for `threads` (0 = one per core), built once per size and kept: building and joining a pool
+/// per call would cost more than scoring a few proposals.
+fn pool(threads: usize) -> PyResult<Arc<rayon::ThreadPool>> {
+    use std::collections::HashMap;
+    use std::sync::Mutex;
+    static POOLS: std::sync::OnceLock<Mutex<HashMap<usize, Arc<rayon::ThreadPool>>>> = std::sync::OnceLock::new();
+    if threads > 1024 {
+        return Err(PyValueError::new_err(format!("threads = {threads}: at most 1024")));
+    }
+    let mut pools = POOLS.get_or_init(|| Mutex::new(HashMap::new())).lock().map_err(|_| PyValueError::new_err("thread pools poisoned"))?;
+    if let Some(p) = pools.get(&threads) {
+        return Ok(p.clone());
+    }
+    let p = Arc::new(rayon::ThreadPoolBuilder::new().num_threads(threads).build().map_err(|e| PyValueError::new_err(e.to_string()))?);
+    pools.insert(threads, p.clone());
+    Ok(p)
+}
+
+type RowTuple = (String, String, bool, Vec<f64>, String);
+
+fn rows_out(rows: Vec<s2sim::evaluate::Row>) -> Vec<RowTuple> {
+    rows.into_iter()
+        .map(|r| match r.result {
+            Ok(s) => (r.token, r.candidate, true, vec![s.nc, s.dac, s.ddc, s.ep, s.ttc, s.comfort, s.pdms], String::new()),
+            Err(e) => (r.token, r.candidate, false, vec![f64::NAN; 7], e),
+        })
+        .collect()
+}
+
+/// Scores files and folders as `s2sim score` does (same rows, same numbers): `(token, candidate, valid, metrics,
+/// error)` per row, metrics NC, DAC, DDC, EP, TTC, C, PDMS.
+#[pyfunction]
+#[pyo3(signature = (paths, threads=0, submission=None, planner=None))]
+fn _score_paths(py: Python<'_>, paths: Vec<String>, threads: usize, submission: Option<String>, planner: Option<String>) -> PyResult<Vec<RowTuple>> {
+    let paths: Vec<PathBuf> = paths.iter().map(PathBuf::from).collect();
+    if let Some(p) = paths.iter().find(|p| !p.exists()) {
+        return Err(PyValueError::new_err(format!("{}: no such file or folder", p.display())));
+    }
+    let args = s2sim::plan::SourceArgs { planner, checkpoint: None, submission: submission.map(PathBuf::from) };
+    let source = args.open().map_err(|e| PyValueError::new_err(format!("{e:#}")))?;
+    let pool = pool(threads)?;
+    let rows = py.detach(|| {
+        let inputs = s2sim::inputs::collect(&paths);
+        pool.install(|| match source.is_files() {
+            true => s2sim::run::score_inputs(&inputs, None, &|| {}),
+            false => s2sim::plan::score_inputs_from(&inputs, source.as_source(), None, &|| {}, None),
+        })
+    });
+    Ok(rows_out(rows))
+}
+
+/// Scores loaded scenes' own candidates (rows as `_score_paths`).
+#[pyfunction]
+#[pyo3(signature = (scenes, threads=0))]
+fn _score_scenes(py: Python<'_>, scenes: Vec<Py<Scene>>, threads: usize) -> PyResult<Vec<RowTuple>> {
+    let scenarios: Vec<Arc<Scenario>> = scenes.iter().map(|s| s.get().scenario.clone()).collect();
+    let pool = pool(threads)?;
+    let rows = py.detach(|| {
+        use rayon::prelude::*;
+        pool.install(|| scenarios.par_iter().flat_map_iter(|s| s2sim::evaluate::scene_rows(s, None)).collect::<Vec<_>>())
+    });
+    Ok(rows_out(rows))
+}
+
+/// Scores N proposals against one scene. `data` holds (N, 8, 3) little-endian float64 or float32 values (x, y,
+/// heading in the ego rear-axle frame at 0.5 … 4.0 s). The scene is prepared and its EP reference computed on the
+/// first call and kept with the `Scene`; returns per metric (nc, dac, ddc, ep, ttc, comfort, pdms,
+/// raw_progress_m) the N values as little-endian float64 bytes, and the nanoseconds the Rust scoring took.
+#[pyfunction]
+#[pyo3(signature = (scene, data, n, float32, interval_length=0.5, threads=0))]
+fn _score_proposals(
+    py: Python<'_>,
+    scene: &Scene,
+    data: &[u8],
+    n: usize,
+    float32: bool,
+    interval_length: f64,
+    threads: usize,
+) -> PyResult<(Vec<Vec<u8>>, u64)> {
+    let size = if float32 { 4 } else { 8 };
+    if data.len() != n * 24 * size {
+        return Err(PyValueError::new_err(format!("proposals: {} bytes for {n} proposals of (8, 3)", data.len())));
+    }
+    let value = |k: usize| -> f64 {
+        let b = &data[k * size..(k + 1) * size];
+        if float32 {
+            f32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64
+        } else {
+            f64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]])
+        }
+    };
+    let proposals: Vec<Trajectory> = (0..n)
+        .map(|i| Trajectory {
+            interval_length_s: interval_length,
+            poses: (0..8).map(|p| Pose2::new(value((i * 8 + p) * 3), value((i * 8 + p) * 3 + 1), value((i * 8 + p) * 3 + 2))).collect(),
+        })
+        .collect();
+    for (i, t) in proposals.iter().enumerate() {
+        s2sim::submission::SubmittedTrajectory::from_trajectory(t)
+            .to_trajectory()
+            .map_err(|e| PyValueError::new_err(format!("proposals[{i}]: {e}")))?;
+    }
+    let scenario = scene.scenario.clone();
+    let path = scene.path.clone();
+    let pool = pool(threads)?;
+    let (scores, rust_ns) = py.detach(|| {
+        let t = std::time::Instant::now();
+        let plan = scene.plan.get_or_init(|| s2sim::vocabulary::plan_scene(&scenario, None).map(Arc::new)).clone();
+        let r = plan.and_then(|plan| pool.install(|| s2sim::vocabulary::score_planned(&scenario, &plan, &proposals)));
+        (r, t.elapsed().as_nanos() as u64)
+    });
+    let scores = scores.map_err(|e| PyValueError::new_err(format!("{path}: {e}")))?;
+    // The arrays, and the nanoseconds spent scoring in Rust (for the overhead benchmark, BENCHMARKS.md).
+    Ok(((0..8).map(|k| scores.iter().flat_map(|s| s.values()[k].to_le_bytes()).collect()).collect(), rust_ns))
+}
+
+#[pymodule]
+fn _s2sim(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<Scene>()?;
+    m.add_function(wrap_pyfunction!(load_scene, m)?)?;
+    m.add_function(wrap_pyfunction!(load_scenes, m)?)?;
+    m.add_function(wrap_pyfunction!(_score_paths, m)?)?;
+    m.add_function(wrap_pyfunction!(_score_scenes, m)?)?;
+    m.add_function(wrap_pyfunction!(_score_proposals, m)?)?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}
