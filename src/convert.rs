@@ -198,7 +198,7 @@ pub fn run_convert(cmd: ConvertCommand) -> anyhow::Result<bool> {
             let mut failed = Vec::new();
             for input in collect(&paths) {
                 match input {
-                    Input::File(p) if p.extension().is_some_and(|e| e == "json") => match json_scene(&p) {
+                    Input::File(p) if p.extension().is_some_and(|e| e.eq_ignore_ascii_case("json")) => match json_scene(&p) {
                         Ok(s) => scenes.push(s),
                         Err(e) => failed.push((p, Err(e))),
                     },

@@ -418,111 +418,129 @@ impl Polygon {
 
 /// Rings up to this many vertices are checked by the quadratic scan (cheaper than a grid).
 const GRID_MIN_VERTICES: usize = 64;
+/// An edge whose box meets more grid cells than this is tested against every edge instead.
+const LONG_EDGE_CELLS: usize = 64;
 /// Work budget of the grid test: (edge, cell) entries plus candidate pairs, per vertex and in all.
 const GRID_WORK_PER_VERTEX: usize = 32;
 const GRID_WORK_BASE: usize = 4_000_000;
 /// Past the grid's budget, rings up to this size still get the (exact, quadratic) scan: about 0.2 s.
 const QUADRATIC_MAX_VERTICES: usize = 20_000;
 
-/// Cell index of `v` in `[lo, hi]` split into `count` cells: monotone in `v` (halving is exact and correctly
-/// rounded arithmetic is monotone), so a value inside an interval maps between the interval ends' cells. Halves
-/// keep `hi − lo` finite for coordinates near ±f64::MAX.
-#[inline]
-fn cell_index(v: f64, lo: f64, hi: f64, count: usize) -> usize {
-    let span = hi * 0.5 - lo * 0.5;
-    if count <= 1 || !(span > 0.0) {
-        return 0;
-    }
-    let k = ((v * 0.5 - lo * 0.5) / span * count as f64).floor();
-    if k > 0.0 {
-        (k as usize).min(count - 1)
-    } else {
-        0
-    }
-}
-
 /// The lexicographically first pair `(i, j)`, `i < j`, of non-adjacent, non-degenerate edges of `ring` whose
-/// bounding boxes meet and which cross properly — the quadratic scan's answer — found through a uniform grid.
-/// `None` when more than `budget` (edge, cell) entries or candidate pairs would be needed.
+/// bounding boxes meet and which cross properly — the quadratic scan's answer — found through a sparse grid:
+/// cells as large as the median edge box, an edge entered in every cell its box meets (edges whose box meets more
+/// than [`LONG_EDGE_CELLS`] cells are tested against every edge instead), the entries sorted by cell. Every pair
+/// of meeting boxes shares a cell (cell indices are monotone in the coordinates) and is tested once, in the cell
+/// of its overlap's minimum corner. `None` when more than `budget` entries and candidate pairs would be needed.
 fn first_crossing_grid(ring: &[Point], aabb: &Aabb, budget: usize) -> Option<Option<(usize, usize)>> {
     let n = ring.len();
-    let (w, h) = (aabb.max.x * 0.5 - aabb.min.x * 0.5, aabb.max.y * 0.5 - aabb.min.y * 0.5);
-    // About one cell per vertex, shaped like the bounding box (`as` saturates: inf → n, NaN → 0 → 1).
-    let gx = ((n as f64 * w / h).sqrt().round() as usize).clamp(1, n);
-    let gy = n.div_ceil(gx).clamp(1, n);
-    let cell = |p: &Point| (cell_index(p.x, aabb.min.x, aabb.max.x, gx), cell_index(p.y, aabb.min.y, aabb.max.y, gy));
     let edge = |i: usize| (&ring[i], &ring[(i + 1) % n]);
-    // Per edge: its box and its cell range (None for a zero-length edge, which the scan skips).
-    let mut boxes: Vec<Option<(Aabb, [usize; 4])>> = Vec::with_capacity(n);
-    let mut counts = vec![0usize; gx * gy + 1];
+    // Per edge: its box, None for a zero-length edge (which the scan skips).
+    let boxes: Vec<Option<Aabb>> = (0..n)
+        .map(|i| {
+            let (a, b) = edge(i);
+            (a != b).then(|| Aabb::from_points([a, b]))
+        })
+        .collect();
+    // Cell size: the median extent of the edge boxes (halved coordinates keep spans finite near ±f64::MAX).
+    let mut extents: Vec<f64> =
+        boxes.iter().flatten().map(|b| (b.max.x * 0.5 - b.min.x * 0.5).max(b.max.y * 0.5 - b.min.y * 0.5)).collect();
+    if extents.is_empty() {
+        return Some(None);
+    }
+    let mid = extents.len() / 2;
+    let (_, median, _) = extents.select_nth_unstable_by(mid, |a, b| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal));
+    let mut size = *median;
+    if !(size > 0.0) {
+        // Mostly axis-aligned zero-extent edges: fall back to the bounding box over the vertex count.
+        size = (aabb.max.x * 0.5 - aabb.min.x * 0.5).max(aabb.max.y * 0.5 - aabb.min.y * 0.5) / n as f64;
+    }
+    if !(size > 0.0 && size.is_finite()) {
+        return None;
+    }
+    // Monotone in the coordinates: halving, subtracting and dividing by positive constants, floor, a saturating cast.
+    let (ox, oy) = (aabb.min.x * 0.5, aabb.min.y * 0.5);
+    let cell = |p: &Point| (((p.x * 0.5 - ox) / size).floor() as i32, ((p.y * 0.5 - oy) / size).floor() as i32);
+    // At most 4 entries per vertex on average (12 bytes each); pairs and long-edge tests share `budget`.
+    let entry_budget = 4 * n + (1 << 20);
     let mut work = 0usize;
-    for i in 0..n {
-        let (a, b) = edge(i);
-        if a == b {
-            boxes.push(None);
+    let mut long = Vec::new();
+    let mut entries: Vec<(i32, i32, u32)> = Vec::with_capacity(2 * n);
+    for (i, b) in boxes.iter().enumerate() {
+        let Some(b) = b else { continue };
+        let ((x0, y0), (x1, y1)) = (cell(&b.min), cell(&b.max));
+        let cells = (x1.abs_diff(x0) as u128 + 1) * (y1.abs_diff(y0) as u128 + 1);
+        if cells > LONG_EDGE_CELLS as u128 {
+            long.push(i);
             continue;
         }
-        let bb = Aabb::from_points([a, b]);
-        let (x0, y0) = cell(&bb.min);
-        let (x1, y1) = cell(&bb.max);
-        work = work.saturating_add((x1 - x0 + 1).saturating_mul(y1 - y0 + 1));
-        if work > budget {
+        work += cells as usize;
+        if work > entry_budget {
             return None;
         }
         for y in y0..=y1 {
             for x in x0..=x1 {
-                counts[y * gx + x + 1] += 1;
-            }
-        }
-        boxes.push(Some((bb, [x0, y0, x1, y1])));
-    }
-    for k in 1..counts.len() {
-        counts[k] += counts[k - 1];
-    }
-    // Cell k's edges are entries[counts[k]..counts[k + 1]], in increasing edge order.
-    let mut entries = vec![0u32; counts[gx * gy]];
-    let mut fill = counts.clone();
-    for (i, b) in boxes.iter().enumerate() {
-        if let Some((_, [x0, y0, x1, y1])) = b {
-            for y in *y0..=*y1 {
-                for x in *x0..=*x1 {
-                    entries[fill[y * gx + x]] = i as u32;
-                    fill[y * gx + x] += 1;
-                }
+                entries.push((x, y, i as u32));
             }
         }
     }
+    if long.len().saturating_mul(n) > budget.saturating_sub(work) {
+        return None;
+    }
+    work += long.len() * n;
+    entries.sort_unstable();
     let mut best: Option<(usize, usize)> = None;
-    for k in 0..gx * gy {
-        let list = &entries[counts[k]..counts[k + 1]];
-        for (p, &i) in list.iter().enumerate() {
+    let consider = |i: usize, j: usize, best: &mut Option<(usize, usize)>| {
+        let (i, j) = (i.min(j), i.max(j));
+        if j < i + 2 || (i == 0 && j == n - 1) || best.is_some_and(|b| (i, j) >= b) {
+            return;
+        }
+        let ((a, b), (c, d)) = (edge(i), edge(j));
+        if segments_cross_properly(a, b, c, d) {
+            *best = Some((i, j));
+        }
+    };
+    // Long edges against every edge (each long pair once).
+    let is_long = |i: usize| long.binary_search(&i).is_ok();
+    for &i in &long {
+        let Some(bi) = &boxes[i] else { continue };
+        for (j, bj) in boxes.iter().enumerate() {
+            match bj {
+                Some(bj) if j != i && !(is_long(j) && j < i) && bi.intersects(bj) => consider(i, j, &mut best),
+                _ => {}
+            }
+        }
+    }
+    // Short edges, cell by cell.
+    let mut start = 0;
+    while start < entries.len() {
+        let (cx, cy, _) = entries[start];
+        let mut end = start + 1;
+        while end < entries.len() && (entries[end].0, entries[end].1) == (cx, cy) {
+            end += 1;
+        }
+        let run = &entries[start..end];
+        let pairs = run.len() * (run.len() - 1) / 2;
+        work = work.saturating_add(pairs);
+        if work > budget {
+            return None;
+        }
+        for (p, &(_, _, i)) in run.iter().enumerate() {
             let i = i as usize;
-            let Some((bi, _)) = &boxes[i] else { continue };
-            for &j in &list[p + 1..] {
+            let Some(bi) = &boxes[i] else { continue };
+            for &(_, _, j) in &run[p + 1..] {
                 let j = j as usize;
-                work += 1;
-                if work > budget {
-                    return None;
-                }
-                if j < i + 2 || (i == 0 && j == n - 1) || best.is_some_and(|b| (i, j) >= b) {
-                    continue;
-                }
-                let Some((bj, _)) = &boxes[j] else { continue };
+                let Some(bj) = &boxes[j] else { continue };
                 if !bi.intersects(bj) {
                     continue;
                 }
                 // Test each pair once: in the cell of the overlap's minimum corner (inside both edges' ranges).
-                let corner = Point::new(bi.min.x.max(bj.min.x), bi.min.y.max(bj.min.y));
-                let (cx, cy) = cell(&corner);
-                if cy * gx + cx != k {
-                    continue;
-                }
-                let ((a, b), (c, d)) = (edge(i), edge(j));
-                if segments_cross_properly(a, b, c, d) {
-                    best = Some((i, j));
+                if cell(&Point::new(bi.min.x.max(bj.min.x), bi.min.y.max(bj.min.y))) == (cx, cy) {
+                    consider(i, j, &mut best);
                 }
             }
         }
+        start = end;
     }
     Some(best)
 }
@@ -535,29 +553,31 @@ fn cmp_points(p: &Point, q: &Point) -> std::cmp::Ordering {
 /// An edge in the sweep's status: ordered bottom to top. Both edges are active (their x-ranges overlap at the
 /// sweep line) and, before the first crossing, do not cross, so the one that starts later lies wholly on one side
 /// of the other's line near its start: that side decides (its end point breaks a tie, the edge index a collinear
-/// one). Antisymmetric by construction (orient's arguments swapped negate it exactly).
+/// one). Antisymmetric by construction (orient's arguments swapped negate it exactly). The end points are kept in
+/// the key so that comparisons do not chase pointers.
 #[derive(Clone, Copy)]
-struct SweepKey<'a> {
-    segs: &'a [(Point, Point)],
+struct SweepKey {
+    l: Point,
+    r: Point,
     i: u32,
 }
 
-impl Ord for SweepKey<'_> {
+impl Ord for SweepKey {
     fn cmp(&self, other: &Self) -> std::cmp::Ordering {
         use std::cmp::Ordering::*;
         if self.i == other.i {
             return Equal;
         }
-        let (a, b) = (&self.segs[self.i as usize], &self.segs[other.i as usize]);
-        let side = |s: &(Point, Point), p: &Point, q: &Point| {
-            let o = orient(&s.0, &s.1, p);
+        let side = |s: &SweepKey, p: &Point, q: &Point| {
+            let o = orient(&s.l, &s.r, p);
             if o != 0.0 {
                 o
             } else {
-                orient(&s.0, &s.1, q)
+                orient(&s.l, &s.r, q)
             }
         };
-        let above = if cmp_points(&a.0, &b.0) != Less { side(b, &a.0, &a.1) } else { -side(a, &b.0, &b.1) };
+        let above =
+            if cmp_points(&self.l, &other.l) != Less { side(other, &self.l, &self.r) } else { -side(self, &other.l, &other.r) };
         if above > 0.0 {
             Greater
         } else if above < 0.0 {
@@ -568,19 +588,19 @@ impl Ord for SweepKey<'_> {
     }
 }
 
-impl PartialOrd for SweepKey<'_> {
+impl PartialOrd for SweepKey {
     fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
         Some(self.cmp(other))
     }
 }
 
-impl PartialEq for SweepKey<'_> {
+impl PartialEq for SweepKey {
     fn eq(&self, other: &Self) -> bool {
         self.i == other.i
     }
 }
 
-impl Eq for SweepKey<'_> {}
+impl Eq for SweepKey {}
 
 /// Shamos–Hoey: whether two non-adjacent, non-degenerate edges cross properly (the quadratic scan's test, on the
 /// quadratic scan's argument order), checking only edges that become neighbours in the sweep's status. Touching
@@ -620,7 +640,8 @@ fn crossing_sweep(ring: &[Point]) -> Option<Option<(usize, usize)>> {
     };
     let mut status: BTreeSet<SweepKey> = BTreeSet::new();
     for (_, insert, k) in events {
-        let key = SweepKey { segs: &segs, i: k };
+        let (l, r) = segs[k as usize];
+        let key = SweepKey { l, r, i: k };
         if insert {
             if !status.insert(key) {
                 return None;
