@@ -7,17 +7,14 @@
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
 
 use serde_json::Value;
 
-use crate::common;
+use crate::common::{self, s2sim, TempDir};
 
 const TOL: f64 = 1e-6;
 
-fn s2sim(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_s2sim")).args(args).output().expect("s2sim runs")
-}
 
 /// navsim's expected files write never as `Infinity` (Python's json); read it as null (= never, `common::f`).
 fn read_expected(path: &Path) -> Value {
@@ -29,22 +26,6 @@ fn corpus() -> Option<PathBuf> {
     common::shared_dir("golden/navsim-v1.1-metric-cache")
 }
 
-struct Tmp(PathBuf);
-
-impl Tmp {
-    fn new(name: &str) -> Tmp {
-        let d = std::env::temp_dir().join(format!("s2sim-navsim-{}-{name}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
-        Tmp(d)
-    }
-}
-
-impl Drop for Tmp {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
 
 /// The unstable tokens: token → every metric set the original was seen to give.
 fn unstable(dir: &Path) -> std::collections::HashMap<String, Vec<Value>> {
@@ -181,7 +162,7 @@ fn one_token_cache(root: &Path, token: &str, contents: &[u8]) {
 
 #[test]
 fn a_pickle_that_would_run_a_command_is_refused_by_name_and_nothing_runs() {
-    let tmp = Tmp::new("evil");
+    let tmp = TempDir::new("evil");
     let marker = tmp.0.join("pwned");
     // pickle protocol 2: os.system("touch <marker>"), then STOP
     let cmd = format!("touch {}", marker.display());
@@ -218,7 +199,7 @@ fn golden_token(dir: &Path) -> (String, Vec<u8>) {
 #[test]
 fn bad_caches_and_submissions_are_invalid_rows_and_the_batch_goes_on() {
     let Some(dir) = corpus() else { return };
-    let tmp = Tmp::new("bad");
+    let tmp = TempDir::new("bad");
     let cache = tmp.0.join("cache");
     let (token, bytes) = golden_token(&dir);
     let raw = liblzma::decode_all(&bytes[..]).unwrap();
@@ -302,7 +283,7 @@ fn bad_caches_and_submissions_are_invalid_rows_and_the_batch_goes_on() {
 
 #[test]
 fn plan_writes_a_navsim_submission_pickle_that_scores_like_the_planner() {
-    let tmp = Tmp::new("plan");
+    let tmp = TempDir::new("plan");
     let scenes = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scenarios/scenes");
     let pkl = tmp.0.join("cv.pkl");
     let out = s2sim(&["plan", scenes.to_str().unwrap(), "--planner", "constant-velocity", "--navsim-submission", pkl.to_str().unwrap()]);
@@ -347,7 +328,7 @@ print(d['team_name'], len(preds))
 #[test]
 fn converted_caches_are_native_scenes_that_score_close_to_navsim() {
     let Some(dir) = corpus() else { return };
-    let tmp = Tmp::new("convert");
+    let tmp = TempDir::new("convert");
     let out_dir = tmp.0.join("scenes");
     let sub = dir.join("submission.pkl");
     let out = s2sim(&["convert", "navsim-cache", dir.join("metric_cache").to_str().unwrap(), "--out", out_dir.to_str().unwrap(), "--submission", sub.to_str().unwrap()]);

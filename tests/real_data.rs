@@ -95,6 +95,34 @@ const OFF_MAP_AT_EXPERT_POSES: [&str; 13] = [
     "cr_US101-5_1_o507_t055",
 ];
 
+/// The CommonRoad recordings the exact figures of `recorded_experts_are_collision_free_and_on_the_road` come from.
+const ORIGINAL_FIVE: [&str; 5] = [
+    "USA_Lanker-2_1_T-1.xml",
+    "USA_Lanker-2_3_T-1.xml",
+    "USA_Peach-2_1_T-1.xml",
+    "USA_US101-4_1_T-1.xml",
+    "USA_US101-5_1_T-1.xml",
+];
+
+/// Every CommonRoad recording of `../shared/data` (34 today, ~1 800 scenes) converts with the defaults and the
+/// recorded experts meet the 95 % aim (measured: 1 753 / 1 785 = 98.2 % with NC = DAC = 1, 93 windows dropped by
+/// the off-map filter, no invalid row).
+#[test]
+fn every_commonroad_recording_converts_and_scores() {
+    let Some(data) = common::shared_dir("data") else { return };
+    let tmp = common::TempDir::new("real-all");
+    let files = dirs(&data.join("commonroad"), false, "xml");
+    assert!(files.len() >= 5, "{files:?}");
+    let files: Vec<&str> = files.iter().map(String::as_str).collect();
+    let out = tmp.0.join("cr").to_string_lossy().into_owned();
+    convert(&[&["commonroad"], &files[..], &["--out", &out]].concat());
+    let rows = s2sim::run::score_paths(&[PathBuf::from(&out)], 0).unwrap();
+    let (ok, n, bad) = share(&rows);
+    eprintln!("all CommonRoad recordings: {ok}/{n} = {:.1} % with NC = DAC = 1", 100.0 * ok as f64 / n as f64);
+    assert!(n > 0);
+    assert!(ok as f64 / n as f64 >= 0.95, "{ok}/{n} below the 95 % aim: {bad:?}");
+}
+
 #[test]
 fn recorded_experts_are_collision_free_and_on_the_road() {
     let Some(data) = common::shared_dir("data") else { return };
@@ -110,8 +138,10 @@ fn recorded_experts_are_collision_free_and_on_the_road() {
     let av2_err = convert(&[&["av2"], &args[..]].concat());
     assert!(!av2_err.contains("dropped"), "the AV2 converter has no filter:\n{av2_err}");
 
-    let files = dirs(&data.join("commonroad"), false, "xml");
-    assert_eq!(files.len(), 5, "{files:?}");
+    // The exact figures below were measured on the five recordings the corpus first held; `../shared/data` now
+    // holds 34 (all of them: `every_commonroad_recording_converts_and_scores`).
+    let files: Vec<String> = ORIGINAL_FIVE.iter().map(|f| data.join("commonroad").join(f).to_string_lossy().into_owned()).collect();
+    assert!(files.iter().all(|f| Path::new(f).is_file()), "{files:?}");
     let files: Vec<&str> = files.iter().map(String::as_str).collect();
     let out = cr_out.to_string_lossy().into_owned();
     let cr_err = convert(&[&["commonroad"], &files[..], &["--out", &out]].concat());

@@ -6,28 +6,9 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use crate::common;
+use crate::common::{self, s2sim, TempDir};
 
-fn s2sim(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_s2sim")).args(args).output().expect("s2sim runs")
-}
 
-struct Tmp(PathBuf);
-
-impl Tmp {
-    fn new(name: &str) -> Tmp {
-        let d = std::env::temp_dir().join(format!("s2sim-report-{}-{name}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
-        Tmp(d)
-    }
-}
-
-impl Drop for Tmp {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
 
 /// Headless Chromium, or `None` after a loud skip.
 fn chromium() -> Option<PathBuf> {
@@ -100,7 +81,7 @@ fn report_of_the_golden_corpus_and_of_two_planners_on_real_scenes_renders_in_chr
     let Some(golden) = common::shared_dir("golden/navsim-v1.1") else { return };
     let Some(data) = common::shared_dir("data/av2") else { return };
     let Some(chromium) = chromium() else { return };
-    let tmp = Tmp::new("pages");
+    let tmp = TempDir::new("pages");
     let g_csv = tmp.0.join("golden.csv");
     let out = s2sim(&["score", golden.to_str().unwrap(), "--out", g_csv.to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
@@ -151,7 +132,7 @@ fn report_of_the_golden_corpus_and_of_two_planners_on_real_scenes_renders_in_chr
 
 #[test]
 fn csvs_that_are_not_runs_are_clear_errors() {
-    let tmp = Tmp::new("bad");
+    let tmp = TempDir::new("bad");
     let other = tmp.0.join("other.csv");
     std::fs::write(&other, "a,b,c\n1,2,3\n").unwrap();
     let empty = tmp.0.join("empty.csv");

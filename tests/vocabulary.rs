@@ -3,30 +3,12 @@
 
 use std::io::Read;
 use std::path::PathBuf;
-use std::process::{Command, Output};
 
 use serde_json::{json, Value};
 
-fn s2sim(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_s2sim")).args(args).output().expect("s2sim runs")
-}
+use crate::common::{s2sim, TempDir};
 
-struct Tmp(PathBuf);
 
-impl Tmp {
-    fn new(name: &str) -> Tmp {
-        let d = std::env::temp_dir().join(format!("s2sim-vocab-{}-{name}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
-        Tmp(d)
-    }
-}
-
-impl Drop for Tmp {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
 
 fn proposals() -> Vec<Vec<[f64; 3]>> {
     (0..6)
@@ -43,7 +25,7 @@ fn shipped() -> PathBuf {
 
 #[test]
 fn vocabulary_rows_equal_scoring_the_proposals_as_candidates() {
-    let tmp = Tmp::new("equal");
+    let tmp = TempDir::new("equal");
     let vocab = tmp.0.join("v.json");
     std::fs::write(&vocab, serde_json::to_vec(&proposals()).unwrap()).unwrap();
     // Two shipped scenes, and the same scenes with the proposals as their candidates.
@@ -81,7 +63,7 @@ fn vocabulary_rows_equal_scoring_the_proposals_as_candidates() {
 
 #[test]
 fn npz_output_is_the_same_for_any_thread_count_and_holds_scene_by_proposal_arrays() {
-    let tmp = Tmp::new("npz");
+    let tmp = TempDir::new("npz");
     // A float32 .npy vocabulary written by hand (format 1.0).
     let props = proposals();
     let data: Vec<u8> = props.iter().flatten().flatten().flat_map(|x| (*x as f32).to_le_bytes()).collect();
@@ -123,7 +105,7 @@ fn npy(descr: &str, shape: &str, data: &[u8]) -> Vec<u8> {
 
 #[test]
 fn bad_vocabularies_are_run_errors_naming_the_file() {
-    let tmp = Tmp::new("bad");
+    let tmp = TempDir::new("bad");
     let out = tmp.0.join("o.npz");
     let cases: Vec<(&str, Vec<u8>, &str)> = vec![
         ("shape.json", serde_json::to_vec(&vec![vec![[1.0, 0.0, 0.0]; 7]]).unwrap(), "proposal 0"),

@@ -40,3 +40,28 @@ pub fn read_json(path: &std::path::Path) -> serde_json::Value {
 pub fn f(v: &serde_json::Value) -> f64 {
     v.as_f64().unwrap_or(f64::INFINITY)
 }
+
+/// A temporary folder under `std::env::temp_dir()`, unique to this process and call, removed on drop.
+pub struct TempDir(pub PathBuf);
+
+impl TempDir {
+    pub fn new(name: &str) -> TempDir {
+        use std::sync::atomic::{AtomicUsize, Ordering};
+        static N: AtomicUsize = AtomicUsize::new(0);
+        let dir = std::env::temp_dir().join(format!("s2sim-test-{}-{}-{name}", std::process::id(), N.fetch_add(1, Ordering::Relaxed)));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("temp folder");
+        TempDir(dir)
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// Runs this build's `s2sim` binary.
+pub fn s2sim(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_s2sim")).args(args).output().expect("s2sim runs")
+}
