@@ -4,7 +4,8 @@
 //! a few thousand files in all, scored through the library one file at a time, and read as MCAP after the same
 //! byte-level mutations of an MCAP log. For every file: no panic, at least one row, every invalid row names the
 //! file, no valid row holds a non-finite number. Seeded (the same corpus every run); `S2SIM_FUZZ_FILES` changes the
-//! size (default 3000), `S2SIM_FUZZ_SEED` the seed.
+//! size (default 3000), `S2SIM_FUZZ_SEED` the seed. Then proptest properties over the scene and MCAP readers, the
+//! polygon test (grid = quadratic scan), token file names and error clipping.
 
 use std::path::{Path, PathBuf};
 
@@ -315,4 +316,74 @@ fn seeded_mutations_of_an_mcap_log_never_panic() {
         check_rows(&p, &rows);
     }
     std::fs::remove_dir_all(&dir).ok();
+}
+
+mod properties {
+    use proptest::prelude::*;
+    use sim::geometry::{Point, Polygon};
+
+    fn scene_bytes() -> Vec<u8> {
+        std::fs::read(std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scenarios/scenes/urban_stopped_car.json")).unwrap()
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 256, ..ProptestConfig::default() })]
+
+        /// Any bytes: the scene reader returns a scene or an error naming a field, never panics.
+        #[test]
+        fn scene_reader_never_panics(bytes in proptest::collection::vec(any::<u8>(), 0..2000)) {
+            if let Err(e) = sim::format::parse_scenario(&bytes) {
+                prop_assert!(!e.field.is_empty());
+            }
+        }
+
+        /// A real scene with a byte range overwritten: parsed or refused, and any parsed number finite.
+        #[test]
+        fn scene_reader_on_spliced_scenes(at in 0usize..50_000, junk in proptest::collection::vec(any::<u8>(), 1..64)) {
+            let mut b = scene_bytes();
+            let at = at % b.len();
+            let end = (at + junk.len()).min(b.len());
+            b.splice(at..end, junk);
+            if let Ok(s) = sim::format::parse_scenario(&b) {
+                prop_assert!(s.ego.vx_mps.is_finite() && s.ego.rear_axle.x.abs() <= sim::format::MAX_ABS_VALUE);
+            }
+        }
+
+        /// Any bytes after the MCAP magic: an error or scenes, never a panic or a huge allocation.
+        #[test]
+        fn mcap_reader_never_panics(bytes in proptest::collection::vec(any::<u8>(), 0..4000)) {
+            let mut b = b"\x89MCAP0\r\n".to_vec();
+            b.extend(bytes);
+            let _ = scenarios::mcap_io::read_scenes_from(&b);
+        }
+
+        /// Rings on a small lattice (repeated vertices, collinear overlaps, touching and crossing edges): the fast
+        /// test answers exactly what the quadratic scan does.
+        #[test]
+        fn polygon_test_matches_the_quadratic_scan(pts in proptest::collection::vec((0i32..7, 0i32..7), 4..120)) {
+            let ring: Vec<Point> = pts.iter().map(|&(x, y)| Point::new(x as f64, y as f64)).collect();
+            let p = Polygon::new_unchecked(ring);
+            prop_assert_eq!(p.first_self_intersection(), p.first_self_intersection_quadratic());
+        }
+
+        /// Any token: its file name stays directly inside the output folder and is not hidden.
+        #[test]
+        fn token_file_names_stay_inside(token in "\\PC{0,300}") {
+            let dir = std::path::Path::new("/out/dir");
+            if let Ok(p) = sim::output::path_in(dir, &token, ".json") {
+                prop_assert_eq!(p.parent(), Some(dir));
+                let name = p.file_name().unwrap().to_string_lossy().into_owned();
+                prop_assert!(!name.starts_with('.') && !name.contains('/') && name.len() <= 200);
+            } else {
+                prop_assert!(token.is_empty());
+            }
+        }
+
+        /// Error messages quoting any value stay short.
+        #[test]
+        fn quoted_values_are_clipped(value in "\\PC{0,3000}") {
+            let msg = format!("unknown variant `{value}`, expected one of `vehicle`, `pedestrian`");
+            prop_assert!(sim::limits::clip_quoted(&msg).chars().count() <= 1300);
+        }
+    }
 }

@@ -24,6 +24,8 @@ pub const MAX_AGENTS_PER_FRAME: usize = 10_000;
 pub const MAX_STRING_BYTES: usize = 4096;
 /// Characters of an offending value quoted in an error message.
 pub const MAX_ERROR_VALUE_CHARS: usize = 200;
+/// Characters of a whole error message built around quoted values.
+pub const MAX_ERROR_MESSAGE_CHARS: usize = 1200;
 
 /// 0 = not set yet (read `S2SIM_MAX_FILE_MB` on first use).
 static MAX_FILE_BYTES: AtomicU64 = AtomicU64::new(0);
@@ -112,8 +114,9 @@ pub fn clip(s: &str) -> String {
     }
 }
 
-/// An error message with every backtick-quoted value cut to [`MAX_ERROR_VALUE_CHARS`] characters and the text
-/// around them to 1000, so that an error cell stays short whatever the input held.
+/// An error message with every backtick-quoted value cut to [`MAX_ERROR_VALUE_CHARS`] characters, the text around
+/// them to 1000 and the whole to [`MAX_ERROR_MESSAGE_CHARS`], so that an error cell stays short whatever the input
+/// held.
 pub fn clip_quoted(s: &str) -> String {
     if s.len() <= 2 * MAX_ERROR_VALUE_CHARS {
         return s.to_string();
@@ -135,7 +138,11 @@ pub fn clip_quoted(s: &str) -> String {
             }
         }
     }
-    out
+    // Values holding backticks of their own make many segments: cap the whole message too.
+    match out.char_indices().nth(MAX_ERROR_MESSAGE_CHARS) {
+        None => out,
+        Some((end, _)) => format!("{}… ({} bytes)", &out[..end], s.len()),
+    }
 }
 
 #[cfg(test)]
