@@ -322,7 +322,11 @@ fn s2planner_plans_every_converted_real_scene() {
     let mut c: Vec<&str> = vec!["convert", "commonroad"];
     c.extend(cr.iter().map(|s| s.as_str()));
     c.extend(["--out", out_cr.to_str().unwrap()]);
-    conv(&c);
+    // Recordings without a car tracked for 5.5 s give no scene (exit 1, each named); every other one converts.
+    let out = s2sim(&c);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.lines().filter(|l| l.starts_with("error: ")).all(|l| l.contains("no scene: no recorded car has")), "{stderr}");
+    assert!(out.status.code().is_some_and(|c| c <= 1), "{stderr}");
     let scenes = dir.path().join("scenes");
     let n = walk(&scenes);
     assert!(n > 300, "{n} converted scenes");

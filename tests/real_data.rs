@@ -115,7 +115,13 @@ fn every_commonroad_recording_converts_and_scores() {
     assert!(files.len() >= 5, "{files:?}");
     let files: Vec<&str> = files.iter().map(String::as_str).collect();
     let out = tmp.0.join("cr").to_string_lossy().into_owned();
-    convert(&[&["commonroad"], &files[..], &["--out", &out]].concat());
+    // Some recordings hold no car tracked for 5.5 s (Peach-3_*): those sources fail with "no scene" (exit 1), the
+    // others convert.
+    let run = common::s2sim(&[&["convert", "commonroad"], &files[..], &["--out", &out]].concat());
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    let errors: Vec<&str> = stderr.lines().filter(|l| l.starts_with("error: ")).collect();
+    assert!(errors.iter().all(|l| l.contains("no scene: no recorded car has")), "{stderr}");
+    assert_eq!(run.status.code(), Some(if errors.is_empty() { 0 } else { 1 }), "{stderr}");
     let rows = s2sim::run::score_paths(&[PathBuf::from(&out)], 0).unwrap();
     let (ok, n, bad) = share(&rows);
     eprintln!("all CommonRoad recordings: {ok}/{n} = {:.1} % with NC = DAC = 1", 100.0 * ok as f64 / n as f64);
