@@ -1,54 +1,12 @@
 //! Black-box tests of `s2sim score` on bad inputs: every bad file or folder gives one invalid row (candidate `*`)
 //! whose error names the file and the JSON field, the exit status is 1, and the rest of the batch still scores.
 
-use std::path::{Path, PathBuf};
+use crate::common::TempDir;
+use std::path::Path;
 use std::process::{Command, Output};
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use serde_json::{json, Value};
 
-/// A temporary folder under `std::env::temp_dir()`, unique to this process and call, removed on drop.
-struct TempDir(PathBuf);
-
-impl TempDir {
-    fn new(name: &str) -> TempDir {
-        static N: AtomicUsize = AtomicUsize::new(0);
-        let dir = std::env::temp_dir().join(format!(
-            "s2sim-bad-input-{}-{}-{name}",
-            std::process::id(),
-            N.fetch_add(1, Ordering::Relaxed)
-        ));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        TempDir(dir)
-    }
-
-    fn path(&self) -> &Path {
-        &self.0
-    }
-
-    fn write(&self, name: &str, contents: impl AsRef<[u8]>) -> PathBuf {
-        let p = self.0.join(name);
-        std::fs::write(&p, contents).unwrap();
-        p
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        #[cfg(unix)]
-        {
-            // Give back permissions taken away by a test so the folder can be removed.
-            use std::os::unix::fs::PermissionsExt;
-            if let Ok(entries) = std::fs::read_dir(&self.0) {
-                for e in entries.flatten() {
-                    let _ = std::fs::set_permissions(e.path(), std::fs::Permissions::from_mode(0o644));
-                }
-            }
-        }
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
 
 /// A small valid native scene, scored against a poses reference (no PDM-Closed needed): a straight one-lane road,
 /// the ego at 5.25 m/s, one lead car, 11 frames at 0.5 s, one candidate.

@@ -387,3 +387,33 @@ mod properties {
         }
     }
 }
+
+/// Seeded byte mutations of navsim pickles (a submission written by s2sim, and a golden metric cache when
+/// `../shared` is there) never panic: every one is read or refused with an error.
+#[test]
+fn seeded_mutations_of_navsim_pickles_never_panic() {
+    let poses: Vec<(String, Vec<[f64; 3]>)> = (0..4).map(|i| (format!("t{i}"), vec![[i as f64, 0.5, 0.01]; 8])).collect();
+    let mut sources = vec![("submission".to_string(), scenarios::navsim::write_submission("team", &poses, 0.5))];
+    if let Some(dir) = crate::common::shared_dir("golden/navsim-v1.1-metric-cache") {
+        let listing = scenarios::navsim::list_cache(&dir.join("metric_cache")).unwrap();
+        let file = listing.entries[0].file.clone().unwrap();
+        let raw = std::fs::read(&file).unwrap();
+        let data = scenarios::navsim::metric_cache::decompress_xz("golden", &raw, 1 << 28).unwrap();
+        sources.push(("metric_cache".to_string(), data));
+    }
+    let mut rng = SplitMix64::new(env_usize("S2SIM_FUZZ_SEED", 17) as u64 ^ 0x7069_636b);
+    let n = env_usize("S2SIM_FUZZ_PICKLES", 600);
+    let mut refused = 0;
+    for (name, src) in &sources {
+        for _ in 0..n {
+            let m = mutate_bytes(&mut rng, src);
+            let ok = if name == "submission" {
+                scenarios::navsim::parse_submission(&m).is_ok()
+            } else {
+                scenarios::navsim::metric_cache::parse_metric_cache("mutated", &m).is_ok()
+            };
+            refused += usize::from(!ok);
+        }
+    }
+    assert!(refused > 0, "the mutations were all harmless: the test would not notice a reader that accepts anything");
+}

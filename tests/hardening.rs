@@ -3,66 +3,15 @@
 //! `convert`, unbounded reads, `--out` replacing devices, closed pipes, the cache temp-name race, `--threads`,
 //! CSV quoting, huge error cells, tampered cache entries). Black-box through the `s2sim` binary.
 
+use crate::common::TempDir;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
-/// A temporary folder, unique to this process and call, removed on drop (permissions given back first).
-struct TempDir(PathBuf);
-
-impl TempDir {
-    fn new(name: &str) -> TempDir {
-        static N: AtomicUsize = AtomicUsize::new(0);
-        let dir = std::env::temp_dir().join(format!(
-            "s2sim-hardening-{}-{}-{name}",
-            std::process::id(),
-            N.fetch_add(1, Ordering::Relaxed)
-        ));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        TempDir(dir)
-    }
-
-    fn path(&self) -> &Path {
-        &self.0
-    }
-
-    fn write(&self, name: &str, contents: impl AsRef<[u8]>) -> PathBuf {
-        let p = self.0.join(name);
-        std::fs::write(&p, contents).unwrap();
-        p
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        #[cfg(unix)]
-        {
-            use std::os::unix::fs::PermissionsExt;
-            for e in walk_all(&self.0) {
-                let _ = std::fs::set_permissions(&e, std::fs::Permissions::from_mode(0o755));
-            }
-        }
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
 
 /// Every folder under `dir` (not following links), for giving permissions back.
-fn walk_all(dir: &Path) -> Vec<PathBuf> {
-    let mut out = vec![dir.to_path_buf()];
-    let _ = std::fs::set_permissions(dir, std::os::unix::fs::PermissionsExt::from_mode(0o755));
-    if let Ok(rd) = std::fs::read_dir(dir) {
-        for e in rd.flatten() {
-            if e.file_type().is_ok_and(|t| t.is_dir()) {
-                out.extend(walk_all(&e.path()));
-            }
-        }
-    }
-    out
-}
 
 fn scene_path(name: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scenarios/scenes").join(format!("{name}.json"))

@@ -8,28 +8,9 @@
 use std::path::{Path, PathBuf};
 
 #[allow(dead_code)]
-use crate::common;
+use crate::common::{self, TempDir};
 use std::process::{Command, Output};
 
-struct TempDir(PathBuf);
-
-impl TempDir {
-    fn new(name: &str) -> TempDir {
-        let dir = std::env::temp_dir().join(format!("s2sim-ego-mlp-cli-{}-{name}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        TempDir(dir)
-    }
-    fn path(&self) -> &Path {
-        &self.0
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
 
 fn s2sim(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_s2sim")).args(args).output().expect("run s2sim")

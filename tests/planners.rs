@@ -2,9 +2,9 @@
 //! replay reproduces the expert, PDM-Closed as a planner follows its reference, and the submission round trip
 //! (`plan` → file → `score --submission`) gives the same rows as `score --planner`.
 
-use std::path::{Path, PathBuf};
+use crate::common::TempDir;
+use std::path::Path;
 use std::process::{Command, Output};
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use serde_json::{json, Value};
 
@@ -13,26 +13,6 @@ use s2sim::submission::{Submission, SUBMISSION_SCHEMA};
 use sim::format::parse_scenario;
 use sim::Scenario;
 
-struct TempDir(PathBuf);
-
-impl TempDir {
-    fn new(name: &str) -> TempDir {
-        static N: AtomicUsize = AtomicUsize::new(0);
-        let dir = std::env::temp_dir().join(format!("s2sim-planners-{}-{}-{name}", std::process::id(), N.fetch_add(1, Ordering::Relaxed)));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        TempDir(dir)
-    }
-    fn path(&self) -> &Path {
-        &self.0
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
 
 /// A straight road along the world heading `heading` (simple map form, 8 m wide, speed limit 15 m/s), ego at
 /// `origin` with body-frame speed `v`; `lead` adds a car 25 m ahead at 6 m/s; `expert` adds an `expert` candidate

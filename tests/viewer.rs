@@ -5,7 +5,7 @@
 //! `../shared` unless `S2SIM_REQUIRE_SHARED=1`.
 #![cfg(feature = "viewer")]
 
-use crate::common;
+use crate::common::{self, TempDir};
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -19,22 +19,6 @@ const COLLISION_CASE: &str = "lead_vehicle_000"; // NC 0: at-fault collision at 
 const OFF_ROAD_CASE: &str = "road_free_002"; // DAC 0
 const PASSING_CASE: &str = "road_free_000"; // PDMS 1
 
-struct TempDir(PathBuf);
-
-impl TempDir {
-    fn new(name: &str) -> TempDir {
-        let dir = std::env::temp_dir().join(format!("s2sim-viewer-{name}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).expect("temp dir");
-        TempDir(dir)
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
 
 /// `.venv/bin/python` with rerun-sdk 0.36.3, or `None` after a loud message.
 fn python() -> Option<PathBuf> {

@@ -41,7 +41,8 @@ pub fn f(v: &serde_json::Value) -> f64 {
     v.as_f64().unwrap_or(f64::INFINITY)
 }
 
-/// A temporary folder under `std::env::temp_dir()`, unique to this process and call, removed on drop.
+/// A temporary folder under `std::env::temp_dir()`, unique to this process and call, removed on drop (with the
+/// permissions a test took away given back first, so that it can be removed).
 pub struct TempDir(pub PathBuf);
 
 impl TempDir {
@@ -53,10 +54,42 @@ impl TempDir {
         std::fs::create_dir_all(&dir).expect("temp folder");
         TempDir(dir)
     }
+
+    pub fn path(&self) -> &std::path::Path {
+        &self.0
+    }
+
+    /// Writes `name` inside the folder and returns its path.
+    pub fn write(&self, name: &str, contents: impl AsRef<[u8]>) -> PathBuf {
+        let p = self.0.join(name);
+        std::fs::write(&p, contents).expect("writable temp file");
+        p
+    }
+}
+
+/// Gives every folder and file below `dir` (symbolic links not followed) its owner's permissions back.
+fn restore_permissions(dir: &std::path::Path) {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let _ = std::fs::set_permissions(dir, std::fs::Permissions::from_mode(0o755));
+        if let Ok(rd) = std::fs::read_dir(dir) {
+            for e in rd.flatten() {
+                match e.file_type() {
+                    Ok(t) if t.is_dir() => restore_permissions(&e.path()),
+                    Ok(t) if t.is_file() => {
+                        let _ = std::fs::set_permissions(e.path(), std::fs::Permissions::from_mode(0o644));
+                    }
+                    _ => {}
+                }
+            }
+        }
+    }
 }
 
 impl Drop for TempDir {
     fn drop(&mut self) {
+        restore_permissions(&self.0);
         let _ = std::fs::remove_dir_all(&self.0);
     }
 }
