@@ -47,7 +47,8 @@ pub fn run_bench(opts: &BenchOptions) -> anyhow::Result<String> {
         .collect::<anyhow::Result<_>>()?;
     let n_traj: usize = scenarios.iter().map(|s| s.candidates.len()).sum();
     let iters = opts.iterations.max(1);
-    let (mut load_us, mut prep_us, mut roll_us, mut sim_us, mut pdm_us) = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut load_us, mut prep_us, mut roll_us, mut sim_us, mut pdm_us) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let mut checksum = 0.0;
     for _ in 0..iters {
         let t = Instant::now();
@@ -114,7 +115,9 @@ pub fn run_bench(opts: &BenchOptions) -> anyhow::Result<String> {
     out.push_str(&format!("| prepare (route, centerline, drivable map, observation) | {p:.1} | scene |\n"));
     out.push_str(&format!("| simulate + score | {r:.1} | trajectory |\n"));
     out.push_str(&format!("| of which simulate (interpolate, LQR, bicycle) | {sm:.1} | trajectory |\n"));
-    out.push_str(&format!("| PDM-Closed reference (15 proposals: IDM, simulate, score; then its own rollout) | {pc:.1} | scene |\n"));
+    out.push_str(&format!(
+        "| PDM-Closed reference (15 proposals: IDM, simulate, score; then its own rollout) | {pc:.1} | scene |\n"
+    ));
     out.push_str(&format!(
         "\nMetric-cache equivalent (prepare + PDM-Closed): {:.1} µs per scene; the original spends 140–310 ms ({:.0}× at 140 ms).\n",
         p + pc,

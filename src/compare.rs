@@ -59,7 +59,10 @@ pub fn read_rows(path: &Path) -> anyhow::Result<(BTreeMap<String, [f64; 7]>, BTr
     let mut reader = csv::Reader::from_path(path).with_context(|| format!("{}: cannot read", path.display()))?;
     let headers = reader.headers().with_context(|| format!("{}: no CSV header", path.display()))?.clone();
     let col = |name: &str| {
-        headers.iter().position(|h| h == name).with_context(|| format!("{}: no column `{name}` (not a `s2sim score` CSV)", path.display()))
+        headers
+            .iter()
+            .position(|h| h == name)
+            .with_context(|| format!("{}: no column `{name}` (not a `s2sim score` CSV)", path.display()))
     };
     let (tok, cand, valid) = (col("token")?, col("candidate")?, col("valid")?);
     let metric_cols: Vec<usize> = METRICS.iter().map(|(m, _)| col(m)).collect::<anyhow::Result<_>>()?;
@@ -74,7 +77,9 @@ pub fn read_rows(path: &Path) -> anyhow::Result<(BTreeMap<String, [f64; 7]>, BTr
         let mut v = [0.0; 7];
         for (k, &c) in metric_cols.iter().enumerate() {
             let s = rec.get(c).unwrap_or_default();
-            v[k] = s.parse().with_context(|| format!("{}: row {}, column `{}`: `{s}` is not a number", path.display(), i + 2, METRICS[k].0))?;
+            v[k] = s.parse().with_context(|| {
+                format!("{}: row {}, column `{}`: `{s}` is not a number", path.display(), i + 2, METRICS[k].0)
+            })?;
         }
         candidates.insert(rec.get(cand).unwrap_or_default().to_string());
         if rows.insert(token.to_string(), v).is_some() {
@@ -103,7 +108,8 @@ pub fn paired(base: &[f64], new: &[f64], resamples: usize, seed: u64) -> Paired 
     let diffs: Vec<f64> = new.iter().zip(base).map(|(a, b)| a - b).collect();
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
     let mut rng = SplitMix64::new(seed);
-    let mut boots: Vec<f64> = (0..resamples).map(|_| (0..n).map(|_| diffs[rng.below(n)]).sum::<f64>() / n as f64).collect();
+    let mut boots: Vec<f64> =
+        (0..resamples).map(|_| (0..n).map(|_| diffs[rng.below(n)]).sum::<f64>() / n as f64).collect();
     boots.sort_by(|a, b| a.total_cmp(b));
     let q = |p: f64| if boots.is_empty() { f64::NAN } else { boots[((boots.len() - 1) as f64 * p).round() as usize] };
     Paired {
@@ -126,18 +132,27 @@ pub fn run_compare(args: &CompareArgs) -> anyhow::Result<bool> {
         None => None,
         Some(p) => {
             let text = std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?;
-            let v: serde_json::Value = serde_json::from_str(&text).with_context(|| format!("{}: not JSON", p.display()))?;
+            let v: serde_json::Value =
+                serde_json::from_str(&text).with_context(|| format!("{}: not JSON", p.display()))?;
             let field = match args.side {
                 Side::Val => "val_tokens",
                 Side::Train => "train_tokens",
             };
-            let tokens = v[field].as_array().with_context(|| format!("{}: no `{field}` list (not a split file of `s2sim train`)", p.display()))?;
+            let tokens = v[field]
+                .as_array()
+                .with_context(|| format!("{}: no `{field}` list (not a split file of `s2sim train`)", p.display()))?;
             Some(tokens.iter().filter_map(|t| t.as_str().map(String::from)).collect())
         }
     };
     let wanted = |t: &String| keep.as_ref().is_none_or(|k| k.contains(t));
     let paired_tokens: Vec<&String> = base.keys().filter(|t| new.contains_key(*t) && wanted(t)).collect();
-    anyhow::ensure!(!paired_tokens.is_empty(), "no scene is valid in both {} and {}{}", args.base.display(), args.new.display(), if keep.is_some() { " on that side of the split" } else { "" });
+    anyhow::ensure!(
+        !paired_tokens.is_empty(),
+        "no scene is valid in both {} and {}{}",
+        args.base.display(),
+        args.new.display(),
+        if keep.is_some() { " on that side of the split" } else { "" }
+    );
     let only_base = base.keys().filter(|t| !new.contains_key(*t) && wanted(t)).count();
     let only_new = new.keys().filter(|t| !base.contains_key(*t) && wanted(t)).count();
     let names = |s: &BTreeSet<String>| s.iter().cloned().collect::<Vec<_>>().join(", ");
@@ -156,7 +171,9 @@ pub fn run_compare(args: &CompareArgs) -> anyhow::Result<bool> {
         args.bootstrap,
         args.seed
     );
-    text.push_str("| metric | base | new | new − base | 95 % CI | better | worse | tied |\n|---|---|---|---|---|---|---|---|\n");
+    text.push_str(
+        "| metric | base | new | new − base | 95 % CI | better | worse | tied |\n|---|---|---|---|---|---|---|---|\n",
+    );
     for (k, (_, label)) in METRICS.iter().enumerate() {
         let b: Vec<f64> = paired_tokens.iter().map(|t| base[*t][k]).collect();
         let n: Vec<f64> = paired_tokens.iter().map(|t| new[*t][k]).collect();

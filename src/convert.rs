@@ -169,7 +169,12 @@ pub fn run_convert(cmd: ConvertCommand) -> anyhow::Result<bool> {
                 .zip(&names)
                 .map(|(l, name)| {
                     // Tokens use the log name's first 8 characters, more when another log of the run shares them.
-                    let opts = Av2Options { stride_s, agents_10hz, token_chars: unique_prefix_len(name, &names, 8), ..Default::default() };
+                    let opts = Av2Options {
+                        stride_s,
+                        agents_10hz,
+                        token_chars: unique_prefix_len(name, &names, 8),
+                        ..Default::default()
+                    };
                     (l.clone(), convert_log(l, &opts).map_err(|e| e.to_string()))
                 })
                 .collect();
@@ -198,12 +203,18 @@ pub fn run_convert(cmd: ConvertCommand) -> anyhow::Result<bool> {
             let mut failed = Vec::new();
             for input in collect(&paths) {
                 match input {
-                    Input::File(p) if p.extension().is_some_and(|e| e.eq_ignore_ascii_case("json")) => match json_scene(&p) {
-                        Ok(s) => scenes.push(s),
-                        Err(e) => failed.push((p, Err(e))),
-                    },
-                    Input::File(p) => failed.push((p.clone(), Err(format!("{}: not a JSON scenario file", p.display())))),
-                    Input::Problem { path, error } => failed.push((path.clone(), Err(format!("{}: {error}", path.display())))),
+                    Input::File(p) if p.extension().is_some_and(|e| e.eq_ignore_ascii_case("json")) => {
+                        match json_scene(&p) {
+                            Ok(s) => scenes.push(s),
+                            Err(e) => failed.push((p, Err(e))),
+                        }
+                    }
+                    Input::File(p) => {
+                        failed.push((p.clone(), Err(format!("{}: not a JSON scenario file", p.display()))))
+                    }
+                    Input::Problem { path, error } => {
+                        failed.push((path.clone(), Err(format!("{}: {error}", path.display()))))
+                    }
                 }
             }
             let name = paths.first().map(|p| stem(p)).unwrap_or_else(|| "scenes".into());
@@ -216,7 +227,9 @@ pub fn run_convert(cmd: ConvertCommand) -> anyhow::Result<bool> {
             let r = files.iter().map(|f| (f.clone(), mcap_log(f))).collect();
             (output, r, "mcap")
         }
-        ConvertCommand::NavsimCache { dir, output, submission } => (output, navsim_logs(&dir, submission.as_deref())?, "navsim"),
+        ConvertCommand::NavsimCache { dir, output, submission } => {
+            (output, navsim_logs(&dir, submission.as_deref())?, "navsim")
+        }
     };
     if output.out.is_none() && output.mcap.is_none() {
         bail!("give --out DIR and/or --mcap FILE");
@@ -262,7 +275,9 @@ pub fn run_convert(cmd: ConvertCommand) -> anyhow::Result<bool> {
                     match output.format {
                         OutFormat::Json => {
                             for s in &log.scenes {
-                                write(&s.token, ".json", &|p| write_atomic(p, &s.json).map_err(|e| format!("writing {}: {e}", p.display())));
+                                write(&s.token, ".json", &|p| {
+                                    write_atomic(p, &s.json).map_err(|e| format!("writing {}: {e}", p.display()))
+                                });
                             }
                         }
                         OutFormat::Mcap => {
@@ -325,8 +340,15 @@ fn navsim_logs(dir: &Path, submission: Option<&Path>) -> anyhow::Result<Vec<(Pat
             let cache = scenarios::navsim::read_metric_cache(file).map_err(|m| m.to_string())?;
             let cand = match &sub {
                 Some(s) => {
-                    let t = s.trajectories.get(&e.token).ok_or_else(|| format!("{}: the submission has no trajectory for {}", file.display(), e.token))?;
-                    Some(SceneCandidate { name: s.planner.clone(), poses: t.poses.clone(), interval_length_s: t.interval_length, float32: t.float32 })
+                    let t = s.trajectories.get(&e.token).ok_or_else(|| {
+                        format!("{}: the submission has no trajectory for {}", file.display(), e.token)
+                    })?;
+                    Some(SceneCandidate {
+                        name: s.planner.clone(),
+                        poses: t.poses.clone(),
+                        interval_length_s: t.interval_length,
+                        float32: t.float32,
+                    })
                 }
                 None => None,
             };
@@ -338,7 +360,13 @@ fn navsim_logs(dir: &Path, submission: Option<&Path>) -> anyhow::Result<Vec<(Pat
             Err(m) => out.push((dir.join(&e.token), Err(m))),
         }
     }
-    out.insert(0, (dir.to_path_buf(), Ok(ConvertedLog { log_id: stem_of_dir(dir), scenes, dropped: Vec::new(), warnings: Vec::new() })));
+    out.insert(
+        0,
+        (
+            dir.to_path_buf(),
+            Ok(ConvertedLog { log_id: stem_of_dir(dir), scenes, dropped: Vec::new(), warnings: Vec::new() }),
+        ),
+    );
     Ok(out)
 }
 

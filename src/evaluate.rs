@@ -100,7 +100,11 @@ pub fn scene_context<'a>(scenario: &Scenario, prepared: &'a PreparedScene) -> Re
 }
 
 /// Computes the scene's EP reference (no cache).
-pub fn compute_reference(scenario: &Scenario, prepared: &PreparedScene, ctx: &SceneContext) -> Result<SceneReference, String> {
+pub fn compute_reference(
+    scenario: &Scenario,
+    prepared: &PreparedScene,
+    ctx: &SceneContext,
+) -> Result<SceneReference, String> {
     let entry = |weighted: f64, raw: f64, nc: f64, dac: f64, traj: Vec<[f64; 3]>| CachedReference {
         schema: CACHE_SCHEMA.into(),
         s2sim_version: env!("CARGO_PKG_VERSION").into(),
@@ -156,7 +160,9 @@ pub fn evaluate_scene_cached(scenario: &Scenario, cache: Option<&ReferenceCache>
     let ctx = scene_context(scenario, &prepared)?;
     let cached = cache.and_then(|c| c.get(&scene_key(scenario)));
     let reference = match cached {
-        Some(entry) => SceneReference { weighted_progress_m: entry.weighted_progress_m, rollout: None, pdm_closed: None, entry },
+        Some(entry) => {
+            SceneReference { weighted_progress_m: entry.weighted_progress_m, rollout: None, pdm_closed: None, entry }
+        }
         None => {
             let r = compute_reference(scenario, &prepared, &ctx)?;
             if let Some(c) = cache {
@@ -195,7 +201,9 @@ pub fn checked_finite(s: PdmScore) -> Result<PdmScore, String> {
     ];
     match fields.iter().find(|(_, v)| !v.is_finite()) {
         None => Ok(s),
-        Some((name, v)) => Err(format!("{name} is {v}: the scene's numbers overflow the arithmetic (check its coordinates)")),
+        Some((name, v)) => {
+            Err(format!("{name} is {v}: the scene's numbers overflow the arithmetic (check its coordinates)"))
+        }
     }
 }
 
@@ -208,7 +216,11 @@ pub fn scene_rows(scenario: &Scenario, cache: Option<&ReferenceCache>) -> Vec<Ro
 pub type SceneObserver<'a> = &'a (dyn Fn(&Scenario, &SceneEvaluation) + Sync);
 
 /// [`scene_rows`], handing the full evaluation to `observer` (when given) before it is reduced to rows.
-pub fn scene_rows_observed(scenario: &Scenario, cache: Option<&ReferenceCache>, observer: Option<SceneObserver>) -> Vec<Row> {
+pub fn scene_rows_observed(
+    scenario: &Scenario,
+    cache: Option<&ReferenceCache>,
+    observer: Option<SceneObserver>,
+) -> Vec<Row> {
     if scenario.candidates.is_empty() {
         return vec![Row::invalid(&scenario.token, "*", "candidates: the scene has no candidate trajectory")];
     }
@@ -217,11 +229,10 @@ pub fn scene_rows_observed(scenario: &Scenario, cache: Option<&ReferenceCache>, 
             if let Some(observe) = observer {
                 observe(scenario, &ev);
             }
-            ev
-            .candidates
-            .into_iter()
-            .map(|c| Row { token: scenario.token.clone(), candidate: c.name, result: checked_finite(c.score) })
-            .collect()
+            ev.candidates
+                .into_iter()
+                .map(|c| Row { token: scenario.token.clone(), candidate: c.name, result: checked_finite(c.score) })
+                .collect()
         }
         Err(e) => scenario.candidates.iter().map(|c| Row::invalid(&scenario.token, &c.name, e.clone())).collect(),
     }

@@ -94,8 +94,12 @@ pub fn read_run(path: &Path, name: &str) -> anyhow::Result<Run> {
         .flexible(true)
         .from_path(path)
         .with_context(|| format!("{}: cannot read", path.display()))?;
-    let headers: Vec<String> =
-        reader.headers().with_context(|| format!("{}: no CSV header", path.display()))?.iter().map(|s| s.to_string()).collect();
+    let headers: Vec<String> = reader
+        .headers()
+        .with_context(|| format!("{}: no CSV header", path.display()))?
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
     let col = |n: &str| headers.iter().position(|h| h == n);
     let records: Vec<csv::StringRecord> = reader
         .records()
@@ -107,7 +111,9 @@ pub fn read_run(path: &Path, name: &str) -> anyhow::Result<Run> {
         if s.is_empty() {
             return Ok(None);
         }
-        let v: f64 = s.parse().with_context(|| format!("{}: row {line}, column `{what}`: `{s}` is not a number", path.display()))?;
+        let v: f64 = s
+            .parse()
+            .with_context(|| format!("{}: row {line}, column `{what}`: `{s}` is not a number", path.display()))?;
         anyhow::ensure!(v.is_finite(), "{}: row {line}, column `{what}`: not finite", path.display());
         Ok(Some(v))
     };
@@ -242,7 +248,10 @@ fn histogram(title: &str, values: &[f64], color: RGBColor) -> Svg {
         chart.configure_mesh().x_desc("PDMS").y_desc("scenes").draw().map_err(plot_err)?;
         chart
             .draw_series(counts.iter().enumerate().map(|(i, &c)| {
-                Rectangle::new([(i as f64 / 10.0 + 0.005, 0.0), ((i + 1) as f64 / 10.0 - 0.005, c as f64)], color.filled())
+                Rectangle::new(
+                    [(i as f64 / 10.0 + 0.005, 0.0), ((i + 1) as f64 / 10.0 - 0.005, c as f64)],
+                    color.filled(),
+                )
             }))
             .map_err(plot_err)?;
         root.present().map_err(plot_err)?;
@@ -304,7 +313,14 @@ fn failing(m: &[f64; 7]) -> String {
     }
 }
 
-fn score_section(out: &mut String, name: &str, rows: &[SceneRow], average: Option<[f64; 7]>, args: &ReportArgs, idx: usize) -> anyhow::Result<()> {
+fn score_section(
+    out: &mut String,
+    name: &str,
+    rows: &[SceneRow],
+    average: Option<[f64; 7]>,
+    args: &ReportArgs,
+    idx: usize,
+) -> anyhow::Result<()> {
     let valid: Vec<&[f64; 7]> = rows.iter().filter_map(|r| r.metrics.as_ref()).collect();
     let avg = average.or_else(|| {
         (!valid.is_empty()).then(|| {
@@ -344,11 +360,24 @@ fn score_section(out: &mut String, name: &str, rows: &[SceneRow], average: Optio
     ];
     let mut ep: Vec<f64> = valid.iter().map(|m| m[3]).collect();
     ep.sort_by(f64::total_cmp);
-    let qs: Vec<(String, f64)> = [0.1, 0.25, 0.5, 0.75, 0.9].iter().map(|&p| (format!("p{}", (p * 100.0) as u32), quantile(&ep, p))).collect();
+    let qs: Vec<(String, f64)> =
+        [0.1, 0.25, 0.5, 0.75, 0.9].iter().map(|&p| (format!("p{}", (p * 100.0) as u32), quantile(&ep, p))).collect();
     let _ = writeln!(out, "<div class=\"plots\">");
-    let _ = writeln!(out, "<figure class=\"plot\">{}</figure>", histogram(&format!("PDMS — {name}"), &pdms, RGBColor(31, 119, 180))?);
-    let _ = writeln!(out, "<figure class=\"plot\">{}</figure>", bar_chart("failure rate (share of valid rows)", &fails, 1.0, RGBColor(214, 39, 40))?);
-    let _ = writeln!(out, "<figure class=\"plot\">{}</figure>", bar_chart("EP quantiles", &qs, 1.0, RGBColor(44, 160, 44))?);
+    let _ = writeln!(
+        out,
+        "<figure class=\"plot\">{}</figure>",
+        histogram(&format!("PDMS — {name}"), &pdms, RGBColor(31, 119, 180))?
+    );
+    let _ = writeln!(
+        out,
+        "<figure class=\"plot\">{}</figure>",
+        bar_chart("failure rate (share of valid rows)", &fails, 1.0, RGBColor(214, 39, 40))?
+    );
+    let _ = writeln!(
+        out,
+        "<figure class=\"plot\">{}</figure>",
+        bar_chart("EP quantiles", &qs, 1.0, RGBColor(44, 160, 44))?
+    );
     let _ = writeln!(out, "</div>");
     let _ = writeln!(out, "<table class=\"rates\"><tr>");
     for (l, v) in fails.iter().chain(qs.iter()) {
@@ -454,24 +483,39 @@ fn stress_section(out: &mut String, name: &str, rows: &[EpisodeRow], idx: usize)
         );
         bars.push((format!("{env} {d}"), if p.is_empty() { 0.0 } else { mean(p) }));
     }
-    let _ = writeln!(out, "</table><figure class=\"plot\">{}</figure></section>", bar_chart("PDMS per environment and density", &bars, 1.0, RGBColor(148, 103, 189))?);
+    let _ = writeln!(
+        out,
+        "</table><figure class=\"plot\">{}</figure></section>",
+        bar_chart("PDMS per environment and density", &bars, 1.0, RGBColor(148, 103, 189))?
+    );
     Ok(())
 }
 
 /// The whole page.
 pub fn render_report(runs: &[Run], args: &ReportArgs) -> anyhow::Result<String> {
     let mut out = String::new();
-    out.push_str("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>s2sim report</title><style>\n");
+    out.push_str(
+        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>s2sim report</title><style>\n",
+    );
     out.push_str("body{font-family:sans-serif;margin:1.5em;color:#222}table{border-collapse:collapse;margin:.6em 0}");
     out.push_str("td,th{border:1px solid #ccc;padding:3px 8px;font-size:13px}th{background:#f3f3f3;cursor:default}");
     out.push_str(".sortable th{cursor:pointer}.plots{display:flex;flex-wrap:wrap;gap:8px}figure.plot{margin:0}code{font-size:12px}");
     out.push_str("\n</style></head><body>\n<h1>s2sim report</h1>\n<p>");
     for r in runs {
-        let _ = write!(out, "<a href=\"#run{}\">{}</a> ", runs.iter().position(|x| std::ptr::eq(x, r)).unwrap_or(0), esc(r.name()));
+        let _ = write!(
+            out,
+            "<a href=\"#run{}\">{}</a> ",
+            runs.iter().position(|x| std::ptr::eq(x, r)).unwrap_or(0),
+            esc(r.name())
+        );
     }
     out.push_str("</p>\n");
     if let Some(rrd) = &args.rerun {
-        let _ = writeln!(out, "<p>Rerun recording of these runs: <code>rerun {}</code></p>", esc(&rrd.display().to_string()));
+        let _ = writeln!(
+            out,
+            "<p>Rerun recording of these runs: <code>rerun {}</code></p>",
+            esc(&rrd.display().to_string())
+        );
     }
     let scores: Vec<(&str, &[SceneRow])> = runs
         .iter()
@@ -511,12 +555,17 @@ pub fn run_report(args: &ReportArgs) -> anyhow::Result<bool> {
         .iter()
         .enumerate()
         .map(|(i, p)| {
-            let name = args.names.get(i).cloned().unwrap_or_else(|| p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default());
+            let name = args
+                .names
+                .get(i)
+                .cloned()
+                .unwrap_or_else(|| p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default());
             read_run(p, &name)
         })
         .collect::<anyhow::Result<_>>()?;
     let html = render_report(&runs, args)?;
-    crate::report::write_atomic(&args.out, html.as_bytes()).with_context(|| format!("writing {}", args.out.display()))?;
+    crate::report::write_atomic(&args.out, html.as_bytes())
+        .with_context(|| format!("writing {}", args.out.display()))?;
     eprintln!("report: {} run(s) → {}", runs.len(), args.out.display());
     Ok(true)
 }

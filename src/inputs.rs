@@ -238,8 +238,8 @@ pub fn load_all(path: &Path) -> Result<Vec<Scenario>, String> {
         .iter()
         .enumerate()
         .map(|(i, m)| {
-            let mut s =
-                sim::format::parse_scenario(&m.json).map_err(|e| format!("{}: message {i} on /s2sim/scene: {e}", path.display()))?;
+            let mut s = sim::format::parse_scenario(&m.json)
+                .map_err(|e| format!("{}: message {i} on /s2sim/scene: {e}", path.display()))?;
             attach_camera_images(&mut s, path)?;
             Ok(s)
         })

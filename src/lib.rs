@@ -8,13 +8,15 @@ pub mod compare;
 pub mod convert;
 pub mod evaluate;
 pub mod html_report;
-pub mod reference_cache;
 pub mod inputs;
-pub mod navsim_cache;
 pub mod navsim_bench;
+pub mod navsim_cache;
 pub mod navsim_csv;
 pub mod plan;
 pub mod progress;
+#[cfg(feature = "reactive")]
+pub mod reactive;
+pub mod reference_cache;
 pub mod render;
 pub mod report;
 pub mod run;
@@ -24,5 +26,3 @@ pub mod train;
 pub mod train_s2planner;
 pub mod viewer;
 pub mod vocabulary;
-#[cfg(feature = "reactive")]
-pub mod reactive;

@@ -10,8 +10,8 @@ use s2sim::progress::Progress;
 
 use s2sim::bench::{run_bench, BenchOptions};
 use s2sim::inputs::collect;
-use s2sim::report::{csv_field, render, write_atomic, Format, Summary};
 use s2sim::reference_cache::ReferenceCache;
+use s2sim::report::{csv_field, render, write_atomic, Format, Summary};
 use s2sim::run::{prepare_inputs, score_inputs_observed};
 
 /// Simulation-in-the-loop evaluation of driving planners with NAVSIM v1.1's PDM score.
@@ -293,8 +293,11 @@ const SHOWN_INVALID: usize = 5;
 /// The first [`SHOWN_INVALID`] invalid rows' reasons, one line each, then how many more there are.
 fn invalid_lines(rows: &[s2sim::evaluate::Row], out: &std::path::Path) -> Vec<String> {
     let invalid: Vec<_> = rows.iter().filter_map(|r| r.result.as_ref().err().map(|e| (r, e))).collect();
-    let mut lines: Vec<String> =
-        invalid.iter().take(SHOWN_INVALID).map(|(r, e)| format!("invalid: {} / {}: {e}", r.token, r.candidate)).collect();
+    let mut lines: Vec<String> = invalid
+        .iter()
+        .take(SHOWN_INVALID)
+        .map(|(r, e)| format!("invalid: {} / {}: {e}", r.token, r.candidate))
+        .collect();
     if invalid.len() > SHOWN_INVALID {
         lines.push(format!("… and {} more invalid rows in {}", invalid.len() - SHOWN_INVALID, out.display()));
     }
@@ -352,12 +355,21 @@ fn score(
     }
     let s = Summary::of(&rows);
     let mean = s.score.map(|v| format!("{v:.4}")).unwrap_or_else(|| "n/a".into());
-    s2sim::report::note(&format!("{} rows: {} valid, {} invalid; mean PDMS over valid rows {mean}", s.rows, s.valid, s.invalid));
+    s2sim::report::note(&format!(
+        "{} rows: {} valid, {} invalid; mean PDMS over valid rows {mean}",
+        s.rows, s.valid, s.invalid
+    ));
     Ok(s.invalid == 0)
 }
 
 /// `score PATH... --vocabulary FILE --out F.npz|F.csv`: every scene × proposal, streamed.
-fn score_vocabulary(vocab: &std::path::Path, paths: Vec<PathBuf>, out: &std::path::Path, threads: usize, cache: Option<PathBuf>) -> anyhow::Result<bool> {
+fn score_vocabulary(
+    vocab: &std::path::Path,
+    paths: Vec<PathBuf>,
+    out: &std::path::Path,
+    threads: usize,
+    cache: Option<PathBuf>,
+) -> anyhow::Result<bool> {
     let mut all = paths.clone();
     all.push(vocab.to_path_buf());
     require_existing(&all)?;
@@ -399,7 +411,8 @@ fn score_navsim(
     let listing = scenarios::navsim::list_cache(dir).map_err(anyhow::Error::msg)?;
     let bar = Progress::new(listing.entries.len(), "scoring", "tokens")?;
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().context("building the thread pool")?;
-    let (rows, warnings) = pool.install(|| s2sim::navsim_cache::score_navsim_cache(dir, &listing, &submission, &|| bar.inc()));
+    let (rows, warnings) =
+        pool.install(|| s2sim::navsim_cache::score_navsim_cache(dir, &listing, &submission, &|| bar.inc()));
     bar.finish();
     for w in &warnings {
         eprintln!("warning: {w}");
@@ -479,7 +492,9 @@ fn main() -> ExitCode {
         Command::Prepare { paths, cache, threads, print_keys } => prepare_cmd(paths, cache, threads, print_keys),
         Command::Convert(cmd) => s2sim::convert::run_convert(cmd),
         Command::Train(args) => require_existing(&args.scenes).and_then(|()| s2sim::train::run_train(&args)),
-        Command::ComputeReport(args) => require_existing(&args.paths).and_then(|()| s2sim::train::run_compute_report(&args)),
+        Command::ComputeReport(args) => {
+            require_existing(&args.paths).and_then(|()| s2sim::train::run_compute_report(&args))
+        }
         Command::Stress(args) => s2sim::stress::run_stress(&args),
         Command::Render(args) => require_existing(&args.paths).and_then(|()| s2sim::render::run_render(&args)),
         Command::Compare(args) => s2sim::compare::run_compare(&args),

@@ -37,10 +37,17 @@ pub fn run_navsim_bench(dir: &Path, submission: &Path, iterations: usize) -> any
         }
         read_us.push(t.elapsed().as_secs_f64() * 1e6 / n);
         let t = Instant::now();
-        let raw: Vec<Vec<u8>> = files.iter().map(|(f, b, _)| decompress_xz(&f.display().to_string(), b, MAX_PICKLE_BYTES)).collect::<Result<_, _>>()?;
+        let raw: Vec<Vec<u8>> = files
+            .iter()
+            .map(|(f, b, _)| decompress_xz(&f.display().to_string(), b, MAX_PICKLE_BYTES))
+            .collect::<Result<_, _>>()?;
         lzma_us.push(t.elapsed().as_secs_f64() * 1e6 / n);
         let t = Instant::now();
-        let caches: Vec<_> = files.iter().zip(&raw).map(|((f, _, _), r)| parse_metric_cache(&f.display().to_string(), r)).collect::<Result<_, _>>()?;
+        let caches: Vec<_> = files
+            .iter()
+            .zip(&raw)
+            .map(|((f, _, _), r)| parse_metric_cache(&f.display().to_string(), r))
+            .collect::<Result<_, _>>()?;
         unpickle_us.push(t.elapsed().as_secs_f64() * 1e6 / n);
         let t = Instant::now();
         for (c, (_, _, traj)) in caches.iter().zip(&files) {
@@ -51,10 +58,18 @@ pub fn run_navsim_bench(dir: &Path, submission: &Path, iterations: usize) -> any
     let (r, l, u, s) = (median(read_us), median(lzma_us), median(unpickle_us), median(score_us));
     let total = r + l + u + s;
     let mut out = String::new();
-    out.push_str(&format!("# s2sim bench --navsim-cache ({} tokens, {} iterations, 1 thread)\n\n", files.len(), iterations.max(1)));
+    out.push_str(&format!(
+        "# s2sim bench --navsim-cache ({} tokens, {} iterations, 1 thread)\n\n",
+        files.len(),
+        iterations.max(1)
+    ));
     out.push_str("| stage (median) | per token |\n|---|---:|\n");
-    out.push_str(&format!("| read file | {r:.0} µs |\n| lzma decompress | {l:.0} µs |\n| unpickle → s2sim types | {u:.0} µs |\n"));
-    out.push_str(&format!("| score (2 proposals: simulate + metrics) | {s:.0} µs |\n| **total** | **{total:.0} µs** |\n\n"));
+    out.push_str(&format!(
+        "| read file | {r:.0} µs |\n| lzma decompress | {l:.0} µs |\n| unpickle → s2sim types | {u:.0} µs |\n"
+    ));
+    out.push_str(&format!(
+        "| score (2 proposals: simulate + metrics) | {s:.0} µs |\n| **total** | **{total:.0} µs** |\n\n"
+    ));
     out.push_str(&format!(
         "Against navsim's `pdm_score` (20–40 ms per token on this machine): {:.0}–{:.0}× for load + score.\n",
         20_000.0 / total,

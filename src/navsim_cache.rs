@@ -89,7 +89,12 @@ pub fn cache_row(token: &str, file: &Result<PathBuf, String>, submission: &Submi
 /// The rows of a navsim cache folder scored against a submission, in the metadata's order, on the current rayon
 /// pool; `on_done` is called once per token. Returns the rows and warnings (no metadata, duplicates, submission
 /// tokens without a cache entry).
-pub fn score_navsim_cache(dir: &Path, listing: &CacheListing, submission: &Submission, on_done: &(dyn Fn() + Sync)) -> (Vec<Row>, Vec<String>) {
+pub fn score_navsim_cache(
+    dir: &Path,
+    listing: &CacheListing,
+    submission: &Submission,
+    on_done: &(dyn Fn() + Sync),
+) -> (Vec<Row>, Vec<String>) {
     let rows: Vec<Row> = listing
         .entries
         .par_iter()
@@ -103,7 +108,11 @@ pub fn score_navsim_cache(dir: &Path, listing: &CacheListing, submission: &Submi
     let extra = crate::plan::extra_tokens(submission, &rows);
     if !extra.is_empty() {
         let shown: Vec<&str> = extra.iter().take(10).map(|t| t.as_str()).collect();
-        let more = if extra.len() > shown.len() { format!(", … ({} more)", extra.len() - shown.len()) } else { String::new() };
+        let more = if extra.len() > shown.len() {
+            format!(", … ({} more)", extra.len() - shown.len())
+        } else {
+            String::new()
+        };
         warnings.push(format!(
             "the submission holds {} token(s) without a cache entry in {} (ignored): {}{more}",
             extra.len(),

@@ -19,7 +19,7 @@ use planner::{plan_scenario, Planner};
 use crate::evaluate::{scene_rows_observed, Row, SceneObserver};
 use crate::inputs::{fallback_token, load_all, Input};
 use crate::reference_cache::ReferenceCache;
-use crate::submission::{SubmittedTrajectory, Submission};
+use crate::submission::{Submission, SubmittedTrajectory};
 
 /// Where the trajectories to score come from.
 #[derive(Clone, Copy)]
@@ -87,7 +87,9 @@ pub fn map_scenes<T: Send>(
         .par_iter()
         .map(|input| {
             let out = match input {
-                Input::Problem { path, error } => vec![problem(fallback_token(path), format!("{}: {error}", path.display()))],
+                Input::Problem { path, error } => {
+                    vec![problem(fallback_token(path), format!("{}: {error}", path.display()))]
+                }
                 Input::File(path) => match load_all(path) {
                     Ok(scenes) => scenes.into_par_iter().flat_map_iter(per_scene).collect(),
                     Err(e) => vec![problem(fallback_token(path), e)],
@@ -154,12 +156,9 @@ pub fn plan_inputs(inputs: &[Input], planner: &dyn Planner, on_done: &(dyn Fn() 
         Problem(String),
         Scene(String, Result<Trajectory, String>),
     }
-    let outcomes = map_scenes(
-        inputs,
-        on_done,
-        &|token, e| Outcome::Problem(format!("{token}: {e}")),
-        &|s| vec![Outcome::Scene(s.token.clone(), plan_scenario(planner, &s, None).map_err(|e| e.to_string()))],
-    );
+    let outcomes = map_scenes(inputs, on_done, &|token, e| Outcome::Problem(format!("{token}: {e}")), &|s| {
+        vec![Outcome::Scene(s.token.clone(), plan_scenario(planner, &s, None).map_err(|e| e.to_string()))]
+    });
     let mut run = PlanRun { submission: Submission::new(planner.name()), problems: Vec::new(), planned: 0 };
     for o in outcomes {
         match o {
@@ -248,7 +247,11 @@ impl LoadedSource {
             let extra = extra_tokens(s, rows);
             if !extra.is_empty() {
                 let shown: Vec<&str> = extra.iter().take(10).map(|t| t.as_str()).collect();
-                let more = if extra.len() > shown.len() { format!(", … ({} more)", extra.len() - shown.len()) } else { String::new() };
+                let more = if extra.len() > shown.len() {
+                    format!(", … ({} more)", extra.len() - shown.len())
+                } else {
+                    String::new()
+                };
                 eprintln!(
                     "warning: the submission holds {} token(s) that no scored scene has (ignored): {}{more}",
                     extra.len(),
@@ -289,7 +292,8 @@ pub struct PlanArgs {
 /// stderr, recorded in the file's `failures` when the planner failed), `Err` on a run error.
 pub fn run_plan(args: &PlanArgs) -> anyhow::Result<bool> {
     use anyhow::Context;
-    let planner = planner::planner_with_options(&args.planner, &planner::PlannerOptions { checkpoint: args.checkpoint.clone() })?;
+    let planner =
+        planner::planner_with_options(&args.planner, &planner::PlannerOptions { checkpoint: args.checkpoint.clone() })?;
     let inputs = crate::inputs::collect(&args.paths);
     let bar = crate::progress::Progress::new(inputs.len(), "planning", "files")?;
     let pool = crate::run::thread_pool(args.threads)?;
@@ -297,7 +301,8 @@ pub fn run_plan(args: &PlanArgs) -> anyhow::Result<bool> {
     bar.finish();
     let mut written = Vec::new();
     if let Some(out) = &args.out {
-        crate::report::write_atomic(out, &run.submission.to_json()).with_context(|| format!("writing {}", out.display()))?;
+        crate::report::write_atomic(out, &run.submission.to_json())
+            .with_context(|| format!("writing {}", out.display()))?;
         written.push(out.display().to_string());
     }
     if let Some(out) = &args.navsim_submission {

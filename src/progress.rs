@@ -43,7 +43,10 @@ impl Progress {
                 .and_then(|v| v.trim().parse::<f64>().ok())
                 .filter(|s| s.is_finite() && *s >= 0.0)
                 .unwrap_or(DEFAULT_EVERY_S);
-            Ok(Progress { bar: ProgressBar::hidden(), plain: Some(Plain::new(len, what, unit, Duration::from_secs_f64(every))) })
+            Ok(Progress {
+                bar: ProgressBar::hidden(),
+                plain: Some(Plain::new(len, what, unit, Duration::from_secs_f64(every))),
+            })
         }
     }
 
@@ -76,12 +79,14 @@ impl Progress {
 /// The terminal bar, its rate with one decimal.
 fn bar(len: usize, what: &str, unit: &str) -> anyhow::Result<ProgressBar> {
     let bar = ProgressBar::new(len as u64);
-    let style = ProgressStyle::with_template(&format!("{{spinner}} {what} [{{bar:40}}] {{pos}}/{{len}} {unit} ({{rate}}, eta {{eta}}) {{msg}}"))
-        .context("progress bar template")?
-        .with_key("rate", |s: &ProgressState, w: &mut dyn std::fmt::Write| {
-            let _ = write!(w, "{}/s", rate_text(s.per_sec()));
-        })
-        .progress_chars("=> ");
+    let style = ProgressStyle::with_template(&format!(
+        "{{spinner}} {what} [{{bar:40}}] {{pos}}/{{len}} {unit} ({{rate}}, eta {{eta}}) {{msg}}"
+    ))
+    .context("progress bar template")?
+    .with_key("rate", |s: &ProgressState, w: &mut dyn std::fmt::Write| {
+        let _ = write!(w, "{}/s", rate_text(s.per_sec()));
+    })
+    .progress_chars("=> ");
     bar.set_style(style);
     Ok(bar)
 }
@@ -130,7 +135,10 @@ impl Plain {
         let now = Instant::now();
         if self.every.is_zero() || now.duration_since(state.1.unwrap_or(self.start)) >= self.every {
             state.1 = Some(now);
-            eprintln!("{}", plain_line(&self.what, &self.unit, state.0, self.len, now.duration_since(self.start), &state.2));
+            eprintln!(
+                "{}",
+                plain_line(&self.what, &self.unit, state.0, self.len, now.duration_since(self.start), &state.2)
+            );
         }
     }
 

@@ -176,7 +176,9 @@ impl ReferenceCache {
     pub fn get(&self, key: &str) -> Option<CachedReference> {
         let bytes = sim::limits::read_file(&self.path(key)).ok()?;
         let entry: CachedReference = serde_json::from_slice(&bytes).ok()?;
-        (entry.schema == CACHE_SCHEMA && entry.key == key && entry.s2sim_version == env!("CARGO_PKG_VERSION")
+        (entry.schema == CACHE_SCHEMA
+            && entry.key == key
+            && entry.s2sim_version == env!("CARGO_PKG_VERSION")
             && entry.plausible())
         .then_some(entry)
     }

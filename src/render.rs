@@ -66,7 +66,8 @@ pub fn run_render(args: &RenderArgs) -> anyhow::Result<bool> {
             let view = PlannerInput::agent_view(s);
             let img = stitch(&render_front_views(&view.ego().rear_axle, view.map(), view.agents(), &cams));
             let path = args.out.join(format!("{}.png", sanitize(&s.token)));
-            crate::report::write_atomic(&path, &png_bytes(&img)?).with_context(|| format!("writing {}", path.display()))?;
+            crate::report::write_atomic(&path, &png_bytes(&img)?)
+                .with_context(|| format!("writing {}", path.display()))?;
             n += 1;
         }
     }

@@ -29,7 +29,9 @@ pub fn score_inputs_observed(
                 }
                 Input::File(path) => match load_all(path) {
                     // One file may hold several scenes (MCAP): score them in parallel, rows in file order.
-                    Ok(scenes) => scenes.par_iter().flat_map_iter(|s| scene_rows_observed(s, cache, observer)).collect(),
+                    Ok(scenes) => {
+                        scenes.par_iter().flat_map_iter(|s| scene_rows_observed(s, cache, observer)).collect()
+                    }
                     Err(e) => vec![Row::invalid(fallback_token(path), "*", e)],
                 },
             };
@@ -64,7 +66,10 @@ pub fn thread_pool(threads: usize) -> anyhow::Result<rayon::ThreadPool> {
     if threads > MAX_THREADS {
         anyhow::bail!("--threads {threads}: at most {MAX_THREADS} worker threads (0 = one per core)");
     }
-    rayon::ThreadPoolBuilder::new().num_threads(threads).build().map_err(|e| anyhow::anyhow!("building the thread pool: {e}"))
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| anyhow::anyhow!("building the thread pool: {e}"))
 }
 
 /// Convenience: collect and score paths on a pool of `threads` threads (0 = all cores).
@@ -84,7 +89,9 @@ pub fn prepare_inputs(
         .par_iter()
         .map(|input| {
             let out = match input {
-                Input::Problem { path, error } => vec![(fallback_token(path), Err(format!("{}: {error}", path.display())))],
+                Input::Problem { path, error } => {
+                    vec![(fallback_token(path), Err(format!("{}: {error}", path.display())))]
+                }
                 Input::File(path) => match load_all(path) {
                     Err(e) => vec![(fallback_token(path), Err(e))],
                     Ok(scenes) => scenes

@@ -78,7 +78,8 @@ impl Submission {
     /// that one bad entry only invalidates its scene's row.
     pub fn parse(bytes: &[u8]) -> Result<Submission, String> {
         if scenarios::navsim::submission::looks_like_pickle(bytes) {
-            let s = scenarios::navsim::parse_submission(bytes).map_err(|e| format!("not a navsim submission pickle: {e}"))?;
+            let s = scenarios::navsim::parse_submission(bytes)
+                .map_err(|e| format!("not a navsim submission pickle: {e}"))?;
             return Ok(Self::from_navsim(s));
         }
         let s: Submission = serde_json::from_slice(bytes).map_err(|e| format!("not a submission file: {e}"))?;
@@ -103,7 +104,11 @@ impl Submission {
                 Ok(t) => {
                     s.trajectories.insert(
                         token,
-                        SubmittedTrajectory { interval_length: t.interval_length_s, poses: t.poses, float32: t.float32 },
+                        SubmittedTrajectory {
+                            interval_length: t.interval_length_s,
+                            poses: t.poses,
+                            float32: t.float32,
+                        },
                     );
                 }
                 Err(e) => {
@@ -123,7 +128,11 @@ impl Submission {
     /// The file's bytes: JSON with one line per token (sorted), numbers written so they read back bit for bit.
     pub fn to_json(&self) -> Vec<u8> {
         let mut out = String::from("{\n");
-        out.push_str(&format!("  \"schema\": {},\n  \"planner\": {},\n  \"trajectories\": {{", j(&self.schema), j(&self.planner)));
+        out.push_str(&format!(
+            "  \"schema\": {},\n  \"planner\": {},\n  \"trajectories\": {{",
+            j(&self.schema),
+            j(&self.planner)
+        ));
         let mut first = true;
         for (token, t) in &self.trajectories {
             out.push_str(if first { "\n    " } else { ",\n    " });
@@ -154,7 +163,9 @@ impl Submission {
             Some(t) => t.to_trajectory().map_err(|e| format!("submission: trajectories.{token}: {e}")),
             None => match self.failures.get(token) {
                 Some(msg) => Err(crate::plan::planner_error_message(&self.planner, msg)),
-                None => Err(format!("submission: no trajectory for scene `{token}` (the submission does not hold this token)")),
+                None => Err(format!(
+                    "submission: no trajectory for scene `{token}` (the submission does not hold this token)"
+                )),
             },
         }
     }

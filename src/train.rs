@@ -102,18 +102,15 @@ pub fn run_compute_report(_args: &ComputeReportArgs) -> anyhow::Result<bool> {
 }
 
 #[cfg(feature = "torch")]
-pub use with_torch::{run_compute_report, run_train};
-#[cfg(feature = "torch")]
 pub(crate) use with_torch::{cpu_name, create_out_dir, percentile, report_left_out, report_scenes, write_sidecars};
+#[cfg(feature = "torch")]
+pub use with_torch::{run_compute_report, run_train};
 
 /// Peak and current resident memory of this process (`VmHWM`, `VmRSS` of /proc/self/status), KiB.
 pub fn memory_kib() -> (Option<u64>, Option<u64>) {
     let s = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
     let field = |name: &str| {
-        s.lines()
-            .find(|l| l.starts_with(name))
-            .and_then(|l| l.split_whitespace().nth(1))
-            .and_then(|v| v.parse().ok())
+        s.lines().find(|l| l.starts_with(name)).and_then(|l| l.split_whitespace().nth(1)).and_then(|v| v.parse().ok())
     };
     (field("VmHWM:"), field("VmRSS:"))
 }
@@ -166,7 +163,8 @@ mod with_torch {
         crate::report::write_atomic(&split_path, format!("{split_json}\n").as_bytes())
             .with_context(|| format!("writing {}", split_path.display()))?;
         let hist_path = sidecar(out, ".history.csv");
-        crate::report::write_atomic(&hist_path, history.as_bytes()).with_context(|| format!("writing {}", hist_path.display()))?;
+        crate::report::write_atomic(&hist_path, history.as_bytes())
+            .with_context(|| format!("writing {}", hist_path.display()))?;
         Ok((split_path, hist_path))
     }
 
@@ -222,7 +220,10 @@ mod with_torch {
             }
         }
         report_left_out(&problems, &skipped);
-        anyhow::ensure!(!samples.is_empty(), "no scene with an `expert` candidate (8 poses at 0.5 s) in the given paths");
+        anyhow::ensure!(
+            !samples.is_empty(),
+            "no scene with an `expert` candidate (8 poses at 0.5 s) in the given paths"
+        );
         samples.sort_by(|a, b| a.token.cmp(&b.token));
         let split = ego_mlp::split_by_log(&samples, args.seed, args.val_fraction)?;
         eprintln!(
@@ -282,7 +283,12 @@ mod with_torch {
     pub(crate) fn cpu_name() -> String {
         std::fs::read_to_string("/proc/cpuinfo")
             .ok()
-            .and_then(|s| s.lines().find(|l| l.starts_with("model name")).and_then(|l| l.split(':').nth(1)).map(|s| s.trim().to_string()))
+            .and_then(|s| {
+                s.lines()
+                    .find(|l| l.starts_with("model name"))
+                    .and_then(|l| l.split(':').nth(1))
+                    .map(|s| s.trim().to_string())
+            })
             .unwrap_or_else(|| "unknown CPU".into())
     }
 
@@ -320,8 +326,18 @@ mod with_torch {
         lat.sort_by(|a, b| a.partial_cmp(b).expect("finite"));
         let mut rows: Vec<(String, String)> = vec![
             ("planner".into(), planner.name().into()),
-            ("checkpoint".into(), args.checkpoint.as_ref().map(|p| p.display().to_string()).unwrap_or_else(|| "—".into())),
-            ("CPU".into(), format!("{} ({} logical CPUs visible)", cpu_name(), std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1))),
+            (
+                "checkpoint".into(),
+                args.checkpoint.as_ref().map(|p| p.display().to_string()).unwrap_or_else(|| "—".into()),
+            ),
+            (
+                "CPU".into(),
+                format!(
+                    "{} ({} logical CPUs visible)",
+                    cpu_name(),
+                    std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+                ),
+            ),
             ("libtorch threads".into(), ego_mlp::tch::get_num_threads().to_string()),
         ];
         if let Some(p) = &ego {
@@ -329,13 +345,20 @@ mod with_torch {
             rows.push(("parameters".into(), format!("{n} ({:.1} KiB as float32)", n as f64 * 4.0 / 1024.0)));
             rows.push((
                 "architecture".into(),
-                format!("MLP {} → {}×{} (ReLU) → {}", meta.input_dim, meta.hidden_layers, meta.hidden_dim, meta.output_dim),
+                format!(
+                    "MLP {} → {}×{} (ReLU) → {}",
+                    meta.input_dim, meta.hidden_layers, meta.hidden_dim, meta.output_dim
+                ),
             ));
             let flops = 2 * n;
             rows.push(("FLOPs per scene (multiply-adds × 2, approx.)".into(), flops.to_string()));
         }
         rows.push((
-            format!("batch-1 latency, end to end (features + forward + checks; {} scenes cycled, {} calls)", scenes.len(), lat.len()),
+            format!(
+                "batch-1 latency, end to end (features + forward + checks; {} scenes cycled, {} calls)",
+                scenes.len(),
+                lat.len()
+            ),
             format!(
                 "mean {:.1} µs, p50 {:.1} µs, p90 {:.1} µs, p99 {:.1} µs",
                 total / lat.len() as f64 * 1e6,
@@ -347,7 +370,8 @@ mod with_torch {
         rows.push(("batch-1 throughput".into(), format!("{:.0} scenes/s", lat.len() as f64 / total)));
         if let Some(p) = &ego {
             let inputs: Vec<planner::PlannerInput> = scenes.iter().map(planner::PlannerInput::agent_view).collect();
-            let feats: Vec<[f32; ego_mlp::INPUT_DIM]> = (0..args.batch).map(|i| ego_mlp::features(&inputs[i % inputs.len()])).collect();
+            let feats: Vec<[f32; ego_mlp::INPUT_DIM]> =
+                (0..args.batch).map(|i| ego_mlp::features(&inputs[i % inputs.len()])).collect();
             // Forward only, batch 1.
             let one = [feats[0]];
             let reps = args.iterations;
@@ -359,7 +383,10 @@ mod with_torch {
                 p.with_model(|m| m.predict(&one));
             }
             let fwd1 = t.elapsed().as_secs_f64() / reps as f64;
-            rows.push(("batch-1 latency, forward only (tensor in → poses out; mean)".into(), format!("{:.1} µs", fwd1 * 1e6)));
+            rows.push((
+                "batch-1 latency, forward only (tensor in → poses out; mean)".into(),
+                format!("{:.1} µs", fwd1 * 1e6),
+            ));
             // Batched throughput through the planner's batch form.
             let batch_inputs: Vec<planner::PlannerInput> = (0..args.batch).map(|i| inputs[i % inputs.len()]).collect();
             let reps_b = (reps / 20).max(5);
@@ -377,10 +404,7 @@ mod with_torch {
         }
         let (hwm, rss_end) = memory_kib();
         let mib = |k: Option<u64>| k.map(|k| format!("{:.1} MiB", k as f64 / 1024.0)).unwrap_or_else(|| "n/a".into());
-        rows.push((
-            "peak memory (VmHWM of the whole process: libtorch, scenes loaded, model)".into(),
-            mib(hwm),
-        ));
+        rows.push(("peak memory (VmHWM of the whole process: libtorch, scenes loaded, model)".into(), mib(hwm)));
         rows.push((
             "resident memory: at start / after loading the planner / at the end (VmRSS)".into(),
             format!("{} / {} / {}", mib(rss_start), mib(rss_loaded), mib(rss_end)),
@@ -391,7 +415,8 @@ mod with_torch {
         }
         std::io::stdout().write_all(text.as_bytes()).context("writing to stdout")?;
         if let Some(path) = &args.out {
-            crate::report::write_atomic(path, text.as_bytes()).with_context(|| format!("writing {}", path.display()))?;
+            crate::report::write_atomic(path, text.as_bytes())
+                .with_context(|| format!("writing {}", path.display()))?;
         }
         Ok(true)
     }

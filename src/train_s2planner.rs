@@ -7,16 +7,19 @@ use std::path::Path;
 use std::time::Instant;
 
 use anyhow::Context;
+use planner::ego_mlp::tch;
 use planner::ego_mlp::{self, Sample};
 use planner::s2planner::input::{batch_of, scene_input};
 use planner::s2planner::train::{train, TrainOptions, TrainScene};
 use planner::s2planner::{S2Planner, S2PlannerConfig};
 use planner::PlannerInput;
-use planner::ego_mlp::tch;
 use rayon::prelude::*;
 
 use crate::inputs::{collect, load_all, Input};
-use crate::train::{cpu_name, create_out_dir, memory_kib, percentile, report_left_out, report_scenes, write_sidecars, ComputeReportArgs, TrainArgs};
+use crate::train::{
+    cpu_name, create_out_dir, memory_kib, percentile, report_left_out, report_scenes, write_sidecars,
+    ComputeReportArgs, TrainArgs,
+};
 
 /// A configuration from a file or a built-in name.
 pub fn resolve_config(spec: &str) -> anyhow::Result<S2PlannerConfig> {
@@ -24,8 +27,9 @@ pub fn resolve_config(spec: &str) -> anyhow::Result<S2PlannerConfig> {
         return Ok(c);
     }
     let path = Path::new(spec);
-    let text = std::fs::read_to_string(path)
-        .with_context(|| format!("--config {spec}: neither a built-in configuration (tiny, s16, b16) nor a readable file"))?;
+    let text = std::fs::read_to_string(path).with_context(|| {
+        format!("--config {spec}: neither a built-in configuration (tiny, s16, b16) nor a readable file")
+    })?;
     S2PlannerConfig::from_json(&text).with_context(|| format!("configuration {}", path.display()))
 }
 
@@ -54,7 +58,8 @@ pub fn run_train(args: &TrainArgs) -> anyhow::Result<bool> {
         .par_iter()
         .map(|s| {
             let sample: Sample = ego_mlp::sample_from(s)?;
-            let input = scene_input(&PlannerInput::agent_view(s), &cfg.image).map_err(|e| format!("{}: {e}", s.token))?;
+            let input =
+                scene_input(&PlannerInput::agent_view(s), &cfg.image).map_err(|e| format!("{}: {e}", s.token))?;
             bar.inc();
             Ok(TrainScene { sample, input })
         })
@@ -102,8 +107,12 @@ pub fn run_train(args: &TrainArgs) -> anyhow::Result<bool> {
     let mut history = String::from("epoch,train_loss,val_loss,val_pred_l1,best\n");
     let started = Instant::now();
     train(&mut model, &data, &split, &opts, &mut |e| {
-        history.push_str(&format!("{},{:.6},{:.6},{:.6},{}\n", e.epoch, e.train_loss, e.val_loss, e.val_pred_l1, e.best));
-        bar.set_message(format!("train {:.3} · val {:.3} · val planned L1 {:.3}", e.train_loss, e.val_loss, e.val_pred_l1));
+        history
+            .push_str(&format!("{},{:.6},{:.6},{:.6},{}\n", e.epoch, e.train_loss, e.val_loss, e.val_pred_l1, e.best));
+        bar.set_message(format!(
+            "train {:.3} · val {:.3} · val planned L1 {:.3}",
+            e.train_loss, e.val_loss, e.val_pred_l1
+        ));
         bar.inc();
     })?;
     bar.finish();
@@ -142,7 +151,8 @@ pub fn run_compute_report(args: &ComputeReportArgs) -> anyhow::Result<bool> {
     for k in 0..warm + args.iterations {
         let s = &scenes[k % scenes.len()];
         let t0 = Instant::now();
-        let input = scene_input(&PlannerInput::agent_view(s), &cfg.image).map_err(|e| anyhow::anyhow!("{}: {e}", s.token))?;
+        let input =
+            scene_input(&PlannerInput::agent_view(s), &cfg.image).map_err(|e| anyhow::anyhow!("{}: {e}", s.token))?;
         let t1 = Instant::now();
         let rows = model.plan(&batch_of(&[&input]));
         let t2 = Instant::now();
@@ -156,7 +166,12 @@ pub fn run_compute_report(args: &ComputeReportArgs) -> anyhow::Result<bool> {
     let stats = |v: &mut Vec<f64>| {
         v.sort_by(|a, b| a.total_cmp(b));
         let mean = v.iter().sum::<f64>() / v.len() as f64;
-        format!("mean {:.1} ms, p50 {:.1} ms, p90 {:.1} ms", mean * 1e3, percentile(v, 0.5) * 1e3, percentile(v, 0.9) * 1e3)
+        format!(
+            "mean {:.1} ms, p50 {:.1} ms, p90 {:.1} ms",
+            mean * 1e3,
+            percentile(v, 0.5) * 1e3,
+            percentile(v, 0.9) * 1e3
+        )
     };
     let (h, w) = (cfg.image.height_px as usize, cfg.image.width_px as usize);
     let b = &cfg.backbone;
@@ -167,11 +182,24 @@ pub fn run_compute_report(args: &ComputeReportArgs) -> anyhow::Result<bool> {
     let g = |f: u64| format!("{:.2}", f as f64 / 1e9);
     let mut rows: Vec<(String, String)> = vec![
         ("planner".into(), format!("s2planner, configuration `{}`", cfg.name)),
-        ("weights".into(), args.checkpoint.as_ref().map(|p| p.display().to_string()).unwrap_or_else(|| "random init (compute cost only)".into())),
+        (
+            "weights".into(),
+            args.checkpoint
+                .as_ref()
+                .map(|p| p.display().to_string())
+                .unwrap_or_else(|| "random init (compute cost only)".into()),
+        ),
         ("input".into(), format!("3 cameras × {w} × {h} px, stitched {} × {h}", 3 * w)),
         (
             "backbone".into(),
-            format!("DINOv3 ViT D={} depth={} heads={} taps {:?}; {} tokens", b.embed_dim, b.depth, b.heads, b.taps, (h / 16) * (3 * w / 16) + 1 + b.registers),
+            format!(
+                "DINOv3 ViT D={} depth={} heads={} taps {:?}; {} tokens",
+                b.embed_dim,
+                b.depth,
+                b.heads,
+                b.taps,
+                (h / 16) * (3 * w / 16) + 1 + b.registers
+            ),
         ),
         (
             "decoder".into(),
@@ -187,25 +215,42 @@ pub fn run_compute_report(args: &ComputeReportArgs) -> anyhow::Result<bool> {
                 cfg.decoder.sca_points
             ),
         ),
-        ("CPU".into(), format!("{} ({} logical CPUs visible)", cpu_name(), std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1))),
+        (
+            "CPU".into(),
+            format!(
+                "{} ({} logical CPUs visible)",
+                cpu_name(),
+                std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+            ),
+        ),
         ("libtorch threads".into(), tch::get_num_threads().to_string()),
     ];
     let parts = model.parameters_by_part();
     rows.push((
         "parameters (trainable)".into(),
-        format!("{} ({})", model.num_parameters(), parts.iter().map(|(k, n)| format!("{k} {n}")).collect::<Vec<_>>().join(", ")),
+        format!(
+            "{} ({})",
+            model.num_parameters(),
+            parts.iter().map(|(k, n)| format!("{k} {n}")).collect::<Vec<_>>().join(", ")
+        ),
     ));
     rows.push((
         "GFLOPs per scene (2 × multiply-adds, analytic)".into(),
         format!("{} (backbone {}, adapter {}, decoder {})", g(f_vit + f_sta + f_dec), g(f_vit), g(f_sta), g(f_dec)),
     ));
-    rows.push((format!("batch-1 latency, end to end ({} scenes cycled, {} calls)", scenes.len(), total.len()), stats(&mut total)));
+    rows.push((
+        format!("batch-1 latency, end to end ({} scenes cycled, {} calls)", scenes.len(), total.len()),
+        stats(&mut total),
+    ));
     rows.push(("of which: views (render or resize) + features".into(), stats(&mut prep)));
     rows.push(("of which: forward (model, no autograd)".into(), stats(&mut fwd)));
     let (hwm, rss_end) = memory_kib();
     let mib = |k: Option<u64>| k.map(|k| format!("{:.1} MiB", k as f64 / 1024.0)).unwrap_or_else(|| "n/a".into());
     rows.push(("peak memory (VmHWM of the whole process)".into(), mib(hwm)));
-    rows.push(("resident memory: at start / after building the model / at the end (VmRSS)".into(), format!("{} / {} / {}", mib(rss_start), mib(rss_loaded), mib(rss_end))));
+    rows.push((
+        "resident memory: at start / after building the model / at the end (VmRSS)".into(),
+        format!("{} / {} / {}", mib(rss_start), mib(rss_loaded), mib(rss_end)),
+    ));
     let mut text = String::from("| quantity | value |\n|---|---|\n");
     for (k, v) in &rows {
         text.push_str(&format!("| {k} | {v} |\n"));

@@ -38,7 +38,8 @@ fn check(proposals: &[Trajectory], path: &Path) -> anyhow::Result<()> {
         bail!("{}: the vocabulary is empty", path.display());
     }
     for (i, t) in proposals.iter().enumerate() {
-        planner::interface::check_trajectory(t).map_err(|e| anyhow::anyhow!("{}: proposal {i}: {e}", path.display()))?;
+        planner::interface::check_trajectory(t)
+            .map_err(|e| anyhow::anyhow!("{}: proposal {i}: {e}", path.display()))?;
     }
     Ok(())
 }
@@ -59,9 +60,15 @@ fn npy_header(bytes: &[u8]) -> Result<(String, bool, Vec<usize>, usize), String>
         let at = header.find(&format!("'{key}'"))? + key.len() + 2;
         Some(header[at..].trim_start().strip_prefix(':')?.trim_start())
     };
-    let descr = field("descr").and_then(|s| s.strip_prefix('\'')).and_then(|s| s.split('\'').next()).ok_or("no descr in the .npy header")?;
+    let descr = field("descr")
+        .and_then(|s| s.strip_prefix('\''))
+        .and_then(|s| s.split('\'').next())
+        .ok_or("no descr in the .npy header")?;
     let fortran = field("fortran_order").ok_or("no fortran_order in the .npy header")?.starts_with("True");
-    let shape_s = field("shape").and_then(|s| s.strip_prefix('(')).and_then(|s| s.split(')').next()).ok_or("no shape in the .npy header")?;
+    let shape_s = field("shape")
+        .and_then(|s| s.strip_prefix('('))
+        .and_then(|s| s.split(')').next())
+        .ok_or("no shape in the .npy header")?;
     let shape = shape_s
         .split(',')
         .map(str::trim)
@@ -75,7 +82,8 @@ fn npy_header(bytes: &[u8]) -> Result<(String, bool, Vec<usize>, usize), String>
 pub fn read_vocabulary(path: &Path) -> anyhow::Result<Vocabulary> {
     let bytes = sim::limits::read_file(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     let proposals = if bytes.starts_with(b"\x93NUMPY") {
-        let (descr, fortran, shape, offset) = npy_header(&bytes).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        let (descr, fortran, shape, offset) =
+            npy_header(&bytes).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
         if fortran {
             bail!("{}: Fortran-ordered arrays are not read (save with np.ascontiguousarray)", path.display());
         }
@@ -105,10 +113,12 @@ pub fn read_vocabulary(path: &Path) -> anyhow::Result<Vocabulary> {
         (0..shape[0])
             .map(|n| Trajectory {
                 interval_length_s: 0.5,
-                poses: (0..8).map(|p| {
-                    let k = (n * 8 + p) * 3;
-                    Pose2::new(value(k), value(k + 1), value(k + 2))
-                }).collect(),
+                poses: (0..8)
+                    .map(|p| {
+                        let k = (n * 8 + p) * 3;
+                        Pose2::new(value(k), value(k + 1), value(k + 2))
+                    })
+                    .collect(),
             })
             .collect::<Vec<_>>()
     } else {
@@ -118,8 +128,9 @@ pub fn read_vocabulary(path: &Path) -> anyhow::Result<Vocabulary> {
             Bare(Vec<Vec<[f64; 3]>>),
             Full { interval_length: f64, poses: Vec<Vec<[f64; 3]>> },
         }
-        let v: Json = serde_json::from_slice(&bytes)
-            .map_err(|e| anyhow::anyhow!("{}: not a vocabulary (.npy (N, 8, 3) or JSON [[[x, y, h] x 8] x N]): {e}", path.display()))?;
+        let v: Json = serde_json::from_slice(&bytes).map_err(|e| {
+            anyhow::anyhow!("{}: not a vocabulary (.npy (N, 8, 3) or JSON [[[x, y, h] x 8] x N]): {e}", path.display())
+        })?;
         let (dt, poses) = match v {
             Json::Bare(p) => (0.5, p),
             Json::Full { interval_length, poses } => (interval_length, poses),
@@ -129,7 +140,10 @@ pub fn read_vocabulary(path: &Path) -> anyhow::Result<Vocabulary> {
         }
         poses
             .into_iter()
-            .map(|p| Trajectory { interval_length_s: dt, poses: p.into_iter().map(|q| Pose2::new(q[0], q[1], q[2])).collect() })
+            .map(|p| Trajectory {
+                interval_length_s: dt,
+                poses: p.into_iter().map(|q| Pose2::new(q[0], q[1], q[2])).collect(),
+            })
             .collect()
     };
     check(&proposals, path)?;
@@ -193,7 +207,11 @@ pub fn plan_scene(scenario: &Scenario, cache: Option<&ReferenceCache>) -> Result
 }
 
 /// Scores proposals against a planned scene, in parallel on the current rayon pool (results in proposal order).
-pub fn score_planned(scenario: &Scenario, plan: &ScenePlan, proposals: &[Trajectory]) -> Result<Vec<ProposalScore>, String> {
+pub fn score_planned(
+    scenario: &Scenario,
+    plan: &ScenePlan,
+    proposals: &[Trajectory],
+) -> Result<Vec<ProposalScore>, String> {
     let ctx = scene_context(scenario, &plan.prepared)?;
     let reference = plan.reference_weighted_progress_m;
     let scores: Vec<ProposalScore> = proposals
@@ -202,7 +220,16 @@ pub fn score_planned(scenario: &Scenario, plan: &ScenePlan, proposals: &[Traject
             let (_, states) = simulate_trajectory(scenario, t);
             let m = score_rollout(&ctx, &states);
             let s = score_against_reference(reference, &m);
-            ProposalScore { nc: s.nc, dac: s.dac, ddc: s.ddc, ep: s.ep, ttc: s.ttc, comfort: s.comfort, pdms: s.pdms, raw_progress_m: m.raw_progress_m }
+            ProposalScore {
+                nc: s.nc,
+                dac: s.dac,
+                ddc: s.ddc,
+                ep: s.ep,
+                ttc: s.ttc,
+                comfort: s.comfort,
+                pdms: s.pdms,
+                raw_progress_m: m.raw_progress_m,
+            }
         })
         .collect();
     if let Some(i) = scores.iter().position(|s| s.values().iter().any(|v| !v.is_finite())) {
@@ -213,7 +240,11 @@ pub fn score_planned(scenario: &Scenario, plan: &ScenePlan, proposals: &[Traject
 
 /// Scores every proposal against one scene ([`plan_scene`] then [`score_planned`]). `Err` when the scene cannot
 /// be scored (no centerline, PDM-Closed impossible, a non-finite result).
-pub fn score_proposals(scenario: &Scenario, proposals: &[Trajectory], cache: Option<&ReferenceCache>) -> Result<Vec<ProposalScore>, String> {
+pub fn score_proposals(
+    scenario: &Scenario,
+    proposals: &[Trajectory],
+    cache: Option<&ReferenceCache>,
+) -> Result<Vec<ProposalScore>, String> {
     score_planned(scenario, &plan_scene(scenario, cache)?, proposals)
 }
 
@@ -265,7 +296,11 @@ fn npy_bytes_header(descr: &str, shape: &[usize]) -> Vec<u8> {
 }
 
 /// Streams scene results to `out` (CSV or `.npz`); returns how many scenes were invalid.
-pub fn write_scores(out: &Path, n_proposals: usize, scenes: impl Iterator<Item = SceneScores>) -> anyhow::Result<usize> {
+pub fn write_scores(
+    out: &Path,
+    n_proposals: usize,
+    scenes: impl Iterator<Item = SceneScores>,
+) -> anyhow::Result<usize> {
     let mut invalid = 0;
     if !is_npz(out) {
         sim::output::write_atomic_with(out, |w| {
@@ -289,7 +324,11 @@ pub fn write_scores(out: &Path, n_proposals: usize, scenes: impl Iterator<Item =
         .with_context(|| format!("writing {}", out.display()))?;
         return Ok(invalid);
     }
-    let mut spools: Vec<Spool> = ProposalScore::NAMES.iter().map(|n| Spool::new(out, n)).collect::<std::io::Result<_>>().context("creating spool files")?;
+    let mut spools: Vec<Spool> = ProposalScore::NAMES
+        .iter()
+        .map(|n| Spool::new(out, n))
+        .collect::<std::io::Result<_>>()
+        .context("creating spool files")?;
     let mut tokens = Vec::new();
     let mut valid = Vec::new();
     let mut errors = Vec::new();
@@ -329,7 +368,8 @@ pub fn write_scores(out: &Path, n_proposals: usize, scenes: impl Iterator<Item =
     };
     sim::output::write_atomic_with(out, |w| {
         let mut z = zip::ZipWriter::new(&mut *w);
-        let opts = zip::write::FileOptions::default().compression_method(zip::CompressionMethod::Stored).large_file(true);
+        let opts =
+            zip::write::FileOptions::default().compression_method(zip::CompressionMethod::Stored).large_file(true);
         let to_io = |e: zip::result::ZipError| std::io::Error::other(e.to_string());
         let (descr, bytes) = unicode(&tokens);
         z.start_file("tokens.npy", opts).map_err(to_io)?;
@@ -376,7 +416,10 @@ pub fn score_inputs<'a>(
     inputs.iter().flat_map(move |input| {
         let out: Vec<SceneScores> = match input {
             Input::Problem { path, error } => {
-                vec![SceneScores { token: crate::inputs::fallback_token(path), result: Err(format!("{}: {error}", path.display())) }]
+                vec![SceneScores {
+                    token: crate::inputs::fallback_token(path),
+                    result: Err(format!("{}: {error}", path.display())),
+                }]
             }
             Input::File(path) => match load_all(path) {
                 Err(e) => vec![SceneScores { token: crate::inputs::fallback_token(path), result: Err(e) }],
@@ -384,7 +427,8 @@ pub fn score_inputs<'a>(
                     .iter()
                     .map(|s| SceneScores {
                         token: s.token.clone(),
-                        result: score_proposals(s, &vocabulary.proposals, cache).map_err(|e| format!("{}: {e}", path.display())),
+                        result: score_proposals(s, &vocabulary.proposals, cache)
+                            .map_err(|e| format!("{}: {e}", path.display())),
                     })
                     .collect(),
             },

@@ -7,7 +7,6 @@ use std::process::{Command, Output};
 
 use serde_json::{json, Value};
 
-
 /// A small valid native scene, scored against a poses reference (no PDM-Closed needed): a straight one-lane road,
 /// the ego at 5.25 m/s, one lead car, 11 frames at 0.5 s, one candidate.
 fn good_scene(token: &str) -> Value {

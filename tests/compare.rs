@@ -37,7 +37,8 @@ fn paired_comparison_of_two_runs() {
 
     // A split keeps one side.
     let split = dir.join("m.split.json");
-    std::fs::write(&split, r#"{"schema": "s2sim-split/1", "val_tokens": ["a", "c"], "train_tokens": ["b", "d"]}"#).unwrap();
+    std::fs::write(&split, r#"{"schema": "s2sim-split/1", "val_tokens": ["a", "c"], "train_tokens": ["b", "d"]}"#)
+        .unwrap();
     let out = s2sim(&["compare", b, n, "--split", split.to_str().unwrap()]);
     let text = String::from_utf8_lossy(&out.stdout).into_owned();
     assert!(text.starts_with("2 scenes paired (valid in both), validation side of"), "{text}");

@@ -12,7 +12,11 @@ struct Tmp(PathBuf);
 impl Tmp {
     fn new(name: &str) -> Tmp {
         static N: AtomicUsize = AtomicUsize::new(0);
-        let dir = std::env::temp_dir().join(format!("s2sim-first-hour-{}-{}-{name}", std::process::id(), N.fetch_add(1, Ordering::Relaxed)));
+        let dir = std::env::temp_dir().join(format!(
+            "s2sim-first-hour-{}-{}-{name}",
+            std::process::id(),
+            N.fetch_add(1, Ordering::Relaxed)
+        ));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         Tmp(dir)
@@ -213,7 +217,10 @@ fn prepare_prints_a_summary_and_the_keys_only_on_request() {
 fn one_decimal_rate(line: &str) -> bool {
     let Some(before) = line.split(" files/s").next().and_then(|s| s.rsplit(' ').next()) else { return false };
     let (int, frac) = before.split_once('.').unwrap_or((before, ""));
-    !int.is_empty() && int.chars().all(|c| c.is_ascii_digit()) && frac.len() <= 1 && frac.chars().all(|c| c.is_ascii_digit())
+    !int.is_empty()
+        && int.chars().all(|c| c.is_ascii_digit())
+        && frac.len() <= 1
+        && frac.chars().all(|c| c.is_ascii_digit())
 }
 
 #[test]
@@ -226,7 +233,10 @@ fn progress_goes_to_a_log_file_as_plain_lines() {
     });
     let err = text(&o.stderr);
     assert_eq!(o.status.code(), Some(0), "{err}");
-    let files = std::fs::read_dir(scenes()).unwrap().filter(|e| e.as_ref().unwrap().path().extension().is_some_and(|x| x == "json")).count();
+    let files = std::fs::read_dir(scenes())
+        .unwrap()
+        .filter(|e| e.as_ref().unwrap().path().extension().is_some_and(|x| x == "json"))
+        .count();
     let lines: Vec<&str> = err.lines().filter(|l| l.starts_with("scoring: ")).collect();
     assert_eq!(lines.len(), files, "{err}");
     for (i, l) in lines.iter().enumerate() {
@@ -261,7 +271,10 @@ fn view_names_the_rerun_that_is_installed() {
         if std::env::var("S2SIM_REQUIRE_PYTHON").as_deref() == Ok("1") {
             panic!("S2SIM_REQUIRE_PYTHON=1 but {} is missing (run scripts/setup.sh)", venv_rerun.display());
         }
-        eprintln!("\n\n!!!!! SKIPPED view_names_the_rerun_that_is_installed: {} is missing; run scripts/setup.sh !!!!!\n", venv_rerun.display());
+        eprintln!(
+            "\n\n!!!!! SKIPPED view_names_the_rerun_that_is_installed: {} is missing; run scripts/setup.sh !!!!!\n",
+            venv_rerun.display()
+        );
         return;
     }
     let dir = Tmp::new("view");
@@ -314,5 +327,9 @@ fn readme_planner_rows_are_what_the_script_regenerates() {
     assert_eq!(rows.len(), if cfg!(feature = "torch") { 7 } else { 6 }, "{table}");
     let readme = std::fs::read_to_string(root.join("README.md")).unwrap();
     let stale: Vec<&str> = rows.iter().copied().filter(|r| !readme.lines().any(|l| l == *r)).collect();
-    assert!(stale.is_empty(), "README rows differ from scripts/planner_table.sh; put these in README.md:\n{}", stale.join("\n"));
+    assert!(
+        stale.is_empty(),
+        "README rows differ from scripts/planner_table.sh; put these in README.md:\n{}",
+        stale.join("\n")
+    );
 }

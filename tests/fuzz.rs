@@ -34,8 +34,22 @@ fn env_usize(name: &str, default: usize) -> usize {
 }
 
 const JUNK: [&str; 16] = [
-    "NaN", "Infinity", "-1e309", "1e300", "-1e300", "1e-320", "-0", "null", "\"\"", "[]", "{}", "\"\\u0000\"", "\"\u{FFFF}\"", "true",
-    "9999999999999999999999", "\"../../x\"",
+    "NaN",
+    "Infinity",
+    "-1e309",
+    "1e300",
+    "-1e300",
+    "1e-320",
+    "-0",
+    "null",
+    "\"\"",
+    "[]",
+    "{}",
+    "\"\\u0000\"",
+    "\"\u{FFFF}\"",
+    "true",
+    "9999999999999999999999",
+    "\"../../x\"",
 ];
 
 /// Byte-level: the text mangled where a parser is most likely to slip.
@@ -254,7 +268,8 @@ fn seeded_mutations_of_the_shipped_scenes_never_panic_or_lose_a_row() {
     let mut inputs = Vec::with_capacity(files);
     for k in 0..files {
         let s = rng.below(scenes.len());
-        let bytes = if k % 2 == 0 { mutate_bytes(&mut rng, &scenes[s].1) } else { mutate_structure(&mut rng, &parsed[s]) };
+        let bytes =
+            if k % 2 == 0 { mutate_bytes(&mut rng, &scenes[s].1) } else { mutate_structure(&mut rng, &parsed[s]) };
         let p = dir.join(format!("m{k:05}_{}.json", scenes[s].0));
         std::fs::write(&p, bytes).unwrap();
         inputs.push(p);
@@ -323,7 +338,10 @@ mod properties {
     use sim::geometry::{Point, Polygon};
 
     fn scene_bytes() -> Vec<u8> {
-        std::fs::read(std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scenarios/scenes/urban_stopped_car.json")).unwrap()
+        std::fs::read(
+            std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scenarios/scenes/urban_stopped_car.json"),
+        )
+        .unwrap()
     }
 
     proptest! {
@@ -392,7 +410,8 @@ mod properties {
 /// `../shared` is there) never panic: every one is read or refused with an error.
 #[test]
 fn seeded_mutations_of_navsim_pickles_never_panic() {
-    let poses: Vec<(String, Vec<[f64; 3]>)> = (0..4).map(|i| (format!("t{i}"), vec![[i as f64, 0.5, 0.01]; 8])).collect();
+    let poses: Vec<(String, Vec<[f64; 3]>)> =
+        (0..4).map(|i| (format!("t{i}"), vec![[i as f64, 0.5, 0.01]; 8])).collect();
     let mut sources = vec![("submission".to_string(), scenarios::navsim::write_submission("team", &poses, 0.5))];
     if let Some(dir) = crate::common::shared_dir("golden/navsim-v1.1-metric-cache") {
         let listing = scenarios::navsim::list_cache(&dir.join("metric_cache")).unwrap();

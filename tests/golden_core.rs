@@ -44,13 +44,8 @@ fn golden_cases_progress_mode() {
         if lanes != exp_lanes {
             fail(format!("route lanes {lanes:?} != {exp_lanes:?}"));
         }
-        let tokens: Vec<(String, String)> = ev
-            .prepared
-            .drivable_map
-            .entries
-            .iter()
-            .map(|e| (e.token.clone(), e.layer.as_str().to_string()))
-            .collect();
+        let tokens: Vec<(String, String)> =
+            ev.prepared.drivable_map.entries.iter().map(|e| (e.token.clone(), e.layer.as_str().to_string())).collect();
         let exp_tokens: Vec<(String, String)> = dump["drivable_map_tokens"]
             .as_array()
             .unwrap()
@@ -77,9 +72,10 @@ fn golden_cases_progress_mode() {
 
         // Simulation of the candidate.
         let cand = &ev.candidates[0];
-        for (label, ours, key) in
-            [("target", &cand.reference_states, "target_states"), ("simulated", &cand.simulated_states, "simulated_states")]
-        {
+        for (label, ours, key) in [
+            ("target", &cand.reference_states, "target_states"),
+            ("simulated", &cand.simulated_states, "simulated_states"),
+        ] {
             let exp_states = dump[key][1].as_array().unwrap();
             assert_eq!(ours.len(), 41);
             let mut worst = (0.0_f64, 0, 0);
@@ -102,7 +98,8 @@ fn golden_cases_progress_mode() {
         // Ego areas.
         let areas = dump["ego_areas"][1].as_array().unwrap();
         for (t, (a, e)) in cand.metrics.ego_areas.iter().zip(areas).enumerate() {
-            let e: Vec<bool> = e.as_array().unwrap().iter().map(|v| v.as_f64() == Some(1.0) || v.as_bool() == Some(true)).collect();
+            let e: Vec<bool> =
+                e.as_array().unwrap().iter().map(|v| v.as_f64() == Some(1.0) || v.as_bool() == Some(true)).collect();
             if [a.multiple_lanes, a.non_drivable_area, a.oncoming_traffic] != [e[0], e[1], e[2]] {
                 fail(format!("ego areas differ at step {t}: ours {a:?}, expected {e:?}"));
                 break;
@@ -112,9 +109,13 @@ fn golden_cases_progress_mode() {
         // Metrics.
         let m = &exp["metrics"];
         let s = &cand.score;
-        for (label, ours, key) in
-            [("nc", s.nc, "nc"), ("dac", s.dac, "dac"), ("ddc", s.ddc, "ddc"), ("ttc", s.ttc, "ttc"), ("c", s.comfort, "c")]
-        {
+        for (label, ours, key) in [
+            ("nc", s.nc, "nc"),
+            ("dac", s.dac, "dac"),
+            ("ddc", s.ddc, "ddc"),
+            ("ttc", s.ttc, "ttc"),
+            ("c", s.comfort, "c"),
+        ] {
             if ours != f(&m[key]) {
                 fail(format!("{label} = {ours}, expected {}", f(&m[key])));
             }

@@ -25,9 +25,13 @@ fn golden_cases_end_to_end_with_pdm_closed() {
         };
         let s = &ev.candidates[0].score;
         let m = &exp["metrics"];
-        for (label, ours, key) in
-            [("nc", s.nc, "nc"), ("dac", s.dac, "dac"), ("ddc", s.ddc, "ddc"), ("ttc", s.ttc, "ttc"), ("c", s.comfort, "c")]
-        {
+        for (label, ours, key) in [
+            ("nc", s.nc, "nc"),
+            ("dac", s.dac, "dac"),
+            ("ddc", s.ddc, "ddc"),
+            ("ttc", s.ttc, "ttc"),
+            ("c", s.comfort, "c"),
+        ] {
             if ours != f(&m[key]) {
                 failures.push(format!("{name}: {label} = {ours}, expected {}", f(&m[key])));
             }
@@ -39,7 +43,10 @@ fn golden_cases_end_to_end_with_pdm_closed() {
         }
         let r = &exp["reference"];
         let (_, rm) = ev.reference_rollout().expect("PDM-Closed rollout");
-        if rm.nc != f(&r["nc"]) || rm.dac != f(&r["dac"]) || (rm.raw_progress_m - f(&r["raw_progress_m"])).abs() > SCORE_TOL {
+        if rm.nc != f(&r["nc"])
+            || rm.dac != f(&r["dac"])
+            || (rm.raw_progress_m - f(&r["raw_progress_m"])).abs() > SCORE_TOL
+        {
             failures.push(format!(
                 "{name}: reference nc {} dac {} progress {} vs expected {} {} {}",
                 rm.nc,

@@ -69,7 +69,10 @@ fn golden_pdm_closed() {
                 let ours: Vec<String> = out.proposals.iter().map(|p| format!("{:.4}", p.score)).collect();
                 case.push(format!("selected {} != {exp_sel} (our scores {})", out.selected_index, ours.join(" ")));
             } else {
-                eprintln!("{name}: selected {} vs reference {exp_sel}: tie within {gap:.1e} (accepted)", out.selected_index);
+                eprintln!(
+                    "{name}: selected {} vs reference {exp_sel}: tie within {gap:.1e} (accepted)",
+                    out.selected_index
+                );
                 ties += 1;
             }
         }
@@ -105,22 +108,31 @@ fn golden_pdm_closed() {
             }
         }
         if worst_ref.0 > POSE_TOL {
-            case.push(format!("reference state off by {:.3e} at step {} column {}", worst_ref.0, worst_ref.1, worst_ref.2));
+            case.push(format!(
+                "reference state off by {:.3e} at step {} column {}",
+                worst_ref.0, worst_ref.1, worst_ref.2
+            ));
         }
 
         // Internal proposals.
         for (p, prop) in out.proposals.iter().enumerate() {
-            for (label, ours, key) in
-                [("nc", prop.nc, "nc"), ("dac", prop.dac, "dac"), ("ddc", prop.ddc, "ddc"), ("ttc", prop.ttc, "ttc"), ("c", prop.c, "c")]
-            {
+            for (label, ours, key) in [
+                ("nc", prop.nc, "nc"),
+                ("dac", prop.dac, "dac"),
+                ("ddc", prop.ddc, "ddc"),
+                ("ttc", prop.ttc, "ttc"),
+                ("c", prop.c, "c"),
+            ] {
                 let e = f(&internal[key][p]);
                 if ours != e {
                     case.push(format!("proposal {p}: {label} = {ours}, expected {e}"));
                 }
             }
-            for (label, ours, key) in
-                [("ep", prop.ep, "ep"), ("score", prop.score, "score"), ("raw_progress_m", prop.raw_progress_m, "raw_progress_m")]
-            {
+            for (label, ours, key) in [
+                ("ep", prop.ep, "ep"),
+                ("score", prop.score, "score"),
+                ("raw_progress_m", prop.raw_progress_m, "raw_progress_m"),
+            ] {
                 let e = f(&internal[key][p]);
                 if !((ours - e).abs() <= SCORE_TOL) {
                     case.push(format!("proposal {p}: {label} = {ours}, expected {e}"));
@@ -163,7 +175,11 @@ fn golden_pdm_closed() {
         }
     }
     if !failures.is_empty() {
-        panic!("{failed_cases} of {checked} golden cases mismatch ({} mismatches):\n{}", failures.len(), failures.join("\n"));
+        panic!(
+            "{failed_cases} of {checked} golden cases mismatch ({} mismatches):\n{}",
+            failures.len(),
+            failures.join("\n")
+        );
     }
     eprintln!("golden PDM-Closed: {checked} cases match ({ties} selections decided by a noise-level tie)");
 }

@@ -10,7 +10,6 @@ use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
-
 /// Every folder under `dir` (not following links), for giving permissions back.
 
 fn scene_path(name: &str) -> PathBuf {
@@ -41,8 +40,9 @@ fn score_json(extra: &[&str], paths: &[&Path]) -> (i32, Vec<Value>, String) {
     args.extend(paths.iter().map(|p| p.as_os_str()));
     let out = s2sim(&args);
     let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
-    let doc: Value = serde_json::from_slice(&out.stdout)
-        .unwrap_or_else(|e| panic!("stdout is not JSON ({e}): {}\nstderr: {stderr}", String::from_utf8_lossy(&out.stdout)));
+    let doc: Value = serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
+        panic!("stdout is not JSON ({e}): {}\nstderr: {stderr}", String::from_utf8_lossy(&out.stdout))
+    });
     (out.status.code().expect("exit code"), doc["rows"].as_array().expect("rows").clone(), stderr)
 }
 
@@ -107,7 +107,10 @@ fn unknown_keys_in_boxes_and_reference_are_rejected() {
     assert_eq!(code, 1);
     assert_eq!(rows.len(), 2, "{rows:#?}");
     let e0 = rows[0]["error"].as_str().unwrap();
-    assert!(e0.contains("vel.json") && e0.contains("agents.frames[2].boxes[0]") && e0.contains("unknown field `vX`"), "{e0}");
+    assert!(
+        e0.contains("vel.json") && e0.contains("agents.frames[2].boxes[0]") && e0.contains("unknown field `vX`"),
+        "{e0}"
+    );
     let e1 = rows[1]["error"].as_str().unwrap();
     assert!(e1.contains("reference.json") && e1.contains("reference") && e1.contains("comment"), "{e1}");
 }
@@ -260,7 +263,8 @@ fn convert_keeps_every_file_inside_out_and_goes_on_after_a_bad_token() {
     std::fs::create_dir_all(&out).unwrap();
     let o = s2sim(&[os("convert"), os("mcap"), mcap.as_os_str(), os("--out"), out.as_os_str()]);
     assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
-    let written: Vec<String> = std::fs::read_dir(&out).unwrap().flatten().map(|e| e.file_name().to_string_lossy().into_owned()).collect();
+    let written: Vec<String> =
+        std::fs::read_dir(&out).unwrap().flatten().map(|e| e.file_name().to_string_lossy().into_owned()).collect();
     assert_eq!(written.len(), tokens.len(), "{written:?}");
     assert!(written.iter().all(|n| n.ends_with(".json") && !n.starts_with('.')), "{written:?}");
     assert!(written.contains(&"plain.json".to_string()));
@@ -305,7 +309,8 @@ fn files_over_the_size_limit_are_refused_before_reading() {
     let (code, rows, _) = score_json(&["--max-file-mb", "0"], &[&a]);
     assert_eq!(code, 1);
     assert!(rows[0]["error"].as_str().unwrap().contains("over the size limit"), "{rows:#?}");
-    let o = Command::new(env!("CARGO_BIN_EXE_s2sim")).env("S2SIM_MAX_FILE_MB", "0").arg("score").arg(&a).output().unwrap();
+    let o =
+        Command::new(env!("CARGO_BIN_EXE_s2sim")).env("S2SIM_MAX_FILE_MB", "0").arg("score").arg(&a).output().unwrap();
     assert_eq!(o.status.code(), Some(1));
     #[cfg(unix)]
     {
@@ -331,7 +336,13 @@ fn files_over_the_size_limit_are_refused_before_reading() {
 fn closed_pipes_give_exit_codes_not_panics() {
     let scene = scene_path("suburb_tight_corner");
     // stdout closed: the rows cannot be written, so the run fails (status 2), it does not report success.
-    let o = Command::new("sh").arg("-c").arg("exec \"$0\" score \"$1\" >&-").arg(env!("CARGO_BIN_EXE_s2sim")).arg(&scene).output().unwrap();
+    let o = Command::new("sh")
+        .arg("-c")
+        .arg("exec \"$0\" score \"$1\" >&-")
+        .arg(env!("CARGO_BIN_EXE_s2sim"))
+        .arg(&scene)
+        .output()
+        .unwrap();
     assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
     // stdout and stderr into a pipe closed after the first byte, with more rows than a pipe buffers (300
     // candidates with long names, ~200 kB): the rows cannot all be written, status 2 — never the panic's 101 from
@@ -388,7 +399,8 @@ fn prepare_the_same_scene_twice_on_two_threads_and_quote_tokens() {
     v["token"] = Value::from("comma, \"quote\"\nnewline");
     let odd = dir.write("odd.json", text(&v));
     let cache = dir.path().join("cache");
-    let mut args: Vec<&std::ffi::OsStr> = vec![os("prepare"), os("--threads"), os("2"), os("--print-keys"), os("--cache"), cache.as_os_str()];
+    let mut args: Vec<&std::ffi::OsStr> =
+        vec![os("prepare"), os("--threads"), os("2"), os("--print-keys"), os("--cache"), cache.as_os_str()];
     for _ in 0..6 {
         args.push(odd.as_os_str());
     }

@@ -11,7 +11,6 @@ use std::path::{Path, PathBuf};
 use crate::common::{self, TempDir};
 use std::process::{Command, Output};
 
-
 fn s2sim(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_s2sim")).args(args).output().expect("run s2sim")
 }
@@ -81,7 +80,23 @@ fn train_then_score_and_report_through_the_cli() {
     let ckpt = dir.path().join("m.safetensors");
     let (sc, ck) = (scenes.to_str().unwrap(), ckpt.to_str().unwrap());
     let train = |out: &str| {
-        s2sim(&["train", "--scenes", sc, "--out", out, "--epochs", "60", "--seed", "3", "--val-fraction", "0.25", "--hidden-dim", "32", "--hidden-layers", "2"])
+        s2sim(&[
+            "train",
+            "--scenes",
+            sc,
+            "--out",
+            out,
+            "--epochs",
+            "60",
+            "--seed",
+            "3",
+            "--val-fraction",
+            "0.25",
+            "--hidden-dim",
+            "32",
+            "--hidden-layers",
+            "2",
+        ])
     };
     let out = train(ck);
     let stderr = String::from_utf8_lossy(&out.stderr);
@@ -89,9 +104,11 @@ fn train_then_score_and_report_through_the_cli() {
     assert!(stderr.contains("(kept)"), "{stderr}");
 
     // The split: log-disjoint, every scene on one side, written next to the checkpoint.
-    let split: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.path().join("m.split.json")).unwrap()).unwrap();
+    let split: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("m.split.json")).unwrap()).unwrap();
     assert_eq!(split["key"], "log_id");
-    let logs = |k: &str| split[k].as_array().unwrap().iter().map(|v| v.as_str().unwrap().to_string()).collect::<Vec<_>>();
+    let logs =
+        |k: &str| split[k].as_array().unwrap().iter().map(|v| v.as_str().unwrap().to_string()).collect::<Vec<_>>();
     let (tl, vl) = (logs("train_logs"), logs("val_logs"));
     assert!(!tl.is_empty() && !vl.is_empty() && tl.iter().all(|l| !vl.contains(l)), "{split}");
     assert_eq!(logs("train_tokens").len() + logs("val_tokens").len(), 48);
@@ -119,7 +136,18 @@ fn train_then_score_and_report_through_the_cli() {
     assert_eq!(stdout.lines().skip(1).filter(|l| l.contains(",ego-mlp,true,")).count(), 48, "{stdout}");
 
     // The compute report.
-    let out = s2sim(&["compute-report", sc, "--planner", "ego-mlp", "--checkpoint", ck, "--iterations", "50", "--batch", "16"]);
+    let out = s2sim(&[
+        "compute-report",
+        sc,
+        "--planner",
+        "ego-mlp",
+        "--checkpoint",
+        ck,
+        "--iterations",
+        "50",
+        "--batch",
+        "16",
+    ]);
     assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
     let report = String::from_utf8_lossy(&out.stdout);
     for want in ["| parameters | ", "batch-1 latency", "batch-1 throughput", "batch-16 throughput", "peak memory"] {
@@ -131,9 +159,25 @@ fn train_then_score_and_report_through_the_cli() {
     // Run errors: no checkpoint, a missing one, a checkpoint for a planner that takes none.
     for (args, want) in [
         (vec!["score", sc, "--planner", "ego-mlp"], "planner `ego-mlp` needs a checkpoint: pass --checkpoint FILE"),
-        (vec!["score", sc, "--planner", "ego-mlp", "--checkpoint", "/nonexistent/m.safetensors"], "checkpoint /nonexistent/m.safetensors: cannot read"),
-        (vec!["score", sc, "--planner", "constant-velocity", "--checkpoint", ck], "planner `constant-velocity` takes no checkpoint"),
-        (vec!["score", sc, "--planner", "ego-mlp", "--checkpoint", dir.path().join("m.split.json").to_str().unwrap()], "not a safetensors file"),
+        (
+            vec!["score", sc, "--planner", "ego-mlp", "--checkpoint", "/nonexistent/m.safetensors"],
+            "checkpoint /nonexistent/m.safetensors: cannot read",
+        ),
+        (
+            vec!["score", sc, "--planner", "constant-velocity", "--checkpoint", ck],
+            "planner `constant-velocity` takes no checkpoint",
+        ),
+        (
+            vec![
+                "score",
+                sc,
+                "--planner",
+                "ego-mlp",
+                "--checkpoint",
+                dir.path().join("m.split.json").to_str().unwrap(),
+            ],
+            "not a safetensors file",
+        ),
     ] {
         let out = s2sim(&args);
         assert_eq!(out.status.code(), Some(2), "{args:?}");
@@ -145,7 +189,8 @@ fn train_then_score_and_report_through_the_cli() {
 /// A small S²Planner configuration (64 × 32 px per camera, a 3-block ViT) as a file.
 #[cfg(feature = "torch")]
 fn small_s2planner_config(dir: &Path) -> PathBuf {
-    let mut c: serde_json::Value = serde_json::from_str(include_str!("../planner/configs/s2planner_tiny.json")).unwrap();
+    let mut c: serde_json::Value =
+        serde_json::from_str(include_str!("../planner/configs/s2planner_tiny.json")).unwrap();
     c["name"] = "small".into();
     c["image"] = serde_json::json!({"width_px": 64, "height_px": 32});
     c["backbone"]["embed_dim"] = 32.into();
@@ -172,7 +217,23 @@ fn s2planner_train_score_and_report_through_the_cli() {
     let cfg = small_s2planner_config(dir.path());
     let (sc, cf) = (scenes.to_str().unwrap(), cfg.to_str().unwrap());
     let ckpt = dir.path().join("s2p.safetensors");
-    let train = |out: &Path| s2sim(&["train", "--planner", "s2planner", "--config", cf, "--scenes", sc, "--out", out.to_str().unwrap(), "--epochs", "3", "--seed", "1"]);
+    let train = |out: &Path| {
+        s2sim(&[
+            "train",
+            "--planner",
+            "s2planner",
+            "--config",
+            cf,
+            "--scenes",
+            sc,
+            "--out",
+            out.to_str().unwrap(),
+            "--epochs",
+            "3",
+            "--seed",
+            "1",
+        ])
+    };
     let out = train(&ckpt);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(0), "{stderr}");
@@ -201,14 +262,27 @@ fn s2planner_train_score_and_report_through_the_cli() {
     let out = s2sim(&["score", sc, "--planner", "ego-mlp", "--checkpoint", ck]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{stderr}");
-    assert!(stderr.contains("this checkpoint was written by s2planner, not ego-mlp; use it with `--planner s2planner`"), "{stderr}");
+    assert!(
+        stderr.contains("this checkpoint was written by s2planner, not ego-mlp; use it with `--planner s2planner`"),
+        "{stderr}"
+    );
 
     // The compute report, with a checkpoint and from a configuration alone.
-    for args in [vec!["compute-report", sc, "--planner", "s2planner", "--checkpoint", ck, "--iterations", "3"], vec!["compute-report", "--planner", "s2planner", "--config", cf, "--iterations", "3"]] {
+    for args in [
+        vec!["compute-report", sc, "--planner", "s2planner", "--checkpoint", ck, "--iterations", "3"],
+        vec!["compute-report", "--planner", "s2planner", "--config", cf, "--iterations", "3"],
+    ] {
         let out = s2sim(&args);
         assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
         let report = String::from_utf8_lossy(&out.stdout);
-        for want in ["| parameters (trainable) | ", "GFLOPs per scene", "batch-1 latency, end to end", "of which: forward", "peak memory", "configuration `small`"] {
+        for want in [
+            "| parameters (trainable) | ",
+            "GFLOPs per scene",
+            "batch-1 latency, end to end",
+            "of which: forward",
+            "peak memory",
+            "configuration `small`",
+        ] {
             assert!(report.contains(want), "{want} missing in\n{report}");
         }
     }
@@ -217,7 +291,8 @@ fn s2planner_train_score_and_report_through_the_cli() {
     // naming the file and the field, and the batch goes on.
     let cams_dir = dir.path().join("with_cameras");
     std::fs::create_dir_all(&cams_dir).unwrap();
-    let scene: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(scenes.join("s000.json")).unwrap()).unwrap();
+    let scene: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(scenes.join("s000.json")).unwrap()).unwrap();
     let calib = planner::cameras::navsim_front_cameras(192, 108);
     let mut cams = Vec::new();
     for (k, c) in calib.iter().enumerate() {
@@ -252,9 +327,35 @@ fn s2planner_train_score_and_report_through_the_cli() {
     // Run errors.
     for (args, want) in [
         (vec!["score", sc, "--planner", "s2planner"], "planner `s2planner` needs a checkpoint"),
-        (vec!["score", sc, "--planner", "s2planner", "--checkpoint", dir.path().join("s2p.split.json").to_str().unwrap()], "not a safetensors file"),
-        (vec!["train", "--planner", "s2planner", "--config", "/nonexistent/c.json", "--scenes", sc, "--out", "/tmp/x.safetensors"], "neither a built-in configuration"),
-        (vec!["train", "--planner", "nope", "--scenes", sc, "--out", "/tmp/x.safetensors"], "trainable planners are ego-mlp and s2planner"),
+        (
+            vec![
+                "score",
+                sc,
+                "--planner",
+                "s2planner",
+                "--checkpoint",
+                dir.path().join("s2p.split.json").to_str().unwrap(),
+            ],
+            "not a safetensors file",
+        ),
+        (
+            vec![
+                "train",
+                "--planner",
+                "s2planner",
+                "--config",
+                "/nonexistent/c.json",
+                "--scenes",
+                sc,
+                "--out",
+                "/tmp/x.safetensors",
+            ],
+            "neither a built-in configuration",
+        ),
+        (
+            vec!["train", "--planner", "nope", "--scenes", sc, "--out", "/tmp/x.safetensors"],
+            "trainable planners are ego-mlp and s2planner",
+        ),
     ] {
         let out = s2sim(&args);
         assert_eq!(out.status.code(), Some(2), "{args:?}");
@@ -264,9 +365,23 @@ fn s2planner_train_score_and_report_through_the_cli() {
     // A configuration with a bad field names it.
     let bad = dir.path().join("bad.json");
     std::fs::write(&bad, std::fs::read_to_string(&cfg).unwrap().replace("\"modes\":4", "\"modes\":0")).unwrap();
-    let out = s2sim(&["train", "--planner", "s2planner", "--config", bad.to_str().unwrap(), "--scenes", sc, "--out", "/tmp/x.safetensors"]);
+    let out = s2sim(&[
+        "train",
+        "--planner",
+        "s2planner",
+        "--config",
+        bad.to_str().unwrap(),
+        "--scenes",
+        sc,
+        "--out",
+        "/tmp/x.safetensors",
+    ]);
     assert_eq!(out.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("config field `decoder.modes`"), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("config field `decoder.modes`"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 }
 
 /// The acceptance figure: S²Planner plans for every converted real scene of `../shared/data` (a one-epoch model
@@ -306,15 +421,31 @@ fn s2planner_plans_every_converted_real_scene() {
     // Recordings without a car tracked for 5.5 s give no scene (exit 1, each named); every other one converts.
     let out = s2sim(&c);
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(stderr.lines().filter(|l| l.starts_with("error: ")).all(|l| l.contains("no scene: no recorded car has")), "{stderr}");
+    assert!(
+        stderr.lines().filter(|l| l.starts_with("error: ")).all(|l| l.contains("no scene: no recorded car has")),
+        "{stderr}"
+    );
     assert!(out.status.code().is_some_and(|c| c <= 1), "{stderr}");
     let scenes = dir.path().join("scenes");
     let n = walk(&scenes);
     assert!(n > 300, "{n} converted scenes");
     let cfg = small_s2planner_config(dir.path());
     let ckpt = dir.path().join("s2p.safetensors");
-    conv(&["train", "--planner", "s2planner", "--config", cfg.to_str().unwrap(), "--scenes", scenes.to_str().unwrap(), "--out", ckpt.to_str().unwrap(), "--epochs", "1"]);
-    let out = s2sim(&["score", scenes.to_str().unwrap(), "--planner", "s2planner", "--checkpoint", ckpt.to_str().unwrap()]);
+    conv(&[
+        "train",
+        "--planner",
+        "s2planner",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--scenes",
+        scenes.to_str().unwrap(),
+        "--out",
+        ckpt.to_str().unwrap(),
+        "--epochs",
+        "1",
+    ]);
+    let out =
+        s2sim(&["score", scenes.to_str().unwrap(), "--planner", "s2planner", "--checkpoint", ckpt.to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
     let stdout = String::from_utf8_lossy(&out.stdout);
     let rows = stdout.lines().skip(1).filter(|l| l.contains(",s2planner,")).count();

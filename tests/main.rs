@@ -2,8 +2,8 @@
 //! crates on the golden corpus, the real data and bad input. Modules gated on a feature say so in their first
 //! line; `common` holds the shared helpers (where `../shared` is, the loud skip, temp folders, Rerun read-back).
 
-mod common;
 mod bad_input;
+mod common;
 mod compare;
 mod determinism;
 mod first_hour;

@@ -13,7 +13,10 @@ fn venv_python() -> Option<PathBuf> {
         return Some(py);
     }
     if std::env::var("S2SIM_REQUIRE_PYTHON").as_deref() == Ok("1") {
-        panic!("S2SIM_REQUIRE_PYTHON=1 but {} (with the `mcap` package) is missing; run scripts/setup.sh", py.display());
+        panic!(
+            "S2SIM_REQUIRE_PYTHON=1 but {} (with the `mcap` package) is missing; run scripts/setup.sh",
+            py.display()
+        );
     }
     eprintln!(
         "\n\n!!!!! SKIPPED: {} with the Python `mcap` package is missing; run scripts/setup.sh (set S2SIM_REQUIRE_PYTHON=1 to fail instead) !!!!!\n",
@@ -35,8 +38,11 @@ fn python_mcap_reads_our_scenario_log() {
         .output()
         .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let tokens: Vec<String> =
-        scenarios::mcap_io::read_scenes(&mcap).unwrap().iter().map(|m| sim::format::parse_scenario(&m.json).unwrap().token).collect();
+    let tokens: Vec<String> = scenarios::mcap_io::read_scenes(&mcap)
+        .unwrap()
+        .iter()
+        .map(|m| sim::format::parse_scenario(&m.json).unwrap().token)
+        .collect();
     assert!(!tokens.is_empty());
     let out = Command::new(&py)
         .arg(root.join("tests").join("python").join("read_mcap.py"))

@@ -15,17 +15,16 @@ use crate::common::{self, s2sim, TempDir};
 
 const TOL: f64 = 1e-6;
 
-
 /// navsim's expected files write never as `Infinity` (Python's json); read it as null (= never, `common::f`).
 fn read_expected(path: &Path) -> Value {
     let text = std::fs::read_to_string(path).expect("readable expected file");
-    serde_json::from_str(&text.replace("-Infinity", "null").replace("Infinity", "null").replace("NaN", "null")).expect("valid JSON")
+    serde_json::from_str(&text.replace("-Infinity", "null").replace("Infinity", "null").replace("NaN", "null"))
+        .expect("valid JSON")
 }
 
 fn corpus() -> Option<PathBuf> {
     common::shared_dir("golden/navsim-v1.1-metric-cache")
 }
-
 
 /// The unstable tokens: token → every metric set the original was seen to give.
 fn unstable(dir: &Path) -> std::collections::HashMap<String, Vec<Value>> {
@@ -34,7 +33,9 @@ fn unstable(dir: &Path) -> std::collections::HashMap<String, Vec<Value>> {
         .as_object()
         .map(|m| {
             m.iter()
-                .map(|(k, c)| (k.clone(), c["outcomes"].as_array().unwrap().iter().map(|o| o["metrics"].clone()).collect()))
+                .map(|(k, c)| {
+                    (k.clone(), c["outcomes"].as_array().unwrap().iter().map(|o| o["metrics"].clone()).collect())
+                })
                 .collect()
         })
         .unwrap_or_default()
@@ -66,7 +67,9 @@ fn matches(row: &std::collections::HashMap<String, String>, m: &Value) -> Result
 fn read_csv(text: &str) -> Vec<std::collections::HashMap<String, String>> {
     let mut r = csv::Reader::from_reader(text.as_bytes());
     let headers = r.headers().unwrap().clone();
-    r.records().map(|rec| headers.iter().zip(rec.unwrap().iter()).map(|(h, v)| (h.to_string(), v.to_string())).collect()).collect()
+    r.records()
+        .map(|rec| headers.iter().zip(rec.unwrap().iter()).map(|(h, v)| (h.to_string(), v.to_string())).collect())
+        .collect()
 }
 
 #[test]
@@ -92,7 +95,12 @@ fn golden_metric_caches_score_as_navsim_does() {
         v.sort();
         v
     };
-    assert_eq!(rows.len(), expected.len() + 1, "one row per token and the average row\n{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(
+        rows.len(),
+        expected.len() + 1,
+        "one row per token and the average row\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let mut failures = Vec::new();
     for row in &rows[..rows.len() - 1] {
         let token = &row["token"];
@@ -134,8 +142,16 @@ fn golden_raw_progress_and_event_times_match_navsim() {
         let ev = s2sim::navsim_cache::evaluate_cache(&cache, &sub.trajectory_for(&e.token).unwrap());
         let exp = read_expected(&dir.join("expected").join(format!("{}.json", e.token)));
         let checks = [
-            ("candidate raw progress", ev.candidate_metrics.raw_progress_m, common::f(&exp["candidate"]["raw_progress_m"])),
-            ("reference raw progress", ev.reference_metrics.raw_progress_m, common::f(&exp["reference"]["raw_progress_m"])),
+            (
+                "candidate raw progress",
+                ev.candidate_metrics.raw_progress_m,
+                common::f(&exp["candidate"]["raw_progress_m"]),
+            ),
+            (
+                "reference raw progress",
+                ev.reference_metrics.raw_progress_m,
+                common::f(&exp["reference"]["raw_progress_m"]),
+            ),
             ("reference nc", ev.reference_metrics.nc, common::f(&exp["reference"]["nc"])),
             ("reference dac", ev.reference_metrics.dac, common::f(&exp["reference"]["dac"])),
         ];
@@ -181,7 +197,8 @@ fn a_pickle_that_would_run_a_command_is_refused_by_name_and_nothing_runs() {
     assert_eq!(out.status.code(), Some(2), "a bad submission is a run error");
     assert!(String::from_utf8_lossy(&out.stderr).contains("os.system"), "{}", String::from_utf8_lossy(&out.stderr));
     let good = tmp.0.join("good.pkl");
-    std::fs::write(&good, scenarios::navsim::write_submission("t", &[("evil".into(), vec![[1.0, 0.0, 0.0]; 8])], 0.5)).unwrap();
+    std::fs::write(&good, scenarios::navsim::write_submission("t", &[("evil".into(), vec![[1.0, 0.0, 0.0]; 8])], 0.5))
+        .unwrap();
     let out = s2sim(&["score", "--navsim-cache", cache.to_str().unwrap(), "--submission", good.to_str().unwrap()]);
     let text = String::from_utf8_lossy(&out.stdout);
     assert_eq!(out.status.code(), Some(1), "{text}");
@@ -227,7 +244,18 @@ fn bad_caches_and_submissions_are_invalid_rows_and_the_batch_goes_on() {
     one_token_cache(&cache, "not_submitted", &bytes);
     // the metadata also names a file that exists nowhere
     std::fs::create_dir_all(cache.join("metadata")).unwrap();
-    let names = ["good", "truncated_lzma", "corrupt_lzma", "truncated_pickle", "unknown_class", "not_a_pickle", "not_submitted", "nowhere", "bad_shape", "int_dtype"];
+    let names = [
+        "good",
+        "truncated_lzma",
+        "corrupt_lzma",
+        "truncated_pickle",
+        "unknown_class",
+        "not_a_pickle",
+        "not_submitted",
+        "nowhere",
+        "bad_shape",
+        "int_dtype",
+    ];
     let mut meta = String::from("file_name\n");
     for n in names {
         meta.push_str(&format!("/old/machine/cache/log/unknown/{n}/metric_cache.pkl\n"));
@@ -236,11 +264,16 @@ fn bad_caches_and_submissions_are_invalid_rows_and_the_batch_goes_on() {
     one_token_cache(&cache, "bad_shape", &bytes);
     one_token_cache(&cache, "int_dtype", &bytes);
     let poses = vec![[1.0, 0.0, 0.0]; 8];
-    let mut trajs: Vec<(String, Vec<[f64; 3]>)> = names.iter().filter(|n| **n != "not_submitted").map(|n| (n.to_string(), poses.clone())).collect();
+    let mut trajs: Vec<(String, Vec<[f64; 3]>)> =
+        names.iter().filter(|n| **n != "not_submitted").map(|n| (n.to_string(), poses.clone())).collect();
     trajs.push(("extra_token".into(), poses.clone()));
     let mut sub = scenarios::navsim::write_submission("team", &trajs, 0.5);
     // bad_shape: its array says 7 rows (num_poses stays 8); int_dtype: its array's dtype becomes i4
-    let tok_at = |sub: &[u8], t: &str| sub.windows(t.len() + 2).position(|w| w[0] == 0x8c && w[1] as usize == t.len() && &w[2..] == t.as_bytes()).unwrap();
+    let tok_at = |sub: &[u8], t: &str| {
+        sub.windows(t.len() + 2)
+            .position(|w| w[0] == 0x8c && w[1] as usize == t.len() && &w[2..] == t.as_bytes())
+            .unwrap()
+    };
     let at = tok_at(&sub, "bad_shape");
     let shape_at = at + sub[at..].windows(10).position(|w| w == [b'J', 1, 0, 0, 0, b'J', 8, 0, 0, 0]).unwrap();
     sub[shape_at + 6] = 7;
@@ -249,7 +282,15 @@ fn bad_caches_and_submissions_are_invalid_rows_and_the_batch_goes_on() {
     sub[dt_at + 2] = b'i';
     let sub_path = tmp.0.join("submission.pkl");
     std::fs::write(&sub_path, &sub).unwrap();
-    let out = s2sim(&["score", "--navsim-cache", cache.to_str().unwrap(), "--submission", sub_path.to_str().unwrap(), "--format", "json"]);
+    let out = s2sim(&[
+        "score",
+        "--navsim-cache",
+        cache.to_str().unwrap(),
+        "--submission",
+        sub_path.to_str().unwrap(),
+        "--format",
+        "json",
+    ]);
     assert_eq!(out.status.code(), Some(1));
     let doc: Value = serde_json::from_slice(&out.stdout).unwrap();
     let rows = doc["rows"].as_array().unwrap();
@@ -286,7 +327,14 @@ fn plan_writes_a_navsim_submission_pickle_that_scores_like_the_planner() {
     let tmp = TempDir::new("plan");
     let scenes = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scenarios/scenes");
     let pkl = tmp.0.join("cv.pkl");
-    let out = s2sim(&["plan", scenes.to_str().unwrap(), "--planner", "constant-velocity", "--navsim-submission", pkl.to_str().unwrap()]);
+    let out = s2sim(&[
+        "plan",
+        scenes.to_str().unwrap(),
+        "--planner",
+        "constant-velocity",
+        "--navsim-submission",
+        pkl.to_str().unwrap(),
+    ]);
     assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
     let sub = scenarios::navsim::read_submission(&pkl).unwrap();
     assert_eq!(sub.team_name, "constant-velocity");
@@ -298,7 +346,10 @@ fn plan_writes_a_navsim_submission_pickle_that_scores_like_the_planner() {
     // Python's own pickle (with navsim's class paths stubbed, numpy real) reads the file as navsim would.
     let python = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python");
     if !python.exists() {
-        assert!(std::env::var("S2SIM_REQUIRE_PYTHON").as_deref() != Ok("1"), "S2SIM_REQUIRE_PYTHON=1 but .venv is missing");
+        assert!(
+            std::env::var("S2SIM_REQUIRE_PYTHON").as_deref() != Ok("1"),
+            "S2SIM_REQUIRE_PYTHON=1 but .venv is missing"
+        );
         eprintln!("\n!!!!! SKIPPED: .venv missing; the Python read-back of the submission pickle did not run !!!!!\n");
         return;
     }
@@ -322,7 +373,11 @@ print(d['team_name'], len(preds))
 "#;
     let py = Command::new(python).arg("-c").arg(script).arg(&pkl).output().unwrap();
     assert!(py.status.success(), "{}", String::from_utf8_lossy(&py.stderr));
-    assert!(String::from_utf8_lossy(&py.stdout).starts_with("constant-velocity 13"), "{}", String::from_utf8_lossy(&py.stdout));
+    assert!(
+        String::from_utf8_lossy(&py.stdout).starts_with("constant-velocity 13"),
+        "{}",
+        String::from_utf8_lossy(&py.stdout)
+    );
 }
 
 #[test]
@@ -331,10 +386,23 @@ fn converted_caches_are_native_scenes_that_score_close_to_navsim() {
     let tmp = TempDir::new("convert");
     let out_dir = tmp.0.join("scenes");
     let sub = dir.join("submission.pkl");
-    let out = s2sim(&["convert", "navsim-cache", dir.join("metric_cache").to_str().unwrap(), "--out", out_dir.to_str().unwrap(), "--submission", sub.to_str().unwrap()]);
+    let out = s2sim(&[
+        "convert",
+        "navsim-cache",
+        dir.join("metric_cache").to_str().unwrap(),
+        "--out",
+        out_dir.to_str().unwrap(),
+        "--submission",
+        sub.to_str().unwrap(),
+    ]);
     assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
     let scored = s2sim(&["score", out_dir.to_str().unwrap(), "--format", "json", "--threads", "2"]);
-    assert_eq!(scored.status.code(), Some(0), "every converted scene scores: {}", String::from_utf8_lossy(&scored.stderr));
+    assert_eq!(
+        scored.status.code(),
+        Some(0),
+        "every converted scene scores: {}",
+        String::from_utf8_lossy(&scored.stderr)
+    );
     let doc: Value = serde_json::from_slice(&scored.stdout).unwrap();
     let rows = doc["rows"].as_array().unwrap();
     assert_eq!(rows.len(), 165);
@@ -344,7 +412,13 @@ fn converted_caches_are_native_scenes_that_score_close_to_navsim() {
     for r in rows {
         let token = r["token"].as_str().unwrap();
         let exp = read_expected(&dir.join("expected").join(format!("{token}.json")))["metrics"].clone();
-        for (col, key) in [("no_at_fault_collisions", "nc"), ("drivable_area_compliance", "dac"), ("driving_direction_compliance", "ddc"), ("time_to_collision", "ttc"), ("comfort", "c")] {
+        for (col, key) in [
+            ("no_at_fault_collisions", "nc"),
+            ("drivable_area_compliance", "dac"),
+            ("driving_direction_compliance", "ddc"),
+            ("time_to_collision", "ttc"),
+            ("comfort", "c"),
+        ] {
             assert_eq!(r[col].as_f64(), exp[key].as_f64(), "{token}: {col}");
         }
         if (r["score"].as_f64().unwrap() - common::f(&exp["pdms"])).abs() <= TOL {

@@ -13,7 +13,6 @@ use s2sim::submission::{Submission, SUBMISSION_SCHEMA};
 use sim::format::parse_scenario;
 use sim::Scenario;
 
-
 /// A straight road along the world heading `heading` (simple map form, 8 m wide, speed limit 15 m/s), ego at
 /// `origin` with body-frame speed `v`; `lead` adds a car 25 m ahead at 6 m/s; `expert` adds an `expert` candidate
 /// (braking gently) beside a `stop` candidate.
@@ -73,7 +72,8 @@ fn write_scenes(dir: &Path) {
     for (name, v, heading, lead, expert) in
         [("a_empty", 10.0, 0.0, false, true), ("b_lead", 9.0, 1.1, true, true), ("c_no_expert", 8.0, -2.0, true, false)]
     {
-        std::fs::write(dir.join(format!("{name}.json")), scene_json(name, v, heading, lead, expert).to_string()).unwrap();
+        std::fs::write(dir.join(format!("{name}.json")), scene_json(name, v, heading, lead, expert).to_string())
+            .unwrap();
     }
 }
 
@@ -119,7 +119,10 @@ fn log_replay_reproduces_the_expert() {
     let rows = scene_rows_from(scene("x", 8.0, 0.0, false, false), CandidateSource::Planner(lr.as_ref()), None, None);
     assert_eq!(rows.len(), 1);
     let e = rows[0].result.as_ref().unwrap_err();
-    assert!(e.starts_with("planner `log-replay`: log replay: the scene has no candidate named `expert` (it has: stop)"), "{e}");
+    assert!(
+        e.starts_with("planner `log-replay`: log replay: the scene has no candidate named `expert` (it has: stop)"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -170,8 +173,10 @@ fn submission_round_trip_gives_the_same_rows_as_the_planner() {
             assert_eq!((t.interval_length, t.poses.len()), (0.5, 8));
         }
 
-        let by_planner = s2sim(&[os("score"), scenes.as_os_str(), os("--planner"), os(name), os("--format"), os("json")]);
-        let by_file = s2sim(&[os("score"), scenes.as_os_str(), os("--submission"), sub.as_os_str(), os("--format"), os("json")]);
+        let by_planner =
+            s2sim(&[os("score"), scenes.as_os_str(), os("--planner"), os(name), os("--format"), os("json")]);
+        let by_file =
+            s2sim(&[os("score"), scenes.as_os_str(), os("--submission"), sub.as_os_str(), os("--format"), os("json")]);
         assert_eq!(by_planner.status.code(), Some(if all_planned { 0 } else { 1 }), "{name}");
         assert_eq!(by_file.status.code(), by_planner.status.code(), "{name}");
         assert!(!by_planner.stdout.is_empty());
@@ -209,7 +214,10 @@ fn submission_with_a_missing_and_an_extra_token() {
         "{stdout}"
     );
     assert!(lines[3].starts_with("c_no_expert,external,true,"), "{stdout}");
-    assert!(stderr.contains("warning: the submission holds 1 token(s) that no scored scene has (ignored): zz_not_a_scene"), "{stderr}");
+    assert!(
+        stderr.contains("warning: the submission holds 1 token(s) that no scored scene has (ignored): zz_not_a_scene"),
+        "{stderr}"
+    );
 
     // A trajectory that does not span 4 s invalidates its scene's row only.
     let mut bad = sub.clone();
@@ -217,7 +225,10 @@ fn submission_with_a_missing_and_an_extra_token() {
     std::fs::write(&path, bad.to_string()).unwrap();
     let out = s2sim(&[os("score"), scenes.as_os_str(), os("--submission"), path.as_os_str()]);
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(stdout.lines().nth(1).unwrap().contains("submission: trajectories.a_empty: 1 poses at 0.5 s span 0.5 s"), "{stdout}");
+    assert!(
+        stdout.lines().nth(1).unwrap().contains("submission: trajectories.a_empty: 1 poses at 0.5 s span 0.5 s"),
+        "{stdout}"
+    );
     assert!(stdout.lines().nth(3).unwrap().starts_with("c_no_expert,external,true,"), "{stdout}");
 
     // A file that is not a submission is a run error.
@@ -231,11 +242,22 @@ fn submission_with_a_missing_and_an_extra_token() {
 fn unknown_planner_name_lists_the_valid_ones() {
     let dir = TempDir::new("unknown");
     write_scenes(dir.path());
-    let valid = if cfg!(feature = "torch") { "constant-velocity, log-replay, pdm-closed, ego-mlp, s2planner" } else { "constant-velocity, log-replay, pdm-closed" };
+    let valid = if cfg!(feature = "torch") {
+        "constant-velocity, log-replay, pdm-closed, ego-mlp, s2planner"
+    } else {
+        "constant-velocity, log-replay, pdm-closed"
+    };
     let want = &format!("unknown planner `no-such-planner`; valid names: {valid}");
     for args in [
         vec![os("score"), dir.path().as_os_str(), os("--planner"), os("no-such-planner")],
-        vec![os("plan"), dir.path().as_os_str(), os("--planner"), os("no-such-planner"), os("--out"), os("/nonexistent/x.json")],
+        vec![
+            os("plan"),
+            dir.path().as_os_str(),
+            os("--planner"),
+            os("no-such-planner"),
+            os("--out"),
+            os("/nonexistent/x.json"),
+        ],
     ] {
         let out = s2sim(&args);
         assert_eq!(out.status.code(), Some(2));
@@ -245,7 +267,14 @@ fn unknown_planner_name_lists_the_valid_ones() {
     let e = planner::planner_by_name("no-such-planner").err().unwrap();
     assert_eq!(&e.to_string(), want);
     // --planner and --submission exclude each other.
-    let out = s2sim(&[os("score"), dir.path().as_os_str(), os("--planner"), os("log-replay"), os("--submission"), os("x.json")]);
+    let out = s2sim(&[
+        os("score"),
+        dir.path().as_os_str(),
+        os("--planner"),
+        os("log-replay"),
+        os("--submission"),
+        os("x.json"),
+    ]);
     assert_eq!(out.status.code(), Some(2));
 }
 
@@ -255,7 +284,8 @@ fn default_scores_the_files_candidates() {
     write_scenes(dir.path());
     let out = s2sim(&[os("score"), dir.path().as_os_str()]);
     let stdout = String::from_utf8_lossy(&out.stdout);
-    let names: Vec<&str> = stdout.lines().skip(1).filter(|l| !l.starts_with("average")).map(|l| l.split(',').nth(1).unwrap()).collect();
+    let names: Vec<&str> =
+        stdout.lines().skip(1).filter(|l| !l.starts_with("average")).map(|l| l.split(',').nth(1).unwrap()).collect();
     assert_eq!(names, ["stop", "expert", "stop", "expert", "stop"], "{stdout}");
 }
 

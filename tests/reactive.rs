@@ -16,7 +16,10 @@ fn python_ready(test: &str) -> bool {
     }
     // Straight to the process's stderr, past libtest's capture, so the skip shows in a normal `cargo test`.
     use std::io::Write;
-    let _ = writeln!(std::io::stderr(), "SKIPPED {test}: highway-env is not installed in .venv; run `bash scripts/setup.sh`");
+    let _ = writeln!(
+        std::io::stderr(),
+        "SKIPPED {test}: highway-env is not installed in .venv; run `bash scripts/setup.sh`"
+    );
     false
 }
 
@@ -139,7 +142,10 @@ fn same_seed_same_numbers() {
     let b = episode(&c, "pdm-closed");
     assert_eq!(a.states, b.states);
     let (sa, sb) = (summarize(&a), summarize(&b));
-    assert_eq!((sa.nc, sa.dac, sa.ttc, sa.comfort, sa.ep, sa.pdms), (sb.nc, sb.dac, sb.ttc, sb.comfort, sb.ep, sb.pdms));
+    assert_eq!(
+        (sa.nc, sa.dac, sa.ttc, sa.comfort, sa.ep, sa.pdms),
+        (sb.nc, sb.dac, sb.ttc, sb.comfort, sb.ep, sb.pdms)
+    );
     let other = episode(&config("highway", 12, 50), "pdm-closed");
     assert_ne!(a.states, other.states, "another seed, another episode");
 }
@@ -151,7 +157,11 @@ fn stress_cli(venv: Option<&str>, args: &[&str]) -> (Option<i32>, String, String
         cmd.env("S2SIM_VENV", v);
     }
     let out = cmd.output().expect("running s2sim stress");
-    (out.status.code(), String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
 }
 
 #[test]
@@ -159,8 +169,10 @@ fn cli_sweep_goes_on_after_an_error_row() {
     if !python_ready("cli_sweep_goes_on_after_an_error_row") {
         return;
     }
-    let (code, stdout, stderr) =
-        stress_cli(None, &["--env", "no-such-env", "merge", "--planner", "constant-velocity", "--episodes", "1", "--steps", "40"]);
+    let (code, stdout, stderr) = stress_cli(
+        None,
+        &["--env", "no-such-env", "merge", "--planner", "constant-velocity", "--episodes", "1", "--steps", "40"],
+    );
     assert_eq!(code, Some(1), "{stdout}\n{stderr}");
     let rows: Vec<&str> = stdout.lines().filter(|l| l.starts_with("no-such-env,") || l.starts_with("merge,")).collect();
     assert_eq!(rows.len(), 2, "{stdout}");
@@ -193,7 +205,8 @@ fn a_missing_python_package_gives_error_rows_not_a_crash() {
         .env("PYTHONNOUSERSITE", "1")
         .output()
         .expect("running s2sim stress");
-    let (code, stdout, stderr) = (out.status.code(), String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    let (code, stdout, stderr) =
+        (out.status.code(), String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
     // Should the base interpreter itself have highway-env, this test cannot check anything: say so, and fail
     // where the Python side is required (CI) instead of passing.
     if stdout.lines().any(|l| l.starts_with("highway,") && l.ends_with(',')) {

@@ -10,9 +10,9 @@ use crate::common;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use common::rrd::{entity, floats, ints, read_back};
 use s2sim::reactive::rrd::{episode_root, EpisodeWriter};
 use s2sim::reactive::{highway_env_installed, run_episode, EpisodeConfig};
-use common::rrd::{entity, floats, ints, read_back};
 
 /// `.venv/bin/python` with rerun-sdk 0.36.3 and highway-env, or `None` after a loud message.
 fn python(test: &str) -> Option<PathBuf> {
@@ -27,10 +27,15 @@ fn python(test: &str) -> Option<PathBuf> {
         return Some(py);
     }
     if std::env::var("S2SIM_REQUIRE_PYTHON").as_deref() == Ok("1") {
-        panic!("{test}: S2SIM_REQUIRE_PYTHON=1 but .venv lacks rerun-sdk==0.36.3 or highway-env (run scripts/setup.sh)");
+        panic!(
+            "{test}: S2SIM_REQUIRE_PYTHON=1 but .venv lacks rerun-sdk==0.36.3 or highway-env (run scripts/setup.sh)"
+        );
     }
     use std::io::Write;
-    let _ = writeln!(std::io::stderr(), "SKIPPED {test}: .venv lacks rerun-sdk==0.36.3 or highway-env; run `bash scripts/setup.sh`");
+    let _ = writeln!(
+        std::io::stderr(),
+        "SKIPPED {test}: .venv lacks rerun-sdk==0.36.3 or highway-env; run `bash scripts/setup.sh`"
+    );
     None
 }
 
@@ -47,7 +52,19 @@ fn stress_rerun_logs_each_episode_on_the_sim_time_timeline() {
     let dir = temp("cli");
     let rrd = dir.join("episodes.rrd");
     let out = Command::new(env!("CARGO_BIN_EXE_s2sim"))
-        .args(["stress", "--env", "highway", "--planner", "pdm-closed", "--episodes", "2", "--seed", "3", "--steps", "40"])
+        .args([
+            "stress",
+            "--env",
+            "highway",
+            "--planner",
+            "pdm-closed",
+            "--episodes",
+            "2",
+            "--seed",
+            "3",
+            "--steps",
+            "40",
+        ])
         .args(["--density", "1", "--rerun", rrd.to_str().unwrap()])
         .output()
         .expect("runs s2sim stress");

@@ -146,7 +146,8 @@ fn recorded_experts_are_collision_free_and_on_the_road() {
 
     // The exact figures below were measured on the five recordings the corpus first held; `../shared/data` now
     // holds 34 (all of them: `every_commonroad_recording_converts_and_scores`).
-    let files: Vec<String> = ORIGINAL_FIVE.iter().map(|f| data.join("commonroad").join(f).to_string_lossy().into_owned()).collect();
+    let files: Vec<String> =
+        ORIGINAL_FIVE.iter().map(|f| data.join("commonroad").join(f).to_string_lossy().into_owned()).collect();
     assert!(files.iter().all(|f| Path::new(f).is_file()), "{files:?}");
     let files: Vec<&str> = files.iter().map(String::as_str).collect();
     let out = cr_out.to_string_lossy().into_owned();
@@ -162,7 +163,10 @@ fn recorded_experts_are_collision_free_and_on_the_road() {
     assert!(!cr_all_err.contains("dropped") && cr_all_err.contains("313 scenes written"), "{cr_all_err}");
     assert!(OFF_MAP_AT_EXPERT_POSES.iter().all(|t| want.contains(*t)));
     let written = |d: &Path| -> BTreeSet<String> {
-        dirs(d, false, "json").iter().map(|p| Path::new(p).file_stem().unwrap().to_string_lossy().into_owned()).collect()
+        dirs(d, false, "json")
+            .iter()
+            .map(|p| Path::new(p).file_stem().unwrap().to_string_lossy().into_owned())
+            .collect()
     };
     let (kept, all) = (written(&cr_out), written(&cr_all_out));
     assert_eq!(all.len(), 313);

@@ -8,8 +8,6 @@ use std::process::{Command, Output};
 
 use crate::common::{self, s2sim, TempDir};
 
-
-
 /// Headless Chromium, or `None` after a loud skip.
 fn chromium() -> Option<PathBuf> {
     for c in ["/usr/bin/chromium", "/usr/bin/chromium-browser"] {
@@ -46,7 +44,8 @@ fn rendered(chromium: &Path, tmp: &Path, page: &Path) -> String {
 fn average(csv_path: &Path) -> [f64; 7] {
     let mut r = csv::Reader::from_path(csv_path).unwrap();
     let h = r.headers().unwrap().clone();
-    let cols: Vec<usize> = s2sim::compare::METRICS.iter().map(|(m, _)| h.iter().position(|x| x == *m).unwrap()).collect();
+    let cols: Vec<usize> =
+        s2sim::compare::METRICS.iter().map(|(m, _)| h.iter().position(|x| x == *m).unwrap()).collect();
     let rec = r.records().map(|x| x.unwrap()).find(|x| x.get(0) == Some("average")).unwrap();
     let mut a = [0.0; 7];
     for (k, &c) in cols.iter().enumerate() {
@@ -58,7 +57,9 @@ fn average(csv_path: &Path) -> [f64; 7] {
 /// Checks the page's summary table of `run` against the CSV and that every plot drew something.
 fn check_page(dom: &str, runs: &[(&str, &Path)]) {
     for (name, csv_path) in runs {
-        let start = dom.find(&format!("<table class=\"summary\" data-run=\"{name}\">")).unwrap_or_else(|| panic!("no summary table for {name}"));
+        let start = dom
+            .find(&format!("<table class=\"summary\" data-run=\"{name}\">"))
+            .unwrap_or_else(|| panic!("no summary table for {name}"));
         let table = &dom[start..start + dom[start..].find("</table>").unwrap()];
         let avg = average(csv_path);
         for (k, v) in avg.iter().enumerate() {
@@ -70,7 +71,8 @@ fn check_page(dom: &str, runs: &[(&str, &Path)]) {
     assert!(!svgs.is_empty(), "no plots");
     for (i, s) in svgs.iter().enumerate() {
         let body = &s[..s.find("</svg>").unwrap()];
-        let drawn = ["<rect", "<circle", "<polyline", "<line", "<path"].iter().map(|t| body.matches(t).count()).sum::<usize>();
+        let drawn =
+            ["<rect", "<circle", "<polyline", "<line", "<path"].iter().map(|t| body.matches(t).count()).sum::<usize>();
         // The background, the mesh and at least one data mark.
         assert!(drawn >= 3, "plot {i} has {drawn} drawn elements");
     }
@@ -92,8 +94,12 @@ fn report_of_the_golden_corpus_and_of_two_planners_on_real_scenes_renders_in_chr
 
     // Two planners on converted Argoverse 2 scenes, paired.
     let scenes = tmp.0.join("av2");
-    let mut logs: Vec<String> =
-        std::fs::read_dir(&data).unwrap().map(|e| e.unwrap().path()).filter(|p| p.is_dir()).map(|p| p.display().to_string()).collect();
+    let mut logs: Vec<String> = std::fs::read_dir(&data)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.is_dir())
+        .map(|p| p.display().to_string())
+        .collect();
     logs.sort();
     let mut args = vec!["convert", "av2"];
     args.extend(logs.iter().map(|s| s.as_str()));
@@ -102,7 +108,8 @@ fn report_of_the_golden_corpus_and_of_two_planners_on_real_scenes_renders_in_chr
     assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
     let (cv, pdm) = (tmp.0.join("cv.csv"), tmp.0.join("pdm.csv"));
     for (planner, csv_path) in [("constant-velocity", &cv), ("pdm-closed", &pdm)] {
-        let out = s2sim(&["score", scenes.to_str().unwrap(), "--planner", planner, "--out", csv_path.to_str().unwrap()]);
+        let out =
+            s2sim(&["score", scenes.to_str().unwrap(), "--planner", planner, "--out", csv_path.to_str().unwrap()]);
         assert!(out.status.code().is_some_and(|c| c <= 1), "{}", String::from_utf8_lossy(&out.stderr));
     }
     let page = tmp.0.join("real.html");
@@ -121,10 +128,21 @@ fn report_of_the_golden_corpus_and_of_two_planners_on_real_scenes_renders_in_chr
     assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
     let dom = rendered(&chromium, &tmp.0, &page);
     check_page(&dom, &[("CV", &cv), ("PDM-Closed", &pdm)]);
-    assert!(dom.contains("PDM-Closed vs CV (paired by scene)") && dom.contains("95 % interval"), "no paired comparison");
-    assert!(dom.contains("s2sim view ") && dom.contains(&scenes.display().to_string()), "worst scenes name their files");
+    assert!(
+        dom.contains("PDM-Closed vs CV (paired by scene)") && dom.contains("95 % interval"),
+        "no paired comparison"
+    );
+    assert!(
+        dom.contains("s2sim view ") && dom.contains(&scenes.display().to_string()),
+        "worst scenes name their files"
+    );
     let shot = tmp.0.join("real.png");
-    let out = browser(&chromium, &tmp.0.join("profile"), &[&format!("--screenshot={}", shot.display()), "--window-size=1280,1500"], &page);
+    let out = browser(
+        &chromium,
+        &tmp.0.join("profile"),
+        &[&format!("--screenshot={}", shot.display()), "--window-size=1280,1500"],
+        &page,
+    );
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let png = std::fs::read(&shot).unwrap();
     assert!(png.starts_with(b"\x89PNG") && png.len() > 20_000, "screenshot of {} bytes", png.len());

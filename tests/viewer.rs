@@ -19,7 +19,6 @@ const COLLISION_CASE: &str = "lead_vehicle_000"; // NC 0: at-fault collision at 
 const OFF_ROAD_CASE: &str = "road_free_002"; // DAC 0
 const PASSING_CASE: &str = "road_free_000"; // PDMS 1
 
-
 /// `.venv/bin/python` with rerun-sdk 0.36.3, or `None` after a loud message.
 fn python() -> Option<PathBuf> {
     let py = Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python");
@@ -165,9 +164,7 @@ fn score_rerun_logs_only_failed_scenes_unless_all() {
     let failed = tmp.0.join("failed.rrd");
     let mut args: Vec<&str> = vec!["score"];
     args.extend(cases.iter().map(|s| s.as_str()));
-    let with = |extra: &[&str]| -> Vec<String> {
-        args.iter().chain(extra).map(|s| s.to_string()).collect()
-    };
+    let with = |extra: &[&str]| -> Vec<String> { args.iter().chain(extra).map(|s| s.to_string()).collect() };
     let out = s2sim(&with(&["--rerun", failed.to_str().unwrap(), "--threads", "2"]));
     let csv = String::from_utf8_lossy(&out.stdout);
     assert!(csv.contains(PASSING_CASE), "rows are still written: {csv}");

@@ -13,7 +13,8 @@ fn run(args: &[&str]) -> (Option<i32>, String) {
 fn view_and_rerun_say_to_rebuild_with_the_feature() {
     let tmp = std::env::temp_dir().join(format!("s2sim-viewer-disabled-{}.rrd", std::process::id()));
     let rrd = tmp.to_str().unwrap();
-    for args in [vec!["view", "no-such-scene.json", "--out", rrd], vec!["score", "no-such-scene.json", "--rerun", rrd]] {
+    for args in [vec!["view", "no-such-scene.json", "--out", rrd], vec!["score", "no-such-scene.json", "--rerun", rrd]]
+    {
         let (code, err) = run(&args);
         assert_eq!(code, Some(2), "{args:?}: {err}");
         assert!(err.contains("--features viewer"), "{args:?}: {err}");

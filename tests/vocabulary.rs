@@ -8,14 +8,20 @@ use serde_json::{json, Value};
 
 use crate::common::{s2sim, TempDir};
 
-
-
 fn proposals() -> Vec<Vec<[f64; 3]>> {
     (0..6)
-        .map(|k| (1..=8).map(|i| {
-            let t = i as f64 * 0.5;
-            [t * (2.0 + 3.0 * k as f64), 0.15 * (k as f64 - 2.5) * t * t / 4.0, 0.02 * (k as f64 - 2.5) * t / 4.0]
-        }).collect())
+        .map(|k| {
+            (1..=8)
+                .map(|i| {
+                    let t = i as f64 * 0.5;
+                    [
+                        t * (2.0 + 3.0 * k as f64),
+                        0.15 * (k as f64 - 2.5) * t * t / 4.0,
+                        0.02 * (k as f64 - 2.5) * t / 4.0,
+                    ]
+                })
+                .collect()
+        })
         .collect()
 }
 
@@ -38,12 +44,23 @@ fn vocabulary_rows_equal_scoring_the_proposals_as_candidates() {
         std::fs::write(scenes.join(name), &text).unwrap();
         let mut v: Value = serde_json::from_str(&text).unwrap();
         v["candidates"] = Value::Array(
-            proposals().iter().enumerate().map(|(i, p)| json!({"name": format!("p{i}"), "interval_length": 0.5, "poses": p})).collect(),
+            proposals()
+                .iter()
+                .enumerate()
+                .map(|(i, p)| json!({"name": format!("p{i}"), "interval_length": 0.5, "poses": p}))
+                .collect(),
         );
         std::fs::write(as_candidates.join(name), serde_json::to_vec(&v).unwrap()).unwrap();
     }
     let out = tmp.0.join("v.csv");
-    let r = s2sim(&["score", scenes.to_str().unwrap(), "--vocabulary", vocab.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    let r = s2sim(&[
+        "score",
+        scenes.to_str().unwrap(),
+        "--vocabulary",
+        vocab.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert_eq!(r.status.code(), Some(0), "{}", String::from_utf8_lossy(&r.stderr));
     let c = s2sim(&["score", as_candidates.to_str().unwrap(), "--format", "json"]);
     let doc: Value = serde_json::from_slice(&c.stdout).unwrap();
@@ -54,7 +71,18 @@ fn vocabulary_rows_equal_scoring_the_proposals_as_candidates() {
     for (v, c) in vocab_rows.iter().zip(cand_rows) {
         assert_eq!(v.get(0), c["token"].as_str());
         assert_eq!(format!("p{}", v.get(1).unwrap()), c["candidate"].as_str().unwrap());
-        for (i, key) in ["no_at_fault_collisions", "drivable_area_compliance", "driving_direction_compliance", "ego_progress", "time_to_collision", "comfort", "score"].iter().enumerate() {
+        for (i, key) in [
+            "no_at_fault_collisions",
+            "drivable_area_compliance",
+            "driving_direction_compliance",
+            "ego_progress",
+            "time_to_collision",
+            "comfort",
+            "score",
+        ]
+        .iter()
+        .enumerate()
+        {
             let got: f64 = v.get(3 + i).unwrap().parse().unwrap();
             assert_eq!(got, c[*key].as_f64().unwrap(), "{:?} {key}", v);
         }
@@ -72,14 +100,35 @@ fn npz_output_is_the_same_for_any_thread_count_and_holds_scene_by_proposal_array
     let mut outs = Vec::new();
     for threads in ["1", "2"] {
         let out = tmp.0.join(format!("t{threads}.npz"));
-        let r = s2sim(&["score", shipped().to_str().unwrap(), "--vocabulary", vocab.to_str().unwrap(), "--out", out.to_str().unwrap(), "--threads", threads]);
+        let r = s2sim(&[
+            "score",
+            shipped().to_str().unwrap(),
+            "--vocabulary",
+            vocab.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--threads",
+            threads,
+        ]);
         assert_eq!(r.status.code(), Some(0), "{}", String::from_utf8_lossy(&r.stderr));
         outs.push(std::fs::read(&out).unwrap());
     }
     assert_eq!(outs[0], outs[1], "byte-identical for 1 and 2 threads");
     let mut z = zip::ZipArchive::new(std::io::Cursor::new(&outs[0])).unwrap();
     let names: Vec<String> = (0..z.len()).map(|i| z.by_index(i).unwrap().name().to_string()).collect();
-    for n in ["tokens.npy", "valid.npy", "errors.npy", "nc.npy", "dac.npy", "ddc.npy", "ep.npy", "ttc.npy", "comfort.npy", "pdms.npy", "raw_progress_m.npy"] {
+    for n in [
+        "tokens.npy",
+        "valid.npy",
+        "errors.npy",
+        "nc.npy",
+        "dac.npy",
+        "ddc.npy",
+        "ep.npy",
+        "ttc.npy",
+        "comfort.npy",
+        "pdms.npy",
+        "raw_progress_m.npy",
+    ] {
         assert!(names.contains(&n.to_string()), "{n} in {names:?}");
     }
     let mut pdms = Vec::new();
@@ -88,7 +137,11 @@ fn npz_output_is_the_same_for_any_thread_count_and_holds_scene_by_proposal_array
     assert!(text.contains("'shape': (13, 6)") && text.contains("<f8"), "{text}");
     assert_eq!(pdms.len() % 8, 0);
     // No spool files are left beside the output.
-    let left: Vec<String> = std::fs::read_dir(&tmp.0).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).filter(|n| n.ends_with(".tmp")).collect();
+    let left: Vec<String> = std::fs::read_dir(&tmp.0)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".tmp"))
+        .collect();
     assert!(left.is_empty(), "{left:?}");
 }
 
@@ -118,7 +171,14 @@ fn bad_vocabularies_are_run_errors_naming_the_file() {
     for (name, bytes, needle) in cases {
         let f = tmp.0.join(name);
         std::fs::write(&f, bytes).unwrap();
-        let r = s2sim(&["score", shipped().to_str().unwrap(), "--vocabulary", f.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+        let r = s2sim(&[
+            "score",
+            shipped().to_str().unwrap(),
+            "--vocabulary",
+            f.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
         let err = String::from_utf8_lossy(&r.stderr);
         assert_eq!(r.status.code(), Some(2), "{name}: {err}");
         assert!(err.contains(needle) && err.contains(name), "{name}: {err}");

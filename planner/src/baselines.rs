@@ -108,7 +108,8 @@ impl PdmClosedPlanner {
                 trajectory_10hz.len()
             )));
         }
-        let poses = (1..=NUM_POSES).map(|k| to_ego_frame(ego_rear_axle, &trajectory_10hz[k * PDM_STEPS_PER_POSE])).collect();
+        let poses =
+            (1..=NUM_POSES).map(|k| to_ego_frame(ego_rear_axle, &trajectory_10hz[k * PDM_STEPS_PER_POSE])).collect();
         Ok(Trajectory { interval_length_s: INTERVAL_LENGTH_S, poses })
     }
 }
@@ -242,7 +243,8 @@ mod tests {
     fn scene(vx: f64, vy: f64, heading: f64) -> Scenario {
         let (s, c) = heading.sin_cos();
         let w = |x: f64, y: f64| [x * c - y * s, x * s + y * c];
-        let road: Vec<[f64; 2]> = [[-50.0, -4.0], [200.0, -4.0], [200.0, 4.0], [-50.0, 4.0]].iter().map(|p| w(p[0], p[1])).collect();
+        let road: Vec<[f64; 2]> =
+            [[-50.0, -4.0], [200.0, -4.0], [200.0, 4.0], [-50.0, 4.0]].iter().map(|p| w(p[0], p[1])).collect();
         let centerline: Vec<[f64; 2]> = [[-50.0, 0.0], [200.0, 0.0]].iter().map(|p| w(p[0], p[1])).collect();
         let frames: Vec<serde_json::Value> = (0..11)
             .map(|k| {
@@ -252,7 +254,8 @@ mod tests {
                     "heading": heading, "length": 4.5, "width": 1.9, "height": 1.5, "vx": 5.0 * c, "vy": 5.0 * s}]})
             })
             .collect();
-        let expert: Vec<[f64; 3]> = (1..=8).map(|k| [k as f64 * 0.5 * 7.0 + 0.01 * k as f64, 0.02 * k as f64, 0.001 * k as f64]).collect();
+        let expert: Vec<[f64; 3]> =
+            (1..=8).map(|k| [k as f64 * 0.5 * 7.0 + 0.01 * k as f64, 0.02 * k as f64, 0.001 * k as f64]).collect();
         let other: Vec<[f64; 3]> = (1..=8).map(|k| [k as f64, 0.0, 0.0]).collect();
         let j = serde_json::json!({
             "schema": "s2sim-scenario/1", "token": "straight",
@@ -367,7 +370,10 @@ mod tests {
         for f in blind.agents.frames.iter_mut().skip(1) {
             f.clear();
         }
-        assert_eq!(plan_scenario(&PdmClosedPlanner, &s, None).unwrap(), plan_scenario(&PdmClosedPlanner, &blind, None).unwrap());
+        assert_eq!(
+            plan_scenario(&PdmClosedPlanner, &s, None).unwrap(),
+            plan_scenario(&PdmClosedPlanner, &blind, None).unwrap()
+        );
     }
 
     #[test]
@@ -404,7 +410,11 @@ mod tests {
             assert_eq!(planner_by_name(name).unwrap().name(), name);
         }
         let e = planner_by_name("no-such-planner").err().unwrap();
-        let valid = if cfg!(feature = "torch") { "constant-velocity, log-replay, pdm-closed, ego-mlp, s2planner" } else { "constant-velocity, log-replay, pdm-closed" };
+        let valid = if cfg!(feature = "torch") {
+            "constant-velocity, log-replay, pdm-closed, ego-mlp, s2planner"
+        } else {
+            "constant-velocity, log-replay, pdm-closed"
+        };
         assert_eq!(e.to_string(), format!("unknown planner `no-such-planner`; valid names: {valid}"));
         // Options: a checkpoint is refused by planners that take none; ego-mlp needs one (torch builds) or is
         // unknown (default build).
@@ -414,7 +424,10 @@ mod tests {
         assert_eq!(planner_with_options("log-replay", &PlannerOptions::default()).unwrap().name(), "log-replay");
         let e = planner_with_options("ego-mlp", &PlannerOptions::default()).err().unwrap();
         if cfg!(feature = "torch") {
-            assert_eq!(e.to_string(), "planner `ego-mlp` needs a checkpoint: pass --checkpoint FILE (written by `s2sim train`)");
+            assert_eq!(
+                e.to_string(),
+                "planner `ego-mlp` needs a checkpoint: pass --checkpoint FILE (written by `s2sim train`)"
+            );
             let e = planner_with_options("ego-mlp", &ckpt).err().unwrap().to_string();
             assert!(e.starts_with("planner `ego-mlp`: checkpoint m.safetensors: cannot read"), "{e}");
             let e = planner_with_options("s2planner", &PlannerOptions::default()).err().unwrap().to_string();
@@ -449,6 +462,8 @@ mod tests {
         let o = Pose2::new(3.0, -2.0, 2.9);
         let p = Pose2::new(1.5, 0.25, 0.5);
         let back = to_ego_frame(&o, &o.compose(&p));
-        assert!((back.x - p.x).abs() < 1e-12 && (back.y - p.y).abs() < 1e-12 && (back.heading - p.heading).abs() < 1e-12);
+        assert!(
+            (back.x - p.x).abs() < 1e-12 && (back.y - p.y).abs() < 1e-12 && (back.heading - p.heading).abs() < 1e-12
+        );
     }
 }

@@ -35,7 +35,10 @@ mod tests {
 
     #[test]
     fn the_field_wins_and_old_checkpoints_are_known_by_their_format() {
-        assert_eq!(written_by(r#"{"planner": "s2planner", "format": "s2sim-ego-mlp/1"}"#).as_deref(), Some("s2planner"));
+        assert_eq!(
+            written_by(r#"{"planner": "s2planner", "format": "s2sim-ego-mlp/1"}"#).as_deref(),
+            Some("s2planner")
+        );
         assert_eq!(written_by(r#"{"format": "s2sim-ego-mlp/1", "input_dim": 20}"#).as_deref(), Some("ego-mlp"));
         assert_eq!(written_by(r#"{"format": "s2sim-s2planner/1"}"#).as_deref(), Some("s2planner"));
         assert_eq!(written_by(r#"{"format": "something-else/1"}"#), None);

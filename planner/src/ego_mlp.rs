@@ -300,7 +300,12 @@ impl std::fmt::Debug for EgoMlp {
 }
 
 /// Expected tensor names and shapes for the given dims, in layer order.
-pub fn expected_tensors(input_dim: usize, hidden_dim: usize, hidden_layers: usize, output_dim: usize) -> Vec<(String, Vec<usize>)> {
+pub fn expected_tensors(
+    input_dim: usize,
+    hidden_dim: usize,
+    hidden_layers: usize,
+    output_dim: usize,
+) -> Vec<(String, Vec<usize>)> {
     let mut dims = vec![input_dim];
     dims.extend(std::iter::repeat_n(hidden_dim, hidden_layers));
     dims.push(output_dim);
@@ -375,7 +380,9 @@ impl EgoMlp {
     pub fn save(&self, path: &Path) -> Result<(), EgoMlpError> {
         let vars = self.vs.variables();
         let mut tensors = Vec::new();
-        for (name, shape) in expected_tensors(self.meta.input_dim, self.meta.hidden_dim, self.meta.hidden_layers, self.meta.output_dim) {
+        for (name, shape) in
+            expected_tensors(self.meta.input_dim, self.meta.hidden_dim, self.meta.hidden_layers, self.meta.output_dim)
+        {
             let t = vars.get(&name).expect("model holds its own tensors").detach().contiguous();
             let mut data = vec![0f32; t.numel()];
             t.copy_data(&mut data, t.numel());
@@ -387,7 +394,10 @@ impl EgoMlp {
     /// Reads and checks a checkpoint (see the module docs for what is checked).
     pub fn load(path: &Path) -> Result<Self, EgoMlpError> {
         let bytes = std::fs::read(path).map_err(|source| EgoMlpError::Read { path: path.into(), source })?;
-        let not_st = |e: safetensors::SafeTensorError| EgoMlpError::NotSafetensors { path: path.into(), message: format!("{e:?}") };
+        let not_st = |e: safetensors::SafeTensorError| EgoMlpError::NotSafetensors {
+            path: path.into(),
+            message: format!("{e:?}"),
+        };
         let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).map_err(not_st)?;
         let st = safetensors::SafeTensors::deserialize(&bytes).map_err(not_st)?;
         let json = header
@@ -398,9 +408,14 @@ impl EgoMlp {
         if let Some(other) = crate::checkpoint_owner::written_by(json).filter(|p| p != NAME) {
             return Err(EgoMlpError::WrongPlanner { path: path.into(), written_by: other });
         }
-        let meta: EgoMlpMeta =
-            serde_json::from_str(json).map_err(|e| EgoMlpError::BadMetadata { path: path.into(), message: e.to_string() })?;
-        let mismatch = |what: &str, want: String, got: String| EgoMlpError::Mismatch { path: path.into(), what: what.into(), want, got };
+        let meta: EgoMlpMeta = serde_json::from_str(json)
+            .map_err(|e| EgoMlpError::BadMetadata { path: path.into(), message: e.to_string() })?;
+        let mismatch = |what: &str, want: String, got: String| EgoMlpError::Mismatch {
+            path: path.into(),
+            what: what.into(),
+            want,
+            got,
+        };
         if meta.format != CHECKPOINT_FORMAT {
             return Err(mismatch("format", CHECKPOINT_FORMAT.into(), meta.format.clone()));
         }
@@ -414,7 +429,11 @@ impl EgoMlp {
             return Err(mismatch("input_features", input_feature_names().join(","), meta.input_features.join(",")));
         }
         if meta.hidden_dim == 0 || meta.hidden_layers == 0 {
-            return Err(mismatch("hidden_dim × hidden_layers", "≥ 1 each".into(), format!("{} × {}", meta.hidden_dim, meta.hidden_layers)));
+            return Err(mismatch(
+                "hidden_dim × hidden_layers",
+                "≥ 1 each".into(),
+                format!("{} × {}", meta.hidden_dim, meta.hidden_layers),
+            ));
         }
         for (what, v, n) in [
             ("input_mean length", &meta.input_mean, INPUT_DIM),
@@ -447,7 +466,8 @@ impl EgoMlp {
                     dtype: format!("{:?}", view.dtype()),
                 });
             }
-            let data: Vec<f32> = view.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
+            let data: Vec<f32> =
+                view.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
             let src = Tensor::from_slice(&data).view(shape.iter().map(|&d| d as i64).collect::<Vec<_>>().as_slice());
             let mut dst = vars.get(name).expect("model tensor").shallow_clone();
             tch::no_grad(|| dst.copy_(&src));
@@ -471,12 +491,18 @@ impl EgoMlp {
 
 /// Writes a checkpoint file from raw parts: `tensors` are (name, shape, row-major float32 data). [`EgoMlp::save`]
 /// uses it; tests use it to write deliberately broken checkpoints.
-pub fn write_checkpoint(path: &Path, meta: &EgoMlpMeta, tensors: &[(String, Vec<usize>, Vec<f32>)]) -> Result<(), EgoMlpError> {
+pub fn write_checkpoint(
+    path: &Path,
+    meta: &EgoMlpMeta,
+    tensors: &[(String, Vec<usize>, Vec<f32>)],
+) -> Result<(), EgoMlpError> {
     let werr = |message: String| EgoMlpError::Write { path: path.into(), message };
-    let bytes: Vec<Vec<u8>> = tensors.iter().map(|(_, _, d)| d.iter().flat_map(|x| x.to_le_bytes()).collect()).collect();
+    let bytes: Vec<Vec<u8>> =
+        tensors.iter().map(|(_, _, d)| d.iter().flat_map(|x| x.to_le_bytes()).collect()).collect();
     let mut views = Vec::new();
     for ((name, shape, _), b) in tensors.iter().zip(&bytes) {
-        let v = safetensors::tensor::TensorView::new(safetensors::Dtype::F32, shape.clone(), b).map_err(|e| werr(format!("{e:?}")))?;
+        let v = safetensors::tensor::TensorView::new(safetensors::Dtype::F32, shape.clone(), b)
+            .map_err(|e| werr(format!("{e:?}")))?;
         views.push((name.clone(), v));
     }
     let json = serde_json::to_string(meta).map_err(|e| werr(e.to_string()))?;
@@ -551,7 +577,10 @@ fn mean_std(rows: &[&[f32]], dim: usize, floor: f32) -> (Vec<f32>, Vec<f32>) {
     }
     // A (nearly) constant feature is not scaled (std 1): a floor would blow up values that only appear later,
     // e.g. a driving command absent from the training logs.
-    (mean.iter().map(|m| *m as f32).collect(), var.iter().map(|v| if (v.sqrt() as f32) < floor { 1.0 } else { v.sqrt() as f32 }).collect())
+    (
+        mean.iter().map(|m| *m as f32).collect(),
+        var.iter().map(|v| if (v.sqrt() as f32) < floor { 1.0 } else { v.sqrt() as f32 }).collect(),
+    )
 }
 
 fn stack(samples: &[&Sample]) -> (Tensor, Tensor) {
@@ -569,12 +598,21 @@ pub fn l1_loss(model: &EgoMlp, x: &Tensor, y: &Tensor) -> f64 {
 /// Trains on the split's training scenes; after every epoch the validation loss decides whether the weights are
 /// kept (checkpoint selection on validation only: the training loss is never used to select). Deterministic for a
 /// seed and a thread count (libtorch's init from `seed`, batch order from [`SplitMix64`]).
-pub fn train(samples: &[Sample], split: &Split, opts: &TrainOptions, on_epoch: &mut dyn FnMut(&EpochLog)) -> Result<Trained, EgoMlpError> {
+pub fn train(
+    samples: &[Sample],
+    split: &Split,
+    opts: &TrainOptions,
+    on_epoch: &mut dyn FnMut(&EpochLog),
+) -> Result<Trained, EgoMlpError> {
     let val_set: BTreeSet<&str> = split.val_tokens.iter().map(|s| s.as_str()).collect();
     let train_s: Vec<&Sample> = samples.iter().filter(|s| !val_set.contains(s.token.as_str())).collect();
     let val_s: Vec<&Sample> = samples.iter().filter(|s| val_set.contains(s.token.as_str())).collect();
     if train_s.is_empty() || val_s.is_empty() {
-        return Err(EgoMlpError::Data(format!("empty split: {} training, {} validation scenes", train_s.len(), val_s.len())));
+        return Err(EgoMlpError::Data(format!(
+            "empty split: {} training, {} validation scenes",
+            train_s.len(),
+            val_s.len()
+        )));
     }
     if opts.epochs == 0 || opts.batch_size == 0 || opts.hidden_dim == 0 || opts.hidden_layers == 0 {
         return Err(EgoMlpError::Data("epochs, batch size, hidden dim and hidden layers must be ≥ 1".into()));
@@ -673,7 +711,9 @@ impl EgoMlpPlanner {
 
 fn to_trajectory(row: &[f32; OUTPUT_DIM]) -> Trajectory {
     let poses = (0..NUM_POSES)
-        .map(|k| Pose2::new(row[3 * k] as f64, row[3 * k + 1] as f64, sim::angle::normalize_angle(row[3 * k + 2] as f64)))
+        .map(|k| {
+            Pose2::new(row[3 * k] as f64, row[3 * k + 1] as f64, sim::angle::normalize_angle(row[3 * k + 2] as f64))
+        })
         .collect();
     Trajectory { interval_length_s: INTERVAL_LENGTH_S, poses }
 }

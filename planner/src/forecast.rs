@@ -15,7 +15,7 @@
 use sim::angle::normalize_angle;
 use sim::geometry::{segments_cross_properly, Point, Polygon, Quad};
 use sim::map::LaneRef;
-use sim::observation::{ObservedBox, Observation, Track};
+use sim::observation::{Observation, ObservedBox, Track};
 use sim::scenario::{AgentBox, AgentKind, Scenario};
 use sim::NUM_OBSERVATION_FRAMES;
 

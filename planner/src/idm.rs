@@ -40,7 +40,9 @@ pub fn target_velocities(speed_limit_mps: Option<f64>) -> [f64; 5] {
 pub fn propagate(prev: IdmState, lead: LeadingAgent, target_velocity_mps: f64, dt_s: f64) -> IdmState {
     let v = prev.velocity_mps;
     let x = prev.progress_m;
-    let s_star = MIN_GAP_M + v * HEADWAY_TIME_S + (v * (v - lead.velocity_mps)) / (2.0 * (ACCEL_MAX_MPS2 * DECEL_MAX_MPS2).sqrt());
+    let s_star = MIN_GAP_M
+        + v * HEADWAY_TIME_S
+        + (v * (v - lead.velocity_mps)) / (2.0 * (ACCEL_MAX_MPS2 * DECEL_MAX_MPS2).sqrt());
     let s_alpha = np_maximum(lead.progress_m - x - lead.length_rear_m, MIN_GAP_M);
     let ratio = s_star / s_alpha;
     let mut v_dot = ACCEL_MAX_MPS2 * (1.0 - (v / target_velocity_mps).powf(ACCELERATION_EXPONENT) - ratio * ratio);
@@ -78,7 +80,8 @@ mod tests {
     #[test]
     fn first_step_brakes_from_zero_leader_row() {
         for target in target_velocities(Some(13.41)) {
-            let next = propagate(IdmState { progress_m: 5.0, velocity_mps: 10.0 }, LeadingAgent::default(), target, 0.1);
+            let next =
+                propagate(IdmState { progress_m: 5.0, velocity_mps: 10.0 }, LeadingAgent::default(), target, 0.1);
             assert!((next.velocity_mps - 9.7).abs() < 1e-12, "{next:?}");
             assert_eq!(next.progress_m, 5.0 + 0.1 * 10.0);
         }

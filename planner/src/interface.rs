@@ -231,13 +231,18 @@ pub fn check_trajectory(t: &Trajectory) -> Result<(), String> {
 
 fn checked(planner: &dyn Planner, r: Result<Trajectory, PlanError>) -> Result<Trajectory, PlanError> {
     let t = r?;
-    check_trajectory(&t).map_err(|message| PlanError::InvalidOutput { planner: planner.name().to_string(), message })?;
+    check_trajectory(&t)
+        .map_err(|message| PlanError::InvalidOutput { planner: planner.name().to_string(), message })?;
     Ok(t)
 }
 
 /// Runs `planner` on one scene with the access it declares, and checks the output. `prepared` is used for
 /// [`Access::PreparedScene`] planners (prepared here when `None`) and ignored otherwise.
-pub fn plan_scenario(planner: &dyn Planner, scenario: &Scenario, prepared: Option<&PreparedScene>) -> Result<Trajectory, PlanError> {
+pub fn plan_scenario(
+    planner: &dyn Planner,
+    scenario: &Scenario,
+    prepared: Option<&PreparedScene>,
+) -> Result<Trajectory, PlanError> {
     match planner.access() {
         Access::AgentInput => checked(planner, planner.plan(&PlannerInput::agent_view(scenario))),
         Access::Scene => checked(planner, planner.plan(&PlannerInput::privileged_view(scenario, None))),

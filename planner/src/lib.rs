@@ -31,9 +31,8 @@ pub mod strtree;
 pub mod weights;
 
 pub use baselines::{
-    planner_by_name, planner_names, planner_with_options, ConstantVelocity, LogReplay, PdmClosedPlanner, PlannerLookupError,
-    PlannerOptions, UnknownPlanner, FEATURE_GATED_PLANNERS, PLANNER_NAMES,
-    needs_feature_message,
+    needs_feature_message, planner_by_name, planner_names, planner_with_options, ConstantVelocity, LogReplay,
+    PdmClosedPlanner, PlannerLookupError, PlannerOptions, UnknownPlanner, FEATURE_GATED_PLANNERS, PLANNER_NAMES,
 };
 pub use interface::{plan_scenario, plan_scenarios, Access, CameraInputs, PlanError, Planner, PlannerInput};
 pub use pdm_closed::{pdm_closed, reference_states_41, PdmClosedError, PdmClosedOutput, ProposalSummary};

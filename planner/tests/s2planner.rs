@@ -88,7 +88,8 @@ fn vit_forward_matches_transformers_dinov3_within_1e_4() {
         let cfg = fixture_backbone();
         let vit = DinoV3Vit::new(&vs.root(), &cfg);
         let vars = vs.variables();
-        let (layout, report) = planner::s2planner::checkpoint::load_backbone(&fixtures().join(file), &vars, 100.0, 16).unwrap();
+        let (layout, report) =
+            planner::s2planner::checkpoint::load_backbone(&fixtures().join(file), &vars, 100.0, 16).unwrap();
         assert!(report.is_complete(), "{file}: {}", report.problems());
         assert_eq!(report.loaded.len(), 8 + 15 * 3, "{file} ({layout:?})");
         let out = tch::no_grad(|| vit.forward(&io["pixel_values"], false));
@@ -114,14 +115,26 @@ fn vit_rope_and_masked_key_bias_matter() {
     let vs = nn::VarStore::new(tch::Device::Cpu);
     let vit = DinoV3Vit::new(&vs.root(), &fixture_backbone());
     let vars = vs.variables();
-    planner::s2planner::checkpoint::load_backbone(&fixtures().join("dinov3_tiny_official.safetensors"), &vars, 100.0, 16).unwrap();
+    planner::s2planner::checkpoint::load_backbone(
+        &fixtures().join("dinov3_tiny_official.safetensors"),
+        &vars,
+        100.0,
+        16,
+    )
+    .unwrap();
     let mask = vars["blocks.0.attn.qkv.bias_mask"].shallow_clone();
     let _ = tch::no_grad(|| mask.shallow_clone().fill_(1.0));
     let out = tch::no_grad(|| vit.forward(&io["pixel_values"], false));
     assert!(max_abs_diff(&out.last_hidden_state, &io["last_hidden_state"]) > 1e-3, "a key bias must change attention");
 }
 
-fn random_official_checkpoint(model: &S2Planner, path: &Path, drop: Option<&str>, extra: Option<&str>, misshape: Option<&str>) {
+fn random_official_checkpoint(
+    model: &S2Planner,
+    path: &Path,
+    drop: Option<&str>,
+    extra: Option<&str>,
+    misshape: Option<&str>,
+) {
     let vars = model.backbone_vars();
     let mut names: Vec<&String> = vars.keys().collect();
     names.sort();
@@ -137,7 +150,9 @@ fn random_official_checkpoint(model: &S2Planner, path: &Path, drop: Option<&str>
         let count: usize = shape.iter().product();
         if n == "rope_embed.periods" {
             // bf16, as the official checkpoints store it.
-            let bytes = (0..count).flat_map(|i| ((100f32.powf(i as f32 / count as f32).to_bits() >> 16) as u16).to_le_bytes()).collect();
+            let bytes = (0..count)
+                .flat_map(|i| ((100f32.powf(i as f32 / count as f32).to_bits() >> 16) as u16).to_le_bytes())
+                .collect();
             blobs.push((n.clone(), safetensors::Dtype::BF16, shape, bytes));
         } else {
             let bytes = (0..count).flat_map(|i| (((i * 7919) % 1000) as f32 * 1e-4).to_le_bytes()).collect();
@@ -171,7 +186,13 @@ fn synthetic_official_vits16_checkpoint_loads_and_bad_keys_are_named() {
     assert_eq!(p, bf16, "bf16 periods widened exactly");
 
     let bad = dir.0.join("bad.safetensors");
-    random_official_checkpoint(&model, &bad, Some("blocks.7.ls2.gamma"), Some("head.weight"), Some("blocks.2.attn.proj.weight"));
+    random_official_checkpoint(
+        &model,
+        &bad,
+        Some("blocks.7.ls2.gamma"),
+        Some("head.weight"),
+        Some("blocks.2.attn.proj.weight"),
+    );
     let e = model.load_backbone(&bad).unwrap_err().to_string();
     assert!(e.contains("missing keys: blocks.7.ls2.gamma"), "{e}");
     assert!(e.contains("unexpected keys: head.weight"), "{e}");
@@ -240,7 +261,11 @@ fn no_camera_hit_leaves_the_query_unchanged() {
     let p: Vec<f32> = cams.iter().flat_map(|c| c.img_from_ego().concat().into_iter().map(|v| v as f32)).collect();
     let p = Tensor::from_slice(&p).view([1, 3, 3, 4]);
     let d = cfg.decoder.d_model as i64;
-    let levels = [Tensor::randn([1, d, 4, 24], (Kind::Float, tch::Device::Cpu)), Tensor::randn([1, d, 2, 12], (Kind::Float, tch::Device::Cpu)), Tensor::randn([1, d, 1, 6], (Kind::Float, tch::Device::Cpu))];
+    let levels = [
+        Tensor::randn([1, d, 4, 24], (Kind::Float, tch::Device::Cpu)),
+        Tensor::randn([1, d, 2, 12], (Kind::Float, tch::Device::Cpu)),
+        Tensor::randn([1, d, 1, 6], (Kind::Float, tch::Device::Cpu)),
+    ];
     let feats = CameraFeatures { levels: &levels, img_from_ego: &p, width_px: 64.0, height_px: 32.0 };
     let (m, l) = (cfg.decoder.modes as i64, cfg.decoder.waypoints as i64);
     let q = Tensor::randn([1, m * l, d], (Kind::Float, tch::Device::Cpu));
@@ -361,13 +386,27 @@ fn short_training_on_rendered_scenes_lowers_the_loss_and_save_load_is_identical(
     assert!(inputs.iter().all(|i| i.rendered));
     let samples: Vec<_> = ss.iter().map(|s| planner::ego_mlp::sample_from(s).unwrap()).collect();
     let split = planner::ego_mlp::split_by_log(&samples, 0, 0.3).unwrap();
-    let data: Vec<TrainScene> = samples.into_iter().zip(inputs).map(|(sample, input)| TrainScene { sample, input }).collect();
-    let opts = TrainOptions { epochs: 16, seed: 0, batch_size: 8, learning_rate: 3e-3, weight_decay: 1e-2, grad_clip_norm: 1.0, final_learning_rate: None, decay_power: 1.0 };
+    let data: Vec<TrainScene> =
+        samples.into_iter().zip(inputs).map(|(sample, input)| TrainScene { sample, input }).collect();
+    let opts = TrainOptions {
+        epochs: 16,
+        seed: 0,
+        batch_size: 8,
+        learning_rate: 3e-3,
+        weight_decay: 1e-2,
+        grad_clip_norm: 1.0,
+        final_learning_rate: None,
+        decay_power: 1.0,
+    };
     let mut logs = Vec::new();
     let history = train(&mut model, &data, &split, &opts, &mut |e| logs.push(e.clone())).unwrap();
     assert_eq!(history.len(), 16);
     let (first, last) = (history[0].train_loss, history[15].train_loss);
-    assert!(last < 0.8 * first, "training loss {first} → {last}: {:?}", history.iter().map(|e| e.train_loss).collect::<Vec<_>>());
+    assert!(
+        last < 0.8 * first,
+        "training loss {first} → {last}: {:?}",
+        history.iter().map(|e| e.train_loss).collect::<Vec<_>>()
+    );
     let t = model.meta().training.clone().unwrap();
     assert!(t.best_val_loss < t.initial_val_loss && t.rendered_views);
 
@@ -468,7 +507,16 @@ fn real_camera_images_replace_rendered_views() {
 #[test]
 fn polynomial_learning_rate_decay() {
     use planner::s2planner::train::learning_rate_at;
-    let mut o = TrainOptions { epochs: 1, seed: 0, batch_size: 1, learning_rate: 1e-4, weight_decay: 0.0, grad_clip_norm: 1.0, final_learning_rate: None, decay_power: 1.0 };
+    let mut o = TrainOptions {
+        epochs: 1,
+        seed: 0,
+        batch_size: 1,
+        learning_rate: 1e-4,
+        weight_decay: 0.0,
+        grad_clip_norm: 1.0,
+        final_learning_rate: None,
+        decay_power: 1.0,
+    };
     assert_eq!(learning_rate_at(&o, 50, 100), 1e-4);
     o.final_learning_rate = Some(1e-5);
     assert!((learning_rate_at(&o, 0, 100) - 1e-4).abs() < 1e-18);

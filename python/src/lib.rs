@@ -83,7 +83,13 @@ impl Scene {
             .agents
             .frames
             .first()
-            .map(|f| f.iter().map(|b| (b.id.clone(), b.kind.as_str().to_string(), b.x, b.y, b.heading, b.length, b.width, b.vx, b.vy)).collect())
+            .map(|f| {
+                f.iter()
+                    .map(|b| {
+                        (b.id.clone(), b.kind.as_str().to_string(), b.x, b.y, b.heading, b.length, b.width, b.vx, b.vy)
+                    })
+                    .collect()
+            })
             .unwrap_or_default()
     }
 
@@ -142,11 +148,19 @@ fn pool(threads: usize) -> PyResult<Arc<rayon::ThreadPool>> {
     if threads > 1024 {
         return Err(PyValueError::new_err(format!("threads = {threads}: at most 1024")));
     }
-    let mut pools = POOLS.get_or_init(|| Mutex::new(HashMap::new())).lock().map_err(|_| PyValueError::new_err("thread pools poisoned"))?;
+    let mut pools = POOLS
+        .get_or_init(|| Mutex::new(HashMap::new()))
+        .lock()
+        .map_err(|_| PyValueError::new_err("thread pools poisoned"))?;
     if let Some(p) = pools.get(&threads) {
         return Ok(p.clone());
     }
-    let p = Arc::new(rayon::ThreadPoolBuilder::new().num_threads(threads).build().map_err(|e| PyValueError::new_err(e.to_string()))?);
+    let p = Arc::new(
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .map_err(|e| PyValueError::new_err(e.to_string()))?,
+    );
     pools.insert(threads, p.clone());
     Ok(p)
 }
@@ -156,7 +170,9 @@ type RowTuple = (String, String, bool, Vec<f64>, String);
 fn rows_out(rows: Vec<s2sim::evaluate::Row>) -> Vec<RowTuple> {
     rows.into_iter()
         .map(|r| match r.result {
-            Ok(s) => (r.token, r.candidate, true, vec![s.nc, s.dac, s.ddc, s.ep, s.ttc, s.comfort, s.pdms], String::new()),
+            Ok(s) => {
+                (r.token, r.candidate, true, vec![s.nc, s.dac, s.ddc, s.ep, s.ttc, s.comfort, s.pdms], String::new())
+            }
             Err(e) => (r.token, r.candidate, false, vec![f64::NAN; 7], e),
         })
         .collect()
@@ -166,7 +182,13 @@ fn rows_out(rows: Vec<s2sim::evaluate::Row>) -> Vec<RowTuple> {
 /// error)` per row, metrics NC, DAC, DDC, EP, TTC, C, PDMS.
 #[pyfunction]
 #[pyo3(signature = (paths, threads=0, submission=None, planner=None))]
-fn _score_paths(py: Python<'_>, paths: Vec<String>, threads: usize, submission: Option<String>, planner: Option<String>) -> PyResult<Vec<RowTuple>> {
+fn _score_paths(
+    py: Python<'_>,
+    paths: Vec<String>,
+    threads: usize,
+    submission: Option<String>,
+    planner: Option<String>,
+) -> PyResult<Vec<RowTuple>> {
     let paths: Vec<PathBuf> = paths.iter().map(PathBuf::from).collect();
     if let Some(p) = paths.iter().find(|p| !p.exists()) {
         return Err(PyValueError::new_err(format!("{}: no such file or folder", p.display())));
@@ -192,7 +214,9 @@ fn _score_scenes(py: Python<'_>, scenes: Vec<Py<Scene>>, threads: usize) -> PyRe
     let pool = pool(threads)?;
     let rows = py.detach(|| {
         use rayon::prelude::*;
-        pool.install(|| scenarios.par_iter().flat_map_iter(|s| s2sim::evaluate::scene_rows(s, None)).collect::<Vec<_>>())
+        pool.install(|| {
+            scenarios.par_iter().flat_map_iter(|s| s2sim::evaluate::scene_rows(s, None)).collect::<Vec<_>>()
+        })
     });
     Ok(rows_out(rows))
 }
@@ -227,7 +251,9 @@ fn _score_proposals(
     let proposals: Vec<Trajectory> = (0..n)
         .map(|i| Trajectory {
             interval_length_s: interval_length,
-            poses: (0..8).map(|p| Pose2::new(value((i * 8 + p) * 3), value((i * 8 + p) * 3 + 1), value((i * 8 + p) * 3 + 2))).collect(),
+            poses: (0..8)
+                .map(|p| Pose2::new(value((i * 8 + p) * 3), value((i * 8 + p) * 3 + 1), value((i * 8 + p) * 3 + 2)))
+                .collect(),
         })
         .collect();
     for (i, t) in proposals.iter().enumerate() {

@@ -25,12 +25,14 @@ use std::path::{Path, PathBuf};
 use arrow_array::{Array, ArrayRef, RecordBatch};
 use arrow_schema::DataType;
 use serde_json::Value;
-use sim::format::{RawAgents, RawArea, RawEgo, RawFrame, RawMap, RawReference, RawScenario, RawSource, RawTimedFrame,
-    RawTrajectory, NATIVE_SCHEMA};
+use sim::format::{
+    RawAgents, RawArea, RawEgo, RawFrame, RawMap, RawReference, RawScenario, RawSource, RawTimedFrame, RawTrajectory,
+    NATIVE_SCHEMA,
+};
 use sim::scenario::{AgentBox, AgentKind};
 
 use crate::realmap::{
-    central_velocities, centerline, finish_scene, intersection_areas, quadratic_fit, raw_roadblocks, relative_pose,
+    centerline, central_velocities, finish_scene, intersection_areas, quadratic_fit, raw_roadblocks, relative_pose,
     simple_ring, time_tag, ConvertError, ConvertedLog, ConvertedScene, LaneGraph, MapLane, P,
 };
 
@@ -209,7 +211,10 @@ impl EgoPoses {
             for i in 0..ts.len() {
                 rows.push((
                     ts[i],
-                    Se3 { q: [cols[0][i], cols[1][i], cols[2][i], cols[3][i]], t: [cols[4][i], cols[5][i], cols[6][i]] },
+                    Se3 {
+                        q: [cols[0][i], cols[1][i], cols[2][i], cols[3][i]],
+                        t: [cols[4][i], cols[5][i], cols[6][i]],
+                    },
                 ));
             }
         }
@@ -312,16 +317,17 @@ fn read_map(dir: &Path, warnings: &mut Vec<String>) -> Result<(PathBuf, Av2Map),
         .map_err(|e| ConvertError::new(&map_dir, format!("cannot read the map folder: {e}")))?
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| {
-            p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("log_map_archive_") && n.ends_with(".json"))
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with("log_map_archive_") && n.ends_with(".json"))
         })
         .collect();
     files.sort();
-    let path = files
-        .first()
-        .cloned()
-        .ok_or_else(|| ConvertError::new(&map_dir, "no map file `log_map_archive_*.json`"))?;
+    let path =
+        files.first().cloned().ok_or_else(|| ConvertError::new(&map_dir, "no map file `log_map_archive_*.json`"))?;
     let bytes = sim::limits::read_file(&path).map_err(|e| ConvertError::new(&path, e))?;
-    let v: Value = serde_json::from_slice(&bytes).map_err(|e| ConvertError::new(&path, format!("malformed JSON: {e}")))?;
+    let v: Value =
+        serde_json::from_slice(&bytes).map_err(|e| ConvertError::new(&path, format!("malformed JSON: {e}")))?;
     let segs = v
         .get("lane_segments")
         .and_then(Value::as_object)
@@ -339,9 +345,13 @@ fn read_map(dir: &Path, warnings: &mut Vec<String>) -> Result<(PathBuf, Av2Map),
         if s.get("lane_type").and_then(Value::as_str) == Some("BIKE") {
             continue;
         }
-        let left = points_of(s.get("left_lane_boundary").unwrap_or(&Value::Null), &format!("{f}.left_lane_boundary"), &path)?;
-        let right =
-            points_of(s.get("right_lane_boundary").unwrap_or(&Value::Null), &format!("{f}.right_lane_boundary"), &path)?;
+        let left =
+            points_of(s.get("left_lane_boundary").unwrap_or(&Value::Null), &format!("{f}.left_lane_boundary"), &path)?;
+        let right = points_of(
+            s.get("right_lane_boundary").unwrap_or(&Value::Null),
+            &format!("{f}.right_lane_boundary"),
+            &path,
+        )?;
         if left.len() < 2 || right.len() < 2 {
             warnings.push(format!("{}: {f}: boundary with < 2 points, skipped", path.display()));
             continue;
@@ -419,7 +429,10 @@ fn find_annotations(dir: &Path) -> Result<PathBuf, ConvertError> {
             return Ok(p);
         }
     }
-    Err(ConvertError::new(&dir.join("annotations.feather"), "missing (neither annotations.feather nor annotations_with_ego.feather)"))
+    Err(ConvertError::new(
+        &dir.join("annotations.feather"),
+        "missing (neither annotations.feather nor annotations_with_ego.feather)",
+    ))
 }
 
 /// Converts one AV2 log folder into scenes (in time order).
@@ -537,8 +550,20 @@ pub fn convert_log(dir: &Path, opts: &Av2Options) -> Result<ConvertedLog, Conver
     let mut scenes = Vec::new();
     let mut start = HISTORY_FRAMES;
     while start + FUTURE_FRAMES < times.len() {
-        match scene(dir, &log_id, start, &times, &frame_list, &velocity, &ego, &map, &graph, &map_path, opts, &mut warnings)
-        {
+        match scene(
+            dir,
+            &log_id,
+            start,
+            &times,
+            &frame_list,
+            &velocity,
+            &ego,
+            &map,
+            &graph,
+            &map_path,
+            opts,
+            &mut warnings,
+        ) {
             Ok(s) => scenes.push(s),
             Err(e) => warnings.push(format!("skipped window at frame {start}: {e}")),
         }
@@ -566,7 +591,8 @@ fn scene(
     warnings: &mut Vec<String>,
 ) -> Result<ConvertedScene, ConvertError> {
     let t0 = times[start];
-    let pose = |fi: usize| ego.xyh(times[fi]).ok_or_else(|| ConvertError::new(dir, format!("no ego pose at frame {fi}")));
+    let pose =
+        |fi: usize| ego.xyh(times[fi]).ok_or_else(|| ConvertError::new(dir, format!("no ego pose at frame {fi}")));
     let p0 = pose(start)?;
     let (vx, vy, ax, ay) = ego.kinematics(t0, p0[2]);
     let history: Vec<[f64; 3]> = [15, 10, 5, 0].iter().map(|&k| pose(start - k)).collect::<Result<_, _>>()?;
@@ -577,7 +603,10 @@ fn scene(
     let path: Vec<[f64; 3]> = (start..times.len()).filter_map(|fi| ego.xyh(times[fi])).collect();
     let route = graph.route(&path);
     if route.is_empty() {
-        return Err(ConvertError::new(map_path, format!("frame {start}: the ego is on no lane aligned with its heading")));
+        return Err(ConvertError::new(
+            map_path,
+            format!("frame {start}: the ego is on no lane aligned with its heading"),
+        ));
     }
     let command = graph.driving_command(&route, &p0);
     let route_ids: HashSet<&str> = route.iter().map(|&i| graph.lanes[i].id.as_str()).collect();
@@ -621,8 +650,11 @@ fn scene(
             .iter()
             .filter(|b| tracks.contains(b.track.as_str()))
             .map(|b| {
-                let (vx, vy) =
-                    if b.kind.is_agent() { velocity.get(&(b.track.as_str(), fi)).copied().unwrap_or((0.0, 0.0)) } else { (0.0, 0.0) };
+                let (vx, vy) = if b.kind.is_agent() {
+                    velocity.get(&(b.track.as_str(), fi)).copied().unwrap_or((0.0, 0.0))
+                } else {
+                    (0.0, 0.0)
+                };
                 AgentBox {
                     id: b.track.clone(),
                     kind: b.kind,
@@ -775,7 +807,8 @@ mod tests {
                 {"x": 200, "y": 5, "z": 0}, {"x": -30, "y": 5, "z": 0}]}},
             "pedestrian_crossings": {}
         });
-        std::fs::write(dir.join("map/log_map_archive_test____PIT_city_1.json"), serde_json::to_vec(&map).unwrap()).unwrap();
+        std::fs::write(dir.join("map/log_map_archive_test____PIT_city_1.json"), serde_json::to_vec(&map).unwrap())
+            .unwrap();
     }
 
     #[test]

@@ -25,8 +25,10 @@ use std::collections::{BTreeMap, HashMap, HashSet};
 use std::path::Path;
 
 use quick_xml::events::Event;
-use sim::format::{RawAgents, RawEgo, RawFrame, RawMap, RawReference, RawScenario, RawSource, RawTimedFrame,
-    RawTrajectory, NATIVE_SCHEMA};
+use sim::format::{
+    RawAgents, RawEgo, RawFrame, RawMap, RawReference, RawScenario, RawSource, RawTimedFrame, RawTrajectory,
+    NATIVE_SCHEMA,
+};
 use sim::scenario::{AgentBox, AgentKind};
 use sim::VehicleParameters;
 
@@ -125,7 +127,9 @@ pub fn parse_xml(text: &str) -> Result<Node, String> {
     let mut reader = quick_xml::Reader::from_str(text);
     reader.config_mut().trim_text(true);
     let mut stack: Vec<Node> = vec![Node::default()];
-    let err = |reader: &quick_xml::Reader<&[u8]>, m: String| format!("malformed XML at byte {}: {m}", reader.buffer_position());
+    let err = |reader: &quick_xml::Reader<&[u8]>, m: String| {
+        format!("malformed XML at byte {}: {m}", reader.buffer_position())
+    };
     let start = |e: &quick_xml::events::BytesStart| -> Result<Node, String> {
         let name = String::from_utf8_lossy(e.local_name().as_ref()).into_owned();
         let mut attrs = Vec::new();
@@ -292,7 +296,9 @@ fn read_scenario(path: &Path) -> Result<Scenario, ConvertError> {
         .unwrap_or_else(|| path.file_stem().unwrap_or_default().to_string_lossy().into_owned());
     let dt: f64 = match root.attr("timeStepSize") {
         None => 0.1,
-        Some(s) => s.trim().parse().map_err(|_| e(format!("timeStepSize `{}` is not a number", sim::limits::clip(s))))?,
+        Some(s) => {
+            s.trim().parse().map_err(|_| e(format!("timeStepSize `{}` is not a number", sim::limits::clip(s))))?
+        }
     };
     // Written so that NaN fails too.
     if !((dt - 0.1).abs() <= 1e-9) {
@@ -303,7 +309,10 @@ fn read_scenario(path: &Path) -> Result<Scenario, ConvertError> {
         let id = l.attr("id").ok_or_else(|| e("a <lanelet> has no id".into()))?.to_string();
         let what = format!("lanelet {id}");
         let adj = |name: &str| {
-            l.child(name).filter(|a| a.attr("drivingDir") == Some("same")).and_then(|a| a.attr("ref")).map(str::to_string)
+            l.child(name)
+                .filter(|a| a.attr("drivingDir") == Some("same"))
+                .and_then(|a| a.attr("ref"))
+                .map(str::to_string)
         };
         lanelets.push(Lanelet {
             left: points(l.child("leftBound"), &format!("{what}.leftBound")).map_err(e)?,
@@ -352,13 +361,16 @@ fn read_scenario(path: &Path) -> Result<Scenario, ConvertError> {
         let Some(rect) = o.path(&["shape", "rectangle"]) else {
             return Err(e(format!("{what}: only <rectangle> shapes are supported")));
         };
-        let length = num(rect.child("length").ok_or_else(|| e(format!("{what}: rectangle without length")))?, &what).map_err(e)?;
-        let width = num(rect.child("width").ok_or_else(|| e(format!("{what}: rectangle without width")))?, &what).map_err(e)?;
+        let length = num(rect.child("length").ok_or_else(|| e(format!("{what}: rectangle without length")))?, &what)
+            .map_err(e)?;
+        let width =
+            num(rect.child("width").ok_or_else(|| e(format!("{what}: rectangle without width")))?, &what).map_err(e)?;
         if !(length > 0.0 && width > 0.0) {
             return Err(e(format!("{what}: rectangle {length} x {width} m must have positive size")));
         }
-        let mut states = vec![state_of(o.child("initialState").ok_or_else(|| e(format!("{what}: missing <initialState>")))?, &what)
-            .map_err(e)?];
+        let mut states =
+            vec![state_of(o.child("initialState").ok_or_else(|| e(format!("{what}: missing <initialState>")))?, &what)
+                .map_err(e)?];
         if let Some(tr) = o.child("trajectory") {
             for (k, s) in tr.all("state").enumerate() {
                 states.push(state_of(s, &format!("{what}.trajectory.state[{k}]")).map_err(e)?);
@@ -426,7 +438,11 @@ fn build_map(sc: &Scenario, path: &Path) -> Result<CrMap, ConvertError> {
             continue;
         };
         if hull {
-            warnings.push(format!("{}: lanelet {}: ring not simple, replaced by its convex hull", path.display(), l.id));
+            warnings.push(format!(
+                "{}: lanelet {}: ring not simple, replaced by its convex hull",
+                path.display(),
+                l.id
+            ));
         }
         let root = find(&mut parent, i);
         members.entry(root).or_default().push(i);
@@ -450,16 +466,15 @@ fn build_map(sc: &Scenario, path: &Path) -> Result<CrMap, ConvertError> {
             continue;
         }
         let in_group: HashSet<&str> = ms.iter().map(|&i| sc.lanelets[i].id.as_str()).collect();
-        let leftmost = ms.iter().copied().find(|&i| {
-            sc.lanelets[i].adj_left_same.as_deref().is_none_or(|a| !in_group.contains(a))
-        });
-        let rightmost = ms.iter().copied().find(|&i| {
-            sc.lanelets[i].adj_right_same.as_deref().is_none_or(|a| !in_group.contains(a))
-        });
+        let leftmost =
+            ms.iter().copied().find(|&i| sc.lanelets[i].adj_left_same.as_deref().is_none_or(|a| !in_group.contains(a)));
+        let rightmost = ms
+            .iter()
+            .copied()
+            .find(|&i| sc.lanelets[i].adj_right_same.as_deref().is_none_or(|a| !in_group.contains(a)));
         let mut chosen: Option<Vec<P>> = None;
         if let (Some(lm), Some(rm)) = (leftmost, rightmost) {
-            let ring: Vec<P> =
-                sc.lanelets[lm].left.iter().chain(sc.lanelets[rm].right.iter().rev()).copied().collect();
+            let ring: Vec<P> = sc.lanelets[lm].left.iter().chain(sc.lanelets[rm].right.iter().rev()).copied().collect();
             if let Some((r, false)) = simple_ring(&ring) {
                 let poly = polygon_of(&r);
                 let covers = ms.iter().filter_map(|i| lane_of.get(i)).all(|&li| {
@@ -474,7 +489,8 @@ fn build_map(sc: &Scenario, path: &Path) -> Result<CrMap, ConvertError> {
             }
         }
         let ring = chosen.unwrap_or_else(|| {
-            let pts: Vec<P> = ms.iter().filter_map(|i| lane_of.get(i)).flat_map(|&li| lanes[li].polygon.clone()).collect();
+            let pts: Vec<P> =
+                ms.iter().filter_map(|i| lane_of.get(i)).flat_map(|&li| lanes[li].polygon.clone()).collect();
             convex_hull(&pts)
         });
         rb_polygons.insert(rb, ring);
@@ -509,7 +525,10 @@ pub fn convert_file(path: &Path, opts: &CommonRoadOptions) -> Result<ConvertedLo
         return Err(ConvertError::new(path, format!("stride must be > 0 s, got {}", opts.stride_s)));
     }
     if !(opts.min_track_s >= 5.5) {
-        return Err(ConvertError::new(path, format!("--min-track-s must be ≥ 5.5 (1.5 s history + 4 s future), got {}", opts.min_track_s)));
+        return Err(ConvertError::new(
+            path,
+            format!("--min-track-s must be ≥ 5.5 (1.5 s history + 4 s future), got {}", opts.min_track_s),
+        ));
     }
     let sc = read_scenario(path)?;
     let map = build_map(&sc, path)?;
@@ -644,7 +663,8 @@ fn scene(
     short: &str,
     opts: &CommonRoadOptions,
 ) -> Result<(ConvertedScene, Option<OffMap>), ConvertError> {
-    let st = |k: i64| ego.at(k).ok_or_else(|| ConvertError::new(path, format!("ego {} has no state at step {k}", ego.id)));
+    let st =
+        |k: i64| ego.at(k).ok_or_else(|| ConvertError::new(path, format!("ego {} has no state at step {k}", ego.id)));
     let s0 = *st(t0)?;
     let vehicle = match opts.ego_footprint {
         EgoFootprint::Pacifica => VehicleParameters::PACIFICA,
@@ -655,15 +675,23 @@ fn scene(
     let yaw_rate = {
         let (a, b) = (ego.at(t0 - 1).unwrap_or(&s0), ego.at(t0 + 1).unwrap_or(&s0));
         let dt = (b.step - a.step) as f64 * sc.dt;
-        if dt > 0.0 { wrap(b.theta - a.theta) / dt } else { 0.0 }
+        if dt > 0.0 {
+            wrap(b.theta - a.theta) / dt
+        } else {
+            0.0
+        }
     };
-    let history: Vec<[f64; 3]> = [15, 10, 5, 0].iter().map(|&k| st(t0 - k).map(|s| rear_axle(s))).collect::<Result<_, _>>()?;
+    let history: Vec<[f64; 3]> =
+        [15, 10, 5, 0].iter().map(|&k| st(t0 - k).map(|s| rear_axle(s))).collect::<Result<_, _>>()?;
     let expert: Vec<[f64; 3]> =
         (1..=8).map(|k| st(t0 + 5 * k).map(|s| relative_pose(&p0, &rear_axle(s)))).collect::<Result<_, _>>()?;
     let path_poses: Vec<[f64; 3]> = ego.states.iter().filter(|s| s.step >= t0).map(|s| rear_axle(s)).collect();
     let route = map.graph.route(&path_poses);
     if route.is_empty() {
-        return Err(ConvertError::new(path, format!("ego {} at step {t0} is on no lanelet aligned with its heading", ego.id)));
+        return Err(ConvertError::new(
+            path,
+            format!("ego {} at step {t0} is on no lanelet aligned with its heading", ego.id),
+        ));
     }
     let command = map.graph.driving_command(&route, &p0);
 
@@ -810,7 +838,12 @@ mod tests {
         let p = tmp("ok.xml", &xml);
         let log = convert_file(&p, &CommonRoadOptions::default()).unwrap();
         let tokens: Vec<&str> = log.scenes.iter().map(|s| s.token.as_str()).collect();
-        assert_eq!(tokens, ["cr_Test-1_1_o10_t015", "cr_Test-1_1_o11_t015", "cr_Test-1_1_o11_t025"], "{:?}", log.warnings);
+        assert_eq!(
+            tokens,
+            ["cr_Test-1_1_o10_t015", "cr_Test-1_1_o11_t015", "cr_Test-1_1_o11_t025"],
+            "{:?}",
+            log.warnings
+        );
         let s = sim::format::parse_scenario(&log.scenes[0].json).unwrap();
         assert_eq!(s.agents.frames.len(), 51);
         assert!(s.agents.frames[0].iter().all(|b| b.id != "cr10"));
@@ -825,7 +858,8 @@ mod tests {
         assert_eq!(s.map.lane(s.map.lane_ref("ll1").unwrap()).speed_limit_mps, Some(13.4112));
         assert_eq!(s.map.route_roadblock_ids, vec!["rb1", "rb2"]);
         // The golden recipe: Pacifica footprint, 2 Hz agents.
-        let opts = CommonRoadOptions { ego_footprint: EgoFootprint::Pacifica, agents_10hz: false, ..Default::default() };
+        let opts =
+            CommonRoadOptions { ego_footprint: EgoFootprint::Pacifica, agents_10hz: false, ..Default::default() };
         let log = convert_file(&p, &opts).unwrap();
         let s = sim::format::parse_scenario(&log.scenes[0].json).unwrap();
         assert_eq!(s.agents.frames.len(), 11);
@@ -837,7 +871,8 @@ mod tests {
     fn time_step_sizes_other_than_0_1_are_refused_nan_included() {
         let xml = scenario(&obstacle(10, 0.0, 8.0, 60));
         for (bad, needle) in [("NaN", "timeStepSize NaN"), ("0.2", "timeStepSize 0.2"), ("fast", "not a number")] {
-            let p = tmp(&format!("dt_{bad}.xml"), &xml.replace("timeStepSize=\"0.1\"", &format!("timeStepSize=\"{bad}\"")));
+            let p =
+                tmp(&format!("dt_{bad}.xml"), &xml.replace("timeStepSize=\"0.1\"", &format!("timeStepSize=\"{bad}\"")));
             let e = convert_file(&p, &CommonRoadOptions::default()).unwrap_err().to_string();
             assert!(e.contains(needle), "{bad}: {e}");
         }
@@ -857,7 +892,13 @@ mod tests {
         let tokens: Vec<&str> = log.scenes.iter().map(|s| s.token.as_str()).collect();
         assert_eq!(
             tokens,
-            ["cr_Test-1_1_o10_t015", "cr_Test-1_1_o14_t015", "cr_Test-1_1_o14_t025", "cr_Test-1_1_o14_t035", "cr_Test-1_1_o14_t045"],
+            [
+                "cr_Test-1_1_o10_t015",
+                "cr_Test-1_1_o14_t015",
+                "cr_Test-1_1_o14_t025",
+                "cr_Test-1_1_o14_t035",
+                "cr_Test-1_1_o14_t045"
+            ],
             "{:?}",
             log.dropped
         );
@@ -878,7 +919,10 @@ mod tests {
         // Only off-map windows: a file whose every window is off the map is an error saying so.
         let p = tmp("alloff.xml", &scenario(&drifting(13, 30.0, 8.0, 0.22, 60)));
         let e = convert_file(&p, &CommonRoadOptions::default()).unwrap_err().to_string();
-        assert!(e.contains("alloff.xml") && e.contains("all 1 windows have the recorded ego off the lanelet map"), "{e}");
+        assert!(
+            e.contains("alloff.xml") && e.contains("all 1 windows have the recorded ego off the lanelet map"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -901,7 +945,10 @@ mod tests {
         let p = tmp("short.xml", &scenario(&obstacle(10, 0.0, 8.0, 40)));
         let e = convert_file(&p, &o).unwrap_err().to_string();
         assert!(e.contains("short.xml") && e.contains("longest track 3.9 s"), "{e}");
-        let p = tmp("nonum.xml", &scenario(&obstacle(10, 0.0, 8.0, 60)).replace("<length>4.5</length>", "<length>long</length>"));
+        let p = tmp(
+            "nonum.xml",
+            &scenario(&obstacle(10, 0.0, 8.0, 60)).replace("<length>4.5</length>", "<length>long</length>"),
+        );
         let e = convert_file(&p, &o).unwrap_err().to_string();
         assert!(e.contains("dynamicObstacle 10") && e.contains("not a number"), "{e}");
         let bad = CommonRoadOptions { min_track_s: 3.0, ..Default::default() };

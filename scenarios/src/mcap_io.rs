@@ -114,7 +114,8 @@ pub fn check_record_lengths(buf: &[u8]) -> Result<(), String> {
         return Err("not a readable MCAP file: bad magic".into());
     }
     let limit = sim::limits::max_file_bytes();
-    let u64_at = |at: usize| -> Option<u64> { buf.get(at..at + 8).map(|b| u64::from_le_bytes(b.try_into().unwrap_or([0; 8]))) };
+    let u64_at =
+        |at: usize| -> Option<u64> { buf.get(at..at + 8).map(|b| u64::from_le_bytes(b.try_into().unwrap_or([0; 8]))) };
     let mut at = MAGIC.len();
     while at < buf.len() {
         let op = buf[at];
@@ -124,7 +125,9 @@ pub fn check_record_lengths(buf: &[u8]) -> Result<(), String> {
         let content = at + 9;
         let remaining = (buf.len() - content.min(buf.len())) as u64;
         if len > remaining {
-            return Err(format!("corrupt MCAP record at byte {at}: length {len} runs past the end of the file ({remaining} bytes left)"));
+            return Err(format!(
+                "corrupt MCAP record at byte {at}: length {len} runs past the end of the file ({remaining} bytes left)"
+            ));
         }
         if op == 0x0F {
             // Footer: the trailing magic follows.
@@ -176,7 +179,11 @@ pub fn read_scenes_from(buf: &[u8]) -> Result<Vec<SceneMessage>, String> {
                     }
                     Record::Message { header, data } => {
                         let (topic, encoding) = channels.get(&header.channel_id).ok_or_else(|| {
-                            format!("corrupt MCAP record after {} messages: message on unknown channel {}", out.len(), header.channel_id)
+                            format!(
+                                "corrupt MCAP record after {} messages: message on unknown channel {}",
+                                out.len(),
+                                header.channel_id
+                            )
                         })?;
                         if topic != SCENE_TOPIC {
                             continue;
@@ -214,7 +221,10 @@ mod tests {
         let d = tmp("rt");
         let p = d.join("a.mcap");
         let scenes: Vec<SceneMessage> = (0..5)
-            .map(|i| SceneMessage { time_ns: 1000 * (5 - i), json: format!("{{\"token\": \"s{i}\", \"x\": 0.1}}").into_bytes() })
+            .map(|i| SceneMessage {
+                time_ns: 1000 * (5 - i),
+                json: format!("{{\"token\": \"s{i}\", \"x\": 0.1}}").into_bytes(),
+            })
             .collect();
         write_scenes(&p, &scenes, "test").unwrap();
         assert_eq!(read_scenes(&p).unwrap(), scenes);

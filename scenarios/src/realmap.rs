@@ -74,8 +74,8 @@ pub fn finish_scene_parsed(
     raw: &sim::format::RawScenario,
     path: &Path,
 ) -> Result<(Vec<u8>, sim::scenario::Scenario), ConvertError> {
-    let json = serde_json::to_vec_pretty(raw)
-        .map_err(|e| ConvertError::new(path, format!("cannot serialise scene: {e}")))?;
+    let json =
+        serde_json::to_vec_pretty(raw).map_err(|e| ConvertError::new(path, format!("cannot serialise scene: {e}")))?;
     let scenario = sim::format::parse_scenario(&json).map_err(|e| {
         ConvertError::new(path, format!("scene `{}` fails validation: {e}", raw.token.as_deref().unwrap_or("?")))
     })?;
@@ -476,7 +476,11 @@ pub fn intersection_areas(connector_rings: &[Vec<P>]) -> Vec<RawArea> {
 
 /// Roadblocks in output order from lanes grouped by `MapLane::roadblock` (first appearance order); `polygons`
 /// gives each roadblock's ring (by id), defaulting to the single lane's polygon.
-pub fn raw_roadblocks(lanes: &[MapLane], polygons: &BTreeMap<String, Vec<P>>, keep: &HashSet<String>) -> Vec<RawRoadblock> {
+pub fn raw_roadblocks(
+    lanes: &[MapLane],
+    polygons: &BTreeMap<String, Vec<P>>,
+    keep: &HashSet<String>,
+) -> Vec<RawRoadblock> {
     let mut order: Vec<String> = Vec::new();
     let mut by_rb: BTreeMap<String, Vec<&MapLane>> = BTreeMap::new();
     for l in lanes {

@@ -71,12 +71,7 @@ pub struct ComfortChecks {
 impl ComfortChecks {
     /// `true` iff all six checks pass, i.e. the comfort metric C is 1.
     pub fn all(&self) -> bool {
-        self.lon_accel
-            && self.lat_accel
-            && self.jerk_metric
-            && self.lon_jerk
-            && self.yaw_accel
-            && self.yaw_rate
+        self.lon_accel && self.lat_accel && self.jerk_metric && self.lon_jerk && self.yaw_accel && self.yaw_rate
     }
 
     /// The comfort metric C ∈ {0, 1}.
@@ -203,19 +198,10 @@ pub fn phase_unwrap_rad(heading_rad: &[f64]) -> Vec<f64> {
 /// * `heading`: rear-axle heading of every simulated state (rad) (t = 0 included);
 /// * `ax`, `ay`: body-frame rear-axle acceleration of every state (m/s²);
 /// * `dt_s`: time between states (s) (0.1 in NAVSIM; the original's `proposal_sampling.interval_length`).
-pub fn try_comfort_signals(
-    heading: &[f64],
-    ax: &[f64],
-    ay: &[f64],
-    dt_s: f64,
-) -> Result<ComfortSignals, ComfortError> {
+pub fn try_comfort_signals(heading: &[f64], ax: &[f64], ay: &[f64], dt_s: f64) -> Result<ComfortSignals, ComfortError> {
     let n = heading.len();
     if ax.len() != n || ay.len() != n {
-        return Err(ComfortError::LengthMismatch {
-            heading: n,
-            ax: ax.len(),
-            ay: ay.len(),
-        });
+        return Err(ComfortError::LengthMismatch { heading: n, ax: ax.len(), ay: ay.len() });
     }
     let delta_s = derivative_spacing_s(n, dt_s)?;
 
@@ -227,9 +213,7 @@ pub fn try_comfort_signals(
     let smooth_window = JERK_ACCEL_SMOOTHING_WINDOW.min(n);
     let jerk_of = |accel: &[f64]| -> Result<Vec<f64>, SavgolError> {
         let smoothed = round_all(savgol_filter(accel, smooth_window, POLYORDER, 0, 1.0)?);
-        Ok(round_all(savgol_filter(
-            &smoothed, n, POLYORDER, 1, delta_s,
-        )?))
+        Ok(round_all(savgol_filter(&smoothed, n, POLYORDER, 1, delta_s)?))
     };
     let accel_magnitude: Vec<f64> = ax.iter().zip(ay).map(|(x, y)| x.hypot(*y)).collect();
     let jerk_metric = jerk_of(&accel_magnitude)?;
@@ -238,25 +222,10 @@ pub fn try_comfort_signals(
     // (5), (6): yaw derivatives of the unwrapped heading with the default window 5.
     let unwrapped = phase_unwrap_rad(heading);
     let yaw_window = YAW_DERIVATIVE_WINDOW.min(n);
-    let yaw_accel = round_all(savgol_filter(
-        &unwrapped,
-        yaw_window,
-        YAW_ACCEL_POLYORDER,
-        2,
-        delta_s,
-    )?);
-    let yaw_rate = round_all(savgol_filter(
-        &unwrapped, yaw_window, POLYORDER, 1, delta_s,
-    )?);
+    let yaw_accel = round_all(savgol_filter(&unwrapped, yaw_window, YAW_ACCEL_POLYORDER, 2, delta_s)?);
+    let yaw_rate = round_all(savgol_filter(&unwrapped, yaw_window, POLYORDER, 1, delta_s)?);
 
-    Ok(ComfortSignals {
-        lon_accel,
-        lat_accel,
-        jerk_metric,
-        lon_jerk,
-        yaw_accel,
-        yaw_rate,
-    })
+    Ok(ComfortSignals { lon_accel, lat_accel, jerk_metric, lon_jerk, yaw_accel, yaw_rate })
 }
 
 /// Computes the six comfort signals of one rollout (see [`try_comfort_signals`] for the arguments).
@@ -287,31 +256,11 @@ fn within(values: &[f64], min: f64, max: f64) -> bool {
 pub fn comfort_checks(signals: &ComfortSignals) -> ComfortChecks {
     ComfortChecks {
         lon_accel: within(&signals.lon_accel, LON_ACCEL_MIN_MPS2, LON_ACCEL_MAX_MPS2),
-        lat_accel: within(
-            &signals.lat_accel,
-            -LAT_ACCEL_ABS_MAX_MPS2,
-            LAT_ACCEL_ABS_MAX_MPS2,
-        ),
-        jerk_metric: within(
-            &signals.jerk_metric,
-            -JERK_METRIC_ABS_MAX_MPS3,
-            JERK_METRIC_ABS_MAX_MPS3,
-        ),
-        lon_jerk: within(
-            &signals.lon_jerk,
-            -LON_JERK_ABS_MAX_MPS3,
-            LON_JERK_ABS_MAX_MPS3,
-        ),
-        yaw_accel: within(
-            &signals.yaw_accel,
-            -YAW_ACCEL_ABS_MAX_RADPS2,
-            YAW_ACCEL_ABS_MAX_RADPS2,
-        ),
-        yaw_rate: within(
-            &signals.yaw_rate,
-            -YAW_RATE_ABS_MAX_RADPS,
-            YAW_RATE_ABS_MAX_RADPS,
-        ),
+        lat_accel: within(&signals.lat_accel, -LAT_ACCEL_ABS_MAX_MPS2, LAT_ACCEL_ABS_MAX_MPS2),
+        jerk_metric: within(&signals.jerk_metric, -JERK_METRIC_ABS_MAX_MPS3, JERK_METRIC_ABS_MAX_MPS3),
+        lon_jerk: within(&signals.lon_jerk, -LON_JERK_ABS_MAX_MPS3, LON_JERK_ABS_MAX_MPS3),
+        yaw_accel: within(&signals.yaw_accel, -YAW_ACCEL_ABS_MAX_RADPS2, YAW_ACCEL_ABS_MAX_RADPS2),
+        yaw_rate: within(&signals.yaw_rate, -YAW_RATE_ABS_MAX_RADPS, YAW_RATE_ABS_MAX_RADPS),
     }
 }
 
@@ -374,15 +323,9 @@ mod tests {
             return Some(dir);
         }
         if std::env::var("S2SIM_REQUIRE_SHARED").as_deref() == Ok("1") {
-            panic!(
-                "../shared missing: {} not found and S2SIM_REQUIRE_SHARED=1",
-                dir.display()
-            );
+            panic!("../shared missing: {} not found and S2SIM_REQUIRE_SHARED=1", dir.display());
         }
-        eprintln!(
-            "!!!!!!!! SKIPPED: ../shared missing ({} not found) !!!!!!!!",
-            dir.display()
-        );
+        eprintln!("!!!!!!!! SKIPPED: ../shared missing ({} not found) !!!!!!!!", dir.display());
         None
     }
 
@@ -394,11 +337,7 @@ mod tests {
             .iter()
             .map(|rollout| {
                 let rows = rollout.as_array().expect("rollout array");
-                let col = |k: usize| -> Vec<f64> {
-                    rows.iter()
-                        .map(|r| r[k].as_f64().expect("state value"))
-                        .collect()
-                };
+                let col = |k: usize| -> Vec<f64> { rows.iter().map(|r| r[k].as_f64().expect("state value")).collect() };
                 let checks = comfort_checks(&comfort_signals(&col(2), &col(5), &col(6), 0.1));
                 (checks.score(), checks)
             })
@@ -416,42 +355,33 @@ mod tests {
         files.sort();
         assert!(!files.is_empty(), "no *.expected.json in {}", dir.display());
 
-        let (mut cases, mut rollouts, mut internal_cases, mut internal_rollouts, mut zeros) =
-            (0, 0, 0, 0, 0);
+        let (mut cases, mut rollouts, mut internal_cases, mut internal_rollouts, mut zeros) = (0, 0, 0, 0, 0);
         let mut mismatches = Vec::new();
         for path in &files {
             let text = std::fs::read_to_string(path).expect("read case");
             let v: serde_json::Value = serde_json::from_str(&text).expect("parse case");
             let name = v["name"].as_str().unwrap_or("?").to_string();
             cases += 1;
-            let mut compare =
-                |label: &str, states: &serde_json::Value, expected: &serde_json::Value| {
-                    let got = comfort_of(states);
-                    let want = expected.as_array().expect("expected c array");
-                    assert_eq!(got.len(), want.len(), "{name} {label}: proposal count");
-                    for (i, ((score, checks), w)) in got.iter().zip(want).enumerate() {
-                        let w = w.as_f64().expect("c value");
-                        if *score == 0.0 {
-                            zeros += 1;
-                        }
-                        if *score != w {
-                            mismatches.push(format!(
-                                "{name} {label}[{i}]: got {score} ({checks:?}), expected {w}"
-                            ));
-                        }
+            let mut compare = |label: &str, states: &serde_json::Value, expected: &serde_json::Value| {
+                let got = comfort_of(states);
+                let want = expected.as_array().expect("expected c array");
+                assert_eq!(got.len(), want.len(), "{name} {label}: proposal count");
+                for (i, ((score, checks), w)) in got.iter().zip(want).enumerate() {
+                    let w = w.as_f64().expect("c value");
+                    if *score == 0.0 {
+                        zeros += 1;
                     }
-                    got.len()
-                };
-            rollouts += compare(
-                "proposals",
-                &v["dump"]["simulated_states"],
-                &v["proposals"]["c"],
-            );
+                    if *score != w {
+                        mismatches.push(format!("{name} {label}[{i}]: got {score} ({checks:?}), expected {w}"));
+                    }
+                }
+                got.len()
+            };
+            rollouts += compare("proposals", &v["dump"]["simulated_states"], &v["proposals"]["c"]);
             let internal = &v["pdm_closed_internal"];
             if internal.get("states").is_some_and(|s| !s.is_null()) {
                 internal_cases += 1;
-                internal_rollouts +=
-                    compare("pdm_closed_internal", &internal["states"], &internal["c"]);
+                internal_rollouts += compare("pdm_closed_internal", &internal["states"], &internal["c"]);
             }
         }
         eprintln!(
@@ -459,10 +389,6 @@ mod tests {
              {internal_rollouts} PDM-Closed internal rollouts, {zeros} with C = 0, {} mismatches",
             mismatches.len()
         );
-        assert!(
-            mismatches.is_empty(),
-            "comfort mismatches:\n{}",
-            mismatches.join("\n")
-        );
+        assert!(mismatches.is_empty(), "comfort mismatches:\n{}", mismatches.join("\n"));
     }
 }

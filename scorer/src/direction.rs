@@ -23,9 +23,8 @@ pub fn driving_direction_compliance(boxes: &[EgoBox], areas: &[EgoAreaFlags], dt
         }
     }
     let horizon = (HORIZON_S / dt_s) as usize;
-    let worst = (0..n)
-        .map(|t| pairwise_sum(&progress[t.saturating_sub(horizon)..=t]))
-        .fold(f64::NEG_INFINITY, f64::max);
+    let worst =
+        (0..n).map(|t| pairwise_sum(&progress[t.saturating_sub(horizon)..=t])).fold(f64::NEG_INFINITY, f64::max);
     let score = if worst < COMPLIANCE_THRESHOLD_M {
         1.0
     } else if worst < VIOLATION_THRESHOLD_M {

@@ -32,7 +32,8 @@ pub fn ego_areas(boxes: &[EgoBox], map: &DrivableMap, on_route: &[bool]) -> Vec<
         rollout.max.x = rollout.max.x.max(a.max.x);
         rollout.max.y = rollout.max.y.max(a.max.y);
     }
-    let near: Vec<usize> = (0..map.entries.len()).filter(|&i| map.entries[i].polygon.aabb().intersects(&rollout)).collect();
+    let near: Vec<usize> =
+        (0..map.entries.len()).filter(|&i| map.entries[i].polygon.aabb().intersects(&rollout)).collect();
     boxes
         .iter()
         .map(|b| {

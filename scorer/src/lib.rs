@@ -141,7 +141,15 @@ pub fn score_rollout(ctx: &SceneContext, states: &[StateRow]) -> RolloutMetrics 
 pub fn pdm_score(m: &RolloutMetrics, ep: f64) -> PdmScore {
     let weighted = (WEIGHT_EP * ep + WEIGHT_TTC * m.ttc + WEIGHT_COMFORT * m.comfort + WEIGHT_DDC * m.ddc)
         / (WEIGHT_EP + WEIGHT_TTC + WEIGHT_COMFORT + WEIGHT_DDC);
-    PdmScore { nc: m.nc, dac: m.dac, ddc: m.ddc, ep, ttc: m.ttc, comfort: m.comfort, pdms: m.multiplicative() * weighted }
+    PdmScore {
+        nc: m.nc,
+        dac: m.dac,
+        ddc: m.ddc,
+        ep,
+        ttc: m.ttc,
+        comfort: m.comfort,
+        pdms: m.multiplicative() * weighted,
+    }
 }
 
 /// NAVSIM `_aggregate_scores` over proposals scored together.

@@ -66,10 +66,7 @@ pub fn savgol_weights(
     eval_pos: f64,
 ) -> Result<Vec<f64>, SavgolError> {
     if polyorder >= window_len {
-        return Err(SavgolError::PolyorderTooLarge {
-            window_len,
-            polyorder,
-        });
+        return Err(SavgolError::PolyorderTooLarge { window_len, polyorder });
     }
     if deriv > 0 && !(delta.is_finite() && delta != 0.0) {
         return Err(SavgolError::BadDelta { delta });
@@ -81,9 +78,7 @@ pub fn savgol_weights(
     // Centred, scaled basis u_j = (j − c) / s keeps the normal equations well conditioned.
     let centre = (window_len as f64 - 1.0) / 2.0;
     let scale = centre.max(1.0);
-    let u: Vec<f64> = (0..window_len)
-        .map(|j| (j as f64 - centre) / scale)
-        .collect();
+    let u: Vec<f64> = (0..window_len).map(|j| (j as f64 - centre) / scale).collect();
 
     // Design matrix A[j][k] = u_j^k.
     let design: Vec<Vec<f64>> = u
@@ -122,15 +117,8 @@ pub fn savgol_weights(
     // value = eᵀ N⁻¹ Aᵀ y = (A z)ᵀ y with N z = e.
     let z = solve_dense(normal, eval).ok_or(SavgolError::Singular)?;
     // scipy divides by `delta ** deriv` (a float power); powi matches it for the small orders used here.
-    let delta_pow = if deriv == 0 {
-        1.0
-    } else {
-        delta.powi(deriv as i32)
-    };
-    Ok(design
-        .iter()
-        .map(|row| row.iter().zip(&z).map(|(a, b)| a * b).sum::<f64>() / unit_scale / delta_pow)
-        .collect())
+    let delta_pow = if deriv == 0 { 1.0 } else { delta.powi(deriv as i32) };
+    Ok(design.iter().map(|row| row.iter().zip(&z).map(|(a, b)| a * b).sum::<f64>() / unit_scale / delta_pow).collect())
 }
 
 /// The weight vectors one `savgol_filter` call applies: per output sample, the window start and its weights.
@@ -144,7 +132,13 @@ thread_local! {
 }
 
 /// The per-sample weights of [`savgol_filter`] for a series of length `n` (a pure function of its arguments).
-fn filter_plan(n: usize, window_len: usize, polyorder: usize, deriv: usize, delta: f64) -> Result<FilterPlan, SavgolError> {
+fn filter_plan(
+    n: usize,
+    window_len: usize,
+    polyorder: usize,
+    deriv: usize,
+    delta: f64,
+) -> Result<FilterPlan, SavgolError> {
     let key = (n, window_len, polyorder, deriv, delta.to_bits());
     if let Some(plan) = PLANS.with(|m| m.borrow().get(&key).cloned()) {
         return Ok(plan);
@@ -154,7 +148,8 @@ fn filter_plan(n: usize, window_len: usize, polyorder: usize, deriv: usize, delt
     let mut plan = Vec::with_capacity(n);
     // Edges: polynomial fitted to the first / last window, evaluated at the edge positions; interior: one weight
     // vector at the window centre.
-    let interior = std::rc::Rc::new(savgol_weights(window_len, polyorder, deriv, delta, (window_len as f64 - 1.0) / 2.0)?);
+    let interior =
+        std::rc::Rc::new(savgol_weights(window_len, polyorder, deriv, delta, (window_len as f64 - 1.0) / 2.0)?);
     let last_start = n - window_len;
     for i in 0..n {
         if i < half {
@@ -184,22 +179,14 @@ pub fn savgol_filter(
 ) -> Result<Vec<f64>, SavgolError> {
     let n = y.len();
     if polyorder >= window_len {
-        return Err(SavgolError::PolyorderTooLarge {
-            window_len,
-            polyorder,
-        });
+        return Err(SavgolError::PolyorderTooLarge { window_len, polyorder });
     }
     if window_len > n {
-        return Err(SavgolError::WindowTooLong {
-            window_len,
-            series_len: n,
-        });
+        return Err(SavgolError::WindowTooLong { window_len, series_len: n });
     }
     let plan = filter_plan(n, window_len, polyorder, deriv, delta)?;
-    let out = plan
-        .iter()
-        .map(|(start, w)| w.iter().zip(&y[*start..*start + window_len]).map(|(a, b)| a * b).sum())
-        .collect();
+    let out =
+        plan.iter().map(|(start, w)| w.iter().zip(&y[*start..*start + window_len]).map(|(a, b)| a * b).sum()).collect();
     Ok(out)
 }
 
@@ -242,28 +229,19 @@ mod tests {
     fn assert_close(got: &[f64], want: &[f64], tol: f64) {
         assert_eq!(got.len(), want.len());
         for (i, (g, w)) in got.iter().zip(want).enumerate() {
-            assert!(
-                (g - w).abs() <= tol,
-                "index {i}: got {g}, want {w} (diff {})",
-                g - w
-            );
+            assert!((g - w).abs() <= tol, "index {i}: got {g}, want {w} (diff {})", g - w);
         }
     }
 
     /// A deterministic, non-polynomial test series.
     fn wiggly(n: usize) -> Vec<f64> {
-        (0..n)
-            .map(|i| (0.37 * i as f64).sin() * 2.0 + 0.01 * (i * i) as f64 - 0.5 * ((i % 3) as f64))
-            .collect()
+        (0..n).map(|i| (0.37 * i as f64).sin() * 2.0 + 0.01 * (i * i) as f64 - 0.5 * ((i % 3) as f64)).collect()
     }
 
     #[test]
     fn w5_p2_first_derivative_closed_form() {
         let w = savgol_weights(5, 2, 1, 0.1, 2.0).unwrap();
-        let want: Vec<f64> = [-2.0, -1.0, 0.0, 1.0, 2.0]
-            .iter()
-            .map(|c| c / (10.0 * 0.1))
-            .collect();
+        let want: Vec<f64> = [-2.0, -1.0, 0.0, 1.0, 2.0].iter().map(|c| c / (10.0 * 0.1)).collect();
         assert_close(&w, &want, 1e-13);
 
         let y = wiggly(41);
@@ -277,17 +255,13 @@ mod tests {
     #[test]
     fn w5_p3_second_derivative_closed_form() {
         let w = savgol_weights(5, 3, 2, 0.1, 2.0).unwrap();
-        let want: Vec<f64> = [2.0, -1.0, -2.0, -1.0, 2.0]
-            .iter()
-            .map(|c| c / (7.0 * 0.01))
-            .collect();
+        let want: Vec<f64> = [2.0, -1.0, -2.0, -1.0, 2.0].iter().map(|c| c / (7.0 * 0.01)).collect();
         assert_close(&w, &want, 1e-11);
 
         let y = wiggly(41);
         let out = savgol_filter(&y, 5, 3, 2, 0.1).unwrap();
         for i in 2..39 {
-            let cf = (2.0 * y[i - 2] - y[i - 1] - 2.0 * y[i] - y[i + 1] + 2.0 * y[i + 2])
-                / (7.0 * 0.1 * 0.1);
+            let cf = (2.0 * y[i - 2] - y[i - 1] - 2.0 * y[i] - y[i + 1] + 2.0 * y[i + 2]) / (7.0 * 0.1 * 0.1);
             assert!((out[i] - cf).abs() < 1e-10, "i={i}: {} vs {cf}", out[i]);
         }
     }
@@ -295,10 +269,7 @@ mod tests {
     #[test]
     fn w8_p2_smoothing_weights_and_half_sample_shift() {
         let w = savgol_weights(8, 2, 0, 1.0, 3.5).unwrap();
-        let want: Vec<f64> = [-3.0, 3.0, 7.0, 9.0, 9.0, 7.0, 3.0, -3.0]
-            .iter()
-            .map(|c| c / 32.0)
-            .collect();
+        let want: Vec<f64> = [-3.0, 3.0, 7.0, 9.0, 9.0, 7.0, 3.0, -3.0].iter().map(|c| c / 32.0).collect();
         assert_close(&w, &want, 1e-15);
 
         // Interior i uses samples i−3 … i+4.
@@ -312,10 +283,7 @@ mod tests {
         let ramp: Vec<f64> = (0..41).map(|i| 2.0 * i as f64 - 1.0).collect();
         let out = savgol_filter(&ramp, 8, 2, 0, 1.0).unwrap();
         for i in 4..=36 {
-            assert!(
-                (out[i] - (2.0 * (i as f64 + 0.5) - 1.0)).abs() < 1e-12,
-                "i={i}"
-            );
+            assert!((out[i] - (2.0 * (i as f64 + 0.5) - 1.0)).abs() < 1e-12, "i={i}");
         }
         // The edges are evaluated at their own positions (no shift).
         for i in (0..4).chain(37..41) {
@@ -356,11 +324,7 @@ mod tests {
         for (w, p) in [(41, 2), (5, 2), (5, 3), (7, 3)] {
             assert_close(&savgol_filter(&q, w, p, 0, 0.1).unwrap(), &q, 1e-12);
             assert_close(&savgol_filter(&q, w, p, 1, 0.1).unwrap(), &dq, 1e-10);
-            assert_close(
-                &savgol_filter(&q, w, p, 2, 0.1).unwrap(),
-                &vec![1.5; 41],
-                1e-8,
-            );
+            assert_close(&savgol_filter(&q, w, p, 2, 0.1).unwrap(), &vec![1.5; 41], 1e-8);
         }
         // Even window: reproduced at the half-shifted position in the interior.
         let s = savgol_filter(&q, 8, 2, 0, 0.1).unwrap();
@@ -372,30 +336,15 @@ mod tests {
         let g = savgol_filter(&wiggly(41), 41, 2, 1, 0.1).unwrap();
         let dg: Vec<f64> = g.windows(2).map(|p| p[1] - p[0]).collect();
         for d in &dg {
-            assert!(
-                (d - dg[0]).abs() < 1e-9,
-                "global quadratic's slope must be linear in i"
-            );
+            assert!((d - dg[0]).abs() < 1e-9, "global quadratic's slope must be linear in i");
         }
     }
 
     #[test]
     fn deriv_above_polyorder_is_zero_and_errors() {
-        assert_eq!(
-            savgol_filter(&wiggly(10), 5, 1, 2, 0.1).unwrap(),
-            vec![0.0; 10]
-        );
-        assert!(matches!(
-            savgol_filter(&wiggly(10), 5, 5, 0, 1.0),
-            Err(SavgolError::PolyorderTooLarge { .. })
-        ));
-        assert!(matches!(
-            savgol_filter(&wiggly(4), 5, 2, 0, 1.0),
-            Err(SavgolError::WindowTooLong { .. })
-        ));
-        assert!(matches!(
-            savgol_filter(&wiggly(10), 5, 2, 1, 0.0),
-            Err(SavgolError::BadDelta { .. })
-        ));
+        assert_eq!(savgol_filter(&wiggly(10), 5, 1, 2, 0.1).unwrap(), vec![0.0; 10]);
+        assert!(matches!(savgol_filter(&wiggly(10), 5, 5, 0, 1.0), Err(SavgolError::PolyorderTooLarge { .. })));
+        assert!(matches!(savgol_filter(&wiggly(4), 5, 2, 0, 1.0), Err(SavgolError::WindowTooLong { .. })));
+        assert!(matches!(savgol_filter(&wiggly(10), 5, 2, 1, 0.0), Err(SavgolError::BadDelta { .. })));
     }
 }

@@ -55,14 +55,16 @@ pub fn time_to_collision(
                     continue;
                 }
                 let track = &observation.tracks[ob.track];
-                if track.token.contains("red_light") || ignored.contains(&ob.track) || ego.speed_mps < STOPPED_SPEED_MPS {
+                if track.token.contains("red_light") || ignored.contains(&ob.track) || ego.speed_mps < STOPPED_SPEED_MPS
+                {
                     continue;
                 }
                 let bad_area = areas[t].multiple_lanes || areas[t].non_drivable_area;
                 let ahead = is_agent_ahead(&ego.rear_axle, ego.heading, &ob.centroid);
                 let violation = ahead || {
                     let special = bad_area
-                        || *in_intersection.get_or_insert_with(|| map.is_in_layer(&ego.rear_axle, MapLayer::Intersection));
+                        || *in_intersection
+                            .get_or_insert_with(|| map.is_in_layer(&ego.rear_axle, MapLayer::Intersection));
                     special && !is_agent_behind(&ego.rear_axle, ego.heading, &ob.centroid)
                 };
                 if violation {

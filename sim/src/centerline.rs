@@ -395,8 +395,10 @@ mod tests {
             let got = discrete_centerline(&map, &corrected, &lanes, start);
             let want = dump["centerline_discrete"].as_array().expect("centerline");
             if got.len() != want.len() {
-                let path: Vec<&str> =
-                    centerline_lanes(&map, &corrected, &lanes, start).iter().map(|&l| map.lane(l).id.as_str()).collect();
+                let path: Vec<&str> = centerline_lanes(&map, &corrected, &lanes, start)
+                    .iter()
+                    .map(|&l| map.lane(l).id.as_str())
+                    .collect();
                 failures.push(format!(
                     "{name}: centerline has {} points, expected {} (start {}, lanes {path:?})",
                     got.len(),

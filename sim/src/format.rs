@@ -21,7 +21,8 @@ use serde::{Deserialize, Serialize};
 use crate::geometry::{Point, Polygon};
 use crate::map::{Area, LaneInput, Map, RoadblockInput};
 use crate::scenario::{
-    AgentBox, AgentFrames, Camera, CameraInputs, Candidate, DrivingCommand, Reference, Scenario, TrafficLight, Trajectory, VehicleScope,
+    AgentBox, AgentFrames, Camera, CameraInputs, Candidate, DrivingCommand, Reference, Scenario, TrafficLight,
+    Trajectory, VehicleScope,
 };
 use crate::state::{EgoState, Pose2};
 use crate::vehicle::VehicleParameters;
@@ -200,8 +201,13 @@ pub enum RawReference {
     /// A struct variant (not a unit one) so that `deny_unknown_fields` applies: serde ignores extra keys of
     /// internally tagged unit variants.
     PdmClosed {},
-    Progress { raw_progress_m: f64 },
-    Poses { interval_length: f64, poses: Vec<[f64; 3]> },
+    Progress {
+        raw_progress_m: f64,
+    },
+    Poses {
+        interval_length: f64,
+        poses: Vec<[f64; 3]>,
+    },
 }
 
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
@@ -279,8 +285,15 @@ fn cameras(raw: Vec<RawCamera>) -> Result<CameraInputs> {
             return Err(FormatError::new(f("image"), "must name a PNG file (relative to the scene file)"));
         }
         let k = &c.intrinsics;
-        if !k.iter().flatten().all(|v| v.is_finite()) || !(k[0][0] > 0.0 && k[1][1] > 0.0) || k[1][0] != 0.0 || k[2] != [0.0, 0.0, 1.0] {
-            return Err(FormatError::new(f("intrinsics"), "must be a finite pinhole K [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0"));
+        if !k.iter().flatten().all(|v| v.is_finite())
+            || !(k[0][0] > 0.0 && k[1][1] > 0.0)
+            || k[1][0] != 0.0
+            || k[2] != [0.0, 0.0, 1.0]
+        {
+            return Err(FormatError::new(
+                f("intrinsics"),
+                "must be a finite pinhole K [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0",
+            ));
         }
         if !c.sensor2lidar_rotation.iter().flatten().all(|v| v.is_finite()) {
             return Err(FormatError::new(f("sensor2lidar_rotation"), "must be finite"));
@@ -326,11 +339,8 @@ pub fn parse_raw(bytes: &[u8]) -> Result<RawScenario> {
         let path = e.path().to_string();
         let inner = e.into_inner();
         let mut field = if path.is_empty() || path == "." { "(file)".to_string() } else { path };
-        let message = if inner.is_syntax() || inner.is_eof() {
-            format!("malformed JSON: {inner}")
-        } else {
-            inner.to_string()
-        };
+        let message =
+            if inner.is_syntax() || inner.is_eof() { format!("malformed JSON: {inner}") } else { inner.to_string() };
         // serde reports a missing key at its parent; name the key itself.
         if let Some(key) = message.strip_prefix("missing field `").and_then(|m| m.split('`').next()) {
             field = if field == "(file)" { key.to_string() } else { format!("{field}.{key}") };
@@ -373,7 +383,11 @@ fn polygon(field: &str, pts: &[[f64; 2]]) -> Result<Polygon> {
     if pts.len() > crate::limits::MAX_POLYGON_VERTICES {
         return Err(FormatError::new(
             field,
-            format!("polygon has {} vertices, more than the limit of {}", pts.len(), crate::limits::MAX_POLYGON_VERTICES),
+            format!(
+                "polygon has {} vertices, more than the limit of {}",
+                pts.len(),
+                crate::limits::MAX_POLYGON_VERTICES
+            ),
         ));
     }
     let ring = points(field, pts)?;
@@ -495,7 +509,10 @@ impl RawAgents {
             if let Some(t) = t {
                 if let Some(p) = prev {
                     if *t == p {
-                        return Err(FormatError::new(format!("agents.frames[{i}].time_s"), format!("duplicated time {t} s")));
+                        return Err(FormatError::new(
+                            format!("agents.frames[{i}].time_s"),
+                            format!("duplicated time {t} s"),
+                        ));
                     }
                     if *t < p {
                         return Err(FormatError::new(
@@ -528,15 +545,23 @@ impl RawAgents {
             if frame.len() > crate::limits::MAX_AGENTS_PER_FRAME {
                 return Err(FormatError::new(
                     format!("agents.frames[{i}]"),
-                    format!("{} boxes in one frame, more than the limit of {}", frame.len(), crate::limits::MAX_AGENTS_PER_FRAME),
+                    format!(
+                        "{} boxes in one frame, more than the limit of {}",
+                        frame.len(),
+                        crate::limits::MAX_AGENTS_PER_FRAME
+                    ),
                 ));
             }
             let mut seen = std::collections::HashSet::new();
             for (j, b) in frame.iter().enumerate() {
-                let field = if native { format!("agents.frames[{i}].boxes[{j}]") } else { format!("agents.frames[{i}][{j}]") };
+                let field =
+                    if native { format!("agents.frames[{i}].boxes[{j}]") } else { format!("agents.frames[{i}][{j}]") };
                 check_box(&field, b)?;
                 if !seen.insert(b.id.as_str()) {
-                    return Err(FormatError::new(format!("{field}.id"), format!("track `{}` appears twice in one frame", b.id)));
+                    return Err(FormatError::new(
+                        format!("{field}.id"),
+                        format!("track `{}` appears twice in one frame", b.id),
+                    ));
                 }
             }
         }
@@ -568,23 +593,30 @@ fn map_form(raw: RawMap) -> Result<MapForm> {
     let full = raw.roadblocks.is_some() || raw.route_roadblock_ids.is_some();
     let simple = raw.drivable_areas.is_some() || raw.route_centerline.is_some();
     match (full, simple) {
-        (true, true) => Err(FormatError::new("map", "mixes the full form (roadblocks) and the simple form (drivable_areas)")),
+        (true, true) => {
+            Err(FormatError::new("map", "mixes the full form (roadblocks) and the simple form (drivable_areas)"))
+        }
         (true, false) => {
             if raw.speed_limit_mps.is_some() {
                 return Err(FormatError::new("map.speed_limit_mps", "only the simple form has a map-wide speed limit"));
             }
             Ok(MapForm::Full(RawFullMap {
-                roadblocks: raw.roadblocks.ok_or_else(|| FormatError::new("map.roadblocks", "missing field `roadblocks`"))?,
+                roadblocks: raw
+                    .roadblocks
+                    .ok_or_else(|| FormatError::new("map.roadblocks", "missing field `roadblocks`"))?,
                 intersections: raw.intersections.unwrap_or_default(),
                 carparks: raw.carparks.unwrap_or_default(),
-                route_roadblock_ids: raw
-                    .route_roadblock_ids
-                    .ok_or_else(|| FormatError::new("map.route_roadblock_ids", "missing field `route_roadblock_ids`"))?,
+                route_roadblock_ids: raw.route_roadblock_ids.ok_or_else(|| {
+                    FormatError::new("map.route_roadblock_ids", "missing field `route_roadblock_ids`")
+                })?,
             }))
         }
         (false, true) => {
             if raw.intersections.is_some() || raw.carparks.is_some() {
-                return Err(FormatError::new("map", "the simple form lists intersections and car parks in `drivable_areas`"));
+                return Err(FormatError::new(
+                    "map",
+                    "the simple form lists intersections and car parks in `drivable_areas`",
+                ));
             }
             Ok(MapForm::Simple(RawSimpleMap {
                 drivable_areas: raw
@@ -596,7 +628,9 @@ fn map_form(raw: RawMap) -> Result<MapForm> {
                 speed_limit_mps: raw.speed_limit_mps,
             }))
         }
-        (false, false) => Err(FormatError::new("map", "missing field `roadblocks` (full form) or `drivable_areas` (simple form)")),
+        (false, false) => {
+            Err(FormatError::new("map", "missing field `roadblocks` (full form) or `drivable_areas` (simple form)"))
+        }
     }
 }
 
@@ -636,7 +670,9 @@ fn build_map(raw: RawMap) -> Result<Map> {
             let areas = |name: &str, v: Vec<RawArea>| -> Result<Vec<Area>> {
                 v.into_iter()
                     .enumerate()
-                    .map(|(i, a)| Ok(Area { polygon: polygon(&format!("map.{name}[{i}].polygon"), &a.polygon)?, id: a.id }))
+                    .map(|(i, a)| {
+                        Ok(Area { polygon: polygon(&format!("map.{name}[{i}].polygon"), &a.polygon)?, id: a.id })
+                    })
                     .collect()
             };
             let intersections = areas("intersections", m.intersections)?;
@@ -644,7 +680,10 @@ fn build_map(raw: RawMap) -> Result<Map> {
             let map = Map::build(roadblocks, intersections, carparks, m.route_roadblock_ids).map_err(map_err)?;
             for (i, id) in map.route_roadblock_ids.iter().enumerate() {
                 if map.roadblock_index(id).is_none() {
-                    return Err(FormatError::new(format!("map.route_roadblock_ids[{i}]"), format!("unknown roadblock `{id}`")));
+                    return Err(FormatError::new(
+                        format!("map.route_roadblock_ids[{i}]"),
+                        format!("unknown roadblock `{id}`"),
+                    ));
                 }
             }
             Ok(map)
@@ -718,7 +757,8 @@ impl RawScenario {
         }
         short_str(|| (if native { "token" } else { "name" }).into(), &token)?;
         let e = &self.ego;
-        for (name, v) in [("x", e.x), ("y", e.y), ("heading", e.heading), ("vx", e.vx), ("vy", e.vy), ("ax", e.ax), ("ay", e.ay)]
+        for (name, v) in
+            [("x", e.x), ("y", e.y), ("heading", e.heading), ("vx", e.vx), ("vy", e.vy), ("ax", e.ax), ("ay", e.ay)]
         {
             finite(|| format!("ego.{name}"), v)?;
         }
@@ -743,12 +783,17 @@ impl RawScenario {
             let mut names = std::collections::HashSet::new();
             for (i, c) in self.candidates.unwrap_or_default().into_iter().enumerate() {
                 let f = format!("candidates[{i}]");
-                let name = c.name.clone().ok_or_else(|| FormatError::new(format!("{f}.name"), "missing field `name`"))?;
+                let name =
+                    c.name.clone().ok_or_else(|| FormatError::new(format!("{f}.name"), "missing field `name`"))?;
                 short_str(|| format!("{f}.name"), &name)?;
                 if name.is_empty() || !names.insert(name.clone()) {
-                    return Err(FormatError::new(format!("{f}.name"), format!("candidate name `{name}` is empty or repeated")));
+                    return Err(FormatError::new(
+                        format!("{f}.name"),
+                        format!("candidate name `{name}` is empty or repeated"),
+                    ));
                 }
-                candidates.push(Candidate { name, trajectory: trajectory(&f, c.interval_length, &c.poses, c.float32)? });
+                candidates
+                    .push(Candidate { name, trajectory: trajectory(&f, c.interval_length, &c.poses, c.float32)? });
             }
         } else {
             if self.candidates.is_some() {
@@ -773,11 +818,12 @@ impl RawScenario {
                 Reference::Poses(trajectory("reference", interval_length, &poses, false)?)
             }
         };
-        let ego_history = match (&self.ego_history_xyh_2hz, self.source.as_ref().and_then(|s| s.ego_history_xyh_2hz.as_ref())) {
-            (Some(h), _) => history("ego_history_xyh_2hz", h)?,
-            (None, Some(h)) => history("source.ego_history_xyh_2hz", h)?,
-            (None, None) => Vec::new(),
-        };
+        let ego_history =
+            match (&self.ego_history_xyh_2hz, self.source.as_ref().and_then(|s| s.ego_history_xyh_2hz.as_ref())) {
+                (Some(h), _) => history("ego_history_xyh_2hz", h)?,
+                (None, Some(h)) => history("source.ego_history_xyh_2hz", h)?,
+                (None, None) => Vec::new(),
+            };
         let cameras = match self.cameras {
             None => None,
             Some(raw) => Some(cameras(raw)?),
@@ -884,17 +930,20 @@ mod tests {
             )
         };
         let with = |cams: &str| MINIMAL.replace(r#""reference":"#, &format!(r#""cameras": [{cams}], "reference":"#));
-        let s = parse_scenario(with(&format!("{}, {}", cam("cam_f0", 1545.0), cam("cam_l0", 1545.0))).as_bytes()).unwrap();
+        let s =
+            parse_scenario(with(&format!("{}, {}", cam("cam_f0", 1545.0), cam("cam_l0", 1545.0))).as_bytes()).unwrap();
         let c = s.cameras.unwrap();
         assert_eq!(c.cameras.len(), 2);
         assert_eq!((c.cameras[1].name.as_str(), c.cameras[1].image.as_str()), ("cam_l0", "cam_l0.png"));
         assert!(!c.is_loaded(), "images are read by the CLI's loader");
         assert!(parse_scenario(MINIMAL.as_bytes()).unwrap().cameras.is_none());
-        let e = parse_scenario(with(&format!("{}, {}", cam("cam_f0", 1545.0), cam("cam_f0", 1545.0))).as_bytes()).unwrap_err();
+        let e = parse_scenario(with(&format!("{}, {}", cam("cam_f0", 1545.0), cam("cam_f0", 1545.0))).as_bytes())
+            .unwrap_err();
         assert_eq!(e.field, "cameras[1].name");
         let e = parse_scenario(with(&cam("cam_f0", -3.0)).as_bytes()).unwrap_err();
         assert_eq!(e.field, "cameras[0].intrinsics");
-        let e = parse_scenario(with(&cam("cam_f0", 1545.0).replace("\"image\": \"cam_f0.png\", ", "")).as_bytes()).unwrap_err();
+        let e = parse_scenario(with(&cam("cam_f0", 1545.0).replace("\"image\": \"cam_f0.png\", ", "")).as_bytes())
+            .unwrap_err();
         assert!(e.field.starts_with("cameras[0]"), "{e}");
     }
 }

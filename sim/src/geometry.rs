@@ -56,12 +56,7 @@ impl Aabb {
 
     /// The four corners, counter-clockwise from the minimum.
     pub fn corners(&self) -> [Point; 4] {
-        [
-            self.min,
-            Point::new(self.max.x, self.min.y),
-            self.max,
-            Point::new(self.min.x, self.max.y),
-        ]
+        [self.min, Point::new(self.max.x, self.min.y), self.max, Point::new(self.min.x, self.max.y)]
     }
 }
 
@@ -449,7 +444,8 @@ fn first_crossing_grid(ring: &[Point], aabb: &Aabb, budget: usize) -> Option<Opt
         return Some(None);
     }
     let mid = extents.len() / 2;
-    let (_, median, _) = extents.select_nth_unstable_by(mid, |a, b| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal));
+    let (_, median, _) =
+        extents.select_nth_unstable_by(mid, |a, b| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal));
     let mut size = *median;
     if !(size > 0.0) {
         // Mostly axis-aligned zero-extent edges: fall back to the bounding box over the vertex count.
@@ -576,8 +572,11 @@ impl Ord for SweepKey {
                 orient(&s.l, &s.r, q)
             }
         };
-        let above =
-            if cmp_points(&self.l, &other.l) != Less { side(other, &self.l, &self.r) } else { -side(self, &other.l, &other.r) };
+        let above = if cmp_points(&self.l, &other.l) != Less {
+            side(other, &self.l, &self.r)
+        } else {
+            -side(self, &other.l, &other.r)
+        };
         if above > 0.0 {
             Greater
         } else if above < 0.0 {
@@ -911,8 +910,9 @@ mod tests {
     #[test]
     fn touching_polygons_intersect() {
         let s = square();
-        let t = Polygon::new(vec![Point::new(2.0, 0.0), Point::new(4.0, 0.0), Point::new(4.0, 2.0), Point::new(2.0, 2.0)])
-            .expect("valid");
+        let t =
+            Polygon::new(vec![Point::new(2.0, 0.0), Point::new(4.0, 0.0), Point::new(4.0, 2.0), Point::new(2.0, 2.0)])
+                .expect("valid");
         assert!(s.intersects(&t));
         assert_eq!(s.distance(&t), 0.0);
         let u = Polygon::new(vec![Point::new(3.0, 0.0), Point::new(4.0, 0.0), Point::new(4.0, 2.0)]).expect("valid");
@@ -924,7 +924,10 @@ mod tests {
     fn self_intersection_and_degenerate_rejected() {
         let bow = vec![Point::new(0.0, 0.0), Point::new(4.0, 3.0), Point::new(4.0, 0.0), Point::new(0.0, 2.0)];
         assert!(matches!(Polygon::new(bow), Err(PolygonError::SelfIntersecting(..))));
-        assert!(matches!(Polygon::new(vec![Point::new(0.0, 0.0), Point::new(1.0, 1.0)]), Err(PolygonError::TooFewVertices(2))));
+        assert!(matches!(
+            Polygon::new(vec![Point::new(0.0, 0.0), Point::new(1.0, 1.0)]),
+            Err(PolygonError::TooFewVertices(2))
+        ));
         let flat = vec![Point::new(0.0, 0.0), Point::new(1.0, 0.0), Point::new(2.0, 0.0)];
         assert!(matches!(Polygon::new(flat), Err(PolygonError::ZeroArea)));
     }
@@ -969,10 +972,18 @@ mod tests {
             crossing += quadratic.is_some() as usize;
             assert_eq!(poly.first_self_intersection(), quadratic, "case {case} (kind {kind}, {n} vertices)");
             let budget = GRID_WORK_PER_VERTEX * n + GRID_WORK_BASE;
-            assert_eq!(first_crossing_grid(poly.ring(), poly.aabb(), budget), Some(quadratic), "case {case}: grid itself");
+            assert_eq!(
+                first_crossing_grid(poly.ring(), poly.aabb(), budget),
+                Some(quadratic),
+                "case {case}: grid itself"
+            );
             // The sweep agrees on crossing or not (it may name another crossing pair), or gives up.
             if let Some(swept) = crossing_sweep(poly.ring()) {
-                assert_eq!(swept.is_some(), quadratic.is_some(), "case {case} (kind {kind}, {n} vertices): sweep {swept:?}");
+                assert_eq!(
+                    swept.is_some(),
+                    quadratic.is_some(),
+                    "case {case} (kind {kind}, {n} vertices): sweep {swept:?}"
+                );
                 if let Some((i, j)) = swept {
                     let ring = poly.ring();
                     let e = |k: usize| (&ring[k], &ring[(k + 1) % n]);
@@ -1004,7 +1015,8 @@ mod tests {
         let mut pinched = circle;
         pinched[250_000] = Point::new(-150.0, 0.0);
         assert!(matches!(Polygon::new(pinched), Err(PolygonError::SelfIntersecting(..))));
-        let mut strip: Vec<Point> = (0..n - 2).map(|k| Point::new(k as f64 * 1e-3, 1.0 + 0.1 * (k as f64).sin())).collect();
+        let mut strip: Vec<Point> =
+            (0..n - 2).map(|k| Point::new(k as f64 * 1e-3, 1.0 + 0.1 * (k as f64).sin())).collect();
         strip.push(Point::new(1000.0, -1.0));
         strip.push(Point::new(0.0, -1.0));
         let strip = Polygon::new(strip).expect("valid strip");
@@ -1048,7 +1060,8 @@ mod tests {
 
     #[test]
     fn project_clamps_and_measures() {
-        let l = Polyline::new(vec![Point::new(0.0, 0.0), Point::new(1.0, 0.0), Point::new(1.0, 0.0), Point::new(1.0, 2.0)]);
+        let l =
+            Polyline::new(vec![Point::new(0.0, 0.0), Point::new(1.0, 0.0), Point::new(1.0, 0.0), Point::new(1.0, 2.0)]);
         assert_eq!(l.length(), 3.0);
         assert_eq!(l.project(&Point::new(-1.0, 0.5)), 0.0);
         assert_eq!(l.project(&Point::new(0.5, 0.2)), 0.5);

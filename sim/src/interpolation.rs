@@ -140,15 +140,20 @@ mod tests {
     use super::*;
 
     fn ego() -> EgoState {
-        EgoState { rear_axle: Pose2::new(10.0, 5.0, 0.5), vx_mps: 2.0, vy_mps: 0.0, ax_mps2: 0.3, ay_mps2: 0.0, time_us: 0 }
+        EgoState {
+            rear_axle: Pose2::new(10.0, 5.0, 0.5),
+            vx_mps: 2.0,
+            vy_mps: 0.0,
+            ax_mps2: 0.3,
+            ay_mps2: 0.0,
+            time_us: 0,
+        }
     }
 
     #[test]
     fn first_state_is_the_ego_and_poses_land_at_half_seconds() {
-        let traj = Trajectory {
-            interval_length_s: 0.5,
-            poses: (1..=8).map(|k| Pose2::new(k as f64, 0.0, 0.0)).collect(),
-        };
+        let traj =
+            Trajectory { interval_length_s: 0.5, poses: (1..=8).map(|k| Pose2::new(k as f64, 0.0, 0.0)).collect() };
         let states = reference_states(&ego(), &traj);
         assert_eq!(states.len(), 41);
         assert_eq!(states[0][idx::X], 10.0);

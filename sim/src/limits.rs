@@ -41,7 +41,10 @@ pub fn max_file_bytes() -> u64 {
     if v != 0 {
         return v;
     }
-    let mb = std::env::var("S2SIM_MAX_FILE_MB").ok().and_then(|s| s.trim().parse::<u64>().ok()).unwrap_or(DEFAULT_MAX_FILE_MB);
+    let mb = std::env::var("S2SIM_MAX_FILE_MB")
+        .ok()
+        .and_then(|s| s.trim().parse::<u64>().ok())
+        .unwrap_or(DEFAULT_MAX_FILE_MB);
     set_max_file_mb(mb);
     MAX_FILE_BYTES.load(Ordering::Relaxed)
 }

@@ -223,7 +223,8 @@ impl LqrTracker {
         let mut curvature = vec![0.0; n];
         let ref_len = ref_idx.saturating_sub(i);
         for k in 0..n {
-            curvature[k] = if k < ref_len { self.profiles.curvature_per_m[i + k] } else { self.profiles.curvature_per_m[ref_idx] };
+            curvature[k] =
+                if k < ref_len { self.profiles.curvature_per_m[i + k] } else { self.profiles.curvature_per_m[ref_idx] };
         }
 
         if v_ref <= p.stopping_velocity_mps && v0 <= p.stopping_velocity_mps {
@@ -377,7 +378,9 @@ mod tests {
                 .collect();
             let a = fit_profiles(&poses, &p);
             let b = fit_profiles_dense(&poses, &p);
-            for (u, v) in a.velocity_mps.iter().zip(&b.velocity_mps).chain(a.curvature_per_m.iter().zip(&b.curvature_per_m)) {
+            for (u, v) in
+                a.velocity_mps.iter().zip(&b.velocity_mps).chain(a.curvature_per_m.iter().zip(&b.curvature_per_m))
+            {
                 worst = worst.max((u - v).abs());
             }
         }

@@ -155,7 +155,10 @@ impl Map {
                     match lane_by_id.get(o) {
                         Some(r) => outgoing.push(*r),
                         None => {
-                            return Err(MapError::UnknownLane { field: format!("{field}.outgoing[{oi}]"), id: o.clone() })
+                            return Err(MapError::UnknownLane {
+                                field: format!("{field}.outgoing[{oi}]"),
+                                id: o.clone(),
+                            })
                         }
                     }
                 }

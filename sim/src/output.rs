@@ -97,7 +97,10 @@ pub fn check_writable(path: &Path) -> std::io::Result<()> {
     check_replaceable(path)?;
     let dir = parent_of(path);
     if !dir.is_dir() {
-        return Err(std::io::Error::new(std::io::ErrorKind::NotFound, format!("folder {} does not exist", dir.display())));
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::NotFound,
+            format!("folder {} does not exist", dir.display()),
+        ));
     }
     let probe = temp_path(path);
     std::fs::OpenOptions::new().write(true).create_new(true).open(&probe)?;
@@ -127,7 +130,8 @@ pub fn remove_stale_temps(dir: &Path, target: Option<&str>) -> usize {
         if target.is_some_and(|t| truncate_bytes(t, MAX_NAME_BYTES) != stem) {
             continue;
         }
-        let alive = pid.parse::<u32>().is_ok_and(|p| p == std::process::id() || Path::new(&format!("/proc/{p}")).exists());
+        let alive =
+            pid.parse::<u32>().is_ok_and(|p| p == std::process::id() || Path::new(&format!("/proc/{p}")).exists());
         if !alive && e.file_type().is_ok_and(|t| t.is_file()) && std::fs::remove_file(e.path()).is_ok() {
             removed += 1;
         }

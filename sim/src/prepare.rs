@@ -58,8 +58,7 @@ pub fn prepare(scenario: &Scenario) -> Result<PreparedScene, PrepareError> {
     let route = correct_route(map, &scenario.ego, &loaded);
     let lanes = route_lanes(map, &route);
     let drivable_map = DrivableMap::build(map, &ego_center(scenario));
-    let on_route: Vec<bool> =
-        drivable_map.entries.iter().map(|e| e.lane.is_some_and(|l| lanes.contains(&l))).collect();
+    let on_route: Vec<bool> = drivable_map.entries.iter().map(|e| e.lane.is_some_and(|l| lanes.contains(&l))).collect();
     let rear_axle = Point::new(scenario.ego.rear_axle.x, scenario.ego.rear_axle.y);
     let at_rear_axle: Vec<LaneRef> = drivable_map.lanes_at(&rear_axle);
     let start = starting_lane(map, &scenario.ego, &scenario.vehicle, &lanes, &at_rear_axle);
@@ -69,5 +68,13 @@ pub fn prepare(scenario: &Scenario) -> Result<PreparedScene, PrepareError> {
         Centerline { discrete, line }
     });
     let observation = Observation::build(&scenario.agents);
-    Ok(PreparedScene { route, route_lanes: lanes, drivable_map, on_route, starting_lane: start, centerline, observation })
+    Ok(PreparedScene {
+        route,
+        route_lanes: lanes,
+        drivable_map,
+        on_route,
+        starting_lane: start,
+        centerline,
+        observation,
+    })
 }

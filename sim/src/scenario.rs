@@ -154,7 +154,9 @@ pub struct CameraInputs {
 impl CameraInputs {
     /// Whether every camera's image has been loaded.
     pub fn is_loaded(&self) -> bool {
-        self.cameras.iter().all(|c| c.width > 0 && c.height > 0 && c.rgb.len() == c.width as usize * c.height as usize * 3)
+        self.cameras
+            .iter()
+            .all(|c| c.width > 0 && c.height > 0 && c.rgb.len() == c.width as usize * c.height as usize * 3)
     }
 }
 

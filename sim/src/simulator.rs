@@ -10,7 +10,12 @@ use crate::NUM_STATES;
 
 /// Simulates one proposal: `reference` are the 41 interpolated reference states; `tracker_wheel_base_m` is the
 /// tracker's vehicle, `ego_wheel_base_m` the bicycle model's (they differ only with `vehicle_scope: ego_state_only`).
-pub fn simulate(ego: &EgoState, reference: &[StateRow], tracker_wheel_base_m: f64, ego_wheel_base_m: f64) -> Vec<StateRow> {
+pub fn simulate(
+    ego: &EgoState,
+    reference: &[StateRow],
+    tracker_wheel_base_m: f64,
+    ego_wheel_base_m: f64,
+) -> Vec<StateRow> {
     let poses: Vec<[f64; 3]> = reference.iter().map(|s| [s[idx::X], s[idx::Y], s[idx::HEADING]]).collect();
     let tracker = LqrTracker::new(poses, LqrParams::navsim(tracker_wheel_base_m));
     let n = reference.len().min(NUM_STATES);

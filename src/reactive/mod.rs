@@ -437,8 +437,7 @@ fn build_map(lanes: &[LaneTuple], route: &[(String, String)]) -> Result<Map, Str
         edges.entry((l.0.clone(), l.1.clone())).or_default().push(l);
     }
     let lane_id = |l: &LaneTuple| format!("{}>{}>{}", l.0, l.1, l.2);
-    let starts: Vec<(String, Point)> =
-        lanes.iter().map(|l| (lane_id(l), Point::new(l.3[0].0, -l.3[0].1))).collect();
+    let starts: Vec<(String, Point)> = lanes.iter().map(|l| (lane_id(l), Point::new(l.3[0].0, -l.3[0].1))).collect();
     let mut roadblocks = Vec::new();
     for ((from, to), ls) in &edges {
         let mut ls = ls.clone();
@@ -520,7 +519,11 @@ fn history(states: &[StateRow], step: usize) -> Vec<Pose2> {
                 let s = &states[0];
                 let dt = (back - step) as f64 * DT_S;
                 let h = s[idx::HEADING];
-                Pose2::new(s[idx::X] - s[idx::VELOCITY_X] * dt * h.cos(), s[idx::Y] - s[idx::VELOCITY_X] * dt * h.sin(), h)
+                Pose2::new(
+                    s[idx::X] - s[idx::VELOCITY_X] * dt * h.cos(),
+                    s[idx::Y] - s[idx::VELOCITY_X] * dt * h.sin(),
+                    h,
+                )
             }
         })
         .collect()
@@ -603,7 +606,8 @@ pub fn run_episode(c: &EpisodeConfig, planner: &dyn Planner) -> Result<Episode, 
                 match plan_scenario(planner, &scn, None) {
                     Ok(traj) => {
                         let refs = reference_states(&scn.ego, &traj);
-                        let poses: Vec<[f64; 3]> = refs.iter().map(|s| [s[idx::X], s[idx::Y], s[idx::HEADING]]).collect();
+                        let poses: Vec<[f64; 3]> =
+                            refs.iter().map(|s| [s[idx::X], s[idx::Y], s[idx::HEADING]]).collect();
                         plans.push(PlanRecord {
                             step,
                             poses: traj.poses.iter().map(|p| scn.ego.rear_axle.compose(p)).collect(),
@@ -680,12 +684,10 @@ pub fn run_episode(c: &EpisodeConfig, planner: &dyn Planner) -> Result<Episode, 
 
 fn score_window(scn: Scenario, states: &[StateRow], start_step: usize) -> Result<WindowScore, String> {
     let prepared = prepare(&scn).map_err(|e| format!("window at step {start_step}: {e}"))?;
-    let ctx = crate::evaluate::scene_context(&scn, &prepared).map_err(|e| format!("window at step {start_step}: {e}"))?;
+    let ctx =
+        crate::evaluate::scene_context(&scn, &prepared).map_err(|e| format!("window at step {start_step}: {e}"))?;
     let m = scorer::score_rollout(&ctx, states);
-    let limit = prepared
-        .starting_lane
-        .and_then(|l| scn.map.lane(l).speed_limit_mps)
-        .unwrap_or(20.0);
+    let limit = prepared.starting_lane.and_then(|l| scn.map.lane(l).speed_limit_mps).unwrap_or(20.0);
     let reference_m = (limit * WINDOW_STEPS as f64 * DT_S).max(5.0);
     let ep = (m.raw_progress_m / reference_m).clamp(0.0, 1.0);
     let pdms = scorer::pdm_score(&m, ep).pdms;
@@ -722,7 +724,13 @@ fn score_window(scn: Scenario, states: &[StateRow], start_step: usize) -> Result
 pub fn summarize(e: &Episode) -> EpisodeSummary {
     let w = &e.windows;
     let min = |f: &dyn Fn(&WindowScore) -> f64| w.iter().map(f).fold(1.0, f64::min);
-    let mean = |f: &dyn Fn(&WindowScore) -> f64| if w.is_empty() { f64::NAN } else { w.iter().map(f).sum::<f64>() / w.len() as f64 };
+    let mean = |f: &dyn Fn(&WindowScore) -> f64| {
+        if w.is_empty() {
+            f64::NAN
+        } else {
+            w.iter().map(f).sum::<f64>() / w.len() as f64
+        }
+    };
     let steps = e.states.len() - 1;
     EpisodeSummary {
         steps,
@@ -734,11 +742,15 @@ pub fn summarize(e: &Episode) -> EpisodeSummary {
         ep: mean(&|x| x.ep),
         pdms: mean(&|x| x.pdms),
         // Windows may overlap at the end: progress counts the distinct 4 s blocks plus the tail's share.
-        progress_m: w.iter().enumerate().map(|(i, x)| {
-            let prev_end = if i == 0 { 0 } else { w[i - 1].start_step + WINDOW_STEPS };
-            let overlap = prev_end.saturating_sub(x.start_step) as f64 / WINDOW_STEPS as f64;
-            x.raw_progress_m * (1.0 - overlap)
-        }).sum(),
+        progress_m: w
+            .iter()
+            .enumerate()
+            .map(|(i, x)| {
+                let prev_end = if i == 0 { 0 } else { w[i - 1].start_step + WINDOW_STEPS };
+                let overlap = prev_end.saturating_sub(x.start_step) as f64 / WINDOW_STEPS as f64;
+                x.raw_progress_m * (1.0 - overlap)
+            })
+            .sum(),
         at_fault_collisions: w.iter().map(|x| x.at_fault_collisions).sum(),
         collisions: w.iter().map(|x| x.collisions).sum(),
         env_crashed: e.env_crashed,
@@ -762,10 +774,16 @@ pub fn run_sweep(
 ) -> anyhow::Result<Vec<EpisodeRow>> {
     let replan_every = (10.0 / args.replan_hz).round();
     if !(args.replan_hz > 0.0) || (replan_every * args.replan_hz - 10.0).abs() > 1e-9 || replan_every < 1.0 {
-        anyhow::bail!("--replan-hz {}: 10 / rate must be a whole number of 0.1 s steps (10, 5, 2, 1, 0.5 …)", args.replan_hz);
+        anyhow::bail!(
+            "--replan-hz {}: 10 / rate must be a whole number of 0.1 s steps (10, 5, 2, 1, 0.5 …)",
+            args.replan_hz
+        );
     }
     if args.steps < WINDOW_STEPS {
-        anyhow::bail!("--steps {}: an episode needs at least one 4 s scoring window ({WINDOW_STEPS} steps)", args.steps);
+        anyhow::bail!(
+            "--steps {}: an episode needs at least one 4 s scoring window ({WINDOW_STEPS} steps)",
+            args.steps
+        );
     }
     let mut rows = Vec::new();
     for env in &args.envs {
@@ -813,8 +831,21 @@ pub fn render_csv(rows: &[EpisodeRow]) -> String {
         match &r.result {
             Ok(s) => out.push_str(&format!(
                 "{},{},{},{},{},{},{:.4},{:.4},{:.2},{},{},{},{},{:.3},{:.3},\n",
-                s.steps, s.windows, s.nc, s.dac, s.ttc, s.comfort, s.ep, s.pdms, s.progress_m, s.at_fault_collisions,
-                s.collisions, s.env_crashed, s.plan_failures, s.ours_ms_per_step, s.env_ms_per_step
+                s.steps,
+                s.windows,
+                s.nc,
+                s.dac,
+                s.ttc,
+                s.comfort,
+                s.ep,
+                s.pdms,
+                s.progress_m,
+                s.at_fault_collisions,
+                s.collisions,
+                s.env_crashed,
+                s.plan_failures,
+                s.ours_ms_per_step,
+                s.env_ms_per_step
             )),
             Err(e) => out.push_str(&format!(",,,,,,,,,,,,,,,{}\n", csv_escape(e))),
         }
@@ -894,7 +925,8 @@ pub fn run_stress(args: &StressArgs) -> anyhow::Result<bool> {
     }
     let csv = render_csv(&rows);
     match &args.out {
-        Some(p) => crate::report::write_atomic(p, csv.as_bytes()).map_err(|e| anyhow::anyhow!("writing {}: {e}", p.display()))?,
+        Some(p) => crate::report::write_atomic(p, csv.as_bytes())
+            .map_err(|e| anyhow::anyhow!("writing {}: {e}", p.display()))?,
         None => print!("{csv}"),
     }
     println!("\n{}", render_summary(&rows));

@@ -21,7 +21,7 @@ use sim::map::Map;
 use sim::state::idx;
 use sim::DT_S;
 
-use super::{summarize, Episode, EpisodeConfig, WINDOW_STEPS, EGO};
+use super::{summarize, Episode, EpisodeConfig, EGO, WINDOW_STEPS};
 use crate::viewer::rrd::{entity_name, APP_ID, TIMELINE_STEP, TIMELINE_TIME};
 
 const EGO_COLOR: [u8; 3] = [60, 130, 255];
@@ -182,7 +182,10 @@ impl EpisodeLogger<'_> {
     fn log(&self, c: &EpisodeConfig, planner: &str) -> Res {
         let e = self.episode;
         let events = Events::of(e);
-        self.rec.log_static(self.path("metrics"), &TextDocument::from_markdown(self.metrics_markdown(c, planner, &events)))?;
+        self.rec.log_static(
+            self.path("metrics"),
+            &TextDocument::from_markdown(self.metrics_markdown(c, planner, &events)),
+        )?;
         // The executed ego path (rear axle), whole episode.
         self.rec.log_static(
             self.path("world/ego_path"),
@@ -192,7 +195,8 @@ impl EpisodeLogger<'_> {
                 .with_draw_order(6.0),
         )?;
         let maps: BTreeMap<usize, &Map> = e.window_maps.iter().map(|(s, m)| (*s, m)).collect();
-        let centerlines: BTreeMap<usize, &Vec<Point>> = e.windows.iter().map(|w| (w.start_step, &w.centerline)).collect();
+        let centerlines: BTreeMap<usize, &Vec<Point>> =
+            e.windows.iter().map(|w| (w.start_step, &w.centerline)).collect();
         let plans: BTreeMap<usize, &super::PlanRecord> = e.plans.iter().map(|p| (p.step, p)).collect();
         let failures: BTreeSet<usize> = e.plan_failure_steps.iter().copied().collect();
         for step in 0..e.states.len() {
@@ -388,15 +392,28 @@ impl EpisodeLogger<'_> {
             s.steps as f64 * DT_S,
             c.replan_every
         );
-        let _ = writeln!(m, "| NC | DAC | TTC | C | EP | **PDMS** | progress | at-fault / all collisions | highway-env crash |");
+        let _ = writeln!(
+            m,
+            "| NC | DAC | TTC | C | EP | **PDMS** | progress | at-fault / all collisions | highway-env crash |"
+        );
         let _ = writeln!(m, "|---|---|---|---|---|---|---|---|---|");
         let _ = writeln!(
             m,
             "| {} | {} | {} | {} | {:.3} | **{:.3}** | {:.1} m | {} / {} | {} |\n",
-            s.nc, s.dac, s.ttc, s.comfort, s.ep, s.pdms, s.progress_m, s.at_fault_collisions, s.collisions, s.env_crashed
+            s.nc,
+            s.dac,
+            s.ttc,
+            s.comfort,
+            s.ep,
+            s.pdms,
+            s.progress_m,
+            s.at_fault_collisions,
+            s.collisions,
+            s.env_crashed
         );
         let _ = writeln!(m, "## Windows ({} steps each)\n", WINDOW_STEPS);
-        let _ = writeln!(m, "| start | NC | DAC | TTC | C | EP | PDMS | raw progress |\n|---|---|---|---|---|---|---|---|");
+        let _ =
+            writeln!(m, "| start | NC | DAC | TTC | C | EP | PDMS | raw progress |\n|---|---|---|---|---|---|---|---|");
         for w in &e.windows {
             let _ = writeln!(
                 m,
@@ -412,11 +429,18 @@ impl EpisodeLogger<'_> {
             );
         }
         let _ = writeln!(m, "\n## Events\n");
-        let secs = |v: &mut dyn Iterator<Item = usize>| v.map(|k| format!("{:.1}", k as f64 * DT_S)).collect::<Vec<_>>().join(", ");
+        let secs = |v: &mut dyn Iterator<Item = usize>| {
+            v.map(|k| format!("{:.1}", k as f64 * DT_S)).collect::<Vec<_>>().join(", ")
+        };
         if events.off_road.is_empty() {
             let _ = writeln!(m, "- on the drivable area at every step");
         } else {
-            let _ = writeln!(m, "- **off road** at {} steps: {} s", events.off_road.len(), secs(&mut events.off_road.iter().copied()));
+            let _ = writeln!(
+                m,
+                "- **off road** at {} steps: {} s",
+                events.off_road.len(),
+                secs(&mut events.off_road.iter().copied())
+            );
         }
         for (step, hits) in &events.collisions {
             for (track, (kind, at_fault)) in hits {

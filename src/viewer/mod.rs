@@ -80,7 +80,9 @@ impl LogFilter {
     pub fn wants(&self, eval: &SceneEvaluation) -> bool {
         match self.filter {
             RerunFilter::All => true,
-            RerunFilter::Failed => eval.candidates.iter().any(|c| c.score.pdms < self.threshold || c.score.pdms.is_nan()),
+            RerunFilter::Failed => {
+                eval.candidates.iter().any(|c| c.score.pdms < self.threshold || c.score.pdms.is_nan())
+            }
         }
     }
 }
@@ -235,15 +237,17 @@ pub fn run_view(opts: &ViewArgs) -> anyhow::Result<bool> {
         pool.install(|| match planner.as_deref() {
             None => crate::run::score_inputs_observed(&inputs, None, &|| {}, Some(observer)),
             // The planner's trajectory is added to the scene's own candidates, named after the planner.
-            Some(p) => crate::plan::map_scenes(&inputs, &|| {}, &|token, e| Row::invalid(token, p.name(), e), &|mut s| {
-                let mut rows = Vec::new();
-                match crate::plan::plan_one(p, &s) {
-                    Ok(trajectory) => s.candidates.push(Candidate { name: p.name().to_string(), trajectory }),
-                    Err(e) => rows.push(Row::invalid(&s.token, p.name(), e)),
-                }
-                rows.extend(crate::evaluate::scene_rows_observed(&s, None, Some(observer)));
-                rows
-            }),
+            Some(p) => {
+                crate::plan::map_scenes(&inputs, &|| {}, &|token, e| Row::invalid(token, p.name(), e), &|mut s| {
+                    let mut rows = Vec::new();
+                    match crate::plan::plan_one(p, &s) {
+                        Ok(trajectory) => s.candidates.push(Candidate { name: p.name().to_string(), trajectory }),
+                        Err(e) => rows.push(Row::invalid(&s.token, p.name(), e)),
+                    }
+                    rows.extend(crate::evaluate::scene_rows_observed(&s, None, Some(observer)));
+                    rows
+                })
+            }
         })
     };
     let logged = recorder.logged();

@@ -15,7 +15,7 @@ use scorer::comfort::{self, ComfortSignals};
 use scorer::ego_box::EgoBox;
 use sim::drivable_map::MapLayer;
 use sim::geometry::{Point, Quad};
-use sim::observation::{ObservedBox, Observation};
+use sim::observation::{Observation, ObservedBox};
 use sim::scenario::{AgentKind, Scenario};
 use sim::state::{idx, Pose2, StateRow};
 use sim::{DT_S, NUM_STATES};
@@ -56,8 +56,10 @@ fn kind_color(kind: AgentKind) -> [u8; 3] {
 
 /// Entity-path-safe name: ASCII letters, digits, `_`, `-`, `.`; anything else becomes `_`.
 pub fn entity_name(s: &str) -> String {
-    let out: String =
-        s.chars().map(|c| if c.is_ascii_alphanumeric() || c == '_' || c == '-' || c == '.' { c } else { '_' }).collect();
+    let out: String = s
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() || c == '_' || c == '-' || c == '.' { c } else { '_' })
+        .collect();
     if out.is_empty() {
         "_".into()
     } else {
@@ -128,12 +130,9 @@ impl Frame {
     fn clip_segment(&self, a: (f64, f64), b: (f64, f64)) -> Option<((f64, f64), (f64, f64))> {
         let (dx, dy) = (b.0 - a.0, b.1 - a.1);
         let (mut t0, mut t1) = (0.0_f64, 1.0_f64);
-        for (p, q) in [
-            (-dx, a.0 - self.min[0]),
-            (dx, self.max[0] - a.0),
-            (-dy, a.1 - self.min[1]),
-            (dy, self.max[1] - a.1),
-        ] {
+        for (p, q) in
+            [(-dx, a.0 - self.min[0]), (dx, self.max[0] - a.0), (-dy, a.1 - self.min[1]), (dy, self.max[1] - a.1)]
+        {
             if p == 0.0 {
                 if q < 0.0 {
                     return None;
@@ -150,7 +149,15 @@ impl Frame {
         if t0 > t1 {
             return None;
         }
-        let at = |t: f64| if t == 0.0 { a } else if t == 1.0 { b } else { (a.0 + t * dx, a.1 + t * dy) };
+        let at = |t: f64| {
+            if t == 0.0 {
+                a
+            } else if t == 1.0 {
+                b
+            } else {
+                (a.0 + t * dx, a.1 + t * dy)
+            }
+        };
         Some((at(t0), at(t1)))
     }
 
@@ -209,9 +216,11 @@ impl RrdWriter {
 
     /// Sends the layout (one tab per scene: map view, plots, metrics) and flushes everything to the file.
     pub fn finish(self) -> anyhow::Result<()> {
-        use rerun::blueprint::{Blueprint, BlueprintActivation, ContainerLike, Horizontal, Spatial2DView, Tabs, TextDocumentView, TimePanel,
-                               TimeSeriesView, Vertical};
         use rerun::blueprint::components::{LoopMode, PanelState, PlayState};
+        use rerun::blueprint::{
+            Blueprint, BlueprintActivation, ContainerLike, Horizontal, Spatial2DView, Tabs, TextDocumentView,
+            TimePanel, TimeSeriesView, Vertical,
+        };
         use rerun::blueprint::{BlueprintPanel, SelectionPanel};
         let mut scenes = self.scenes.into_inner().expect("scene list");
         scenes.sort();
@@ -229,7 +238,8 @@ impl RrdWriter {
                             plot("speed"),
                             plot("lon_accel"),
                             plot("lon_jerk"),
-                            Tabs::new([plot("yaw_rate"), plot("lat_accel"), plot("jerk_metric"), plot("yaw_accel")]).into(),
+                            Tabs::new([plot("yaw_rate"), plot("lat_accel"), plot("jerk_metric"), plot("yaw_accel")])
+                                .into(),
                             TextDocumentView::new("metrics").with_origin(format!("/{root}/metrics")).into(),
                         ])
                         .with_row_shares([1.0, 1.0, 1.0, 1.0, 2.2])
@@ -319,7 +329,12 @@ impl SceneLogger<'_> {
         for rb in &map.roadblocks {
             add(if rb.connector { &mut connectors } else { &mut roadblocks }, rb.polygon.ring(), true, &rb.id);
             for lane in &rb.lanes {
-                add(if rb.connector { &mut lane_connectors } else { &mut lanes }, lane.baseline.points(), false, &lane.id);
+                add(
+                    if rb.connector { &mut lane_connectors } else { &mut lanes },
+                    lane.baseline.points(),
+                    false,
+                    &lane.id,
+                );
             }
         }
         for a in &map.intersections {
@@ -417,9 +432,8 @@ impl SceneLogger<'_> {
             let traj = &self.scenario.candidates.iter().find(|k| k.name == c.name).map(|k| &k.trajectory);
             if let Some(traj) = traj {
                 let poses: Vec<Pose2> = traj.poses.iter().map(|p| ego.compose(p)).collect();
-                let labels: Vec<String> = (1..=poses.len())
-                    .map(|k| format!("{:.1} s", k as f64 * traj.interval_length_s))
-                    .collect();
+                let labels: Vec<String> =
+                    (1..=poses.len()).map(|k| format!("{:.1} s", k as f64 * traj.interval_length_s)).collect();
                 self.rec.log_static(
                     self.candidate_path(c, "poses"),
                     &Points2D::new(poses.iter().map(|p| f.p(p.x, p.y)))
@@ -496,7 +510,8 @@ impl SceneLogger<'_> {
         let e = self.eval;
         let mut m = String::new();
         let _ = writeln!(m, "# {}\n", s.token);
-        let _ = writeln!(m, "| candidate | NC | DAC | DDC | EP | TTC | C | **PDMS** |\n|---|---|---|---|---|---|---|---|");
+        let _ =
+            writeln!(m, "| candidate | NC | DAC | DDC | EP | TTC | C | **PDMS** |\n|---|---|---|---|---|---|---|---|");
         for c in &e.candidates {
             let p = &c.score;
             let _ = writeln!(
@@ -528,7 +543,11 @@ impl SceneLogger<'_> {
                     let what = ev
                         .map(|ev| format!("{:?} with `{}`", ev.kind, e.prepared.observation.tracks[ev.track].token))
                         .unwrap_or_default();
-                    let _ = writeln!(m, "- **first at-fault collision** at step {step} ({:.1} s): {what}", step as f64 * DT_S);
+                    let _ = writeln!(
+                        m,
+                        "- **first at-fault collision** at step {step} ({:.1} s): {what}",
+                        step as f64 * DT_S
+                    );
                 }
                 None => {
                     let _ = writeln!(m, "- no at-fault collision");
@@ -547,11 +566,18 @@ impl SceneLogger<'_> {
                     let _ = writeln!(m, "- TTC within bound");
                 }
             }
-            let off: Vec<usize> = mt.ego_areas.iter().enumerate().filter(|(_, a)| a.non_drivable_area).map(|(i, _)| i).collect();
+            let off: Vec<usize> =
+                mt.ego_areas.iter().enumerate().filter(|(_, a)| a.non_drivable_area).map(|(i, _)| i).collect();
             if off.is_empty() {
                 let _ = writeln!(m, "- on the drivable area at every step");
             } else {
-                let _ = writeln!(m, "- **off road** at {} steps, first step {} ({:.1} s)", off.len(), off[0], off[0] as f64 * DT_S);
+                let _ = writeln!(
+                    m,
+                    "- **off road** at {} steps, first step {} ({:.1} s)",
+                    off.len(),
+                    off[0],
+                    off[0] as f64 * DT_S
+                );
             }
             let cc = &mt.comfort_checks;
             let _ = writeln!(

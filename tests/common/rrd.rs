@@ -16,7 +16,11 @@ pub fn read_back(py: &Path, rrd: &Path) -> Value {
 /// One entity of a [`read_back`] summary; fails naming the entities there are when it is missing.
 pub fn entity<'a>(rec: &'a Value, path: &str) -> &'a Value {
     let e = &rec["entities"][path];
-    assert!(e.is_object(), "entity {path} missing; recording has {:?}", rec["entities"].as_object().map(|m| m.keys().collect::<Vec<_>>()));
+    assert!(
+        e.is_object(),
+        "entity {path} missing; recording has {:?}",
+        rec["entities"].as_object().map(|m| m.keys().collect::<Vec<_>>())
+    );
     e
 }
 

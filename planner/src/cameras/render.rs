@@ -333,7 +333,12 @@ fn shade(c: [u8; 3], f: f64) -> [u8; 3] {
 
 /// Renders one image per camera of the scene seen from `world_from_ego` (the ego's rear-axle pose): the map's
 /// drivable area and lane boundaries on the ground, `agents` (world frame) as boxes.
-pub fn render_front_views(world_from_ego: &Pose2, map: &Map, agents: &[AgentBox], cameras: &[CameraCalibration]) -> Vec<Image> {
+pub fn render_front_views(
+    world_from_ego: &Pose2,
+    map: &Map,
+    agents: &[AgentBox],
+    cameras: &[CameraCalibration],
+) -> Vec<Image> {
     let ground = raster_of(world_from_ego, map);
     let boxes = boxes_of(world_from_ego, agents);
     cameras.iter().map(|cam| render_one(cam, &ground, &boxes)).collect()

@@ -13,7 +13,8 @@ pub(crate) fn scene(token: &str, log: &str, v: f64, heading: f64, cmd: &str) -> 
     };
     let (s, c) = heading.sin_cos();
     let w = |x: f64, y: f64| [x * c - y * s, x * s + y * c];
-    let road: Vec<[f64; 2]> = [[-100.0, -100.0], [200.0, -100.0], [200.0, 100.0], [-100.0, 100.0]].iter().map(|p| w(p[0], p[1])).collect();
+    let road: Vec<[f64; 2]> =
+        [[-100.0, -100.0], [200.0, -100.0], [200.0, 100.0], [-100.0, 100.0]].iter().map(|p| w(p[0], p[1])).collect();
     let centerline: Vec<[f64; 2]> = [[-100.0, 0.0], [200.0, 0.0]].iter().map(|p| w(p[0], p[1])).collect();
     let expert: Vec<[f64; 3]> = (1..=8)
         .map(|k| {
@@ -58,7 +59,15 @@ pub(crate) fn samples(n: usize) -> Vec<Sample> {
 }
 
 fn small_opts(epochs: usize) -> TrainOptions {
-    TrainOptions { epochs, seed: 7, val_fraction: 0.25, hidden_dim: 32, hidden_layers: 2, batch_size: 16, ..Default::default() }
+    TrainOptions {
+        epochs,
+        seed: 7,
+        val_fraction: 0.25,
+        hidden_dim: 32,
+        hidden_layers: 2,
+        batch_size: 16,
+        ..Default::default()
+    }
 }
 
 fn tmp(name: &str) -> PathBuf {
@@ -140,7 +149,10 @@ fn save_and_load_give_identical_outputs() {
     let batch = crate::plan_scenarios(&planner, &[&sc, &sc], None);
     // (A batched forward may use other BLAS kernels than batch 1: equal up to float32 rounding.)
     for (a, b) in batch[0].as_ref().unwrap().poses.iter().zip(&one.poses) {
-        assert!((a.x - b.x).abs() < 1e-4 && (a.y - b.y).abs() < 1e-4 && (a.heading - b.heading).abs() < 1e-5, "{a:?} vs {b:?}");
+        assert!(
+            (a.x - b.x).abs() < 1e-4 && (a.y - b.y).abs() < 1e-4 && (a.heading - b.heading).abs() < 1e-5,
+            "{a:?} vs {b:?}"
+        );
     }
     assert_eq!(batch[0], batch[1]);
     assert_eq!(crate::plan_scenario(&planner, &sc, None).unwrap(), one, "batch 1 is deterministic");
@@ -258,7 +270,10 @@ fn a_checkpoint_of_the_other_learned_planner_is_refused_by_name() {
         let info = Some(HashMap::from([(META_KEY.to_string(), meta.to_string())]));
         safetensors::tensor::serialize_to_file(vec![("w", v)], &info, &p).unwrap();
         let e = EgoMlp::load(&p).unwrap_err().to_string();
-        assert!(e.contains("this checkpoint was written by s2planner, not ego-mlp") && e.contains("--planner s2planner"), "{e}");
+        assert!(
+            e.contains("this checkpoint was written by s2planner, not ego-mlp") && e.contains("--planner s2planner"),
+            "{e}"
+        );
         assert!(!e.contains("missing field"), "{e}");
     }
     // And the other way round: s2planner given an ego-mlp checkpoint.
@@ -268,5 +283,8 @@ fn a_checkpoint_of_the_other_learned_planner_is_refused_by_name() {
     let p = dir.join("ego.safetensors");
     model.save(&p).unwrap();
     let e = crate::s2planner::S2Planner::load(&p).unwrap_err().to_string();
-    assert!(e.contains("this checkpoint was written by ego-mlp, not s2planner") && e.contains("--planner ego-mlp"), "{e}");
+    assert!(
+        e.contains("this checkpoint was written by ego-mlp, not s2planner") && e.contains("--planner ego-mlp"),
+        "{e}"
+    );
 }

@@ -92,12 +92,18 @@ pub fn read_safetensors(path: &Path) -> Result<BTreeMap<String, FileTensor>, Che
     for (name, view) in st.tensors() {
         let raw = view.data();
         let data: Vec<f32> = match view.dtype() {
-            safetensors::Dtype::F32 => raw.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect(),
+            safetensors::Dtype::F32 => {
+                raw.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect()
+            }
             safetensors::Dtype::F64 => {
                 raw.chunks_exact(8).map(|b| f64::from_le_bytes(b.try_into().expect("8 bytes")) as f32).collect()
             }
-            safetensors::Dtype::BF16 => raw.chunks_exact(2).map(|b| f32::from_bits((u16::from_le_bytes([b[0], b[1]]) as u32) << 16)).collect(),
-            safetensors::Dtype::F16 => raw.chunks_exact(2).map(|b| f16_to_f32(u16::from_le_bytes([b[0], b[1]]))).collect(),
+            safetensors::Dtype::BF16 => {
+                raw.chunks_exact(2).map(|b| f32::from_bits((u16::from_le_bytes([b[0], b[1]]) as u32) << 16)).collect()
+            }
+            safetensors::Dtype::F16 => {
+                raw.chunks_exact(2).map(|b| f16_to_f32(u16::from_le_bytes([b[0], b[1]]))).collect()
+            }
             other => return Err(CheckpointError::Dtype { path: path.into(), name, dtype: format!("{other:?}") }),
         };
         out.insert(name, FileTensor { shape: view.shape().iter().map(|&d| d as i64).collect(), data });
@@ -140,7 +146,11 @@ pub fn detect_layout(keys: &[&str]) -> Option<CheckpointLayout> {
 
 /// Rewrites a Hugging Face state dict into the official layout (see the module docs). Keys it does not know are
 /// returned unchanged (and then reported as unexpected).
-pub fn hf_to_official(mut t: BTreeMap<String, FileTensor>, rope_base: f64, head_dim: usize) -> BTreeMap<String, FileTensor> {
+pub fn hf_to_official(
+    mut t: BTreeMap<String, FileTensor>,
+    rope_base: f64,
+    head_dim: usize,
+) -> BTreeMap<String, FileTensor> {
     let mut out = BTreeMap::new();
     // `model.layer.i` (transformers 5.x) or `layer.i`.
     let keys: Vec<String> = t.keys().cloned().collect();
@@ -198,7 +208,11 @@ pub fn hf_to_official(mut t: BTreeMap<String, FileTensor>, rope_base: f64, head_
                 out.insert(format!("{b}{to}"), v);
             }
         }
-        let (q, k, v) = (l.remove("attention.q_proj.weight"), l.remove("attention.k_proj.weight"), l.remove("attention.v_proj.weight"));
+        let (q, k, v) = (
+            l.remove("attention.q_proj.weight"),
+            l.remove("attention.k_proj.weight"),
+            l.remove("attention.v_proj.weight"),
+        );
         if let (Some(q), Some(k), Some(v)) = (q, k, v) {
             let d = q.shape[0];
             let mut data = q.data;
@@ -268,7 +282,12 @@ pub fn load_backbone(
     };
     let report = assign(vars, &file);
     if !report.is_complete() {
-        return Err(CheckpointError::Incomplete { path: path.into(), layout, problems: report.problems(), report: Box::new(report) });
+        return Err(CheckpointError::Incomplete {
+            path: path.into(),
+            layout,
+            problems: report.problems(),
+            report: Box::new(report),
+        });
     }
     Ok((layout, report))
 }

@@ -170,13 +170,19 @@ impl S2PlannerConfig {
             return Err(bad("backbone.patch_size", format!("must be 16 (DINOv3 /16), got {}", b.patch_size)));
         }
         if b.heads == 0 || b.embed_dim % b.heads != 0 || (b.embed_dim / b.heads) % 4 != 0 {
-            return Err(bad("backbone.heads", format!("embed_dim / heads must be a multiple of 4 (RoPE), got {} / {}", b.embed_dim, b.heads)));
+            return Err(bad(
+                "backbone.heads",
+                format!("embed_dim / heads must be a multiple of 4 (RoPE), got {} / {}", b.embed_dim, b.heads),
+            ));
         }
         if b.depth == 0 || b.ffn_dim == 0 {
             return Err(bad("backbone.depth", "depth and ffn_dim must be ≥ 1"));
         }
         if b.taps.len() != 3 || b.taps.iter().any(|&t| t >= b.depth) || b.taps.windows(2).any(|w| w[0] >= w[1]) {
-            return Err(bad("backbone.taps", format!("must be 3 increasing block indices below depth {}, got {:?}", b.depth, b.taps)));
+            return Err(bad(
+                "backbone.taps",
+                format!("must be 3 increasing block indices below depth {}, got {:?}", b.depth, b.taps),
+            ));
         }
         if !(b.layer_norm_eps > 0.0 && b.rope_base > 1.0) {
             return Err(bad("backbone.rope_base", "layer_norm_eps must be > 0 and rope_base > 1"));
@@ -191,12 +197,24 @@ impl S2PlannerConfig {
         }
         let d = &self.decoder;
         if d.heads == 0 || d.d_model % d.heads != 0 || d.d_model % 2 != 0 {
-            return Err(bad("decoder.heads", format!("d_model ({}) must be even and divisible by heads ({})", d.d_model, d.heads)));
+            return Err(bad(
+                "decoder.heads",
+                format!("d_model ({}) must be even and divisible by heads ({})", d.d_model, d.heads),
+            ));
         }
         if d.waypoints != crate::interface::NUM_POSES {
-            return Err(bad("decoder.waypoints", format!("must be {} (NAVSIM: 8 poses at 0.5 s), got {}", crate::interface::NUM_POSES, d.waypoints)));
+            return Err(bad(
+                "decoder.waypoints",
+                format!("must be {} (NAVSIM: 8 poses at 0.5 s), got {}", crate::interface::NUM_POSES, d.waypoints),
+            ));
         }
-        for (f, v) in [("decoder.modes", d.modes), ("decoder.blocks", d.blocks), ("decoder.tsa_points", d.tsa_points), ("decoder.sca_points", d.sca_points), ("decoder.ffn_dim", d.ffn_dim)] {
+        for (f, v) in [
+            ("decoder.modes", d.modes),
+            ("decoder.blocks", d.blocks),
+            ("decoder.tsa_points", d.tsa_points),
+            ("decoder.sca_points", d.sca_points),
+            ("decoder.ffn_dim", d.ffn_dim),
+        ] {
             if v == 0 {
                 return Err(bad(f, "must be ≥ 1"));
             }
@@ -206,7 +224,10 @@ impl S2PlannerConfig {
         }
         let r = d.tsa_region_m;
         if !(r.iter().all(|v| v.is_finite()) && r[1] > r[0] && r[3] > r[2]) {
-            return Err(bad("decoder.tsa_region_m", format!("must be [x_min, x_max, y_min, y_max] with max > min, got {r:?}")));
+            return Err(bad(
+                "decoder.tsa_region_m",
+                format!("must be [x_min, x_max, y_min, y_max] with max > min, got {r:?}"),
+            ));
         }
         if !(d.footprint_m.iter().all(|v| v.is_finite()) && d.footprint_m[0] > 0.0 && d.footprint_m[1] > 0.0) {
             return Err(bad("decoder.footprint_m", "must be [half_length > 0, half_width > 0, rear_axle_to_centre]"));
@@ -216,7 +237,10 @@ impl S2PlannerConfig {
         }
         let t = &self.training;
         if !(t.learning_rate > 0.0 && t.weight_decay >= 0.0 && t.grad_clip_norm > 0.0 && t.batch_size > 0) {
-            return Err(bad("training.learning_rate", "learning_rate > 0, weight_decay ≥ 0, grad_clip_norm > 0, batch_size ≥ 1"));
+            return Err(bad(
+                "training.learning_rate",
+                "learning_rate > 0, weight_decay ≥ 0, grad_clip_norm > 0, batch_size ≥ 1",
+            ));
         }
         if let Some(f) = t.final_learning_rate {
             if !(f >= 0.0 && f <= t.learning_rate) {
@@ -241,8 +265,11 @@ impl S2PlannerConfig {
 }
 
 /// serde_json with the failing field's path in the message.
-fn serde_path_to_error_free<'de, T: Deserialize<'de>>(de: &mut serde_json::Deserializer<serde_json::de::StrRead<'de>>) -> Result<T, ConfigError> {
-    let v: T = serde_path_to_error::deserialize(&mut *de).map_err(|e| bad(&e.path().to_string(), e.inner().to_string()))?;
+fn serde_path_to_error_free<'de, T: Deserialize<'de>>(
+    de: &mut serde_json::Deserializer<serde_json::de::StrRead<'de>>,
+) -> Result<T, ConfigError> {
+    let v: T =
+        serde_path_to_error::deserialize(&mut *de).map_err(|e| bad(&e.path().to_string(), e.inner().to_string()))?;
     de.end().map_err(|e| bad(".", format!("trailing characters: {e}")))?;
     Ok(v)
 }

@@ -65,7 +65,11 @@ fn mlp(p: &nn::Path, dims: &[i64]) -> nn::Sequential {
 /// A waypoint head: Linear, LayerNorm, ReLU, Linear → 3, the last one initialised small (std 1e-3) so that
 /// every mode starts on the prior.
 fn waypoint_head(p: &nn::Path, d: i64) -> nn::Sequential {
-    let small = nn::LinearConfig { ws_init: nn::Init::Randn { mean: 0.0, stdev: 1e-3 }, bs_init: Some(nn::Init::Const(0.0)), bias: true };
+    let small = nn::LinearConfig {
+        ws_init: nn::Init::Randn { mean: 0.0, stdev: 1e-3 },
+        bs_init: Some(nn::Init::Const(0.0)),
+        bias: true,
+    };
     nn::seq()
         .add(nn::linear(p / 0, d, d, Default::default()))
         .add(nn::layer_norm(p / 1, vec![d], Default::default()))
@@ -161,7 +165,8 @@ impl Decoder {
         let b = ego.size()[0];
         let l = self.cfg.waypoints as i64;
         let vx = ego.select(1, 3 * HISTORY_FRAMES).view([b, 1, 1]);
-        let t = ((Tensor::arange(l, (Kind::Float, ego.device())) + 1.0) * crate::interface::INTERVAL_LENGTH_S).view([1, l, 1]);
+        let t = ((Tensor::arange(l, (Kind::Float, ego.device())) + 1.0) * crate::interface::INTERVAL_LENGTH_S)
+            .view([1, l, 1]);
         let x = vx * t;
         Tensor::cat(&[x.shallow_clone(), x.zeros_like(), x.zeros_like()], -1).view([b, 1, l, 3])
     }
@@ -232,7 +237,10 @@ pub fn flops(cfg: &DecoderConfig, level_px: &[u64]) -> u64 {
         let tsa_p = 5 * cfg.tsa_points as u64;
         total += lin(q, d, heads * tsa_p * 3) + lin(q, d, d) * 2 + 2 * q * heads * tsa_p * (d / heads) * 4;
         let sca_p = a * cfg.sca_points as u64 * lv;
-        total += lin(q, d, heads * sca_p * 3) + lin(value_px, d, d) + cams * 2 * q * heads * sca_p * (d / heads) * 4 + lin(q, d, d);
+        total += lin(q, d, heads * sca_p * 3)
+            + lin(value_px, d, d)
+            + cams * 2 * q * heads * sca_p * (d / heads) * 4
+            + lin(q, d, d);
         total += lin(q, d, f) + lin(q, f, d) + lin(q, d, d) + lin(q, d, 3);
     }
     total + lin(cfg.modes as u64, d, d) + lin(cfg.modes as u64, d, 1)

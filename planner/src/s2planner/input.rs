@@ -35,7 +35,11 @@ pub fn scene_input(input: &PlannerInput, image: &ImageConfig) -> Result<SceneInp
         for name in FRONT_CAMERA_NAMES {
             let cam = cams.cameras.iter().find(|c| c.name == name).ok_or_else(|| {
                 let have: Vec<&str> = cams.cameras.iter().map(|c| c.name.as_str()).collect();
-                PlanError::Other(format!("scene `{}` carries camera images but no `{name}` (it has: {})", input.token(), have.join(", ")))
+                PlanError::Other(format!(
+                    "scene `{}` carries camera images but no `{name}` (it has: {})",
+                    input.token(),
+                    have.join(", ")
+                ))
             })?;
             if cam.rgb.is_empty() {
                 return Err(PlanError::Other(format!(
@@ -93,7 +97,8 @@ pub fn batch_of(scenes: &[&SceneInput]) -> Batch {
     let px: Vec<u8> = scenes.iter().flat_map(|s| s.stitched.rgb.iter().copied()).collect();
     let mean = Tensor::from_slice(&IMAGENET_MEAN).view([1, 3, 1, 1]);
     let std = Tensor::from_slice(&IMAGENET_STD).view([1, 3, 1, 1]);
-    let images = (Tensor::from_slice(&px).view([b, h, w3, 3]).permute([0, 3, 1, 2]).to_kind(Kind::Float) / 255.0 - mean) / std;
+    let images =
+        (Tensor::from_slice(&px).view([b, h, w3, 3]).permute([0, 3, 1, 2]).to_kind(Kind::Float) / 255.0 - mean) / std;
     let ego: Vec<f32> = scenes.iter().flat_map(|s| s.ego).collect();
     let mut p = Vec::with_capacity(scenes.len() * 36);
     for s in scenes {

@@ -15,12 +15,20 @@ use super::config::LossConfig;
 
 /// `[B, M, L, 3]` vs `[B, L, 3]` → `[B, M]`.
 pub fn mode_l1(traj: &Tensor, gt: &Tensor) -> Tensor {
-    (traj - gt.unsqueeze(1)).abs().sum_dim_intlist([-1i64].as_slice(), false, Kind::Float).mean_dim([-1i64].as_slice(), false, Kind::Float)
+    (traj - gt.unsqueeze(1)).abs().sum_dim_intlist([-1i64].as_slice(), false, Kind::Float).mean_dim(
+        [-1i64].as_slice(),
+        false,
+        Kind::Float,
+    )
 }
 
 /// `[B, L, 3]` vs `[B, L, 3]` → `[B]`.
 fn pair_l1(a: &Tensor, b: &Tensor) -> Tensor {
-    (a - b).abs().sum_dim_intlist([-1i64].as_slice(), false, Kind::Float).mean_dim([-1i64].as_slice(), false, Kind::Float)
+    (a - b).abs().sum_dim_intlist([-1i64].as_slice(), false, Kind::Float).mean_dim(
+        [-1i64].as_slice(),
+        false,
+        Kind::Float,
+    )
 }
 
 fn pick(traj: &Tensor, idx: &Tensor) -> Tensor {

@@ -117,7 +117,12 @@ impl S2Planner {
         let vs = nn::VarStore::new(Device::Cpu);
         let root = vs.root();
         let vit = DinoV3Vit::new(&(&root / "backbone"), &config.backbone);
-        let adapter = SpatialTuningAdapter::new(&(&root / "adapter"), config.backbone.embed_dim, config.adapter.conv_inplane, config.decoder.d_model);
+        let adapter = SpatialTuningAdapter::new(
+            &(&root / "adapter"),
+            config.backbone.embed_dim,
+            config.adapter.conv_inplane,
+            config.decoder.d_model,
+        );
         let decoder = Decoder::new(&(&root / "decoder"), &config.decoder, 3);
         let meta = S2PlannerMeta {
             format: CHECKPOINT_FORMAT.into(),
@@ -165,7 +170,11 @@ impl S2Planner {
 
     /// The backbone's variables by official key.
     pub fn backbone_vars(&self) -> HashMap<String, Tensor> {
-        self.vs.variables().into_iter().filter_map(|(k, v)| k.strip_prefix(BACKBONE_PREFIX).map(|s| (s.to_string(), v))).collect()
+        self.vs
+            .variables()
+            .into_iter()
+            .filter_map(|(k, v)| k.strip_prefix(BACKBONE_PREFIX).map(|s| (s.to_string(), v)))
+            .collect()
     }
 
     /// Loads DINOv3 weights (official or Hugging Face layout) onto the backbone; nothing changes unless every key
@@ -186,7 +195,12 @@ impl S2Planner {
     pub fn forward(&self, batch: &Batch, train: bool) -> ModelOutput {
         let v = self.vit.forward(&batch.images, train);
         let features = self.adapter.forward(&v.taps, &batch.images, train);
-        let cams = CameraFeatures { levels: &features, img_from_ego: &batch.img_from_ego, width_px: batch.width_px, height_px: batch.height_px };
+        let cams = CameraFeatures {
+            levels: &features,
+            img_from_ego: &batch.img_from_ego,
+            width_px: batch.width_px,
+            height_px: batch.height_px,
+        };
         let decoder = self.decoder.forward(&batch.ego, &cams);
         ModelOutput { decoder, features }
     }
@@ -231,7 +245,8 @@ impl S2Planner {
         }
         let mut views = Vec::with_capacity(blobs.len());
         for (name, shape, bytes) in &blobs {
-            let v = safetensors::tensor::TensorView::new(safetensors::Dtype::F32, shape.clone(), bytes).map_err(|e| werr(format!("{e:?}")))?;
+            let v = safetensors::tensor::TensorView::new(safetensors::Dtype::F32, shape.clone(), bytes)
+                .map_err(|e| werr(format!("{e:?}")))?;
             views.push((name.clone(), v));
         }
         let json = serde_json::to_string(&self.meta).map_err(|e| werr(e.to_string()))?;
@@ -244,24 +259,34 @@ impl S2Planner {
     /// Reads and checks a checkpoint written by [`Self::save`].
     pub fn load(path: &Path) -> Result<Self, S2PlannerError> {
         let bytes = std::fs::read(path).map_err(|source| S2PlannerError::Read { path: path.into(), source })?;
-        let not_st = |e: safetensors::SafeTensorError| S2PlannerError::NotSafetensors { path: path.into(), message: format!("{e:?}") };
+        let not_st = |e: safetensors::SafeTensorError| S2PlannerError::NotSafetensors {
+            path: path.into(),
+            message: format!("{e:?}"),
+        };
         let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).map_err(not_st)?;
-        let json = header.metadata().as_ref().and_then(|m| m.get(META_KEY)).ok_or_else(|| S2PlannerError::NoMetadata { path: path.into() })?;
+        let json = header
+            .metadata()
+            .as_ref()
+            .and_then(|m| m.get(META_KEY))
+            .ok_or_else(|| S2PlannerError::NoMetadata { path: path.into() })?;
         if let Some(other) = crate::checkpoint_owner::written_by(json).filter(|p| p != NAME) {
             return Err(S2PlannerError::WrongPlanner { path: path.into(), written_by: other });
         }
-        let meta: S2PlannerMeta =
-            serde_json::from_str(json).map_err(|e| S2PlannerError::BadMetadata { path: path.into(), message: e.to_string() })?;
+        let meta: S2PlannerMeta = serde_json::from_str(json)
+            .map_err(|e| S2PlannerError::BadMetadata { path: path.into(), message: e.to_string() })?;
         if meta.format != CHECKPOINT_FORMAT {
             return Err(S2PlannerError::BadMetadata {
                 path: path.into(),
                 message: format!("format is `{}`, this build reads `{CHECKPOINT_FORMAT}`", meta.format),
             });
         }
-        meta.config.validate().map_err(|e| S2PlannerError::BadMetadata { path: path.into(), message: e.to_string() })?;
+        meta.config
+            .validate()
+            .map_err(|e| S2PlannerError::BadMetadata { path: path.into(), message: e.to_string() })?;
         let mut model = S2Planner::new(meta.config.clone())?;
         model.meta = meta;
-        let file = checkpoint::read_safetensors(path).map_err(|e| S2PlannerError::Tensors { path: path.into(), problems: e.to_string() })?;
+        let file = checkpoint::read_safetensors(path)
+            .map_err(|e| S2PlannerError::Tensors { path: path.into(), problems: e.to_string() })?;
         let vars: HashMap<String, Tensor> = model.vs.variables();
         let report = checkpoint::assign(&vars, &file);
         if !report.is_complete() {

@@ -43,7 +43,9 @@ impl S2PlannerPlanner {
 /// A 24-number row (x, y, ψ per waypoint) as a trajectory.
 pub fn to_trajectory(row: &[f32; 24]) -> Trajectory {
     let poses = (0..NUM_POSES)
-        .map(|k| Pose2::new(row[3 * k] as f64, row[3 * k + 1] as f64, sim::angle::normalize_angle(row[3 * k + 2] as f64)))
+        .map(|k| {
+            Pose2::new(row[3 * k] as f64, row[3 * k + 1] as f64, sim::angle::normalize_angle(row[3 * k + 2] as f64))
+        })
         .collect();
     Trajectory { interval_length_s: INTERVAL_LENGTH_S, poses }
 }
@@ -59,9 +61,12 @@ impl Planner for S2PlannerPlanner {
 
     fn plan_batch(&self, inputs: &[PlannerInput]) -> Vec<Result<Trajectory, PlanError>> {
         self.with_model(|m| {
-            let prepared: Vec<Result<SceneInput, PlanError>> = inputs.iter().map(|i| scene_input(i, &m.config().image)).collect();
-            let ok: Vec<(usize, &SceneInput)> = prepared.iter().enumerate().filter_map(|(i, r)| r.as_ref().ok().map(|s| (i, s))).collect();
-            let mut out: Vec<Option<Result<Trajectory, PlanError>>> = prepared.iter().map(|r| r.as_ref().err().map(|e| Err(e.clone()))).collect();
+            let prepared: Vec<Result<SceneInput, PlanError>> =
+                inputs.iter().map(|i| scene_input(i, &m.config().image)).collect();
+            let ok: Vec<(usize, &SceneInput)> =
+                prepared.iter().enumerate().filter_map(|(i, r)| r.as_ref().ok().map(|s| (i, s))).collect();
+            let mut out: Vec<Option<Result<Trajectory, PlanError>>> =
+                prepared.iter().map(|r| r.as_ref().err().map(|e| Err(e.clone()))).collect();
             for chunk in ok.chunks(PLAN_BATCH) {
                 let scenes: Vec<&SceneInput> = chunk.iter().map(|(_, s)| *s).collect();
                 let rows = m.plan(&batch_of(&scenes));

@@ -23,7 +23,12 @@ pub fn footprint_points(traj: &Tensor, half_length_m: f64, half_width_m: f64, re
     let cx = &x + &c * rear_axle_to_centre_m;
     let cy = &y + &sn * rear_axle_to_centre_m;
     let mut pts = vec![Tensor::stack(&[x.shallow_clone(), y.shallow_clone()], -1)];
-    for (lx, ly) in [(half_length_m, half_width_m), (half_length_m, -half_width_m), (-half_length_m, -half_width_m), (-half_length_m, half_width_m)] {
+    for (lx, ly) in [
+        (half_length_m, half_width_m),
+        (half_length_m, -half_width_m),
+        (-half_length_m, -half_width_m),
+        (-half_length_m, half_width_m),
+    ] {
         let px = &cx + &c * lx - &sn * ly;
         let py = &cy + &sn * lx + &c * ly;
         pts.push(Tensor::stack(&[px, py], -1));
@@ -55,7 +60,12 @@ pub fn project(points: &Tensor, img_from_ego: &Tensor, width_px: f64, height_px:
     let scale = Tensor::from_slice(&[width_px as f32, height_px as f32]).to_device(points.device());
     let uv = p.narrow(4, 0, 2) / dd / scale;
     let (u, v) = (uv.select(4, 0), uv.select(4, 1));
-    let valid = d.gt(super::super::cameras::calibration::MIN_DEPTH_M).logical_and(&u.gt(0.0)).logical_and(&u.lt(1.0)).logical_and(&v.gt(0.0)).logical_and(&v.lt(1.0));
+    let valid = d
+        .gt(super::super::cameras::calibration::MIN_DEPTH_M)
+        .logical_and(&u.gt(0.0))
+        .logical_and(&u.lt(1.0))
+        .logical_and(&v.gt(0.0))
+        .logical_and(&v.lt(1.0));
     (uv, valid.to_kind(Kind::Bool))
 }
 

@@ -64,7 +64,8 @@ impl SpatialCrossAttention {
         let out = self.attn.forward(&q_rep, &bands, &uv, Some(&valid_bc)).view([b, c, nq, d]);
         let hit = valid.any_dim(-1, false).to_kind(Kind::Float);
         let n_hit = hit.sum_dim_intlist([1i64].as_slice(), false, Kind::Float);
-        let agg = (out * hit.unsqueeze(-1)).sum_dim_intlist([1i64].as_slice(), false, Kind::Float) / n_hit.clamp_min(1.0).unsqueeze(-1);
+        let agg = (out * hit.unsqueeze(-1)).sum_dim_intlist([1i64].as_slice(), false, Kind::Float)
+            / n_hit.clamp_min(1.0).unsqueeze(-1);
         let any = n_hit.gt(0.0).to_kind(Kind::Float).unsqueeze(-1);
         (q + agg.apply(&self.output_proj) * any, hit)
     }

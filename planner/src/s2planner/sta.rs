@@ -35,7 +35,13 @@ impl SpatialTuningAdapter {
         let fuse = (0..3)
             .map(|l| {
                 let f = p / "fuse" / l;
-                let conv = nn::conv2d(&f / "conv", (vit_dim + detail[l]) as i64, hidden as i64, 1, nn::ConvConfig { bias: false, ..Default::default() });
+                let conv = nn::conv2d(
+                    &f / "conv",
+                    (vit_dim + detail[l]) as i64,
+                    hidden as i64,
+                    1,
+                    nn::ConvConfig { bias: false, ..Default::default() },
+                );
                 (conv, bn(&f / "bn", hidden))
             })
             .collect();
@@ -55,7 +61,13 @@ impl SpatialTuningAdapter {
     /// `taps`: three `[B, D, H/16, W/16]` maps; `images`: the normalised input `[B, 3, H, W]`. Returns the
     /// stride-8, 16 and 32 maps, `[B, hidden, H/s, W/s]`.
     pub fn forward(&self, taps: &[Tensor], images: &Tensor, train: bool) -> Vec<Tensor> {
-        let s = self.stem_bn.forward_t(&images.apply(&self.stem_conv), train).gelu("none").max_pool2d([3, 3], [2, 2], [1, 1], [1, 1], false);
+        let s = self.stem_bn.forward_t(&images.apply(&self.stem_conv), train).gelu("none").max_pool2d(
+            [3, 3],
+            [2, 2],
+            [1, 1],
+            [1, 1],
+            false,
+        );
         let c8 = self.bn2.forward_t(&s.apply(&self.conv2), train);
         let c16 = self.bn3.forward_t(&c8.gelu("none").apply(&self.conv3), train);
         let c32 = self.bn4.forward_t(&c16.gelu("none").apply(&self.conv4), train);

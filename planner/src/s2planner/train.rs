@@ -95,12 +95,17 @@ pub fn train(
     let train_s: Vec<&TrainScene> = scenes.iter().filter(|s| !val_set.contains(s.sample.token.as_str())).collect();
     let val_s: Vec<&TrainScene> = scenes.iter().filter(|s| val_set.contains(s.sample.token.as_str())).collect();
     if train_s.is_empty() || val_s.is_empty() {
-        return Err(S2PlannerError::Data(format!("empty split: {} training, {} validation scenes", train_s.len(), val_s.len())));
+        return Err(S2PlannerError::Data(format!(
+            "empty split: {} training, {} validation scenes",
+            train_s.len(),
+            val_s.len()
+        )));
     }
     if opts.epochs == 0 || opts.batch_size == 0 {
         return Err(S2PlannerError::Data("epochs and batch size must be ≥ 1".into()));
     }
-    let mut opt = nn::AdamW { wd: opts.weight_decay, ..Default::default() }.build(model.var_store(), opts.learning_rate)?;
+    let mut opt =
+        nn::AdamW { wd: opts.weight_decay, ..Default::default() }.build(model.var_store(), opts.learning_rate)?;
     let (initial_val_loss, _) = evaluate(model, &val_s, opts.batch_size);
     let mut best = (initial_val_loss, 0usize, model.snapshot());
     let mut rng = SplitMix64::new(opts.seed ^ 0x52_504C_414E);

@@ -134,7 +134,11 @@ impl DinoV3Vit {
         let (b, d, hp, wp) = p.size4().expect("patch embedding is 4-D");
         let tokens = p.flatten(2, 3).transpose(1, 2);
         let mut h = Tensor::cat(
-            &[self.cls_token.expand([b, 1, d], false), self.storage_tokens.expand([b, self.cfg.registers as i64, d], false), tokens],
+            &[
+                self.cls_token.expand([b, 1, d], false),
+                self.storage_tokens.expand([b, self.cfg.registers as i64, d], false),
+                tokens,
+            ],
             1,
         );
         let (cos, sin) = self.rope(hp, wp, train);

@@ -87,7 +87,9 @@ pub fn list_cache(dir: &Path) -> Result<CacheListing, String> {
         m
     };
     if csvs.is_empty() {
-        listing.warnings.push(format!("{}: no metadata/*.csv; scoring every {CACHE_FILE} found, in path order", dir.display()));
+        listing
+            .warnings
+            .push(format!("{}: no metadata/*.csv; scoring every {CACHE_FILE} found, in path order", dir.display()));
         let mut files = Vec::new();
         walk(dir, 0, &mut files, &mut listing.warnings);
         for f in files {
@@ -121,7 +123,11 @@ pub fn list_cache(dir: &Path) -> Result<CacheListing, String> {
             }
             let token = parts[parts.len() - 2].to_string();
             if !seen.insert(token.clone()) {
-                listing.warnings.push(format!("{} line {}: token {token} listed again (scored once)", csv.display(), n + 1));
+                listing.warnings.push(format!(
+                    "{} line {}: token {token} listed again (scored once)",
+                    csv.display(),
+                    n + 1
+                ));
                 continue;
             }
             let tail: PathBuf = parts[parts.len().saturating_sub(4)..].iter().collect();

@@ -17,7 +17,7 @@ use std::path::Path;
 use sim::drivable_map::{DrivableEntry, DrivableMap, MapLayer};
 use sim::geometry::{Aabb, Point, Polygon, Polyline, Quad};
 use sim::interpolation::TimedState;
-use sim::observation::{ObservedBox, Observation, Track};
+use sim::observation::{Observation, ObservedBox, Track};
 use sim::scenario::AgentKind;
 use sim::state::{EgoState, Pose2};
 use sim::VehicleParameters;
@@ -91,7 +91,10 @@ pub fn read_bounded(path: &Path, limit: u64) -> Result<Vec<u8>, CacheError> {
         return Err(CacheError::Io { path: p.clone(), source: std::io::Error::other("not a regular file") });
     }
     if meta.len() > limit {
-        return Err(CacheError::TooLarge { path: p, detail: format!("file is {} bytes, more than the {limit} read", meta.len()) });
+        return Err(CacheError::TooLarge {
+            path: p,
+            detail: format!("file is {} bytes, more than the {limit} read", meta.len()),
+        });
     }
     let mut out = Vec::with_capacity(meta.len() as usize);
     f.take(limit + 1).read_to_end(&mut out).map_err(io)?;
@@ -109,7 +112,10 @@ pub fn decompress_xz(path: &str, data: &[u8], limit: u64) -> Result<Vec<u8>, Cac
         .read_to_end(&mut out)
         .map_err(|e| CacheError::Lzma { path: path.to_string(), detail: e.to_string() })?;
     if out.len() as u64 > limit {
-        return Err(CacheError::TooLarge { path: path.to_string(), detail: format!("decompresses to more than {limit} bytes") });
+        return Err(CacheError::TooLarge {
+            path: path.to_string(),
+            detail: format!("decompresses to more than {limit} bytes"),
+        });
     }
     Ok(out)
 }
@@ -156,7 +162,11 @@ fn agent_kind(v: i64, path: &str) -> Result<AgentKind, String> {
 
 fn state_se2(v: &Value, path: &str) -> Result<Pose2, String> {
     expect_class(v, path, "StateSE2")?;
-    Ok(Pose2 { x: number_field(v, path, "x")?, y: number_field(v, path, "y")?, heading: number_field(v, path, "heading")? })
+    Ok(Pose2 {
+        x: number_field(v, path, "x")?,
+        y: number_field(v, path, "y")?,
+        heading: number_field(v, path, "heading")?,
+    })
 }
 
 fn vector2(v: &Value, path: &str) -> Result<[f64; 2], String> {
@@ -199,7 +209,8 @@ fn ego_state(v: &Value, path: &str, zero_steering: bool) -> Result<(EgoState, Ve
     expect_class(v, path, "EgoState")?;
     let fp = attr(v, path, "_car_footprint")?;
     expect_class(&fp, "", "CarFootprint").map_err(at("_car_footprint"))?;
-    let rear_axle = state_se2(&attr(&fp, "", "rear_axle").map_err(at("_car_footprint"))?, "").map_err(at("_car_footprint.rear_axle"))?;
+    let rear_axle = state_se2(&attr(&fp, "", "rear_axle").map_err(at("_car_footprint"))?, "")
+        .map_err(at("_car_footprint.rear_axle"))?;
     let vehicle = vehicle_parameters(&attr(&fp, "", "_vehicle_parameters").map_err(at("_car_footprint"))?, "")
         .map_err(at("_car_footprint._vehicle_parameters"))?;
     let dcs = attr(v, path, "_dynamic_car_state")?;
@@ -213,11 +224,17 @@ fn ego_state(v: &Value, path: &str, zero_steering: bool) -> Result<(EgoState, Ve
         for key in ["_angular_velocity", "_angular_acceleration", "_tire_steering_rate"] {
             let x = number_field(&dcs, "", key).map_err(at("_dynamic_car_state"))?;
             if x != 0.0 {
-                return err(&format!("{path}._dynamic_car_state.{key}"), format!("is {x}; s2sim starts the simulation from 0, as navsim's scenes do"));
+                return err(
+                    &format!("{path}._dynamic_car_state.{key}"),
+                    format!("is {x}; s2sim starts the simulation from 0, as navsim's scenes do"),
+                );
             }
         }
         if steering != 0.0 {
-            return err(&format!("{path}._tire_steering_angle"), format!("is {steering}; s2sim starts the simulation from 0"));
+            return err(
+                &format!("{path}._tire_steering_angle"),
+                format!("is {steering}; s2sim starts the simulation from 0"),
+            );
         }
     }
     let t = time_us(&attr(v, path, "_time_point")?, "").map_err(at("_time_point"))?;
@@ -261,7 +278,8 @@ fn quad(g: Geometry, path: &str) -> Result<Quad, String> {
 fn occupancy_args(v: &Value, path: &str, class: &str, n: usize) -> Result<Vec<Vec<Value>>, String> {
     expect_class(v, path, class)?;
     let a = args(v, path, n)?;
-    let lists: Vec<Vec<Value>> = (0..n - 1).map(|i| items(&a[i], &format!("{path}.args[{i}]"))).collect::<Result<_, _>>()?;
+    let lists: Vec<Vec<Value>> =
+        (0..n - 1).map(|i| items(&a[i], &format!("{path}.args[{i}]"))).collect::<Result<_, _>>()?;
     if lists.iter().any(|l| l.len() != lists[0].len()) {
         return err(path, "tokens and geometries differ in length");
     }
@@ -269,9 +287,14 @@ fn occupancy_args(v: &Value, path: &str, class: &str, n: usize) -> Result<Vec<Ve
 }
 
 fn track_of(token: &str, obj: &Value, path: &str) -> Result<Track, String> {
-    let Value::Object(o) = obj else { return err(path, format!("expected an Agent or StaticObject, found {}", obj.kind())) };
+    let Value::Object(o) = obj else {
+        return err(path, format!("expected an Agent or StaticObject, found {}", obj.kind()));
+    };
     let class = o.borrow().name().to_string();
-    let kind = agent_kind(int(&args(&attr(obj, path, "_tracked_object_type")?, path, 1)?[0], path)?, &format!("{path}._tracked_object_type"))?;
+    let kind = agent_kind(
+        int(&args(&attr(obj, path, "_tracked_object_type")?, path, 1)?[0], path)?,
+        &format!("{path}._tracked_object_type"),
+    )?;
     let box_path = format!("{path}._box");
     let b = attr(obj, path, "_box")?;
     expect_class(&b, &box_path, "OrientedBox")?;
@@ -288,7 +311,10 @@ fn observation(v: &Value, path: &str) -> Result<Observation, String> {
     expect_class(v, path, "PDMObservation")?;
     let maps = items(&attr(v, path, "_occupancy_maps")?, &format!("{path}._occupancy_maps"))?;
     if maps.len() < sim::NUM_OBSERVATION_FRAMES {
-        return err(&format!("{path}._occupancy_maps"), format!("{} maps, the scorer needs {}", maps.len(), sim::NUM_OBSERVATION_FRAMES));
+        return err(
+            &format!("{path}._occupancy_maps"),
+            format!("{} maps, the scorer needs {}", maps.len(), sim::NUM_OBSERVATION_FRAMES),
+        );
     }
     let mut tracks: Vec<Track> = Vec::new();
     let mut index: HashMap<String, usize> = HashMap::new();
@@ -316,7 +342,12 @@ fn observation(v: &Value, path: &str) -> Result<Observation, String> {
                 // Red-light polygons have no unique object; the scorer skips them by token.
                 None if token.contains(&red_light) || token.contains("red_light") => {
                     index.insert(token.clone(), tracks.len());
-                    tracks.push(Track { token: token.clone(), kind: AgentKind::GenericObject, first_velocity: [0.0; 2], first_heading: 0.0 });
+                    tracks.push(Track {
+                        token: token.clone(),
+                        kind: AgentKind::GenericObject,
+                        first_velocity: [0.0; 2],
+                        first_heading: 0.0,
+                    });
                     tracks.len() - 1
                 }
                 None => return err(&mp, format!("track {token:?} is not in _unique_objects")),
@@ -339,7 +370,10 @@ fn observation(v: &Value, path: &str) -> Result<Observation, String> {
     let collided = items(&attr(v, path, "_collided_track_ids")?, &format!("{path}._collided_track_ids"))?;
     if !collided.is_empty() {
         // navsim's scorer starts each proposal's ignore sets from these; metric caching always writes [].
-        return err(&format!("{path}._collided_track_ids"), "is not empty; s2sim reads caches whose observation starts with none, as navsim writes them");
+        return err(
+            &format!("{path}._collided_track_ids"),
+            "is not empty; s2sim reads caches whose observation starts with none, as navsim writes them",
+        );
     }
     Ok(Observation { tracks, frames })
 }

@@ -91,15 +91,18 @@ pub fn scene_json(token: &str, cache: &MetricCache, candidate: Option<&SceneCand
 
     // Roadblocks (non-connector) from ROADBLOCK polygons; lanes assigned by centroid.
     let roadblock_idx: Vec<usize> = (0..entries.len()).filter(|&i| entries[i].layer == MapLayer::Roadblock).collect();
-    let mut roadblocks: Vec<(String, bool, Vec<Point>, Vec<usize>)> =
-        roadblock_idx.iter().map(|&i| (entries[i].token.clone(), false, entries[i].polygon.ring().to_vec(), Vec::new())).collect();
+    let mut roadblocks: Vec<(String, bool, Vec<Point>, Vec<usize>)> = roadblock_idx
+        .iter()
+        .map(|&i| (entries[i].token.clone(), false, entries[i].polygon.ring().to_vec(), Vec::new()))
+        .collect();
     let mut lane_parent: Vec<(usize, usize)> = Vec::new(); // (entry, roadblock)
     for (i, e) in entries.iter().enumerate() {
         if !e.layer.is_lane() {
             continue;
         }
         let c = centroid(e.polygon.ring());
-        let parent = if e.layer == MapLayer::Lane { roadblocks.iter().position(|r| !r.1 && inside(&r.2, &c)) } else { None };
+        let parent =
+            if e.layer == MapLayer::Lane { roadblocks.iter().position(|r| !r.1 && inside(&r.2, &c)) } else { None };
         let rb = match parent {
             Some(rb) => rb,
             None => {
@@ -152,7 +155,9 @@ pub fn scene_json(token: &str, cache: &MetricCache, candidate: Option<&SceneCand
         }
     }
     if route_roadblock_ids.is_empty() {
-        return Err("no route lane of the cache's route_lane_ids holds two centerline points: no route can be built".into());
+        return Err(
+            "no route lane of the cache's route_lane_ids holds two centerline points: no route can be built".into()
+        );
     }
     let roadblocks_json: Vec<Value> = roadblocks
         .iter()
@@ -173,7 +178,11 @@ pub fn scene_json(token: &str, cache: &MetricCache, candidate: Option<&SceneCand
         })
         .collect();
     let areas = |layer: MapLayer| -> Vec<Value> {
-        entries.iter().filter(|e| e.layer == layer).map(|e| json!({"id": e.token, "polygon": ring(e.polygon.ring())})).collect()
+        entries
+            .iter()
+            .filter(|e| e.layer == layer)
+            .map(|e| json!({"id": e.token, "polygon": ring(e.polygon.ring())}))
+            .collect()
     };
     // Agents, 51 frames at 0.1 s.
     let frames: Vec<Value> = cache
@@ -216,7 +225,9 @@ pub fn scene_json(token: &str, cache: &MetricCache, candidate: Option<&SceneCand
     let ref_poses: Vec<[f64; 3]> = refs.iter().skip(1).map(|r| to_ego(r[0], r[1], r[2])).collect();
     let mut candidates = Vec::new();
     match candidate {
-        Some(c) => candidates.push(json!({"name": c.name, "interval_length": c.interval_length_s, "poses": c.poses, "float32": c.float32})),
+        Some(c) => candidates.push(
+            json!({"name": c.name, "interval_length": c.interval_length_s, "poses": c.poses, "float32": c.float32}),
+        ),
         None => {
             let poses: Vec<[f64; 3]> = ref_poses.iter().skip(4).step_by(5).copied().collect();
             candidates.push(json!({"name": "pdm_closed_cached", "interval_length": 0.5, "poses": poses}));

@@ -23,7 +23,9 @@ pub fn expect_class(v: &Value, path: &str, name: &str) -> Result<(), String> {
 /// Looks `key` up in a dict value.
 pub fn dict_get(v: &Value, key: &str) -> Option<Value> {
     match v {
-        Value::Dict(d) => d.borrow().iter().find(|(k, _)| matches!(k, Value::Str(s) if &**s == key)).map(|(_, v)| v.clone()),
+        Value::Dict(d) => {
+            d.borrow().iter().find(|(k, _)| matches!(k, Value::Str(s) if &**s == key)).map(|(_, v)| v.clone())
+        }
         _ => None,
     }
 }
@@ -230,8 +232,15 @@ pub struct NdArray {
     pub data: Vec<f64>,
 }
 
-fn array_from_bytes(path: &str, d: NumpyDtype, shape: Vec<usize>, fortran: bool, raw: &[u8]) -> Result<NdArray, String> {
-    let count = shape.iter().try_fold(1usize, |a, &n| a.checked_mul(n)).ok_or_else(|| format!("{path}: shape overflows"))?;
+fn array_from_bytes(
+    path: &str,
+    d: NumpyDtype,
+    shape: Vec<usize>,
+    fortran: bool,
+    raw: &[u8],
+) -> Result<NdArray, String> {
+    let count =
+        shape.iter().try_fold(1usize, |a, &n| a.checked_mul(n)).ok_or_else(|| format!("{path}: shape overflows"))?;
     if count.checked_mul(d.dtype.size()) != Some(raw.len()) {
         return err(path, format!("array of shape {shape:?} ({}) holds {} bytes", d.dtype.name(), raw.len()));
     }
@@ -272,7 +281,9 @@ pub fn ndarray(v: &Value, path: &str) -> Result<NdArray, String> {
             let shape = shape_of(&s[1], &format!("{path}.shape"))?;
             let d = dtype(&s[2], &format!("{path}.dtype"))?;
             let fortran = matches!(s[3], Value::Bool(true));
-            let Value::Bytes(raw) = &s[4] else { return err(path, "numpy array data is not bytes (object arrays are not read)") };
+            let Value::Bytes(raw) = &s[4] else {
+                return err(path, "numpy array data is not bytes (object arrays are not read)");
+            };
             array_from_bytes(path, d, shape, fortran, raw)
         }
         ("_frombuffer", Built::Reduce) => {
@@ -330,11 +341,19 @@ mod tests {
         assert_eq!(number(&s, "x").unwrap(), 1.5);
         let raw: Vec<u8> = [1.0f64, 2.0, 3.0, 4.0, 5.0, 6.0].iter().flat_map(|x| x.to_le_bytes()).collect();
         let shape = Value::Tuple(Rc::from(vec![Value::Int(2), Value::Int(3)]));
-        let a = obj("_frombuffer", vec![Value::Bytes(Rc::from(raw.clone())), f8_dtype("<"), shape.clone(), Value::Str("C".into())], None);
+        let a = obj(
+            "_frombuffer",
+            vec![Value::Bytes(Rc::from(raw.clone())), f8_dtype("<"), shape.clone(), Value::Str("C".into())],
+            None,
+        );
         let arr = ndarray(&a, "a").unwrap();
         assert_eq!(arr.shape, vec![2, 3]);
         assert_eq!(arr.data[5], 6.0);
-        let bad = obj("_frombuffer", vec![Value::Bytes(Rc::from(raw[..40].to_vec())), f8_dtype("<"), shape, Value::Str("C".into())], None);
+        let bad = obj(
+            "_frombuffer",
+            vec![Value::Bytes(Rc::from(raw[..40].to_vec())), f8_dtype("<"), shape, Value::Str("C".into())],
+            None,
+        );
         assert!(ndarray(&bad, "poses").unwrap_err().contains("poses: array of shape [2, 3]"));
         let nan = obj("scalar", vec![f8_dtype("<"), Value::Bytes(Rc::from(f64::NAN.to_le_bytes().to_vec()))], None);
         assert!(number(&nan, "ego.x").unwrap_err().contains("ego.x: must be finite"));
