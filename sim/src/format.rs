@@ -334,6 +334,11 @@ pub fn parse_scenario(bytes: &[u8]) -> Result<Scenario> {
 
 /// Parses JSON into the raw model, with JSON-path field names in errors.
 pub fn parse_raw(bytes: &[u8]) -> Result<RawScenario> {
+    // Fast path: a good file parses without path tracking (about a third of the load time); only a file that fails
+    // is parsed again with `serde_path_to_error`, so its message names the field exactly as before.
+    if let Ok(raw) = serde_json::from_slice::<RawScenario>(bytes) {
+        return Ok(raw);
+    }
     let de = &mut serde_json::Deserializer::from_slice(bytes);
     let raw: RawScenario = serde_path_to_error::deserialize(&mut *de).map_err(|e| {
         let path = e.path().to_string();
