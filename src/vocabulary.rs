@@ -368,8 +368,11 @@ pub fn write_scores(
     };
     sim::output::write_atomic_with(out, |w| {
         let mut z = zip::ZipWriter::new(&mut *w);
-        let opts =
-            zip::write::FileOptions::default().compression_method(zip::CompressionMethod::Stored).large_file(true);
+        let opts = zip::write::FileOptions::default()
+            .compression_method(zip::CompressionMethod::Stored)
+            .large_file(true)
+            // A fixed time stamp (1980-01-01, zip's epoch): the bytes must not depend on when the file was written.
+            .last_modified_time(zip::DateTime::default());
         let to_io = |e: zip::result::ZipError| std::io::Error::other(e.to_string());
         let (descr, bytes) = unicode(&tokens);
         z.start_file("tokens.npy", opts).map_err(to_io)?;

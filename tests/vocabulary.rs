@@ -114,6 +114,8 @@ fn npz_output_is_the_same_for_any_thread_count_and_holds_scene_by_proposal_array
         outs.push(std::fs::read(&out).unwrap());
     }
     assert_eq!(outs[0], outs[1], "byte-identical for 1 and 2 threads");
+    // The zip time stamp is fixed (DOS time 0, date 1980-01-01), not the clock: the bytes cannot depend on when.
+    assert_eq!(&outs[0][10..14], &[0, 0, 0x21, 0], "first entry's modification time and date");
     let mut z = zip::ZipArchive::new(std::io::Cursor::new(&outs[0])).unwrap();
     let names: Vec<String> = (0..z.len()).map(|i| z.by_index(i).unwrap().name().to_string()).collect();
     for n in [
