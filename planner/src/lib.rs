@@ -3,36 +3,33 @@
 //! [`interface`]: the [`Planner`] trait and [`PlannerInput`], the view of a scene a planner may use (current frame
 //! only, unless the planner is privileged and says so).
 //!
-//! [`baselines`]: constant velocity, log replay of the expert, PDM-Closed as a planner, and
-//! [`planner_by_name`], the registry.
+//! [`baselines`]: constant velocity, log replay of the expert, PDM-Closed as a planner.
+//!
+//! [`registry`]: every planner by its CLI name ([`planner_by_name`], [`planner_with_options`]).
 //!
 //! `ego_mlp` (feature `torch`): the learned ego-state-only planner `ego-mlp` (tch), its training and checkpoints.
 //!
-//! [`pdm_closed`]: NAVSIM v1.1's PDM-Closed as run inside metric caching (the EP reference of the PDM score), built
-//! from [`path`] (`PDMPath`), [`idm`] (`BatchIDMPolicy`), [`forecast`] (`PDMObservation`) and [`corridor`] (the
-//! leading-agent search corridor).
+//! [`pdm_closed`]: NAVSIM v1.1's PDM-Closed as run inside metric caching (the EP reference of the PDM score), with
+//! its parts `pdm_closed::{path, idm, forecast, corridor, strtree}`.
 
 pub mod baselines;
 pub mod cameras;
 #[cfg(feature = "torch")]
 pub mod checkpoint_owner;
-pub mod corridor;
 #[cfg(feature = "torch")]
 pub mod ego_mlp;
-pub mod forecast;
-pub mod idm;
 pub mod interface;
-pub mod path;
 pub mod pdm_closed;
+pub mod registry;
 #[cfg(feature = "torch")]
 pub mod s2planner;
-pub mod strtree;
 #[cfg(feature = "torch")]
 pub mod weights;
 
-pub use baselines::{
-    needs_feature_message, planner_by_name, planner_names, planner_with_options, ConstantVelocity, LogReplay,
-    PdmClosedPlanner, PlannerLookupError, PlannerOptions, UnknownPlanner, FEATURE_GATED_PLANNERS, PLANNER_NAMES,
-};
+pub use baselines::{ConstantVelocity, LogReplay, PdmClosedPlanner};
 pub use interface::{plan_scenario, plan_scenarios, Access, CameraInputs, PlanError, Planner, PlannerInput};
 pub use pdm_closed::{pdm_closed, reference_states_41, PdmClosedError, PdmClosedOutput, ProposalSummary};
+pub use registry::{
+    needs_feature_message, planner_by_name, planner_names, planner_with_options, PlannerLookupError, PlannerOptions,
+    UnknownPlanner, FEATURE_GATED_PLANNERS, PLANNER_NAMES,
+};

@@ -3,6 +3,7 @@
 //! Contract: rollout boxes + drivable map → per step `[multiple_lanes, non_drivable_area, oncoming_traffic]`.
 //! Point tests are strict (`shapely.vectorized.contains`): a corner on a boundary is outside.
 
+use sim::area_grid::AreaGrid;
 use sim::drivable_map::DrivableMap;
 
 use crate::ego_box::EgoBox;
@@ -19,7 +20,70 @@ pub struct EgoAreaFlags {
 }
 
 /// Computes the flags for every step of a rollout; `on_route[i]` tells whether drivable entry i is an on-route lane.
+///
+/// From the map's third rollout on, the point tests go through its [`AreaGrid`] (one cell lookup for most
+/// points); the flags are the same either way.
 pub fn ego_areas(boxes: &[EgoBox], map: &DrivableMap, on_route: &[bool]) -> Vec<EgoAreaFlags> {
+    match map.grid_for_rollout() {
+        Some(grid) => ego_areas_gridded(boxes, map, grid, on_route),
+        None => ego_areas_exact(boxes, map, on_route),
+    }
+}
+
+/// Lane polygons one box's corners are tracked in on the grid path (more: the exact path).
+const MAX_LANES_PER_BOX: usize = 16;
+
+/// [`ego_areas`] through the grid: per point, the polygons that contain it, then the same rules.
+fn ego_areas_gridded(boxes: &[EgoBox], map: &DrivableMap, grid: &AreaGrid, on_route: &[bool]) -> Vec<EgoAreaFlags> {
+    boxes
+        .iter()
+        .map(|b| {
+            // Lane entries holding each corner (a lane holding a corner meets the box's bounding box, as the
+            // exact path requires); a box's corners rarely lie in more than a handful of polygons.
+            let mut lane_corners = [(usize::MAX, 0u8); MAX_LANES_PER_BOX];
+            let mut lanes_seen = 0usize;
+            let mut overflow = false;
+            let mut corner_drivable = [false; 4];
+            for (k, c) in b.quad.corners.iter().enumerate() {
+                grid.for_each_containing(map, c, |e| {
+                    let layer = map.entries[e].layer;
+                    if layer.is_drivable() {
+                        corner_drivable[k] = true;
+                    }
+                    if layer.is_lane() {
+                        match lane_corners[..lanes_seen].iter_mut().find(|(i, _)| *i == e) {
+                            Some(slot) => slot.1 += 1,
+                            None if lanes_seen < MAX_LANES_PER_BOX => {
+                                lane_corners[lanes_seen] = (e, 1);
+                                lanes_seen += 1;
+                            }
+                            None => overflow = true,
+                        }
+                    }
+                });
+            }
+            if overflow {
+                // More than 16 lanes under one box: the exact path (never seen on real maps).
+                return ego_areas_exact(std::slice::from_ref(b), map, on_route)[0];
+            }
+            let mut center_on_route = false;
+            grid.for_each_containing(map, &b.center, |e| {
+                if map.entries[e].layer.is_lane() && on_route[e] {
+                    center_on_route = true;
+                }
+            });
+            let lanes = &lane_corners[..lanes_seen];
+            EgoAreaFlags {
+                multiple_lanes: lanes.len() > 1 && !lanes.iter().any(|&(_, n)| n == 4),
+                non_drivable_area: corner_drivable.iter().filter(|&&x| x).count() < 4,
+                oncoming_traffic: !center_on_route,
+            }
+        })
+        .collect()
+}
+
+/// [`ego_areas`] by exact point-in-polygon tests against the polygons near the rollout.
+fn ego_areas_exact(boxes: &[EgoBox], map: &DrivableMap, on_route: &[bool]) -> Vec<EgoAreaFlags> {
     // Only polygons meeting the rollout's bounding box can hold a corner or the centre at any step.
     let mut rollout = match boxes.first() {
         Some(b) => b.quad.aabb(),
@@ -76,4 +140,83 @@ pub fn ego_areas(boxes: &[EgoBox], map: &DrivableMap, on_route: &[bool]) -> Vec<
             }
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sim::drivable_map::{DrivableEntry, MapLayer};
+    use sim::geometry::{Point, Polygon, Quad};
+
+    fn rect(x0: f64, y0: f64, x1: f64, y1: f64) -> Polygon {
+        Polygon::new(vec![Point::new(x0, y0), Point::new(x1, y0), Point::new(x1, y1), Point::new(x0, y1)]).unwrap()
+    }
+
+    /// A 100 m road along +x: a roadblock y ∈ [−3.5, 3.5] holding two lanes, the left one (y > 0) on the route.
+    fn road() -> (DrivableMap, Vec<bool>) {
+        let entry = |layer, polygon| DrivableEntry { token: String::new(), layer, polygon, lane: None };
+        let map = DrivableMap::new(vec![
+            entry(MapLayer::Roadblock, rect(0.0, -3.5, 100.0, 3.5)),
+            entry(MapLayer::Lane, rect(0.0, 0.0, 100.0, 3.5)),
+            entry(MapLayer::Lane, rect(0.0, -3.5, 100.0, 0.0)),
+        ]);
+        (map, vec![false, true, false])
+    }
+
+    fn ego(x: f64, y: f64, heading: f64) -> EgoBox {
+        let center = Point::new(x, y);
+        EgoBox {
+            quad: Quad::from_center(&center, heading, 5.0, 2.0),
+            center,
+            rear_axle: center,
+            heading,
+            speed_mps: 0.0,
+        }
+    }
+
+    fn flags(b: EgoBox) -> EgoAreaFlags {
+        let (map, on_route) = road();
+        ego_areas_exact(&[b], &map, &on_route)[0]
+    }
+
+    #[test]
+    fn the_three_flags_on_a_two_lane_road() {
+        // Inside the on-route lane.
+        assert_eq!(flags(ego(50.0, 1.75, 0.0)), EgoAreaFlags::default());
+        // Straddling the two lanes, centre on the route lane's side.
+        let f = flags(ego(50.0, 0.5, 0.0));
+        assert!(f.multiple_lanes && !f.non_drivable_area && !f.oncoming_traffic, "{f:?}");
+        // In the other lane: oncoming.
+        let f = flags(ego(50.0, -1.75, 0.0));
+        assert!(!f.multiple_lanes && !f.non_drivable_area && f.oncoming_traffic, "{f:?}");
+        // Half off the road.
+        let f = flags(ego(50.0, 3.5, 0.0));
+        assert!(f.non_drivable_area && !f.multiple_lanes, "{f:?}");
+        // A corner exactly on the road's edge is outside (strict test).
+        let f = flags(ego(50.0, 2.5, 0.0));
+        assert!(f.non_drivable_area, "{f:?}");
+    }
+
+    #[test]
+    fn the_grid_gives_the_exact_flags() {
+        let (map, on_route) = road();
+        let grid = AreaGrid::build(&map);
+        let mut seed = 3u64;
+        let mut next = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let boxes: Vec<EgoBox> =
+            (0..2000).map(|_| ego(-5.0 + next() * 110.0, -6.0 + next() * 12.0, next() * 6.3)).collect();
+        // Boxes on lane edges exactly.
+        let edges: Vec<EgoBox> =
+            (0..50).map(|i| ego(10.0 + i as f64, if i % 2 == 0 { 1.0 } else { 2.5 }, 0.0)).collect();
+        for set in [&boxes, &edges] {
+            assert_eq!(ego_areas_gridded(set, &map, &grid, &on_route), ego_areas_exact(set, &map, &on_route));
+        }
+        // Through the public entry: the first rollouts go exact, later ones through the grid; same flags.
+        for _ in 0..4 {
+            assert_eq!(ego_areas(&boxes, &map, &on_route), ego_areas_exact(&boxes, &map, &on_route));
+        }
+    }
 }

@@ -1,16 +1,17 @@
 //! # scorer — NAVSIM v1.1's PDM score (PDMS)
 //!
-//! Each metric is one module with one contract (inputs → per-step values and the scene value):
+//! Each metric is one module under [`metrics`], named after it, with one contract ([`MetricResult`]: the value,
+//! the per-step detail in its result, the event steps a viewer marks):
 //!
 //! | module | metric | kind |
 //! |---|---|---|
 //! | [`ego_area`] | multiple lanes / non-drivable / oncoming flags per step | shared input |
-//! | [`collision`] | NC, no at-fault collisions | multiplicative {0, ½, 1} |
-//! | [`ego_area`] → [`RolloutMetrics::dac`] | DAC, drivable area compliance | multiplicative {0, 1} |
-//! | [`direction`] | DDC, driving direction compliance | weight 0 in v1.1 |
-//! | [`progress`] | EP, ego progress (normalised over proposals) | weight 5 |
-//! | [`ttc`] | TTC, time to collision within bound | weight 5 |
-//! | [`comfort`] | C, comfort (Savitzky–Golay, [`savgol`]) | weight 2 |
+//! | [`metrics::nc`] | NC, no at-fault collisions | multiplicative {0, ½, 1} |
+//! | [`metrics::dac`] | DAC, drivable area compliance | multiplicative {0, 1} |
+//! | [`metrics::ddc`] | DDC, driving direction compliance | weight 0 in v1.1 |
+//! | [`metrics::ep`] | EP, ego progress (normalised over proposals) | weight 5 |
+//! | [`metrics::ttc`] | TTC, time to collision within bound | weight 5 |
+//! | [`metrics::comfort`] | C, comfort (Savitzky–Golay, [`util::savgol`]) | weight 2 |
 //!
 //! `PDMS = NC · DAC · (5·EP + 5·TTC + 2·C) / 12`.
 //!
@@ -18,16 +19,12 @@
 //! progress among the proposals scored together ([`aggregate`]). NAVSIM scores each candidate together with the
 //! PDM-Closed reference only, so batches of candidates are normalised pairwise with the reference.
 
-pub mod collision;
-pub mod comfort;
-pub mod direction;
 pub mod ego_area;
 pub mod ego_box;
-pub mod numpy_sum;
-pub mod progress;
-pub mod relative_angle;
-pub mod savgol;
-pub mod ttc;
+pub mod metrics;
+pub mod util;
+
+pub use metrics::MetricResult;
 
 use sim::drivable_map::DrivableMap;
 use sim::geometry::Polyline;
@@ -35,11 +32,14 @@ use sim::observation::Observation;
 use sim::state::{idx, StateRow};
 use sim::VehicleParameters;
 
-use crate::collision::CollisionResult;
-use crate::comfort::ComfortChecks;
 use crate::ego_area::EgoAreaFlags;
 use crate::ego_box::EgoBox;
-use crate::ttc::TtcResult;
+use crate::metrics::comfort::{self, ComfortChecks};
+use crate::metrics::dac::{self, DacResult};
+use crate::metrics::ddc::{self, DdcResult};
+use crate::metrics::ep;
+use crate::metrics::nc::{self, CollisionResult};
+use crate::metrics::ttc::{self, TtcResult};
 
 /// Weights of the weighted metrics (EP, TTC, C, DDC).
 pub const WEIGHT_EP: f64 = 5.0;
@@ -71,6 +71,8 @@ pub struct RolloutMetrics {
     pub comfort: f64,
     pub raw_progress_m: f64,
     pub collision: CollisionResult,
+    pub dac_detail: DacResult,
+    pub ddc_detail: DdcResult,
     pub ttc_detail: TtcResult,
     pub comfort_checks: ComfortChecks,
     pub ego_areas: Vec<EgoAreaFlags>,
@@ -92,7 +94,7 @@ impl RolloutMetrics {
 
     /// First off-road step.
     pub fn first_off_road_step(&self) -> Option<usize> {
-        self.ego_areas.iter().position(|a| a.non_drivable_area)
+        self.dac_detail.first_event_step()
     }
 }
 
@@ -112,10 +114,10 @@ pub struct PdmScore {
 pub fn score_rollout(ctx: &SceneContext, states: &[StateRow]) -> RolloutMetrics {
     let boxes = ego_box::ego_boxes(states, &ctx.vehicle);
     let ego_areas = ego_area::ego_areas(&boxes, ctx.drivable_map, ctx.on_route);
-    let collision = collision::no_at_fault_collisions(&boxes, &ego_areas, ctx.observation);
-    let dac = if ego_areas.iter().any(|a| a.non_drivable_area) { 0.0 } else { 1.0 };
-    let (ddc, ddc_worst_window_m) = direction::driving_direction_compliance(&boxes, &ego_areas, ctx.dt_s);
-    let raw_progress_m = progress::raw_progress_m(&boxes, ctx.centerline);
+    let collision = nc::no_at_fault_collisions(&boxes, &ego_areas, ctx.observation);
+    let dac_detail = dac::drivable_area_compliance(&ego_areas);
+    let ddc_detail = ddc::driving_direction_compliance(&boxes, &ego_areas, ctx.dt_s);
+    let raw_progress_m = ep::raw_progress_m(&boxes, ctx.centerline);
     let ttc_detail = ttc::time_to_collision(&boxes, &ego_areas, ctx.drivable_map, ctx.observation, ctx.dt_s);
     let heading: Vec<f64> = states.iter().map(|s| s[idx::HEADING]).collect();
     let ax: Vec<f64> = states.iter().map(|s| s[idx::ACCELERATION_X]).collect();
@@ -123,17 +125,19 @@ pub fn score_rollout(ctx: &SceneContext, states: &[StateRow]) -> RolloutMetrics 
     let comfort_checks = comfort::comfort_checks(&comfort::comfort_signals(&heading, &ax, &ay, ctx.dt_s));
     RolloutMetrics {
         nc: collision.score,
-        dac,
-        ddc,
+        dac: dac_detail.value,
+        ddc: ddc_detail.value,
         ttc: ttc_detail.score,
-        comfort: if comfort_checks.all() { 1.0 } else { 0.0 },
+        comfort: comfort_checks.value(),
         raw_progress_m,
+        ddc_worst_window_m: ddc_detail.worst_window_m,
         collision,
+        dac_detail,
+        ddc_detail,
         ttc_detail,
         comfort_checks,
         ego_areas,
         boxes,
-        ddc_worst_window_m,
     }
 }
 
@@ -156,8 +160,8 @@ pub fn pdm_score(m: &RolloutMetrics, ep: f64) -> PdmScore {
 pub fn aggregate(proposals: &[&RolloutMetrics]) -> Vec<PdmScore> {
     let weighted: Vec<f64> = proposals.iter().map(|m| m.weighted_progress_m()).collect();
     let mult: Vec<f64> = proposals.iter().map(|m| m.multiplicative()).collect();
-    let ep = progress::normalised_progress(&weighted, &mult);
-    proposals.iter().zip(ep).map(|(m, e)| pdm_score(m, e)).collect()
+    let normalised = ep::normalised_progress(&weighted, &mult);
+    proposals.iter().zip(normalised).map(|(m, e)| pdm_score(m, e)).collect()
 }
 
 /// A candidate scored against a reference's weighted progress (raw · NC · DAC), as NAVSIM's pair.
@@ -165,6 +169,6 @@ pub fn score_against_reference(reference_weighted_progress_m: f64, candidate: &R
     let weighted = [reference_weighted_progress_m, candidate.weighted_progress_m()];
     // The reference's multiplier only matters when the best progress is ≤ 5 m, and only for the reference itself.
     let mult = [1.0, candidate.multiplicative()];
-    let ep = progress::normalised_progress(&weighted, &mult);
-    pdm_score(candidate, ep[1])
+    let normalised = ep::normalised_progress(&weighted, &mult);
+    pdm_score(candidate, normalised[1])
 }

@@ -4,6 +4,8 @@
 //! this order: roadblock polygons; the lanes of each roadblock, then the lane connectors of each roadblock
 //! connector; intersections; car parks. Roadblock-connector polygons themselves are not stored.
 
+use crate::area_grid::AreaGrid;
+use crate::built_after::BuiltAfter;
 use crate::geometry::{Aabb, Point, Polygon};
 use crate::map::{LaneRef, Map};
 
@@ -56,7 +58,13 @@ pub struct DrivableEntry {
 #[derive(Clone, Debug, Default)]
 pub struct DrivableMap {
     pub entries: Vec<DrivableEntry>,
+    /// The point-query grid, built on demand ([`DrivableMap::grid_for_rollout`]).
+    grid: BuiltAfter<AreaGrid>,
 }
+
+/// Rollouts served by the exact tests alone before the grid is built (two rollouts, as NAVSIM scores per scene,
+/// never pay for it).
+pub const GRID_AFTER_ROLLOUTS: usize = 2;
 
 impl DrivableMap {
     /// Builds the map around `ego_center` (the ego box centre, world frame).
@@ -108,7 +116,19 @@ impl DrivableMap {
                 lane: None,
             });
         }
-        DrivableMap { entries }
+        DrivableMap::new(entries)
+    }
+
+    /// A map of these entries.
+    pub fn new(entries: Vec<DrivableEntry>) -> DrivableMap {
+        DrivableMap { entries, grid: BuiltAfter::default() }
+    }
+
+    /// The point-query grid of this rollout, if the map has served enough rollouts to build it: call once per
+    /// rollout. `None` means: use the exact tests (`Polygon::contains_point`) directly. Either way the answers are
+    /// the same (see [`crate::area_grid`]).
+    pub fn grid_for_rollout(&self) -> Option<&AreaGrid> {
+        self.grid.get_after(GRID_AFTER_ROLLOUTS, || AreaGrid::build(self))
     }
 
     /// Lane entries whose polygon covers `point` (shapely `intersects` with a point), in map order.

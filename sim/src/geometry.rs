@@ -780,11 +780,15 @@ impl Quad {
         centroid_of_ring(&self.corners)
     }
 
-    /// Whether two boxes share a point. Uses parry's GJK on convex polygons expressed relative to the first
-    /// box's first corner; degenerate boxes fall back to the exact edge test.
+    /// Whether two boxes share a point: separating axes for clear cases, else parry's GJK on convex polygons
+    /// relative to the first box's first corner; degenerate boxes fall back to the exact edge test.
     pub fn intersects(&self, other: &Quad) -> bool {
         if !self.aabb().intersects(&other.aabb()) {
             return false;
+        }
+        // Separating axes first: they settle every pair that is not within a micrometre of touching.
+        if let Some(overlap) = crate::quad_separation::clear_overlap(self, other) {
+            return overlap;
         }
         let origin = self.corners[0].coords;
         let local = |q: &Quad| -> Vec<Vector> {

@@ -15,8 +15,11 @@
 //! ego rear-axle frame at t = 0 (x forward, y left). [`state::Pose2::compose`] is `world_from_ego`.
 
 pub mod angle;
+pub mod area_grid;
 pub mod bicycle;
+pub mod built_after;
 pub mod centerline;
+pub mod cholesky;
 pub mod drivable_map;
 pub mod format;
 pub mod geometry;
@@ -27,6 +30,7 @@ pub mod map;
 pub mod observation;
 pub mod output;
 pub mod prepare;
+pub mod quad_separation;
 pub mod rng;
 pub mod route;
 pub mod scenario;

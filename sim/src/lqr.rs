@@ -50,16 +50,19 @@ impl LqrParams {
     }
 }
 
-/// Solves the SPD system `h z = b`; falls back to LU, then to the SVD pseudo-inverse (the original's `pinv`).
-fn solve_spd(h: DMatrix<f64>, b: DVector<f64>) -> DVector<f64> {
-    if let Some(ch) = h.clone().cholesky() {
-        return ch.solve(&b);
+/// Solves the SPD system `h z = b` (column-major `m × m`): Cholesky on the stack, bit-identical to nalgebra's
+/// ([`crate::cholesky`]); falls back to LU, then to the SVD pseudo-inverse (the original's `pinv`).
+fn solve_spd(h: &[f64], m: usize, b: &mut [f64]) {
+    if crate::cholesky::solve_spd_in_place(h, m, b) {
+        return;
     }
-    if let Some(z) = h.clone().lu().solve(&b) {
-        return z;
-    }
-    let svd = h.svd(true, true);
-    svd.solve(&b, 1e-15).unwrap_or_else(|_| DVector::zeros(b.len()))
+    let hm = DMatrix::from_column_slice(m, m, &h[..m * m]);
+    let bv = DVector::from_column_slice(&b[..m]);
+    let z = match hm.clone().lu().solve(&bv) {
+        Some(z) => z,
+        None => hm.svd(true, true).solve(&bv, 1e-15).unwrap_or_else(|_| DVector::zeros(m)),
+    };
+    b[..m].copy_from_slice(z.as_slice());
 }
 
 /// NAVSIM's `_make_banded_difference_matrix(n)` prefixed with a zero column, as the velocity fit uses it.
@@ -82,6 +85,24 @@ fn jerk_regulariser(m: usize) -> DMatrix<f64> {
     full
 }
 
+/// `RᵀR` of [`jerk_regulariser`], column-major. Its entries are small integers (sums of products of −1, 0, 1), so
+/// any summation order gives them exactly; the 40-step one is built once per process.
+fn jerk_gram(m: usize) -> std::borrow::Cow<'static, [f64]> {
+    fn build(m: usize) -> Vec<f64> {
+        let r = jerk_regulariser(m);
+        (r.transpose() * &r).as_slice().to_vec()
+    }
+    static GRAM_40: std::sync::OnceLock<Vec<f64>> = std::sync::OnceLock::new();
+    if m == MAX_FIT_STEPS {
+        std::borrow::Cow::Borrowed(GRAM_40.get_or_init(|| build(MAX_FIT_STEPS)).as_slice())
+    } else {
+        std::borrow::Cow::Owned(build(m))
+    }
+}
+
+/// Fits of up to this many steps (the 41 states of a rollout) run on stack buffers.
+const MAX_FIT_STEPS: usize = crate::cholesky::MAX_DIM;
+
 /// Velocity and curvature profiles (length M = poses − 1) fitted to the reference poses.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ReferenceProfiles {
@@ -91,98 +112,215 @@ pub struct ReferenceProfiles {
 
 /// `get_velocity_curvature_profiles_with_derivatives_from_poses`.
 pub fn fit_profiles(poses: &[[f64; 3]], p: &LqrParams) -> ReferenceProfiles {
-    let m = poses.len() - 1;
-    let dt = p.discretization_time_s;
-    // Displacements.
-    let mut dxy = Vec::with_capacity(m);
-    let mut dh = Vec::with_capacity(m);
-    for k in 0..m {
-        dxy.push((poses[k + 1][0] - poses[k][0], poses[k + 1][1] - poses[k][1]));
-        dh.push(normalize_angle(poses[k + 1][2] - poses[k][2]));
+    let m = poses.len().saturating_sub(1);
+    if m == 0 {
+        return ReferenceProfiles { velocity_mps: Vec::new(), curvature_per_m: Vec::new() };
     }
-
+    let dt = p.discretization_time_s;
     let dt2 = dt * dt;
+    // Stack buffers for the usual 40 steps; the heap only for longer references.
+    let mut stack_h = [0.0f64; MAX_FIT_STEPS * MAX_FIT_STEPS];
+    let mut stack_rows = [[0.0f64; 2]; 2 * MAX_FIT_STEPS];
+    let mut stack_y = [0.0f64; 2 * MAX_FIT_STEPS];
+    let mut stack_z = [0.0f64; MAX_FIT_STEPS];
+    let (mut heap_h, mut heap_rows, mut heap_y, mut heap_z);
+    let (h, rows, y, z): (&mut [f64], &mut [[f64; 2]], &mut [f64], &mut [f64]) = if m <= MAX_FIT_STEPS {
+        (&mut stack_h[..m * m], &mut stack_rows[..2 * m], &mut stack_y[..2 * m], &mut stack_z[..m])
+    } else {
+        heap_h = vec![0.0; m * m];
+        heap_rows = vec![[0.0; 2]; 2 * m];
+        heap_y = vec![0.0; 2 * m];
+        heap_z = vec![0.0; m];
+        (&mut heap_h[..], &mut heap_rows[..], &mut heap_y[..], &mut heap_z[..])
+    };
+
     // Velocity fit: unknowns (v0, a_0 .. a_{M-2}). Row pair k of A is (cos θ_k, sin θ_k)·[dt, dt², …, dt² (k times),
     // 0, …]. The normal equations are accumulated from that structure in O(M²), in exactly the order and with the
     // same fused multiply-adds as a dense `AᵀA` (rows ascending, one accumulator per entry) and the plain
     // multiply-then-add `Aᵀy` of a column-by-column gemv, so the result does not depend on the CPU's GEMM kernel.
-    let rows: Vec<[f64; 2]> = (0..m)
-        .flat_map(|k| {
-            let (s, c) = poses[k][2].sin_cos();
-            [[c * dt, c * dt2], [s * dt, s * dt2]]
-        })
-        .collect();
-    let y: Vec<f64> = dxy.iter().flat_map(|d| [d.0, d.1]).collect();
-    let (h, rhs) = normal_equations(m, &rows, &y, 2);
-    let mut h = h;
+    for k in 0..m {
+        let (s, c) = poses[k][2].sin_cos();
+        rows[2 * k] = [c * dt, c * dt2];
+        rows[2 * k + 1] = [s * dt, s * dt2];
+        y[2 * k] = poses[k + 1][0] - poses[k][0];
+        y[2 * k + 1] = poses[k + 1][1] - poses[k][1];
+    }
+    normal_equations(m, rows, y, 2, h, z);
     // Jerk penalty λ·RᵀR with R = [0 | B] of size (M−2)×M, B = `_make_banded_difference_matrix(M − 2)`.
-    let r = jerk_regulariser(m);
-    h += (r.transpose() * &r) * p.jerk_penalty;
-    let z = solve_spd(h, rhs);
+    let gram = jerk_gram(m);
+    for (hv, g) in h.iter_mut().zip(gram.iter()) {
+        *hv += g * p.jerk_penalty;
+    }
+    solve_spd(h, m, z);
     let mut velocity = Vec::with_capacity(m);
     velocity.push(z[0]);
     let mut cum = 0.0;
-    for j in 1..m {
-        cum += z[j] * dt;
+    for &zj in &z[1..m] {
+        cum += zj * dt;
         velocity.push(z[0] + cum);
     }
 
     // Curvature fit: unknowns (κ0, κ̇_0 .. κ̇_{M-2}); row k of A is v_k·[dt, dt², …, dt² (k times), 0, …].
-    let rows: Vec<[f64; 2]> = velocity.iter().map(|v| [v * dt, v * dt2]).collect();
-    let (mut h, rhs) = normal_equations(m, &rows, &dh, 1);
-    for i in 0..m {
-        h[(i, i)] += if i == 0 { p.initial_curvature_penalty } else { p.curvature_rate_penalty };
+    for k in 0..m {
+        rows[k] = [velocity[k] * dt, velocity[k] * dt2];
+        y[k] = normalize_angle(poses[k + 1][2] - poses[k][2]);
     }
-    let z = solve_spd(h, rhs);
+    normal_equations(m, &rows[..m], &y[..m], 1, h, z);
+    for i in 0..m {
+        h[i + i * m] += if i == 0 { p.initial_curvature_penalty } else { p.curvature_rate_penalty };
+    }
+    solve_spd(h, m, z);
     let mut curvature = Vec::with_capacity(m);
     curvature.push(z[0]);
     let mut cum = 0.0;
-    for j in 1..m {
-        cum += z[j] * dt;
+    for &zj in &z[1..m] {
+        cum += zj * dt;
         curvature.push(z[0] + cum);
     }
     ReferenceProfiles { velocity_mps: velocity, curvature_per_m: curvature }
 }
 
-/// `AᵀA` and `Aᵀy` of a fit whose row `r` is `[e0, e1, …, e1, 0, …]` with `r / rows_per_step` copies of
-/// `e1 = rows[r][1]` after `e0 = rows[r][0]` (the velocity fit has an x and a y row per step, the curvature fit one).
+/// `AᵀA` (into `h`, column-major `m × m`) and `Aᵀy` (into `rhs`) of a fit whose row `r` is `[e0, e1, …, e1, 0, …]`
+/// with `r / rows_per_step` copies of `e1 = rows[r][1]` after `e0 = rows[r][0]` (the velocity fit has an x and a y
+/// row per step, the curvature fit one).
 ///
 /// Entry (i, j) sums rows `r` with `r / rows_per_step ≥ max(i, j)` in ascending order with `fma` (zero rows add
-/// nothing); `Aᵀy[i]` sums `A[r][i]·y[r]` the same way with a separate multiply and add.
-fn normal_equations(m: usize, rows: &[[f64; 2]], y: &[f64], rows_per_step: usize) -> (DMatrix<f64>, DVector<f64>) {
-    let mut h = DMatrix::<f64>::zeros(m, m);
-    for q in 0..m {
-        // (0, 0) only for q = 0; (0, q) for q ≥ 1; (i, j) with max(i, j) = q ≥ 1.
-        let (mut s00, mut s01, mut s11) = (0.0f64, 0.0f64, 0.0f64);
+/// nothing); `Aᵀy[i]` sums `A[r][i]·y[r]` the same way with a separate multiply and add. `fma` is the hardware
+/// instruction where the CPU has one (detected at run time) and libm's correctly rounded software `fma()`
+/// otherwise: the same bits either way, at ~30× the speed.
+fn normal_equations(m: usize, rows: &[[f64; 2]], y: &[f64], rows_per_step: usize, h: &mut [f64], rhs: &mut [f64]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("fma") {
+            // SAFETY: the CPU supports FMA (checked just above), the only requirement of the target feature.
+            unsafe { normal_equations_fma(m, rows, y, rows_per_step, h, rhs) };
+            return;
+        }
+    }
+    normal_equations_body(m, rows, y, rows_per_step, h, rhs);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "fma")]
+unsafe fn normal_equations_fma(
+    m: usize,
+    rows: &[[f64; 2]],
+    y: &[f64],
+    rows_per_step: usize,
+    h: &mut [f64],
+    rhs: &mut [f64],
+) {
+    normal_equations_body(m, rows, y, rows_per_step, h, rhs);
+}
+
+#[inline(always)]
+fn normal_equations_body(m: usize, rows: &[[f64; 2]], y: &[f64], rows_per_step: usize, h: &mut [f64], rhs: &mut [f64]) {
+    let len = rows.len();
+    // Each sum is a serial chain over its own rows, ascending; four chains run side by side (in registers) so the
+    // CPU overlaps their latencies. Every accumulator still sees exactly its rows in ascending order, so the bits
+    // are those of one chain at a time.
+    let mut s00 = 0.0f64;
+    for &[e0, _] in rows {
+        s00 = e0.mul_add(e0, s00);
+    }
+    h[0] = s00;
+    let mut put = |q: usize, s01: f64, s11: f64| {
+        h[q * m] = s01;
+        h[q] = s01;
+        for i in 1..=q {
+            h[i + q * m] = s11;
+            h[q + i * m] = s11;
+        }
+    };
+    let mut q = 1;
+    while q + 4 <= m {
+        let st = [q * rows_per_step, (q + 1) * rows_per_step, (q + 2) * rows_per_step, (q + 3) * rows_per_step];
+        let (mut a0, mut a1, mut a2, mut a3) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+        let (mut b0, mut b1, mut b2, mut b3) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+        for &[e0, e1] in &rows[st[0]..st[1]] {
+            a0 = e0.mul_add(e1, a0);
+            b0 = e1.mul_add(e1, b0);
+        }
+        for &[e0, e1] in &rows[st[1]..st[2]] {
+            a0 = e0.mul_add(e1, a0);
+            b0 = e1.mul_add(e1, b0);
+            a1 = e0.mul_add(e1, a1);
+            b1 = e1.mul_add(e1, b1);
+        }
+        for &[e0, e1] in &rows[st[2]..st[3]] {
+            a0 = e0.mul_add(e1, a0);
+            b0 = e1.mul_add(e1, b0);
+            a1 = e0.mul_add(e1, a1);
+            b1 = e1.mul_add(e1, b1);
+            a2 = e0.mul_add(e1, a2);
+            b2 = e1.mul_add(e1, b2);
+        }
+        for &[e0, e1] in &rows[st[3]..len] {
+            a0 = e0.mul_add(e1, a0);
+            b0 = e1.mul_add(e1, b0);
+            a1 = e0.mul_add(e1, a1);
+            b1 = e1.mul_add(e1, b1);
+            a2 = e0.mul_add(e1, a2);
+            b2 = e1.mul_add(e1, b2);
+            a3 = e0.mul_add(e1, a3);
+            b3 = e1.mul_add(e1, b3);
+        }
+        put(q, a0, b0);
+        put(q + 1, a1, b1);
+        put(q + 2, a2, b2);
+        put(q + 3, a3, b3);
+        q += 4;
+    }
+    while q < m {
+        let (mut a, mut b) = (0.0f64, 0.0f64);
         for &[e0, e1] in &rows[q * rows_per_step..] {
-            if q == 0 {
-                s00 = e0.mul_add(e0, s00);
-            } else {
-                s01 = e0.mul_add(e1, s01);
-                s11 = e1.mul_add(e1, s11);
-            }
+            a = e0.mul_add(e1, a);
+            b = e1.mul_add(e1, b);
         }
-        if q == 0 {
-            h[(0, 0)] = s00;
-        } else {
-            h[(0, q)] = s01;
-            h[(q, 0)] = s01;
-            for i in 1..=q {
-                h[(i, q)] = s11;
-                h[(q, i)] = s11;
-            }
-        }
+        put(q, a, b);
+        q += 1;
     }
-    let mut rhs = DVector::<f64>::zeros(m);
-    for i in 0..m {
-        let mut acc = 0.0;
-        for (r, row) in rows.iter().enumerate().skip(i * rows_per_step) {
-            let e = if i == 0 { row[0] } else { row[1] };
-            acc = e * y[r] + acc;
-        }
-        rhs[i] = acc;
+    let mut acc0 = 0.0;
+    for (row, &yr) in rows.iter().zip(y) {
+        acc0 = row[0] * yr + acc0;
     }
-    (h, rhs)
+    rhs[0] = acc0;
+    let mut i = 1;
+    while i + 4 <= m {
+        let st = [i * rows_per_step, (i + 1) * rows_per_step, (i + 2) * rows_per_step, (i + 3) * rows_per_step];
+        let (mut a0, mut a1, mut a2, mut a3) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+        for r in st[0]..st[1] {
+            a0 = rows[r][1] * y[r] + a0;
+        }
+        for r in st[1]..st[2] {
+            let p = rows[r][1] * y[r];
+            a0 = p + a0;
+            a1 = p + a1;
+        }
+        for r in st[2]..st[3] {
+            let p = rows[r][1] * y[r];
+            a0 = p + a0;
+            a1 = p + a1;
+            a2 = p + a2;
+        }
+        for r in st[3]..len {
+            let p = rows[r][1] * y[r];
+            a0 = p + a0;
+            a1 = p + a1;
+            a2 = p + a2;
+            a3 = p + a3;
+        }
+        rhs[i..i + 4].copy_from_slice(&[a0, a1, a2, a3]);
+        i += 4;
+    }
+    while i < m {
+        let mut a = 0.0;
+        for r in i * rows_per_step..len {
+            a = rows[r][1] * y[r] + a;
+        }
+        rhs[i] = a;
+        i += 1;
+    }
 }
 
 /// A tracker bound to one reference trajectory.
@@ -220,10 +358,19 @@ impl LqrTracker {
         let num_poses = self.profiles.velocity_mps.len();
         let ref_idx = (i + n).min(num_poses - 1);
         let v_ref = self.profiles.velocity_mps[ref_idx];
-        let mut curvature = vec![0.0; n];
+        // Horizon buffers on the stack for the usual horizon (NAVSIM's is 10 steps).
+        let (mut stack_curvature, mut stack_vel) = ([0.0f64; 32], [0.0f64; 32]);
+        let (mut heap_curvature, mut heap_vel);
+        let (curvature, vel): (&mut [f64], &mut [f64]) = if n <= 32 {
+            (&mut stack_curvature[..n], &mut stack_vel[..n])
+        } else {
+            heap_curvature = vec![0.0; n];
+            heap_vel = vec![0.0; n];
+            (&mut heap_curvature[..], &mut heap_vel[..])
+        };
         let ref_len = ref_idx.saturating_sub(i);
-        for k in 0..n {
-            curvature[k] =
+        for (k, c) in curvature.iter_mut().enumerate() {
+            *c =
                 if k < ref_len { self.profiles.curvature_per_m[i + k] } else { self.profiles.curvature_per_m[ref_idx] };
         }
 
@@ -238,12 +385,13 @@ impl LqrTracker {
         let accel = inverse * b * p.q_longitudinal * err;
 
         // Velocity profile over the horizon with the commanded acceleration.
-        let mut vel = Vec::with_capacity(n);
-        vel.push(v0);
+        if n > 0 {
+            vel[0] = v0;
+        }
         let mut cum = 0.0;
-        for _ in 1..n {
+        for v in vel.iter_mut().skip(1) {
             cum += accel * dt;
-            vel.push(v0 + cum);
+            *v = v0 + cum;
         }
 
         // Lateral: accumulate A, B, g over the horizon.
@@ -326,7 +474,7 @@ mod tests {
         }
         let r = jerk_regulariser(m);
         let h = a.transpose() * &a + (r.transpose() * &r) * p.jerk_penalty;
-        let z = solve_spd(h, a.transpose() * y);
+        let z = h.clone().cholesky().expect("SPD").solve(&(a.transpose() * y));
         let mut velocity = vec![z[0]];
         let mut cum = 0.0;
         for j in 1..m {
@@ -344,7 +492,7 @@ mod tests {
         for i in 0..m {
             h[(i, i)] += if i == 0 { p.initial_curvature_penalty } else { p.curvature_rate_penalty };
         }
-        let z = solve_spd(h, a.transpose() * DVector::from_vec(dh));
+        let z = h.clone().cholesky().expect("SPD").solve(&(a.transpose() * DVector::from_vec(dh)));
         let mut curvature = vec![z[0]];
         let mut cum = 0.0;
         for j in 1..m {
@@ -352,6 +500,152 @@ mod tests {
             curvature.push(z[0] + cum);
         }
         ReferenceProfiles { velocity_mps: velocity, curvature_per_m: curvature }
+    }
+
+    /// The normal equations one chain at a time (the order `normal_equations_body` must reproduce).
+    fn normal_equations_serial(m: usize, rows: &[[f64; 2]], y: &[f64], rows_per_step: usize) -> (Vec<f64>, Vec<f64>) {
+        let mut h = vec![0.0; m * m];
+        for q in 0..m {
+            let (mut s00, mut s01, mut s11) = (0.0f64, 0.0f64, 0.0f64);
+            for &[e0, e1] in &rows[q * rows_per_step..] {
+                if q == 0 {
+                    s00 = e0.mul_add(e0, s00);
+                } else {
+                    s01 = e0.mul_add(e1, s01);
+                    s11 = e1.mul_add(e1, s11);
+                }
+            }
+            if q == 0 {
+                h[0] = s00;
+            } else {
+                h[q * m] = s01;
+                h[q] = s01;
+                for i in 1..=q {
+                    h[i + q * m] = s11;
+                    h[q + i * m] = s11;
+                }
+            }
+        }
+        let mut rhs = vec![0.0; m];
+        for i in 0..m {
+            let mut acc = 0.0;
+            for (r, row) in rows.iter().enumerate().skip(i * rows_per_step) {
+                let e = if i == 0 { row[0] } else { row[1] };
+                acc = e * y[r] + acc;
+            }
+            rhs[i] = acc;
+        }
+        (h, rhs)
+    }
+
+    #[test]
+    fn interleaved_chains_are_bit_identical_to_one_chain_at_a_time() {
+        let mut seed = 77u64;
+        let mut next = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        for m in [1usize, 2, 3, 4, 5, 7, 9, 40] {
+            for rps in [1usize, 2] {
+                let rows: Vec<[f64; 2]> = (0..m * rps).map(|_| [next() * 3.0, next() * 0.3]).collect();
+                let y: Vec<f64> = (0..m * rps).map(|_| next() * 10.0).collect();
+                let (he, re) = normal_equations_serial(m, &rows, &y, rps);
+                let (mut h, mut r) = (vec![0.0; m * m], vec![0.0; m]);
+                normal_equations(m, &rows, &y, rps, &mut h, &mut r);
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&h), bits(&he), "m = {m}, rows per step = {rps}");
+                assert_eq!(bits(&r), bits(&re), "m = {m}, rows per step = {rps}");
+            }
+        }
+    }
+
+    /// The previous implementation: the same normal equations in a heap `DMatrix`, nalgebra's Cholesky.
+    fn fit_profiles_nalgebra(poses: &[[f64; 3]], p: &LqrParams) -> ReferenceProfiles {
+        let m = poses.len() - 1;
+        let dt = p.discretization_time_s;
+        let dt2 = dt * dt;
+        let solve = |h: &[f64], b: &[f64]| {
+            DMatrix::from_column_slice(m, m, h).cholesky().expect("SPD").solve(&DVector::from_column_slice(b))
+        };
+        let mut rows = Vec::new();
+        let mut y = Vec::new();
+        for k in 0..m {
+            let (s, c) = poses[k][2].sin_cos();
+            rows.push([c * dt, c * dt2]);
+            rows.push([s * dt, s * dt2]);
+            y.push(poses[k + 1][0] - poses[k][0]);
+            y.push(poses[k + 1][1] - poses[k][1]);
+        }
+        let (mut h, rhs) = normal_equations_serial(m, &rows, &y, 2);
+        let r = jerk_regulariser(m);
+        let hm = DMatrix::from_column_slice(m, m, &h) + (r.transpose() * &r) * p.jerk_penalty;
+        let z = solve(hm.as_slice(), &rhs);
+        let mut velocity = vec![z[0]];
+        let mut cum = 0.0;
+        for j in 1..m {
+            cum += z[j] * dt;
+            velocity.push(z[0] + cum);
+        }
+        let rows: Vec<[f64; 2]> = velocity.iter().map(|v| [v * dt, v * dt2]).collect();
+        let dh: Vec<f64> = (0..m).map(|k| normalize_angle(poses[k + 1][2] - poses[k][2])).collect();
+        let (h2, rhs) = normal_equations_serial(m, &rows, &dh, 1);
+        h = h2;
+        for i in 0..m {
+            h[i + i * m] += if i == 0 { p.initial_curvature_penalty } else { p.curvature_rate_penalty };
+        }
+        let z = solve(&h, &rhs);
+        let mut curvature = vec![z[0]];
+        let mut cum = 0.0;
+        for j in 1..m {
+            cum += z[j] * dt;
+            curvature.push(z[0] + cum);
+        }
+        ReferenceProfiles { velocity_mps: velocity, curvature_per_m: curvature }
+    }
+
+    fn random_references(count: usize) -> Vec<Vec<[f64; 3]>> {
+        let mut seed = 23u64;
+        let mut next = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        (0..count)
+            .map(|_| {
+                let (mut x, mut y, mut h) = (next() * 1e5, next() * 1e5, next() * 6.0 - 3.0);
+                let v = next() * 30.0;
+                let w = next() * 0.4 - 0.2;
+                (0..41)
+                    .map(|_| {
+                        let p = [x, y, h];
+                        x += v * 0.1 * h.cos();
+                        y += v * 0.1 * h.sin();
+                        h += w * 0.1 + (next() - 0.5) * 1e-3;
+                        p
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn stack_fit_is_bit_identical_to_the_nalgebra_fit() {
+        let p = LqrParams::navsim(3.089);
+        for poses in random_references(300) {
+            let a = fit_profiles(&poses, &p);
+            let b = fit_profiles_nalgebra(&poses, &p);
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&a.velocity_mps), bits(&b.velocity_mps));
+            assert_eq!(bits(&a.curvature_per_m), bits(&b.curvature_per_m));
+        }
+        // Software and hardware fma give the same normal equations.
+        let poses = &random_references(1)[0];
+        let rows: Vec<[f64; 2]> = poses.iter().map(|q| [q[0] * 1e-3, q[2]]).collect();
+        let y: Vec<f64> = poses.iter().map(|q| q[1]).collect();
+        let (mut h1, mut r1, mut h2, mut r2) = (vec![0.0; 1600], vec![0.0; 40], vec![0.0; 1600], vec![0.0; 40]);
+        normal_equations(40, &rows[..40], &y[..40], 1, &mut h1, &mut r1);
+        normal_equations_body(40, &rows[..40], &y[..40], 1, &mut h2, &mut r2);
+        assert_eq!(h1, h2);
+        assert_eq!(r1, r2);
     }
 
     #[test]

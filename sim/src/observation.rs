@@ -9,6 +9,7 @@
 use std::collections::HashMap;
 
 use crate::angle::{normalize_angle, unwrap};
+use crate::built_after::BuiltAfter;
 use crate::geometry::{Aabb, Point, Quad};
 use crate::scenario::{AgentBox, AgentFrames, AgentKind};
 use crate::NUM_OBSERVATION_FRAMES;
@@ -53,6 +54,110 @@ pub struct ObservedBox {
 pub struct Observation {
     pub tracks: Vec<Track>,
     pub frames: Vec<Vec<ObservedBox>>,
+    /// Each track's bounding box over all frames and its box in each frame ([`Observation::box_query`]), built
+    /// once the observation has served a few rollouts.
+    tracks_index: BuiltAfter<TrackIndex>,
+}
+
+/// Queries (two per rollout: NC and TTC) answered by scanning before the track index is built.
+pub const INDEX_AFTER_QUERIES: usize = 4;
+/// Most candidate tracks a query keeps as a list; more, and every frame is scanned in full.
+const MAX_CANDIDATE_TRACKS: usize = 64;
+
+/// Per track: the bounding box of all its boxes; per frame and track: the index of the track's box, if any.
+#[derive(Clone, Debug, Default)]
+pub struct TrackIndex {
+    track_aabb: Vec<Aabb>,
+    /// `box_of[frame * tracks + track]`, `u32::MAX` when the track has no box in the frame (or several).
+    box_of: Vec<u32>,
+    /// Frames where some track has several boxes: scanned in full.
+    irregular_frame: Vec<bool>,
+}
+
+impl TrackIndex {
+    fn build(obs: &Observation) -> TrackIndex {
+        let t = obs.tracks.len();
+        let mut track_aabb = vec![
+            Aabb {
+                min: Point::new(f64::INFINITY, f64::INFINITY),
+                max: Point::new(f64::NEG_INFINITY, f64::NEG_INFINITY)
+            };
+            t
+        ];
+        let mut box_of = vec![u32::MAX; obs.frames.len() * t];
+        let mut irregular_frame = vec![false; obs.frames.len()];
+        for (f, frame) in obs.frames.iter().enumerate() {
+            for (i, b) in frame.iter().enumerate() {
+                if b.track >= t {
+                    irregular_frame[f] = true;
+                    continue;
+                }
+                let u = &mut track_aabb[b.track];
+                u.min.x = u.min.x.min(b.aabb.min.x);
+                u.min.y = u.min.y.min(b.aabb.min.y);
+                u.max.x = u.max.x.max(b.aabb.max.x);
+                u.max.y = u.max.y.max(b.aabb.max.y);
+                let slot = &mut box_of[f * t + b.track];
+                if *slot != u32::MAX {
+                    irregular_frame[f] = true;
+                }
+                *slot = i as u32;
+            }
+        }
+        TrackIndex { track_aabb, box_of, irregular_frame }
+    }
+}
+
+/// A rollout's view of the observation's boxes: which boxes of a frame may meet a query box.
+#[derive(Clone, Debug)]
+pub struct BoxQuery<'a> {
+    observation: &'a Observation,
+    /// With the index: the tracks whose boxes ever meet the rollout's sweep, ascending.
+    candidates: Option<(&'a TrackIndex, Vec<u32>)>,
+}
+
+impl BoxQuery<'_> {
+    /// Indices (ascending, so in frame order) of the boxes of `frame` whose bounding box meets `aabb`, into `out`
+    /// (cleared first): the same set as testing every box's `aabb.intersects(aabb)`, provided `aabb` lies within
+    /// the sweep the query was made for.
+    pub fn boxes_meeting(&self, frame: usize, aabb: &Aabb, out: &mut Vec<usize>) {
+        out.clear();
+        let Some(boxes) = self.observation.frames.get(frame) else { return };
+        match &self.candidates {
+            Some((index, tracks)) if !index.irregular_frame[frame] => {
+                let t = index.track_aabb.len();
+                for &c in tracks {
+                    let i = index.box_of[frame * t + c as usize];
+                    if i != u32::MAX && boxes[i as usize].aabb.intersects(aabb) {
+                        out.push(i as usize);
+                    }
+                }
+                out.sort_unstable();
+            }
+            _ => out.extend((0..boxes.len()).filter(|&i| boxes[i].aabb.intersects(aabb))),
+        }
+    }
+}
+
+impl Observation {
+    /// An observation of these tracks and frames.
+    pub fn new(tracks: Vec<Track>, frames: Vec<Vec<ObservedBox>>) -> Observation {
+        Observation { tracks, frames, tracks_index: BuiltAfter::default() }
+    }
+
+    /// The box search of one metric of one rollout whose every query box lies inside `sweep` (see
+    /// [`BoxQuery::boxes_meeting`]). Once the observation has answered [`INDEX_AFTER_QUERIES`] such requests, it
+    /// keeps only the tracks whose boxes ever meet `sweep`, and a query visits those tracks' boxes alone.
+    pub fn box_query(&self, sweep: &Aabb) -> BoxQuery<'_> {
+        let candidates =
+            self.tracks_index.get_after(INDEX_AFTER_QUERIES, || TrackIndex::build(self)).and_then(|index| {
+                let tracks: Vec<u32> = (0..index.track_aabb.len() as u32)
+                    .filter(|&c| index.track_aabb[c as usize].intersects(sweep))
+                    .collect();
+                (tracks.len() <= MAX_CANDIDATE_TRACKS).then_some((index, tracks))
+            });
+        BoxQuery { observation: self, candidates }
+    }
 }
 
 fn observed(track: usize, x: f64, y: f64, heading: f64, length: f64, width: f64, velocity: [f64; 2]) -> ObservedBox {
@@ -99,7 +204,7 @@ impl Observation {
             }
             out.push(boxes);
         }
-        Observation { tracks, frames: out }
+        Observation::new(tracks, out)
     }
 
     fn interpolated(frames: &[Vec<AgentBox>], dt_s: f64) -> Observation {
@@ -177,7 +282,7 @@ impl Observation {
                 })
             })
             .collect();
-        Observation { tracks, frames: out }
+        Observation::new(tracks, out)
     }
 }
 
@@ -194,4 +299,65 @@ fn interp_rows(rows: &[[f64; 6]], t: f64) -> [f64; 5] {
         out[k] = slope * (t - rows[lo][0]) + rows[lo][k + 1];
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_ordered_search_finds_what_a_full_scan_finds() {
+        let mut seed = 41u64;
+        let mut next = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let frames: Vec<Vec<ObservedBox>> = (0..51)
+            .map(|f| {
+                (0..(f % 40))
+                    .map(|i| {
+                        let (x, y) = (5e5 + next() * 200.0, 4e6 + next() * 200.0);
+                        observed(i, x, y, next() * 6.3, 0.5 + next() * 15.0, 0.5 + next() * 3.0, [0.0, 0.0])
+                    })
+                    .collect()
+            })
+            .collect();
+        let tracks: Vec<Track> = (0..40)
+            .map(|i| Track {
+                token: format!("t{i}"),
+                kind: crate::scenario::AgentKind::Vehicle,
+                first_velocity: [0.0, 0.0],
+                first_heading: 0.0,
+            })
+            .collect();
+        let obs = Observation::new(tracks, frames);
+        let mut out = Vec::new();
+        let sweep = Aabb { min: Point::new(5e5 - 20.0, 4e6 - 20.0), max: Point::new(5e5 + 230.0, 4e6 + 230.0) };
+        for q in 0..200 {
+            let query = obs.box_query(&sweep);
+            assert_eq!(query.candidates.is_some(), q >= INDEX_AFTER_QUERIES);
+            for f in 0..52 {
+                let (x, y) = (5e5 + next() * 220.0 - 10.0, 4e6 + next() * 220.0 - 10.0);
+                let aabb = Aabb { min: Point::new(x, y), max: Point::new(x + next() * 8.0, y + next() * 8.0) };
+                query.boxes_meeting(f, &aabb, &mut out);
+                let scan: Vec<usize> = obs
+                    .frames
+                    .get(f)
+                    .map(|b| (0..b.len()).filter(|&i| b[i].aabb.intersects(&aabb)).collect())
+                    .unwrap_or_default();
+                assert_eq!(out, scan);
+            }
+        }
+        // A narrow sweep: few candidate tracks, queries inside it.
+        let sweep = Aabb { min: Point::new(5e5 + 50.0, 4e6 + 50.0), max: Point::new(5e5 + 70.0, 4e6 + 70.0) };
+        let query = obs.box_query(&sweep);
+        assert!(query.candidates.as_ref().is_some_and(|(_, c)| c.len() < 40));
+        for f in 0..51 {
+            let (x, y) = (5e5 + 50.0 + next() * 12.0, 4e6 + 50.0 + next() * 12.0);
+            let aabb = Aabb { min: Point::new(x, y), max: Point::new(x + next() * 8.0, y + next() * 8.0) };
+            query.boxes_meeting(f, &aabb, &mut out);
+            let b = &obs.frames[f];
+            assert_eq!(out, (0..b.len()).filter(|&i| b[i].aabb.intersects(&aabb)).collect::<Vec<_>>());
+        }
+    }
 }

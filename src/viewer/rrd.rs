@@ -11,8 +11,8 @@ use std::sync::Mutex;
 use anyhow::Context;
 use rerun::{Color, LineStrips2D, Points2D, RecordingStream, Scalars, SeriesLines, TextDocument};
 
-use scorer::comfort::{self, ComfortSignals};
 use scorer::ego_box::EgoBox;
+use scorer::metrics::comfort::{self, ComfortSignals};
 use sim::drivable_map::MapLayer;
 use sim::geometry::{Point, Quad};
 use sim::observation::{Observation, ObservedBox};
@@ -729,7 +729,7 @@ impl SceneLogger<'_> {
         let mut labels = Vec::new();
         let mut hit_strips = Vec::new();
         let mut hit_labels = Vec::new();
-        for k in scorer::ttc::OFFSETS_STEPS {
+        for k in scorer::metrics::ttc::OFFSETS_STEPS {
             let dt = k as f64 * DT_S;
             let (dx, dy) = (co * b.speed_mps * dt, s * b.speed_mps * dt);
             let quad = Quad { corners: b.quad.corners.map(|p| Point::new(p.x + dx, p.y + dy)) };

@@ -1,5 +1,6 @@
 //! Tests of the learned planner (feature `torch`).
 
+use super::train::stack;
 use super::*;
 use sim::format::parse_scenario;
 

@@ -375,7 +375,7 @@ fn observation(v: &Value, path: &str) -> Result<Observation, String> {
             "is not empty; s2sim reads caches whose observation starts with none, as navsim writes them",
         );
     }
-    Ok(Observation { tracks, frames })
+    Ok(Observation::new(tracks, frames))
 }
 
 fn drivable_map(v: &Value, path: &str) -> Result<DrivableMap, String> {
@@ -389,7 +389,7 @@ fn drivable_map(v: &Value, path: &str) -> Result<DrivableMap, String> {
         let polygon = polygon(geometry(&lists[2][i], &gp)?, &gp)?;
         entries.push(DrivableEntry { token, layer, polygon, lane: None });
     }
-    Ok(DrivableMap { entries })
+    Ok(DrivableMap::new(entries))
 }
 
 fn from_tree(root: &Value) -> Result<MetricCache, String> {

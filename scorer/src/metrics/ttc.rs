@@ -13,7 +13,9 @@ use sim::observation::Observation;
 
 use crate::ego_area::EgoAreaFlags;
 use crate::ego_box::EgoBox;
-use crate::relative_angle::{is_agent_ahead, is_agent_behind};
+use crate::metrics::nc::union_aabb;
+use crate::metrics::MetricResult;
+use crate::util::relative_angle::{is_agent_ahead, is_agent_behind};
 
 /// Projection offsets in steps: `np.arange(0, 10, 3)`.
 pub const OFFSETS_STEPS: [usize; 4] = [0, 3, 6, 9];
@@ -41,17 +43,23 @@ pub fn time_to_collision(
     let mut score: f64 = 1.0;
     let mut first: Option<usize> = None;
     let mut first_offset = None;
-    for (t, ego) in boxes.iter().enumerate() {
+    // The projected box of step t and offset k (the same arithmetic for the sweep and for the tests).
+    let projected = |ego: &EgoBox, k: usize| {
         let (s, c) = ego.heading.sin_cos();
         let dxy = Vector2::new(c * ego.speed_mps, s * ego.speed_mps);
+        ego.quad.translated(&(dxy * (k as f64 * dt_s)))
+    };
+    let sweep = union_aabb(boxes.iter().flat_map(|b| OFFSETS_STEPS.map(|k| projected(b, k).aabb())));
+    let query = observation.box_query(&sweep);
+    let mut meeting = Vec::new();
+    for (t, ego) in boxes.iter().enumerate() {
         let mut in_intersection: Option<bool> = None;
         for k in OFFSETS_STEPS {
             let Some(frame) = observation.frames.get(t + k) else { continue };
-            let delta_t = k as f64 * dt_s;
-            let quad = ego.quad.translated(&(dxy * delta_t));
-            let aabb = quad.aabb();
-            for ob in frame {
-                if !ob.aabb.intersects(&aabb) || !quad.intersects(&ob.quad) {
+            let quad = projected(ego, k);
+            query.boxes_meeting(t + k, &quad.aabb(), &mut meeting);
+            for ob in meeting.iter().map(|&i| &frame[i]) {
+                if !quad.intersects(&ob.quad) {
                     continue;
                 }
                 let track = &observation.tracks[ob.track];
@@ -80,4 +88,51 @@ pub fn time_to_collision(
         }
     }
     TtcResult { score, first_violation_step: first, first_violation_offset: first_offset }
+}
+
+impl MetricResult for TtcResult {
+    const NAVSIM_COLUMN: &'static str = "time_to_collision_within_bound";
+
+    fn value(&self) -> f64 {
+        self.score
+    }
+
+    /// The first violating step (TTC stops counting there).
+    fn event_steps(&self) -> Vec<usize> {
+        self.first_violation_step.into_iter().collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ego_box::ego_boxes;
+    use crate::metrics::nc::tests::{one_object, straight_states};
+    use sim::scenario::AgentKind;
+    use sim::VehicleParameters;
+
+    fn ttc(speed_mps: f64, obs: &Observation) -> TtcResult {
+        let boxes = ego_boxes(&straight_states(speed_mps), &VehicleParameters::PACIFICA);
+        let areas = vec![EgoAreaFlags::default(); boxes.len()];
+        time_to_collision(&boxes, &areas, &DrivableMap::default(), obs, 0.1)
+    }
+
+    #[test]
+    fn an_object_ahead_within_the_projection_is_a_violation_before_contact() {
+        // Stopped vehicle, rear at 18 m; the ego front at 4.049 + 0.8·t m reaches it at t = 18 (see NC), and the
+        // 0.9 s projection (+7.2 m) sees it from t = 9 (4.049 + 7.2 + 7.2 = 18.449 ≥ 18).
+        let r = ttc(8.0, &one_object(AgentKind::Vehicle, 20.0, 0.0, 0.0));
+        assert_eq!(r.score, 0.0);
+        assert_eq!((r.first_violation_step, r.first_violation_offset), (Some(9), Some(9)));
+        assert_eq!(r.first_event_step(), Some(9));
+    }
+
+    #[test]
+    fn far_objects_behind_objects_and_a_standing_ego_pass() {
+        assert_eq!(ttc(8.0, &one_object(AgentKind::Vehicle, 200.0, 0.0, 0.0)).score, 1.0);
+        // Behind and not in a bad area: ignored (the track joins the ignore set).
+        assert_eq!(ttc(1.0, &one_object(AgentKind::Vehicle, -2.5, 0.0, 1.0)).score, 1.0);
+        // Ego speed below 5 mm/s: contacts skipped.
+        assert_eq!(ttc(0.0, &one_object(AgentKind::Vehicle, 3.0, 0.0, 0.0)).score, 1.0);
+    }
 }

@@ -185,8 +185,34 @@ pub fn savgol_filter(
         return Err(SavgolError::WindowTooLong { window_len, series_len: n });
     }
     let plan = filter_plan(n, window_len, polyorder, deriv, delta)?;
-    let out =
-        plan.iter().map(|(start, w)| w.iter().zip(&y[*start..*start + window_len]).map(|(a, b)| a * b).sum()).collect();
+    // Each output is `Σ_k w[k]·y[start + k]`, summed in order from −0.0 (what `Iterator::sum` does for f64). Four
+    // outputs are summed side by side, each in its own order, so their add latencies overlap and the bits stay
+    // those of one sum at a time.
+    let dot = |i: usize| -> f64 {
+        let (start, w) = &plan[i];
+        w.iter().zip(&y[*start..*start + window_len]).fold(-0.0, |acc, (a, b)| acc + a * b)
+    };
+    let mut out = Vec::with_capacity(n);
+    let mut i = 0;
+    while i + 4 <= n {
+        let (w0, w1, w2, w3) = (&plan[i].1, &plan[i + 1].1, &plan[i + 2].1, &plan[i + 3].1);
+        let (y0, y1, y2, y3) = (
+            &y[plan[i].0..plan[i].0 + window_len],
+            &y[plan[i + 1].0..plan[i + 1].0 + window_len],
+            &y[plan[i + 2].0..plan[i + 2].0 + window_len],
+            &y[plan[i + 3].0..plan[i + 3].0 + window_len],
+        );
+        let (mut a0, mut a1, mut a2, mut a3) = (-0.0f64, -0.0f64, -0.0f64, -0.0f64);
+        for k in 0..window_len {
+            a0 += w0[k] * y0[k];
+            a1 += w1[k] * y1[k];
+            a2 += w2[k] * y2[k];
+            a3 += w3[k] * y3[k];
+        }
+        out.extend([a0, a1, a2, a3]);
+        i += 4;
+    }
+    out.extend((i..n).map(dot));
     Ok(out)
 }
 
@@ -306,6 +332,21 @@ mod tests {
         let d = savgol_filter(&y, 5, 2, 1, 1.0).unwrap();
         let cf = (-54.0 * y[0] + 13.0 * y[1] + 40.0 * y[2] + 27.0 * y[3] - 26.0 * y[4]) / 70.0;
         assert!((d[0] - cf).abs() < 1e-12, "{} vs {cf}", d[0]);
+    }
+
+    #[test]
+    fn interleaved_application_is_bit_identical_to_one_sum_at_a_time() {
+        let y = wiggly(41);
+        for (w, p, d) in [(41, 2, 0), (41, 2, 1), (8, 2, 0), (5, 3, 2), (5, 2, 1)] {
+            let got = savgol_filter(&y, w, p, d, 0.1).unwrap();
+            let plan = filter_plan(y.len(), w, p, d, 0.1).unwrap();
+            let plain: Vec<f64> =
+                plan.iter().map(|(s, wt)| wt.iter().zip(&y[*s..*s + w]).map(|(a, b)| a * b).sum::<f64>()).collect();
+            assert_eq!(
+                got.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                plain.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+            );
+        }
     }
 
     #[test]

@@ -1,14 +1,14 @@
 //! Comfort (C) metric of NAVSIM v1.1 (`pdm_comfort_metrics.py`, spec §1.7–§1.8).
 //!
 //! C = 1 iff all six checks pass; each check requires **every** sample of its signal to lie strictly inside an open
-//! interval. Every signal is computed with scipy's Savitzky–Golay filter in `mode="interp"` ([`crate::savgol`]) and
-//! rounded to 8 decimals (numpy `round`: `rint(x · 1e8) / 1e8`, ties to even) before the comparison.
+//! interval. Every signal is computed with scipy's Savitzky–Golay filter in `mode="interp"`
+//! ([`crate::util::savgol`]) and rounded to 8 decimals (numpy `round`: `rint(x · 1e8) / 1e8`, ties to even) before the comparison.
 //!
 //! Quirks of the original that are reproduced on purpose:
 //! * Longitudinal and lateral acceleration are smoothed with window `n` (= 41, one global quadratic fit).
 //! * The jerk checks first smooth the acceleration with window **8** (the default of `_extract_ego_acceleration`,
 //!   because `_extract_ego_jerk` does not forward its window), round, then differentiate with window `n` (= 41).
-//!   The even window evaluates interior samples half a sample late (see [`crate::savgol`]).
+//!   The even window evaluates interior samples half a sample late (see [`crate::util::savgol`]).
 //! * The yaw checks use window **5**, not `n`: `_extract_ego_yaw_rate` never forwards `window_length` to
 //!   `_approximate_derivatives`, whose default is 5.
 //! * The heading is unwrapped with NAVSIM's own `_phase_unwrap` (adjustments `cumsum(rint(diff(h) / 2π))`), not with
@@ -22,7 +22,9 @@
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::savgol::{savgol_filter, SavgolError};
+use crate::metrics::MetricResult;
+use crate::util::numpy_sum::pairwise_sum;
+use crate::util::savgol::{savgol_filter, SavgolError};
 
 /// Lower bound (exclusive) of the smoothed longitudinal acceleration (m/s²) (`min_lon_accel`).
 pub const LON_ACCEL_MIN_MPS2: f64 = -4.05;
@@ -40,8 +42,6 @@ pub const YAW_ACCEL_ABS_MAX_RADPS2: f64 = 1.93;
 /// Bound of yaw rate: open interval (−0.95, 0.95) (rad/s) (`max_abs_yaw_rate`).
 pub const YAW_RATE_ABS_MAX_RADPS: f64 = 0.95;
 
-/// Decimals every comfort signal is rounded to before the bound checks.
-pub const ROUND_DECIMALS: i32 = 8;
 /// Window (samples) of the acceleration smoothing stage inside the jerk checks (`_extract_ego_acceleration` default).
 pub const JERK_ACCEL_SMOOTHING_WINDOW: usize = 8;
 /// Window (samples) of the yaw-rate / yaw-acceleration derivatives (`_approximate_derivatives` default).
@@ -81,6 +81,19 @@ impl ComfortChecks {
         } else {
             0.0
         }
+    }
+}
+
+impl MetricResult for ComfortChecks {
+    const NAVSIM_COLUMN: &'static str = "comfort";
+
+    fn value(&self) -> f64 {
+        self.score()
+    }
+
+    /// None: comfort judges whole signals; their per-step values are [`ComfortSignals`].
+    fn event_steps(&self) -> Vec<usize> {
+        Vec::new()
     }
 }
 
@@ -136,38 +149,6 @@ fn round_all(v: Vec<f64>) -> Vec<f64> {
     v.into_iter().map(round_decimals).collect()
 }
 
-/// numpy's pairwise summation of a contiguous float64 array (`pairwise_sum_DOUBLE`, block size 128, 8 accumulators).
-fn numpy_pairwise_sum(a: &[f64]) -> f64 {
-    let n = a.len();
-    if n < 8 {
-        let mut res = 0.0;
-        for &v in a {
-            res += v;
-        }
-        res
-    } else if n <= 128 {
-        let mut r = [0.0f64; 8];
-        r.copy_from_slice(&a[..8]);
-        let mut i = 8;
-        while i < n - n % 8 {
-            for j in 0..8 {
-                r[j] += a[i + j];
-            }
-            i += 8;
-        }
-        let mut res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
-        while i < n {
-            res += a[i];
-            i += 1;
-        }
-        res
-    } else {
-        let mut n2 = n / 2;
-        n2 -= n2 % 8;
-        numpy_pairwise_sum(&a[..n2]) + numpy_pairwise_sum(&a[n2..])
-    }
-}
-
 /// Δ of `_approximate_derivatives`: `mean(diff(arange(n) * dt_s))`, checking that every difference is positive.
 fn derivative_spacing_s(n: usize, dt_s: f64) -> Result<f64, ComfortError> {
     let t: Vec<f64> = (0..n).map(|i| i as f64 * dt_s).collect();
@@ -176,7 +157,7 @@ fn derivative_spacing_s(n: usize, dt_s: f64) -> Result<f64, ComfortError> {
     if !dx.iter().all(|&d| d > 0.0) || dx.is_empty() {
         return Err(ComfortError::BadTimeStep { dt_s });
     }
-    Ok(numpy_pairwise_sum(&dx) / dx.len() as f64)
+    Ok(pairwise_sum(&dx) / dx.len() as f64)
 }
 
 /// NAVSIM's `_phase_unwrap`: `h − 2π · cumsum(rint(diff(h) / 2π))` (ties to even).

@@ -10,6 +10,16 @@
 //! * one leading-agent buffer is shared by the 5 proposals of a path and never reset between them: a rear length
 //!   or velocity set for one proposal leaks into the following ones;
 //! * state 0 of every proposal (and of the output) is the rear axle projected onto the path, with zero velocity.
+//!
+//! Its parts, named as navsim names them: [`path`] (`PDMPath`), [`idm`] (`BatchIDMPolicy`), [`forecast`]
+//! (`PDMObservation`: the constant-velocity forecast), [`corridor`] (the leading-agent search corridor) and
+//! [`strtree`] (shapely's STRtree order, which the forecast's iteration follows).
+
+pub mod corridor;
+pub mod forecast;
+pub mod idm;
+pub mod path;
+pub mod strtree;
 
 use scorer::{aggregate, score_rollout, SceneContext};
 use sim::geometry::{Point, Polygon, Quad};
@@ -20,10 +30,10 @@ use sim::simulator::simulate;
 use sim::state::{idx, StateRow};
 use sim::{Pose2, VehicleParameters, DT_S, NUM_STATES};
 
-use crate::corridor::Corridor;
-use crate::forecast::{build_forecast, Forecast};
-use crate::idm::{propagate, target_velocities, IdmState, LeadingAgent};
-use crate::path::{parallel_discrete_path, PdmPath};
+use crate::pdm_closed::corridor::Corridor;
+use crate::pdm_closed::forecast::{build_forecast, Forecast};
+use crate::pdm_closed::idm::{propagate, target_velocities, IdmState, LeadingAgent};
+use crate::pdm_closed::path::{parallel_discrete_path, PdmPath};
 
 /// Lateral offsets of the 3 paths, m (positive = left).
 pub const LATERAL_OFFSETS_M: [f64; 3] = [0.0, -1.0, 1.0];

@@ -9,7 +9,7 @@
 
 use sim::geometry::{point_segment_distance, segment_segment_distance, segments_intersect, Aabb, Point, Polygon};
 
-use crate::path::Substring;
+use crate::pdm_closed::path::Substring;
 
 /// A buffered line with square caps.
 #[derive(Clone, Debug)]
@@ -82,8 +82,53 @@ impl Corridor {
         if self.caps.iter().any(|c| c.intersects(poly)) {
             return true;
         }
-        self.line.len() >= 2 && polygon_polyline_distance(poly, &self.line) <= self.half_width
+        self.line.len() >= 2 && polygon_within_distance(poly, &self.line, self.half_width)
     }
+}
+
+/// Margin by which a pair of bounding boxes must be farther apart than the distance before the pair is skipped,
+/// metres: far above the rounding of a segment distance, so skipping never changes a decision.
+const SKIP_MARGIN_M: f64 = 1e-6;
+
+/// Gap between two boxes along the axis where they are farthest apart (≤ 0 when they overlap).
+#[inline]
+fn box_gap(a: &Aabb, b: &Aabb) -> f64 {
+    let gx = (a.min.x - b.max.x).max(b.min.x - a.max.x);
+    let gy = (a.min.y - b.max.y).max(b.min.y - a.max.y);
+    gx.max(gy)
+}
+
+/// `polygon_polyline_distance(poly, line) <= distance`, decided the same way but with early exits: segment pairs
+/// whose bounding boxes are more than `distance` (plus a micrometre) apart are skipped, and the first pair within
+/// `distance` ends the search.
+pub fn polygon_within_distance(poly: &Polygon, line: &[Point], distance: f64) -> bool {
+    let within = |d: f64| d <= distance;
+    if line.iter().any(|p| poly.covers_point(p)) {
+        return within(0.0);
+    }
+    if line.len() == 1 {
+        return within(polygon_polyline_distance(poly, line));
+    }
+    let reach = distance + SKIP_MARGIN_M;
+    let poly_box = poly.aabb();
+    for w in line.windows(2) {
+        let seg_box = Aabb::from_points([&w[0], &w[1]]);
+        if box_gap(&seg_box, poly_box) > reach {
+            continue;
+        }
+        for (c, d) in poly.edges() {
+            if box_gap(&seg_box, &Aabb::from_points([c, d])) > reach {
+                continue;
+            }
+            if segments_intersect(&w[0], &w[1], c, d) {
+                return within(0.0);
+            }
+            if within(segment_segment_distance(&w[0], &w[1], c, d)) {
+                return true;
+            }
+        }
+    }
+    false
 }
 
 /// Distance between a polygon (area) and a polyline: 0 when they meet.
@@ -117,6 +162,22 @@ mod tests {
             Point::new(x - h, y - h),
             Point::new(x + h, y - h),
         ])
+    }
+
+    #[test]
+    fn the_early_exit_test_decides_as_the_full_distance() {
+        let mut seed = 9u64;
+        let mut next = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let line: Vec<Point> = (0..30).map(|i| Point::new(i as f64 * 2.0, (i as f64 * 0.3).sin() * 4.0)).collect();
+        for _ in 0..5000 {
+            let sq = square_at(next() * 70.0 - 5.0, next() * 16.0 - 8.0, 0.2 + next() * 2.0);
+            for hw in [0.0, 0.5, 1.1485, 3.0] {
+                assert_eq!(polygon_within_distance(&sq, &line, hw), polygon_polyline_distance(&sq, &line) <= hw);
+            }
+        }
     }
 
     #[test]

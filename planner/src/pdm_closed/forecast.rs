@@ -144,7 +144,7 @@ impl Forecast {
                     .collect()
             })
             .collect();
-        Observation { tracks, frames }
+        Observation::new(tracks, frames)
     }
 }
 
@@ -252,7 +252,7 @@ pub fn build_forecast(scenario: &Scenario, route_lanes: &[LaneRef]) -> Forecast 
         .iter()
         .map(|m| {
             let envs: Vec<_> = m.iter().map(|g| *g.polygon.aabb()).collect();
-            crate::strtree::traversal_order(&envs, crate::strtree::NODE_CAPACITY)
+            crate::pdm_closed::strtree::traversal_order(&envs, crate::pdm_closed::strtree::NODE_CAPACITY)
         })
         .collect();
     Forecast { objects, collided, maps, orders }

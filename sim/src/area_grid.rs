@@ -1,0 +1,310 @@
+//! A per-scene grid over the drivable map that answers "which polygons strictly contain this point" with, for
+//! most points, one cell lookup and no polygon test.
+//!
+//! The scheme. The drivable map's bounding box is cut into square cells (1 m, coarser for maps wider than 512 m).
+//! For each polygon, every cell that one of its edges comes within [`MARGIN_M`] of is a *boundary* cell of that
+//! polygon; in each row of the polygon's bounding box, a run of consecutive non-boundary cells is wholly inside
+//! or wholly outside the polygon (no edge comes near it), and the exact test of one cell centre, far from every
+//! edge, says which. A cell then lists the polygons it is inside of, and the polygons it is a boundary cell of.
+//! A query point maps to its cell: listed *inside* polygons contain it, listed *boundary* polygons get the exact
+//! [`Polygon::contains_point`](crate::geometry::Polygon::contains_point) test, no other polygon contains it (a point
+//! outside the grid is outside every polygon). Because every shortcut is at least a micrometre away from any
+//! edge, the answers are the exact test's answers, bit for bit the same decisions.
+//!
+//! The grid pays for its build after a few rollouts of the same scene; [`DrivableMap`] builds it lazily, from
+//! the third rollout on (see [`DrivableMap::grid_for_rollout`]).
+//!
+//! # Examples
+//!
+//! ```
+//! use sim::area_grid::AreaGrid;
+//! use sim::drivable_map::{DrivableEntry, DrivableMap, MapLayer};
+//! use sim::geometry::{Point, Polygon};
+//! let square = |x0: f64| {
+//!     Polygon::new(vec![
+//!         Point::new(x0, 0.0), Point::new(x0 + 10.0, 0.0), Point::new(x0 + 10.0, 10.0), Point::new(x0, 10.0),
+//!     ])
+//!     .unwrap()
+//! };
+//! let entry = |x0: f64| DrivableEntry { token: "r".into(), layer: MapLayer::Roadblock, polygon: square(x0), lane: None };
+//! let map = DrivableMap::new(vec![entry(0.0), entry(8.0)]);
+//! let grid = AreaGrid::build(&map);
+//! let mut inside = Vec::new();
+//! grid.for_each_containing(&map, &Point::new(9.0, 5.0), |e| inside.push(e));
+//! assert_eq!(inside, [0, 1]);
+//! inside.clear();
+//! grid.for_each_containing(&map, &Point::new(10.0, 5.0), |e| inside.push(e)); // on the first one's edge
+//! assert_eq!(inside, [1]);
+//! ```
+
+use crate::drivable_map::DrivableMap;
+use crate::geometry::{Aabb, Point};
+
+/// How close an edge may come to a cell before the cell needs the exact test, metres.
+pub const MARGIN_M: f64 = 1e-6;
+/// Finest cell, metres.
+const MIN_CELL_M: f64 = 1.0;
+/// Most cells along either axis.
+const MAX_CELLS_PER_AXIS: usize = 512;
+
+const BOUNDARY_BIT: u32 = 1;
+
+/// The grid of one drivable map.
+#[derive(Clone, Debug, Default)]
+pub struct AreaGrid {
+    origin: Point,
+    inv_cell: f64,
+    nx: usize,
+    ny: usize,
+    /// Cell `c`'s items are `items[cell_start[c] .. cell_start[c + 1]]`, each `entry << 1 | boundary`, in entry
+    /// order.
+    cell_start: Vec<u32>,
+    items: Vec<u32>,
+}
+
+impl AreaGrid {
+    /// Builds the grid of `map` (entries are referred to by their index in `map.entries`).
+    pub fn build(map: &DrivableMap) -> AreaGrid {
+        let mut union: Option<Aabb> = None;
+        for e in &map.entries {
+            let a = *e.polygon.aabb();
+            union = Some(match union {
+                None => a,
+                Some(u) => Aabb {
+                    min: Point::new(u.min.x.min(a.min.x), u.min.y.min(a.min.y)),
+                    max: Point::new(u.max.x.max(a.max.x), u.max.y.max(a.max.y)),
+                },
+            });
+        }
+        let Some(union) = union else { return AreaGrid::default() };
+        let extent = (union.max.x - union.min.x).max(union.max.y - union.min.y);
+        if !extent.is_finite() || map.entries.len() >= (u32::MAX >> 1) as usize {
+            return AreaGrid::default();
+        }
+        let cell_m = MIN_CELL_M.max(extent / (MAX_CELLS_PER_AXIS - 2) as f64);
+        let inv_cell = 1.0 / cell_m;
+        let nx = (((union.max.x - union.min.x) * inv_cell).floor() as usize + 2).min(MAX_CELLS_PER_AXIS);
+        let ny = (((union.max.y - union.min.y) * inv_cell).floor() as usize + 2).min(MAX_CELLS_PER_AXIS);
+        let origin = union.min;
+        let margin = MARGIN_M * inv_cell;
+        // (cell, item) pairs, pushed in entry order.
+        let mut pairs: Vec<(u32, u32)> = Vec::new();
+        let to_grid = |p: &Point| ((p.x - origin.x) * inv_cell, (p.y - origin.y) * inv_cell);
+        // Cells [a, b] meeting [lo − margin, hi + margin], clamped to the grid (`as usize` truncates, which is
+        // floor for the non-negative values left after `max(0)`, and avoids a libm call on baseline x86-64).
+        let cell_range = |lo: f64, hi: f64, n: usize| {
+            let a = (lo - margin).max(0.0) as usize;
+            let b = ((hi + margin).max(0.0) as usize).min(n - 1);
+            (a.min(n - 1), b)
+        };
+        let mut boundary: Vec<bool> = Vec::new();
+        for (ei, e) in map.entries.iter().enumerate() {
+            let pa = e.polygon.aabb();
+            let (gx0, gy0) = to_grid(&pa.min);
+            let (gx1, gy1) = to_grid(&pa.max);
+            let (ix0, ix1) = cell_range(gx0, gx1, nx);
+            let (iy0, iy1) = cell_range(gy0, gy1, ny);
+            let (w, h) = (ix1 - ix0 + 1, iy1 - iy0 + 1);
+            boundary.clear();
+            boundary.resize(w * h, false);
+            for (a, b) in e.polygon.edges() {
+                let (ax, ay) = to_grid(a);
+                let (bx, by) = to_grid(b);
+                let (ylo, yhi) = (ay.min(by), ay.max(by));
+                let (r0, r1) = cell_range(ylo, yhi, ny);
+                for row in r0.max(iy0)..=r1.min(iy1) {
+                    // The segment's x-range within the row's band (inflated by the margin).
+                    let band_lo = (row as f64 - margin).max(ylo);
+                    let band_hi = (row as f64 + 1.0 + margin).min(yhi);
+                    // Edges spanning less than a cell in y: their whole x-range (a division by a small Δy would
+                    // amplify rounding); otherwise the interpolated range, accurate to ~1e-10 cells.
+                    let (xlo, xhi) = if (by - ay).abs() < 1.0 {
+                        (ax.min(bx), ax.max(bx))
+                    } else {
+                        let x_at = |y: f64| ax + ((y - ay) / (by - ay)).clamp(0.0, 1.0) * (bx - ax);
+                        let (p, q) = (x_at(band_lo), x_at(band_hi));
+                        (p.min(q), p.max(q))
+                    };
+                    let (c0, c1) = cell_range(xlo - margin, xhi + margin, nx);
+                    for col in c0.max(ix0)..=c1.min(ix1) {
+                        boundary[(row - iy0) * w + (col - ix0)] = true;
+                    }
+                }
+            }
+            let item = (ei as u32) << 1;
+            for row in 0..h {
+                let mut col = 0;
+                while col < w {
+                    let cell = ((iy0 + row) * nx + ix0 + col) as u32;
+                    if boundary[row * w + col] {
+                        pairs.push((cell, item | BOUNDARY_BIT));
+                        col += 1;
+                        continue;
+                    }
+                    let run_start = col;
+                    while col < w && !boundary[row * w + col] {
+                        col += 1;
+                    }
+                    let center = Point::new(
+                        origin.x + ((ix0 + run_start) as f64 + 0.5) * cell_m,
+                        origin.y + ((iy0 + row) as f64 + 0.5) * cell_m,
+                    );
+                    if e.polygon.contains_point(&center) {
+                        for c in run_start..col {
+                            pairs.push((((iy0 + row) * nx + ix0 + c) as u32, item));
+                        }
+                    }
+                }
+            }
+        }
+        // Counting sort by cell, stable: each cell's items stay in entry order.
+        let mut cell_start = vec![0u32; nx * ny + 1];
+        for &(c, _) in &pairs {
+            cell_start[c as usize + 1] += 1;
+        }
+        for i in 0..nx * ny {
+            cell_start[i + 1] += cell_start[i];
+        }
+        let mut fill = cell_start.clone();
+        let mut items = vec![0u32; pairs.len()];
+        for &(c, it) in &pairs {
+            items[fill[c as usize] as usize] = it;
+            fill[c as usize] += 1;
+        }
+        AreaGrid { origin, inv_cell, nx, ny, cell_start, items }
+    }
+
+    /// Calls `f(entry index)` for every entry of `map` whose polygon strictly contains `p`, in entry order.
+    /// `map` must be the map the grid was built from.
+    #[inline]
+    pub fn for_each_containing(&self, map: &DrivableMap, p: &Point, mut f: impl FnMut(usize)) {
+        let gx = (p.x - self.origin.x) * self.inv_cell;
+        let gy = (p.y - self.origin.y) * self.inv_cell;
+        // Outside the grid (or NaN): outside every polygon.
+        if !(gx >= 0.0 && gy >= 0.0 && gx < self.nx as f64 && gy < self.ny as f64) {
+            return;
+        }
+        let cell = gy as usize * self.nx + gx as usize;
+        let (s, t) = (self.cell_start[cell] as usize, self.cell_start[cell + 1] as usize);
+        for &it in &self.items[s..t] {
+            let e = (it >> 1) as usize;
+            if it & BOUNDARY_BIT == 0 || map.entries[e].polygon.contains_point(p) {
+                f(e);
+            }
+        }
+    }
+
+    /// Cells and listed (cell, polygon) pairs, for benchmarks and tests.
+    pub fn size(&self) -> (usize, usize) {
+        (self.nx * self.ny, self.items.len())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::drivable_map::{DrivableEntry, MapLayer};
+    use crate::geometry::Polygon;
+
+    fn lcg(seed: &mut u64) -> f64 {
+        *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (*seed >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    /// Lane-like strips at UTM-scale coordinates, at random angles, plus a star polygon.
+    fn map(seed: &mut u64) -> DrivableMap {
+        let (ox, oy) = (664_000.0 + lcg(seed) * 1e3, 3_997_000.0 + lcg(seed) * 1e3);
+        let mut entries = Vec::new();
+        for k in 0..12 {
+            let h = lcg(seed) * 6.3;
+            let (c, s) = (h.cos(), h.sin());
+            let (x0, y0) = (ox + lcg(seed) * 60.0, oy + lcg(seed) * 60.0);
+            let len = 20.0 + lcg(seed) * 80.0;
+            let width = 3.0 + lcg(seed) * 1.0;
+            let mut ring = Vec::new();
+            for i in 0..=20 {
+                let t = len * i as f64 / 20.0;
+                ring.push(Point::new(x0 + t * c - width / 2.0 * s, y0 + t * s + width / 2.0 * c));
+            }
+            for i in (0..=20).rev() {
+                let t = len * i as f64 / 20.0;
+                ring.push(Point::new(x0 + t * c + width / 2.0 * s, y0 + t * s - width / 2.0 * c));
+            }
+            let layer = if k % 3 == 0 { MapLayer::Roadblock } else { MapLayer::Lane };
+            entries.push(DrivableEntry {
+                token: format!("e{k}"),
+                layer,
+                polygon: Polygon::new(ring).unwrap(),
+                lane: None,
+            });
+        }
+        let star: Vec<Point> = (0..40)
+            .map(|i| {
+                let a = i as f64 * std::f64::consts::TAU / 40.0;
+                let r = if i % 2 == 0 { 30.0 } else { 8.0 };
+                Point::new(ox + 30.0 + r * a.cos(), oy + 30.0 + r * a.sin())
+            })
+            .collect();
+        entries.push(DrivableEntry {
+            token: "star".into(),
+            layer: MapLayer::Intersection,
+            polygon: Polygon::new(star).unwrap(),
+            lane: None,
+        });
+        DrivableMap::new(entries)
+    }
+
+    fn exact(map: &DrivableMap, p: &Point) -> Vec<usize> {
+        (0..map.entries.len()).filter(|&i| map.entries[i].polygon.contains_point(p)).collect()
+    }
+
+    fn gridded(grid: &AreaGrid, map: &DrivableMap, p: &Point) -> Vec<usize> {
+        let mut v = Vec::new();
+        grid.for_each_containing(map, p, |e| v.push(e));
+        v
+    }
+
+    #[test]
+    fn answers_equal_the_exact_test_everywhere_including_on_edges_and_vertices() {
+        let mut seed = 17u64;
+        for _ in 0..5 {
+            let m = map(&mut seed);
+            let grid = AreaGrid::build(&m);
+            let (cells, items) = grid.size();
+            assert!(cells > 0 && items > 0);
+            let u = m.entries.iter().fold(*m.entries[0].polygon.aabb(), |u, e| {
+                let a = e.polygon.aabb();
+                Aabb {
+                    min: Point::new(u.min.x.min(a.min.x), u.min.y.min(a.min.y)),
+                    max: Point::new(u.max.x.max(a.max.x), u.max.y.max(a.max.y)),
+                }
+            });
+            // Random points over (and around) the map.
+            for _ in 0..20_000 {
+                let p = Point::new(
+                    u.min.x - 5.0 + lcg(&mut seed) * (u.max.x - u.min.x + 10.0),
+                    u.min.y - 5.0 + lcg(&mut seed) * (u.max.y - u.min.y + 10.0),
+                );
+                assert_eq!(gridded(&grid, &m, &p), exact(&m, &p), "{p:?}");
+            }
+            // Vertices, edge midpoints and points a hair off the edges.
+            for e in &m.entries {
+                for (a, b) in e.polygon.edges() {
+                    let mid = Point::new((a.x + b.x) / 2.0, (a.y + b.y) / 2.0);
+                    for p in [*a, mid, Point::new(mid.x + 1e-9, mid.y), Point::new(mid.x, mid.y - 1e-7)] {
+                        assert_eq!(gridded(&grid, &m, &p), exact(&m, &p), "{p:?}");
+                    }
+                }
+            }
+            let nan = Point::new(f64::NAN, 0.0);
+            assert!(gridded(&grid, &m, &nan).is_empty());
+        }
+    }
+
+    #[test]
+    fn an_empty_map_has_an_empty_grid() {
+        let m = DrivableMap::default();
+        let g = AreaGrid::build(&m);
+        assert!(gridded(&g, &m, &Point::new(0.0, 0.0)).is_empty());
+    }
+}
