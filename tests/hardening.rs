@@ -10,8 +10,6 @@ use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
-/// Every folder under `dir` (not following links), for giving permissions back.
-
 fn scene_path(name: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scenarios/scenes").join(format!("{name}.json"))
 }

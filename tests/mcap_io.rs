@@ -59,8 +59,8 @@ fn json_to_mcap_to_json_is_lossless_and_scores_identically() {
         assert_eq!(std::fs::read(&copy).unwrap(), bytes, "{} changed in the round trip", orig.display());
     }
     // The library reads the MCAP file as all of its scenes, in order, and scores them exactly like the JSON.
-    let from_json = s2sim::run::score_paths(&[src.clone()], 1).unwrap();
-    let from_mcap = s2sim::run::score_paths(&[mcap.clone()], 2).unwrap();
+    let from_json = s2sim::run::score_paths(std::slice::from_ref(&src), 1).unwrap();
+    let from_mcap = s2sim::run::score_paths(std::slice::from_ref(&mcap), 2).unwrap();
     assert_eq!(rows_text(&from_mcap), rows_text(&from_json));
     let scenes = s2sim::inputs::load_all(&mcap).unwrap();
     assert_eq!(scenes.len(), originals.len());
@@ -72,7 +72,7 @@ fn a_corrupt_mcap_file_is_one_invalid_row_naming_the_file() {
     let d = tmp("bad");
     let bad = d.join("broken_log.mcap");
     std::fs::write(&bad, b"\x89MCAP0\r\n garbage").unwrap();
-    let rows = s2sim::run::score_paths(&[bad.clone()], 1).unwrap();
+    let rows = s2sim::run::score_paths(std::slice::from_ref(&bad), 1).unwrap();
     assert_eq!(rows.len(), 1);
     assert_eq!(rows[0].token, "broken_log");
     assert_eq!(rows[0].candidate, "*");

@@ -82,7 +82,7 @@ pub fn planner_with_options(name: &str, options: &PlannerOptions) -> Result<Box<
     }
     if let Some((_, feature)) = FEATURE_GATED_PLANNERS.iter().find(|(n, _)| *n == name) {
         // Reached only without the feature: with it, the learned planners returned above.
-        return Err(PlannerLookupError::NeedsFeature { planner: name.into(), feature: *feature });
+        return Err(PlannerLookupError::NeedsFeature { planner: name.into(), feature });
     }
     let planner = planner_by_name(name)?;
     if options.checkpoint.is_some() {

@@ -681,11 +681,10 @@ fn scene(
             0.0
         }
     };
-    let history: Vec<[f64; 3]> =
-        [15, 10, 5, 0].iter().map(|&k| st(t0 - k).map(|s| rear_axle(s))).collect::<Result<_, _>>()?;
+    let history: Vec<[f64; 3]> = [15, 10, 5, 0].iter().map(|&k| st(t0 - k).map(rear_axle)).collect::<Result<_, _>>()?;
     let expert: Vec<[f64; 3]> =
         (1..=8).map(|k| st(t0 + 5 * k).map(|s| relative_pose(&p0, &rear_axle(s)))).collect::<Result<_, _>>()?;
-    let path_poses: Vec<[f64; 3]> = ego.states.iter().filter(|s| s.step >= t0).map(|s| rear_axle(s)).collect();
+    let path_poses: Vec<[f64; 3]> = ego.states.iter().filter(|s| s.step >= t0).map(rear_axle).collect();
     let route = map.graph.route(&path_poses);
     if route.is_empty() {
         return Err(ConvertError::new(
@@ -765,7 +764,7 @@ fn scene(
     };
     let (json, parsed) = finish_scene_parsed(&raw, path)?;
     // The filter's poses: the current frame and the 4 s future at 10 Hz, what the scorer's 41 states cover.
-    let window: Vec<[f64; 3]> = (t0..=t0 + 40).map(|k| st(k).map(|s| rear_axle(s))).collect::<Result<_, _>>()?;
+    let window: Vec<[f64; 3]> = (t0..=t0 + 40).map(|k| st(k).map(rear_axle)).collect::<Result<_, _>>()?;
     let off = recorded_footprint_off_map(&parsed, &window, sc.dt);
     Ok((ConvertedScene { token, time_ns: (t0.max(0) as u64) * 100_000_000, json }, off))
 }

@@ -285,11 +285,8 @@ fn cameras(raw: Vec<RawCamera>) -> Result<CameraInputs> {
             return Err(FormatError::new(f("image"), "must name a PNG file (relative to the scene file)"));
         }
         let k = &c.intrinsics;
-        if !k.iter().flatten().all(|v| v.is_finite())
-            || !(k[0][0] > 0.0 && k[1][1] > 0.0)
-            || k[1][0] != 0.0
-            || k[2] != [0.0, 0.0, 1.0]
-        {
+        let positive_focal = k[0][0] > 0.0 && k[1][1] > 0.0;
+        if !k.iter().flatten().all(|v| v.is_finite()) || !positive_focal || k[1][0] != 0.0 || k[2] != [0.0, 0.0, 1.0] {
             return Err(FormatError::new(
                 f("intrinsics"),
                 "must be a finite pinhole K [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0",

@@ -289,7 +289,7 @@ mod tests {
         );
         // On PATH: plain `rerun`.
         let path_var = std::env::join_paths([&other, &venv.join("bin")]).unwrap();
-        assert_eq!(open_hint_in(file, Some(&path_var), &[venv.clone()]), "open with `rerun s2sim.rrd`");
+        assert_eq!(open_hint_in(file, Some(&path_var), std::slice::from_ref(&venv)), "open with `rerun s2sim.rrd`");
         // Nowhere: how to install it.
         let hint = open_hint_in(file, None, &[missing]);
         assert!(hint.contains("bash scripts/setup.sh") && hint.contains(".venv/bin/rerun"), "{hint}");

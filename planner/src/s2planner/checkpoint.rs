@@ -135,7 +135,7 @@ fn f16_to_f32(h: u16) -> f32 {
 
 /// Recognises the layout from its keys.
 pub fn detect_layout(keys: &[&str]) -> Option<CheckpointLayout> {
-    if keys.iter().any(|k| *k == "blocks.0.attn.qkv.weight") {
+    if keys.contains(&"blocks.0.attn.qkv.weight") {
         Some(CheckpointLayout::Official)
     } else if keys.iter().any(|k| k.ends_with("layer.0.attention.q_proj.weight")) {
         Some(CheckpointLayout::HuggingFace)

@@ -114,7 +114,7 @@ pub fn list_cache(dir: &Path) -> Result<CacheListing, String> {
                 continue;
             }
             let parts: Vec<&str> = line.split(['/', '\\']).filter(|s| !s.is_empty()).collect();
-            if parts.len() < 2 || parts.iter().any(|p| *p == "..") {
+            if parts.len() < 2 || parts.contains(&"..") {
                 listing.entries.push(CacheEntry {
                     token: line.to_string(),
                     file: Err(format!("{} line {}: {line:?} is not a cache path", csv.display(), n + 1)),

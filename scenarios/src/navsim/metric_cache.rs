@@ -53,11 +53,7 @@ pub struct MetricCache {
 impl MetricCache {
     /// For each drivable-map entry: whether it is a lane or lane connector whose token is a route lane id.
     pub fn on_route(&self) -> Vec<bool> {
-        self.drivable_map
-            .entries
-            .iter()
-            .map(|e| e.layer.is_lane() && self.route_lane_ids.iter().any(|id| *id == e.token))
-            .collect()
+        self.drivable_map.entries.iter().map(|e| e.layer.is_lane() && self.route_lane_ids.contains(&e.token)).collect()
     }
 
     /// The centerline as a polyline.
