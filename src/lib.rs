@@ -1,28 +1,23 @@
 //! # s2sim — simulation-in-the-loop evaluation of driving planners, NAVSIM v1.1 compatible
 //!
-//! The library behind the `s2sim` binary: [`evaluate`] turns a scenario into scored rows, [`report`] writes them.
-//! The simulator lives in the `sim` crate, the metrics in `scorer`, the planners in `planner`.
+//! The `s2sim` command line's own modules (one per subcommand that is not plain scoring: bench, compare, convert,
+//! report pages, rendering, stress runs, training, the viewer). The pipeline itself — scenes in, scored rows out —
+//! is the library crate `s2sim-eval`, re-exported here under the same module names ([`evaluate`], [`run`],
+//! [`report`], …); the simulator lives in `sim`, the metrics in `scorer`, the planners in `planner`.
+
+pub use s2sim_eval::{
+    evaluate, inputs, navsim_cache, navsim_csv, plan, progress, reference_cache, report, run, submission, vocabulary,
+};
 
 pub mod bench;
 pub mod compare;
 pub mod convert;
-pub mod evaluate;
 pub mod html_report;
-pub mod inputs;
 pub mod navsim_bench;
-pub mod navsim_cache;
-pub mod navsim_csv;
-pub mod plan;
-pub mod progress;
 #[cfg(feature = "reactive")]
 pub mod reactive;
-pub mod reference_cache;
 pub mod render;
-pub mod report;
-pub mod run;
 pub mod stress;
-pub mod submission;
 pub mod train;
 pub mod train_s2planner;
 pub mod viewer;
-pub mod vocabulary;
