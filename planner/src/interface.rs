@@ -201,10 +201,7 @@ pub trait Planner: Send + Sync {
 /// A pose in the world frame expressed in the frame `origin` (NAVSIM `convert_absolute_to_relative_se2_array`:
 /// `(p − o) @ R(o)`, heading `normalize_angle(h − h_o)`). Inverse of [`Pose2::compose`] up to rounding.
 pub fn to_ego_frame(origin: &Pose2, pose: &Pose2) -> Pose2 {
-    let (s, c) = origin.heading.sin_cos();
-    let dx = pose.x - origin.x;
-    let dy = pose.y - origin.y;
-    Pose2::new(dx * c + dy * s, dx * (-s) + dy * c, sim::angle::normalize_angle(pose.heading - origin.heading))
+    sim::frame::pose_in_ego(origin, pose)
 }
 
 /// Checks a planner's output: poses spanning exactly 4 s (the contract is 8 at 0.5 s; other samplings spanning

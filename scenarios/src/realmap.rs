@@ -254,9 +254,8 @@ pub fn wrap(a: f64) -> f64 {
 
 /// `pose` (world) expressed in the frame of `origin` (world), heading wrapped: NAVSIM's human trajectory.
 pub fn relative_pose(origin: &[f64; 3], pose: &[f64; 3]) -> [f64; 3] {
-    let (s, c) = origin[2].sin_cos();
-    let (dx, dy) = (pose[0] - origin[0], pose[1] - origin[1]);
-    [c * dx + s * dy, -s * dx + c * dy, wrap(pose[2] - origin[2])]
+    let (x, y) = sim::frame::xy_in_ego(&sim::Pose2::new(origin[0], origin[1], origin[2]), pose[0], pose[1]);
+    [x, y, wrap(pose[2] - origin[2])]
 }
 
 // ---------------------------------------------------------------------------------------------------------------

@@ -22,6 +22,7 @@ pub mod centerline;
 pub mod cholesky;
 pub mod drivable_map;
 pub mod format;
+pub mod frame;
 pub mod geometry;
 pub mod interpolation;
 pub mod limits;

@@ -35,8 +35,9 @@ impl Pose2 {
         Self { x, y, heading }
     }
 
-    /// Composes `self` (a frame in world) with a pose expressed in that frame: nuPlan's
-    /// `relative_to_absolute_poses` (heading through atan2 of the composed rotation, so in (−π, π]).
+    /// `self` is `world_from_ego`; returns `pose_in_self` in the world (`world_from_ego ∘ ego_from_pose`): nuPlan's
+    /// `relative_to_absolute_poses` (heading through atan2 of the composed rotation, so in (−π, π]). The inverse is
+    /// [`crate::frame::pose_in_ego`].
     pub fn compose(&self, pose_in_self: &Pose2) -> Pose2 {
         let (s, c) = self.heading.sin_cos();
         // nuPlan builds 3x3 matrices and multiplies them: world_from_ego @ ego_from_pose.

@@ -217,9 +217,7 @@ impl GroundRaster {
 }
 
 fn to_ego(world_from_ego: &Pose2, point_in_world: &Point) -> Point {
-    let (s, c) = world_from_ego.heading.sin_cos();
-    let (dx, dy) = (point_in_world.x - world_from_ego.x, point_in_world.y - world_from_ego.y);
-    Point::new(dx * c + dy * s, -dx * s + dy * c)
+    sim::frame::point_in_ego(world_from_ego, point_in_world)
 }
 
 fn raster_of(world_from_ego: &Pose2, map: &Map) -> GroundRaster {

@@ -29,10 +29,8 @@ impl Pose {
 
     /// `other` expressed in this pose's frame (heading wrapped to (−π, π]).
     pub fn relative(&self, other: &Pose) -> Pose {
-        let (s, c) = self.h.sin_cos();
-        let dx = other.x - self.x;
-        let dy = other.y - self.y;
-        Pose::new(dx * c + dy * s, -dx * s + dy * c, wrap(other.h - self.h))
+        let (x, y) = sim::frame::xy_in_ego(&sim::Pose2::new(self.x, self.y, self.h), other.x, other.y);
+        Pose::new(x, y, wrap(other.h - self.h))
     }
 }
 
