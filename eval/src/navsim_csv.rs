@@ -58,14 +58,6 @@ pub fn python_float(x: f64) -> String {
     }
 }
 
-fn field(s: &str) -> String {
-    if s.contains([',', '"', '\n', '\r']) {
-        format!("\"{}\"", s.replace('"', "\"\""))
-    } else {
-        s.to_string()
-    }
-}
-
 /// The CSV text.
 pub fn render_navsim_csv(rows: &[Row]) -> String {
     let mut out = NAVSIM_COLUMNS.join(",");
@@ -74,7 +66,7 @@ pub fn render_navsim_csv(rows: &[Row]) -> String {
     for r in rows {
         let s = r.result.as_ref().ok();
         let fields = [
-            field(&r.token),
+            crate::report::csv_field(&r.token),
             if s.is_some() { "True".into() } else { "False".into() },
             num(s.map(|s| s.nc)),
             num(s.map(|s| s.dac)),

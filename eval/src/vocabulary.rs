@@ -310,12 +310,18 @@ pub fn write_scores(
                     Ok(rows) => {
                         for (i, r) in rows.iter().enumerate() {
                             let v: Vec<String> = r.values().iter().map(|x| x.to_string()).collect();
-                            writeln!(w, "{},{i},true,{},", csv_cell(&s.token), v.join(","))?;
+                            writeln!(w, "{},{i},true,{},", crate::report::csv_field(&s.token), v.join(","))?;
                         }
                     }
                     Err(e) => {
                         invalid += 1;
-                        writeln!(w, "{},*,false,{},{}", csv_cell(&s.token), ",".repeat(7), csv_cell(e))?;
+                        writeln!(
+                            w,
+                            "{},*,false,{},{}",
+                            crate::report::csv_field(&s.token),
+                            ",".repeat(7),
+                            crate::report::csv_field(e)
+                        )?;
                     }
                 }
             }
@@ -398,14 +404,6 @@ pub fn write_scores(
     })
     .with_context(|| format!("writing {}", out.display()))?;
     Ok(invalid)
-}
-
-fn csv_cell(s: &str) -> String {
-    if s.contains([',', '"', '\n', '\r']) {
-        format!("\"{}\"", s.replace('"', "\"\""))
-    } else {
-        s.to_string()
-    }
 }
 
 /// The scenes of `inputs` scored against the vocabulary, one at a time (proposals in parallel), as an iterator

@@ -169,7 +169,7 @@ pub fn write_checkpoint(
     }
     let json = serde_json::to_string(meta).map_err(|e| werr(e.to_string()))?;
     let info = Some(HashMap::from([(META_KEY.to_string(), json)]));
-    let tmp = path.with_extension("safetensors.tmp");
-    safetensors::tensor::serialize_to_file(views, &info, &tmp).map_err(|e| werr(format!("{e:?}")))?;
-    std::fs::rename(&tmp, path).map_err(|e| werr(e.to_string()))
+    // One atomic writer for the project (sim::output): temp file beside it, synced, renamed.
+    let bytes = safetensors::tensor::serialize(views, &info).map_err(|e| werr(format!("{e:?}")))?;
+    sim::output::write_atomic(path, &bytes).map_err(|e| werr(e.to_string()))
 }
