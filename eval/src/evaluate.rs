@@ -99,7 +99,8 @@ pub fn scene_context<'a>(scenario: &Scenario, prepared: &'a PreparedScene) -> Re
     })
 }
 
-/// Computes the scene's EP reference (no cache).
+/// Computes the scene's EP reference (no cache). Its `entry.key` is empty: hashing the scene costs time, so the
+/// callers that cache it set the key ([`crate::reference_cache::scene_key`]).
 pub fn compute_reference(
     scenario: &Scenario,
     prepared: &PreparedScene,
@@ -108,7 +109,8 @@ pub fn compute_reference(
     let entry = |weighted: f64, raw: f64, nc: f64, dac: f64, traj: Vec<[f64; 3]>| CachedReference {
         schema: CACHE_SCHEMA.into(),
         s2sim_version: env!("CARGO_PKG_VERSION").into(),
-        key: scene_key(scenario),
+        // The cache key hashes the whole scene: computed only by callers that use a cache (`with_key`).
+        key: String::new(),
         token: scenario.token.clone(),
         weighted_progress_m: weighted,
         raw_progress_m: raw,
@@ -158,14 +160,16 @@ pub fn evaluate_scene(scenario: &Scenario) -> Result<SceneEvaluation, String> {
 pub fn evaluate_scene_cached(scenario: &Scenario, cache: Option<&ReferenceCache>) -> Result<SceneEvaluation, String> {
     let prepared = prepare(scenario).map_err(|e| e.to_string())?;
     let ctx = scene_context(scenario, &prepared)?;
-    let cached = cache.and_then(|c| c.get(&scene_key(scenario)));
+    let key = cache.map(|_| scene_key(scenario));
+    let cached = cache.zip(key.as_ref()).and_then(|(c, k)| c.get(k));
     let reference = match cached {
         Some(entry) => {
             SceneReference { weighted_progress_m: entry.weighted_progress_m, rollout: None, pdm_closed: None, entry }
         }
         None => {
-            let r = compute_reference(scenario, &prepared, &ctx)?;
-            if let Some(c) = cache {
+            let mut r = compute_reference(scenario, &prepared, &ctx)?;
+            if let (Some(c), Some(k)) = (cache, key) {
+                r.entry.key = k;
                 // A cache that cannot be written only costs time later; the scores are unaffected.
                 if let Err(e) = c.put(&r.entry) {
                     eprintln!("warning: reference cache not written for {}: {e}", scenario.token);

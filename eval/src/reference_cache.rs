@@ -185,6 +185,9 @@ impl ReferenceCache {
 
     /// Stores an entry atomically.
     pub fn put(&self, entry: &CachedReference) -> std::io::Result<()> {
+        if entry.key.is_empty() {
+            return Err(std::io::Error::other("a reference without its scene key cannot be cached"));
+        }
         let text = serde_json::to_vec_pretty(entry).map_err(std::io::Error::other)?;
         crate::report::write_atomic(&self.path(&entry.key), &text)
     }

@@ -117,7 +117,8 @@ fn evaluate_reference(scenario: &sim::Scenario, cache: &ReferenceCache) -> Resul
     }
     let prepared = sim::prepare::prepare(scenario).map_err(|e| e.to_string())?;
     let ctx = crate::evaluate::scene_context(scenario, &prepared)?;
-    let r = crate::evaluate::compute_reference(scenario, &prepared, &ctx)?;
+    let mut r = crate::evaluate::compute_reference(scenario, &prepared, &ctx)?;
+    r.entry.key = key;
     cache.put(&r.entry).map_err(|e| format!("writing the cache entry: {e}"))?;
     Ok(r.entry)
 }

@@ -193,11 +193,13 @@ pub struct ScenePlan {
 pub fn plan_scene(scenario: &Scenario, cache: Option<&ReferenceCache>) -> Result<ScenePlan, String> {
     let prepared = sim::prepare::prepare(scenario).map_err(|e| e.to_string())?;
     let ctx = scene_context(scenario, &prepared)?;
-    let reference = match cache.and_then(|c| c.get(&scene_key(scenario))) {
+    let key = cache.map(|_| scene_key(scenario));
+    let reference = match cache.zip(key.as_ref()).and_then(|(c, k)| c.get(k)) {
         Some(entry) => entry.weighted_progress_m,
         None => {
-            let r = compute_reference(scenario, &prepared, &ctx)?;
-            if let Some(c) = cache {
+            let mut r = compute_reference(scenario, &prepared, &ctx)?;
+            if let (Some(c), Some(k)) = (cache, key) {
+                r.entry.key = k;
                 let _ = c.put(&r.entry);
             }
             r.weighted_progress_m
