@@ -74,6 +74,16 @@ if [ "${S2SIM_SKIP_PYTHON_PACKAGE:-0}" != "1" ]; then
     || { cat .venv/maturin.log >&2; echo "setup: building the Python package failed" >&2; exit 1; }
   .venv/bin/python -c "import s2sim; print('setup: python s2sim', s2sim.__version__)"
 fi
+# Ray, pinned, for the optional `s2sim.ray` (sharded scoring on a Ray cluster; python/tests/test_ray.py): a binary
+# wheel (~250 MB installed) with pure-Python dependencies, no compile; `import s2sim` works without it. Set
+# S2SIM_SKIP_RAY=1 to leave it out (the Ray tests then skip loudly, and fail under .ci/run's S2SIM_REQUIRE_PYTHON=1).
+RAY_VERSION="2.61.0"
+if [ "${S2SIM_SKIP_RAY:-0}" != "1" ]; then
+  if ! .venv/bin/python -c "import importlib.metadata as m, sys; sys.exit(m.version('ray') != '$RAY_VERSION')" 2>/dev/null; then
+    .venv/bin/pip install --quiet "ray==$RAY_VERSION"
+  fi
+  .venv/bin/python -c "import importlib.metadata as m; print('setup: python ray', m.version('ray'))"
+fi
 # Headless Chromium for the report's browser test (tests/report.rs), from the distribution's packages (Debian:
 # `chromium`). Installed only when missing and apt-get can run (root); otherwise the test skips loudly (and fails
 # under .ci/run, which sets S2SIM_REQUIRE_BROWSER=1). Set S2SIM_SKIP_BROWSER=1 to leave it out.

@@ -7,6 +7,9 @@ Load scenes once, score many proposals against them inside a training loop::
     vocab = np.load("vocab_8192.npy")                 # (N, 8, 3) float32, ego rear-axle frame, 0.5 ... 4.0 s
     targets = s2sim.score_proposals(scene, vocab)    # dict of (N,) float64 arrays: nc, dac, ..., pdms
     rows = s2sim.score("scenarios/scenes", threads=0) # the CLI's columns as numpy arrays
+
+A corpus on a Ray cluster, sharded, resumable, merged into the CLI's CSV: `s2sim.ray.score_folder` (`import
+s2sim.ray`; Ray is optional and only that module needs it).
 """
 
 from __future__ import annotations

@@ -206,6 +206,86 @@ fn _score_paths(
     Ok(rows_out(rows))
 }
 
+/// The inputs `s2sim score PATHS` reads, in its order (`s2sim::inputs::collect`): `(path, None)` per scene file,
+/// `(path, reason)` per path that yields an invalid row (a folder without scenario files, a link not followed, ...).
+/// `follow_symlinks` is the CLI's `--follow-symlinks`.
+#[pyfunction]
+#[pyo3(signature = (paths, follow_symlinks=false))]
+fn _list_inputs(paths: Vec<PathBuf>, follow_symlinks: bool) -> Vec<(PathBuf, Option<String>)> {
+    s2sim::inputs::collect_with(&paths, s2sim::inputs::WalkOptions { follow_symlinks })
+        .into_iter()
+        .map(|i| match i {
+            s2sim::inputs::Input::File(p) => (p, None),
+            s2sim::inputs::Input::Problem { path, error } => (path, Some(error)),
+        })
+        .collect()
+}
+
+/// Scores inputs as listed by `_list_inputs` (a slice of them: one shard), exactly as `s2sim score` scores them
+/// (rows as `_score_paths`, in input order).
+#[pyfunction]
+#[pyo3(signature = (inputs, threads=0, submission=None, planner=None))]
+fn _score_inputs(
+    py: Python<'_>,
+    inputs: Vec<(PathBuf, Option<String>)>,
+    threads: usize,
+    submission: Option<String>,
+    planner: Option<String>,
+) -> PyResult<Vec<RowTuple>> {
+    let inputs: Vec<s2sim::inputs::Input> = inputs
+        .into_iter()
+        .map(|(path, problem)| match problem {
+            None => s2sim::inputs::Input::File(path),
+            Some(error) => s2sim::inputs::Input::Problem { path, error },
+        })
+        .collect();
+    let args = s2sim::plan::SourceArgs { planner, checkpoint: None, submission: submission.map(PathBuf::from) };
+    let source = args.open().map_err(|e| PyValueError::new_err(format!("{e:#}")))?;
+    let pool = pool(threads)?;
+    let rows = py.detach(|| {
+        pool.install(|| match source.is_files() {
+            true => s2sim::run::score_inputs(&inputs, None, &|| {}),
+            false => s2sim::plan::score_inputs_from(&inputs, source.as_source(), None, &|| {}, None),
+        })
+    });
+    Ok(rows_out(rows))
+}
+
+/// Renders rows (as `_score_paths` returns them) the way `s2sim score --format FORMAT` writes them
+/// (`s2sim::report::render`): `csv` (with the `average` row), `json` (with the summary) or `navsim-csv`.
+#[pyfunction]
+#[pyo3(signature = (rows, format="csv"))]
+fn _render(rows: Vec<RowTuple>, format: &str) -> PyResult<String> {
+    use s2sim::report::Format;
+    let format = match format {
+        "csv" => Format::Csv,
+        "json" => Format::Json,
+        "navsim-csv" => Format::NavsimCsv,
+        other => return Err(PyValueError::new_err(format!("format {other:?}: expected csv, json or navsim-csv"))),
+    };
+    let rows: Vec<s2sim::evaluate::Row> = rows
+        .into_iter()
+        .enumerate()
+        .map(|(i, (token, candidate, valid, m, error))| {
+            let result = match valid {
+                true if m.len() == 7 => Ok(scorer::PdmScore {
+                    nc: m[0],
+                    dac: m[1],
+                    ddc: m[2],
+                    ep: m[3],
+                    ttc: m[4],
+                    comfort: m[5],
+                    pdms: m[6],
+                }),
+                true => return Err(PyValueError::new_err(format!("rows[{i}]: {} metrics, expected 7", m.len()))),
+                false => Err(error),
+            };
+            Ok(s2sim::evaluate::Row { token, candidate, result })
+        })
+        .collect::<PyResult<_>>()?;
+    Ok(s2sim::report::render(&rows, format))
+}
+
 /// Scores loaded scenes' own candidates (rows as `_score_paths`).
 #[pyfunction]
 #[pyo3(signature = (scenes, threads=0))]
@@ -282,6 +362,9 @@ fn _s2sim(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(load_scenes, m)?)?;
     m.add_function(wrap_pyfunction!(_score_paths, m)?)?;
     m.add_function(wrap_pyfunction!(_score_scenes, m)?)?;
+    m.add_function(wrap_pyfunction!(_list_inputs, m)?)?;
+    m.add_function(wrap_pyfunction!(_score_inputs, m)?)?;
+    m.add_function(wrap_pyfunction!(_render, m)?)?;
     m.add_function(wrap_pyfunction!(_score_proposals, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
