@@ -9,6 +9,7 @@ use std::collections::HashSet;
 
 use nalgebra::Vector2;
 use sim::drivable_map::{DrivableMap, MapLayer};
+use sim::geometry::Quad;
 use sim::observation::Observation;
 
 use crate::ego_area::EgoAreaFlags;
@@ -43,20 +44,23 @@ pub fn time_to_collision(
     let mut score: f64 = 1.0;
     let mut first: Option<usize> = None;
     let mut first_offset = None;
-    // The projected box of step t and offset k (the same arithmetic for the sweep and for the tests).
-    let projected = |ego: &EgoBox, k: usize| {
-        let (s, c) = ego.heading.sin_cos();
-        let dxy = Vector2::new(c * ego.speed_mps, s * ego.speed_mps);
-        ego.quad.translated(&(dxy * (k as f64 * dt_s)))
-    };
-    let sweep = union_aabb(boxes.iter().flat_map(|b| OFFSETS_STEPS.map(|k| projected(b, k).aabb())));
+    // The projected boxes of every step and offset, computed once: the sweep bounds them, the tests use them.
+    let projected: Vec<[Quad; OFFSETS_STEPS.len()]> = boxes
+        .iter()
+        .map(|ego| {
+            let (s, c) = ego.heading.sin_cos();
+            let dxy = Vector2::new(c * ego.speed_mps, s * ego.speed_mps);
+            OFFSETS_STEPS.map(|k| ego.quad.translated(&(dxy * (k as f64 * dt_s))))
+        })
+        .collect();
+    let sweep = union_aabb(projected.iter().flatten().map(|q| q.aabb()));
     let query = observation.box_query(&sweep);
     let mut meeting = Vec::new();
     for (t, ego) in boxes.iter().enumerate() {
         let mut in_intersection: Option<bool> = None;
-        for k in OFFSETS_STEPS {
+        for (ki, k) in OFFSETS_STEPS.into_iter().enumerate() {
             let Some(frame) = observation.frames.get(t + k) else { continue };
-            let quad = projected(ego, k);
+            let quad = projected[t][ki];
             query.boxes_meeting(t + k, &quad.aabb(), &mut meeting);
             for ob in meeting.iter().map(|&i| &frame[i]) {
                 if !quad.intersects(&ob.quad) {
