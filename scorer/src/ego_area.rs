@@ -200,7 +200,7 @@ mod tests {
     #[test]
     fn the_grid_gives_the_exact_flags() {
         let (map, on_route) = road();
-        let grid = AreaGrid::build(&map);
+        let grid = AreaGrid::build(&map).expect("a small map gets a grid");
         let mut seed = 3u64;
         let mut next = || {
             seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);

@@ -28,7 +28,7 @@
 //! };
 //! let entry = |x0: f64| DrivableEntry { token: "r".into(), layer: MapLayer::Roadblock, polygon: square(x0), lane: None };
 //! let map = DrivableMap::new(vec![entry(0.0), entry(8.0)]);
-//! let grid = AreaGrid::build(&map);
+//! let grid = AreaGrid::build(&map).unwrap();
 //! let mut inside = Vec::new();
 //! grid.for_each_containing(&map, &Point::new(9.0, 5.0), |e| inside.push(e));
 //! assert_eq!(inside, [0, 1]);
@@ -47,6 +47,10 @@ const MIN_CELL_M: f64 = 1.0;
 /// Most cells along either axis.
 const MAX_CELLS_PER_AXIS: usize = 512;
 
+/// Most cells under all polygons' bounding boxes together (≈ 16 polygons each covering the whole grid, at most
+/// ~34 MB of build buffers; real maps need ~10⁵); above it the map is served by the exact tests.
+pub const MAX_CELL_VISITS: usize = 1 << 22;
+
 const BOUNDARY_BIT: u32 = 1;
 
 /// The grid of one drivable map.
@@ -63,8 +67,10 @@ pub struct AreaGrid {
 }
 
 impl AreaGrid {
-    /// Builds the grid of `map` (entries are referred to by their index in `map.entries`).
-    pub fn build(map: &DrivableMap) -> AreaGrid {
+    /// Builds the grid of `map` (entries are referred to by their index in `map.entries`), or `None` when the map
+    /// is one the grid does not serve (a non-finite extent, more than [`MAX_CELL_VISITS`] cells under the
+    /// polygons' bounding boxes): callers then use the exact tests, so time and memory stay bounded on any map.
+    pub fn build(map: &DrivableMap) -> Option<AreaGrid> {
         let mut union: Option<Aabb> = None;
         for e in &map.entries {
             let a = *e.polygon.aabb();
@@ -76,10 +82,11 @@ impl AreaGrid {
                 },
             });
         }
-        let Some(union) = union else { return AreaGrid::default() };
+        // No polygons: the empty grid is exact (no point is inside anything).
+        let Some(union) = union else { return Some(AreaGrid::default()) };
         let extent = (union.max.x - union.min.x).max(union.max.y - union.min.y);
         if !extent.is_finite() || map.entries.len() >= (u32::MAX >> 1) as usize {
-            return AreaGrid::default();
+            return None;
         }
         let cell_m = MIN_CELL_M.max(extent / (MAX_CELLS_PER_AXIS - 2) as f64);
         let inv_cell = 1.0 / cell_m;
@@ -97,6 +104,16 @@ impl AreaGrid {
             let b = ((hi + margin).max(0.0) as usize).min(n - 1);
             (a.min(n - 1), b)
         };
+        // Cells under each polygon's bounding box: the build's work and the most (cell, polygon) pairs it lists.
+        let cells_of = |e: &crate::drivable_map::DrivableEntry| {
+            let pa = e.polygon.aabb();
+            let ((gx0, gy0), (gx1, gy1)) = (to_grid(&pa.min), to_grid(&pa.max));
+            let ((ix0, ix1), (iy0, iy1)) = (cell_range(gx0, gx1, nx), cell_range(gy0, gy1, ny));
+            (ix1 - ix0 + 1) * (iy1 - iy0 + 1)
+        };
+        if map.entries.iter().map(cells_of).sum::<usize>() > MAX_CELL_VISITS {
+            return None;
+        }
         let mut boundary: Vec<bool> = Vec::new();
         for (ei, e) in map.entries.iter().enumerate() {
             let pa = e.polygon.aabb();
@@ -171,7 +188,7 @@ impl AreaGrid {
             items[fill[c as usize] as usize] = it;
             fill[c as usize] += 1;
         }
-        AreaGrid { origin, inv_cell, nx, ny, cell_start, items }
+        Some(AreaGrid { origin, inv_cell, nx, ny, cell_start, items })
     }
 
     /// Calls `f(entry index)` for every entry of `map` whose polygon strictly contains `p`, in entry order.
@@ -269,7 +286,7 @@ mod tests {
         let mut seed = 17u64;
         for _ in 0..5 {
             let m = map(&mut seed);
-            let grid = AreaGrid::build(&m);
+            let grid = AreaGrid::build(&m).expect("a small map gets a grid");
             let (cells, items) = grid.size();
             assert!(cells > 0 && items > 0);
             let u = m.entries.iter().fold(*m.entries[0].polygon.aabb(), |u, e| {
@@ -302,9 +319,36 @@ mod tests {
     }
 
     #[test]
+    fn a_map_too_big_for_the_budget_gets_no_grid_and_its_map_answers_exactly() {
+        // 20 squares of 500 m, each over the whole grid: 20 × 512² cells > MAX_CELL_VISITS.
+        let entries: Vec<DrivableEntry> = (0..20)
+            .map(|i| {
+                let o = i as f64 * 0.01;
+                let ring = vec![
+                    Point::new(o, 0.0),
+                    Point::new(o + 500.0, 0.0),
+                    Point::new(o + 500.0, 500.0),
+                    Point::new(o, 500.0),
+                ];
+                DrivableEntry {
+                    token: format!("r{i}"),
+                    layer: MapLayer::Roadblock,
+                    polygon: Polygon::new(ring).unwrap(),
+                    lane: None,
+                }
+            })
+            .collect();
+        let m = DrivableMap::new(entries);
+        assert!(AreaGrid::build(&m).is_none());
+        for _ in 0..5 {
+            assert!(m.grid_for_rollout().is_none());
+        }
+    }
+
+    #[test]
     fn an_empty_map_has_an_empty_grid() {
         let m = DrivableMap::default();
-        let g = AreaGrid::build(&m);
+        let g = AreaGrid::build(&m).expect("the empty grid");
         assert!(gridded(&g, &m, &Point::new(0.0, 0.0)).is_empty());
     }
 }

@@ -59,7 +59,7 @@ pub struct DrivableEntry {
 pub struct DrivableMap {
     pub entries: Vec<DrivableEntry>,
     /// The point-query grid, built on demand ([`DrivableMap::grid_for_rollout`]).
-    grid: BuiltAfter<AreaGrid>,
+    grid: BuiltAfter<Option<AreaGrid>>,
 }
 
 /// Rollouts served by the exact tests alone before the grid is built (two rollouts, as NAVSIM scores per scene,
@@ -128,7 +128,7 @@ impl DrivableMap {
     /// rollout. `None` means: use the exact tests (`Polygon::contains_point`) directly. Either way the answers are
     /// the same (see [`crate::area_grid`]).
     pub fn grid_for_rollout(&self) -> Option<&AreaGrid> {
-        self.grid.get_after(GRID_AFTER_ROLLOUTS, || AreaGrid::build(self))
+        self.grid.get_after(GRID_AFTER_ROLLOUTS, || AreaGrid::build(self)).and_then(Option::as_ref)
     }
 
     /// Lane entries whose polygon covers `point` (shapely `intersects` with a point), in map order.
