@@ -56,11 +56,13 @@ pub struct Observation {
     pub frames: Vec<Vec<ObservedBox>>,
     /// Each track's bounding box over all frames and its box in each frame ([`Observation::box_query`]), built
     /// once the observation has served a few rollouts.
-    tracks_index: BuiltAfter<TrackIndex>,
+    tracks_index: BuiltAfter<Option<TrackIndex>>,
 }
 
 /// Queries (two per rollout: NC and TTC) answered by scanning before the track index is built.
 pub const INDEX_AFTER_QUERIES: usize = 4;
+/// Most frame × track slots of the index (16 MB); an observation with more is scanned in full.
+const MAX_INDEX_SLOTS: usize = 1 << 22;
 /// Most candidate tracks a query keeps as a list; more, and every frame is scanned in full.
 const MAX_CANDIDATE_TRACKS: usize = 64;
 
@@ -149,13 +151,17 @@ impl Observation {
     /// [`BoxQuery::boxes_meeting`]). Once the observation has answered [`INDEX_AFTER_QUERIES`] such requests, it
     /// keeps only the tracks whose boxes ever meet `sweep`, and a query visits those tracks' boxes alone.
     pub fn box_query(&self, sweep: &Aabb) -> BoxQuery<'_> {
-        let candidates =
-            self.tracks_index.get_after(INDEX_AFTER_QUERIES, || TrackIndex::build(self)).and_then(|index| {
-                let tracks: Vec<u32> = (0..index.track_aabb.len() as u32)
-                    .filter(|&c| index.track_aabb[c as usize].intersects(sweep))
-                    .collect();
-                (tracks.len() <= MAX_CANDIDATE_TRACKS).then_some((index, tracks))
-            });
+        // An observation too large for the index (frames × tracks above MAX_INDEX_SLOTS) is always scanned.
+        let build = || {
+            (self.frames.len().saturating_mul(self.tracks.len()) <= MAX_INDEX_SLOTS).then(|| TrackIndex::build(self))
+        };
+        let index = self.tracks_index.get_after(INDEX_AFTER_QUERIES, build).and_then(Option::as_ref);
+        let candidates = index.and_then(|index| {
+            let tracks: Vec<u32> = (0..index.track_aabb.len() as u32)
+                .filter(|&c| index.track_aabb[c as usize].intersects(sweep))
+                .collect();
+            (tracks.len() <= MAX_CANDIDATE_TRACKS).then_some((index, tracks))
+        });
         BoxQuery { observation: self, candidates }
     }
 }
