@@ -32,7 +32,7 @@ for n in (1, 64, 1024, 8192):
     for _ in range(args.repeat):
         t0 = time.perf_counter_ns()
         a = np.ascontiguousarray(props, dtype="<f4")
-        out, rust_ns = _score_proposals(scene, a.tobytes(), n, True, 0.5, args.threads)
+        out, rust_ns = _score_proposals(scene, a, True, 0.5, args.threads)
         _ = {k: np.frombuffer(b, dtype="<f8") for k, b in zip(s2sim.PROPOSAL_METRICS, out)}
         calls.append(time.perf_counter_ns() - t0)
         rusts.append(rust_ns)

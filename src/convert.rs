@@ -149,7 +149,7 @@ fn json_scene(path: &Path) -> Result<ConvertedScene, String> {
 }
 
 fn mcap_log(path: &Path) -> Result<ConvertedLog, String> {
-    let msgs = read_scenes(path)?;
+    let msgs = read_scenes(path).map_err(|e| e.to_string())?;
     let mut scenes = Vec::with_capacity(msgs.len());
     for (i, m) in msgs.into_iter().enumerate() {
         let raw = sim::format::parse_raw(&m.json).map_err(|e| format!("{}: message {i}: {e}", path.display()))?;
@@ -257,7 +257,7 @@ pub fn run_convert(cmd: ConvertCommand) -> anyhow::Result<bool> {
                 if let Some(dir) = &output.out {
                     // Names from tokens stay inside DIR; a scene that cannot be written is reported and the rest go on.
                     let mut write = |token: &str, ext: &str, data: &dyn Fn(&Path) -> Result<(), String>| {
-                        let result = sim::output::path_in(dir, token, ext).and_then(|p| {
+                        let result = sim::output::path_in(dir, token, ext).map_err(|e| e.to_string()).and_then(|p| {
                             if !written.insert(p.clone()) {
                                 return Err(format!(
                                     "{}: another scene of this run was written there (token `{}`); not overwritten",
@@ -281,7 +281,9 @@ pub fn run_convert(cmd: ConvertCommand) -> anyhow::Result<bool> {
                             }
                         }
                         OutFormat::Mcap => {
-                            write(&log.log_id, ".mcap", &|p| write_scenes(p, &messages(&log.scenes), source));
+                            write(&log.log_id, ".mcap", &|p| {
+                                write_scenes(p, &messages(&log.scenes), source).map_err(|e| e.to_string())
+                            });
                         }
                     }
                 }

@@ -5,6 +5,7 @@
 //! is the library crate `s2sim-eval`, re-exported here under the same module names ([`evaluate`], [`run`],
 //! [`report`], …); the simulator lives in `sim`, the metrics in `scorer`, the planners in `planner`.
 
+pub use s2sim_eval::EvalError;
 pub use s2sim_eval::{
     evaluate, inputs, navsim_cache, navsim_csv, plan, progress, reference_cache, report, run, submission, vocabulary,
 };
@@ -14,6 +15,7 @@ pub mod compare;
 pub mod convert;
 pub mod html_report;
 pub mod navsim_bench;
+pub mod plan_cmd;
 #[cfg(feature = "reactive")]
 pub mod reactive;
 pub mod render;

@@ -449,7 +449,7 @@ fn prepare_cmd(paths: Vec<PathBuf>, cache_dir: PathBuf, threads: usize, print_ke
             Err(e) => {
                 failed += 1;
                 s2sim::report::note(&format!("error: {token}: {e}"));
-                out.push_str(&format!("{},,,{}\n", csv_field(token), csv_field(e)));
+                out.push_str(&format!("{},,,{}\n", csv_field(token), csv_field(&e.to_string())));
             }
         }
     }
@@ -487,7 +487,7 @@ fn main() -> ExitCode {
         Command::Score { paths, out, format, threads, cache, rerun, source, navsim_cache: None, .. } => {
             score(paths, out, format, threads, cache, rerun, source)
         }
-        Command::Plan(args) => require_existing(&args.paths).and_then(|()| s2sim::plan::run_plan(&args)),
+        Command::Plan(args) => require_existing(&args.paths).and_then(|()| s2sim::plan_cmd::run_plan(&args)),
         Command::View(args) => require_existing(&args.paths).and_then(|()| s2sim::viewer::run_view(&args)),
         Command::Prepare { paths, cache, threads, print_keys } => prepare_cmd(paths, cache, threads, print_keys),
         Command::Convert(cmd) => s2sim::convert::run_convert(cmd),

@@ -55,6 +55,10 @@ pub struct TrainArgs {
     /// libtorch threads (results are deterministic for a seed and a thread count).
     #[arg(long, default_value_t = 1)]
     pub threads: i32,
+    /// Where `--planner s2planner` trains: cpu (default), cuda or cuda:N (a CUDA libtorch and a visible GPU; an
+    /// unavailable device is an error before anything is read). ego-mlp trains on the CPU.
+    #[arg(long, default_value = "cpu", value_name = "DEVICE")]
+    pub device: String,
 }
 
 /// `s2sim compute-report`.
@@ -84,6 +88,9 @@ pub struct ComputeReportArgs {
     /// Write the report (Markdown) here as well as to stdout.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Where `s2planner` runs: cpu (default), cuda or cuda:N. Other planners run on the CPU.
+    #[arg(long, value_name = "DEVICE")]
+    pub device: Option<String>,
 }
 
 #[cfg(not(feature = "torch"))]
@@ -195,12 +202,19 @@ mod with_torch {
             ego_mlp::NAME,
             planner::s2planner::NAME
         );
+        anyhow::ensure!(
+            args.device.trim() == "cpu",
+            "--device {}: ego-mlp trains on the CPU (--device applies to --planner s2planner)",
+            args.device
+        );
         let inputs = collect(&args.scenes);
         let mut problems = Vec::new();
         let loaded: Vec<Result<Vec<Result<Sample, String>>, String>> = inputs
             .par_iter()
             .map(|i| match i {
-                Input::File(p) => load_all(p).map(|ss| ss.iter().map(ego_mlp::sample_from).collect()),
+                Input::File(p) => {
+                    load_all(p).map(|ss| ss.iter().map(ego_mlp::sample_from).collect()).map_err(|e| e.to_string())
+                }
                 Input::Problem { path, error } => Err(format!("{}: {error}", path.display())),
             })
             .collect();
@@ -301,7 +315,7 @@ mod with_torch {
         }
         anyhow::ensure!(args.iterations > 0 && args.batch > 0, "--iterations and --batch must be ≥ 1");
         let (_, rss_start) = memory_kib();
-        let options = planner::PlannerOptions { checkpoint: args.checkpoint.clone() };
+        let options = planner::PlannerOptions { checkpoint: args.checkpoint.clone(), device: args.device.clone() };
         let planner = planner::planner_with_options(&args.planner, &options)?;
         let ego = if args.planner == ego_mlp::NAME {
             Some(EgoMlpPlanner::load(args.checkpoint.as_ref().expect("checked by the registry"))?)

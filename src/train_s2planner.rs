@@ -34,6 +34,8 @@ pub fn resolve_config(spec: &str) -> anyhow::Result<S2PlannerConfig> {
 }
 
 pub fn run_train(args: &TrainArgs) -> anyhow::Result<bool> {
+    // An unavailable device fails here, before any scene is read.
+    let device = planner::s2planner::resolve_device(&args.device)?;
     let cfg = resolve_config(&args.config)?;
     let inputs = collect(&args.scenes);
     let mut problems = Vec::new();
@@ -42,7 +44,7 @@ pub fn run_train(args: &TrainArgs) -> anyhow::Result<bool> {
     let loaded: Vec<Result<Vec<sim::Scenario>, String>> = inputs
         .par_iter()
         .map(|i| match i {
-            Input::File(p) => load_all(p),
+            Input::File(p) => load_all(p).map_err(|e| e.to_string()),
             Input::Problem { path, error } => Err(format!("{}: {error}", path.display())),
         })
         .collect();
@@ -88,7 +90,7 @@ pub fn run_train(args: &TrainArgs) -> anyhow::Result<bool> {
         args.seed
     );
     tch::manual_seed(args.seed as i64);
-    let mut model = S2Planner::new(cfg.clone())?;
+    let mut model = S2Planner::new_on(cfg.clone(), device)?;
     if let Some(b) = &args.backbone_checkpoint {
         let (layout, report) = model.load_backbone(b)?;
         eprintln!("train: backbone from {} ({layout:?} layout, {} keys)", b.display(), report.loaded.len());
@@ -135,12 +137,13 @@ pub fn run_train(args: &TrainArgs) -> anyhow::Result<bool> {
 
 pub fn run_compute_report(args: &ComputeReportArgs) -> anyhow::Result<bool> {
     anyhow::ensure!(args.iterations > 0 && args.batch > 0, "--iterations and --batch must be ≥ 1");
+    let device = planner::s2planner::resolve_device(args.device.as_deref().unwrap_or("cpu"))?;
     let (_, rss_start) = memory_kib();
     let model = match &args.checkpoint {
-        Some(c) => S2Planner::load(c)?,
+        Some(c) => S2Planner::load_on(c, device)?,
         None => {
             tch::manual_seed(0);
-            S2Planner::new(resolve_config(&args.config)?)?
+            S2Planner::new_on(resolve_config(&args.config)?, device)?
         }
     };
     let (_, rss_loaded) = memory_kib();

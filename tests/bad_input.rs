@@ -317,19 +317,7 @@ fn out_is_written_atomically_in_both_formats() {
     assert_eq!(doc["summary"]["valid"], 1);
     assert_eq!(doc["summary"]["invalid"], 1);
     for r in rows {
-        for k in [
-            "token",
-            "candidate",
-            "valid",
-            "no_at_fault_collisions",
-            "drivable_area_compliance",
-            "driving_direction_compliance",
-            "ego_progress",
-            "time_to_collision",
-            "comfort",
-            "score",
-            "error",
-        ] {
+        for k in s2sim::report::CSV_COLUMNS {
             assert!(r.get(k).is_some(), "row lacks {k}: {r}");
         }
     }

@@ -323,8 +323,9 @@ fn readme_planner_rows_are_what_the_script_regenerates() {
     let table = text(&o.stdout);
     assert!(o.status.success(), "scripts/planner_table.sh failed:\n{table}\n{}", text(&o.stderr));
     let rows: Vec<&str> = table.lines().collect();
-    // Three planners on each of the two scene sets, and ego-mlp (seed 0) where this build can train it.
-    assert_eq!(rows.len(), if cfg!(feature = "torch") { 7 } else { 6 }, "{table}");
+    // Three planners on each of the two scene sets; where this build can train them, ego-mlp (seed 0) and its
+    // three held-out comparisons, three s2planner seeds and their held-out comparisons.
+    assert_eq!(rows.len(), if cfg!(feature = "torch") { 16 } else { 6 }, "{table}");
     let readme = std::fs::read_to_string(root.join("README.md")).unwrap();
     let stale: Vec<&str> = rows.iter().copied().filter(|r| !readme.lines().any(|l| l == *r)).collect();
     assert!(

@@ -245,7 +245,9 @@ fn check_rows(path: &Path, rows: &[s2sim::evaluate::Row]) {
     let shown = path.display().to_string();
     for r in rows {
         match &r.result {
-            Err(e) => assert!(e.contains(&shown), "{}: invalid row does not name the file: {e}", path.display()),
+            Err(e) => {
+                assert!(e.to_string().contains(&shown), "{}: invalid row does not name the file: {e}", path.display())
+            }
             Ok(s) => {
                 for v in [s.nc, s.dac, s.ddc, s.ep, s.ttc, s.comfort, s.pdms] {
                     assert!(v.is_finite(), "{}: valid row with a non-finite number: {s:?}", path.display());

@@ -28,45 +28,15 @@ fn without_the_torch_feature_train_says_how_to_get_it() {
     assert_eq!(out.status.code(), Some(2));
 }
 
-/// `n` scenes on a wide straight road over 4 logs: the expert follows an arc whose curvature depends on the
-/// command, at the current speed.
+/// `n` scenes of `planner::training_scenes` (a wide straight road, 4 logs; the expert follows an arc whose
+/// curvature depends on the command, at the current speed), written as `sNNN.json`.
 #[cfg(feature = "torch")]
 fn write_scenes(dir: &Path, n: usize) {
-    use serde_json::json;
     let cmds = ["left", "straight", "right"];
     for i in 0..n {
         let v = 2.0 + (i * 7 % 13) as f64;
-        let cmd = cmds[i % 3];
-        let kappa = match cmd {
-            "left" => 0.03,
-            "right" => -0.03,
-            _ => 0.0,
-        };
-        let expert: Vec<[f64; 3]> = (1..=8)
-            .map(|k| {
-                let d = v * 0.5 * k as f64;
-                if kappa == 0.0 {
-                    [d, 0.0, 0.0]
-                } else {
-                    [(kappa * d).sin() / kappa, (1.0 - (kappa * d).cos()) / kappa, kappa * d]
-                }
-            })
-            .collect();
-        let hist: Vec<[f64; 3]> = (0..4).map(|k| [-((3 - k) as f64) * 0.5 * v, 0.0, 0.0]).collect();
-        let frames: Vec<_> = (0..11).map(|k| json!({"time_s": k as f64 * 0.5, "boxes": []})).collect();
-        let j = json!({
-            "schema": "s2sim-scenario/1", "token": format!("s{i:03}"), "log_id": format!("log{}", i % 4),
-            "ego": {"x": 0.0, "y": 0.0, "heading": 0.0, "vx": v, "vy": 0.0, "ax": 0.0, "ay": 0.0},
-            "ego_history_xyh_2hz": hist,
-            "driving_command": cmd,
-            "map": {"drivable_areas": [{"id": "road", "type": "roadblock",
-                                        "polygon": [[-100.0, -100.0], [200.0, -100.0], [200.0, 100.0], [-100.0, 100.0]]}],
-                    "route_centerline": [[-100.0, 0.0], [200.0, 0.0]], "speed_limit_mps": 15.0},
-            "agents": {"frames": frames},
-            "candidates": [{"name": "expert", "interval_length": 0.5, "poses": expert}],
-            "reference": {"mode": "pdm_closed"}
-        });
-        std::fs::write(dir.join(format!("s{i:03}.json")), j.to_string()).unwrap();
+        let a = planner::training_scenes::ArcScene::new(format!("s{i:03}"), format!("log{}", i % 4), v, cmds[i % 3]);
+        std::fs::write(dir.join(format!("s{i:03}.json")), a.json().to_string()).unwrap();
     }
 }
 
@@ -466,4 +436,125 @@ fn walk(dir: &Path) -> usize {
             }
         })
         .sum()
+}
+
+/// The JPEG path gives the same model input as the PNG path for the same pixels: a scene with JPEG camera images
+/// and a copy whose PNG images hold the pixels the JPEGs decode to give identical stitched views and tensors.
+#[cfg(feature = "torch")]
+#[test]
+fn jpeg_and_png_camera_images_with_the_same_pixels_give_the_same_tensors() {
+    use planner::s2planner::input::{batch_of, scene_input};
+    use planner::PlannerInput;
+    let dir = TempDir::new("jpeg");
+    let scene = planner::training_scenes::ArcScene::new("cams", "log0", 7.0, "left").json();
+    let calib = planner::cameras::navsim_front_cameras(160, 90);
+    let with_images = |ext: &str| {
+        let mut s = scene.clone();
+        s["cameras"] = serde_json::Value::Array(
+            calib
+                .iter()
+                .map(|c| {
+                    serde_json::json!({"name": c.name, "image": format!("{}.{ext}", c.name), "intrinsics": c.intrinsics,
+                    "sensor2lidar_rotation": c.sensor2lidar_rotation,
+                    "sensor2lidar_translation": c.sensor2lidar_translation})
+                })
+                .collect(),
+        );
+        s
+    };
+    for (k, c) in calib.iter().enumerate() {
+        let px: Vec<u8> =
+            (0..160 * 90).flat_map(|i| [(i % 160 * 3 / 2) as u8, ((i / 160) * 2 + 40 * k) as u8, 90]).collect();
+        let mut bytes = Vec::new();
+        jpeg_encoder::Encoder::new(&mut bytes, 85).encode(&px, 160, 90, jpeg_encoder::ColorType::Rgb).unwrap();
+        std::fs::write(dir.path().join(format!("{}.jpg", c.name)), bytes).unwrap();
+    }
+    let jpg_scene = dir.path().join("jpg.json");
+    std::fs::write(&jpg_scene, with_images("jpg").to_string()).unwrap();
+    let from_jpeg = s2sim::inputs::load(&jpg_scene).unwrap();
+    // The decoded pixels, written losslessly as PNG.
+    let cams = from_jpeg.cameras.as_ref().unwrap();
+    for cam in &cams.cameras {
+        assert_eq!((cam.width, cam.height), (160, 90));
+        let mut bytes = Vec::new();
+        {
+            let mut enc = png::Encoder::new(&mut bytes, cam.width, cam.height);
+            enc.set_color(png::ColorType::Rgb);
+            enc.set_depth(png::BitDepth::Eight);
+            enc.write_header().unwrap().write_image_data(&cam.rgb).unwrap();
+        }
+        std::fs::write(dir.path().join(format!("{}.png", cam.name)), bytes).unwrap();
+    }
+    let png_scene = dir.path().join("png.json");
+    std::fs::write(&png_scene, with_images("png").to_string()).unwrap();
+    let from_png = s2sim::inputs::load(&png_scene).unwrap();
+    let cfg = planner::s2planner::S2PlannerConfig::builtin("tiny").unwrap();
+    let a = scene_input(&PlannerInput::agent_view(&from_jpeg), &cfg.image).unwrap();
+    let b = scene_input(&PlannerInput::agent_view(&from_png), &cfg.image).unwrap();
+    assert!(!a.rendered && !b.rendered);
+    assert_eq!(a.stitched, b.stitched);
+    let (ba, bb) = (batch_of(&[&a]), batch_of(&[&b]));
+    assert!(ba.images.equal(&bb.images), "image tensors differ");
+    // A JPEG that is cut short is an error naming the file and the field.
+    let first = dir.path().join(format!("{}.jpg", calib[0].name));
+    let bytes = std::fs::read(&first).unwrap();
+    std::fs::write(&first, &bytes[..bytes.len() / 2]).unwrap();
+    let e = s2sim::inputs::load(&jpg_scene).unwrap_err().to_string();
+    assert!(e.contains("cameras[0].image") && e.contains("JPEG"), "{e}");
+}
+
+/// `--device`: an unknown or unavailable device is a run error (exit 2) that names it, before any scene or
+/// checkpoint is read; another planner than s2planner asked for a GPU says it runs on the CPU; `--device cpu`
+/// trains the same weights as the default.
+#[cfg(feature = "torch")]
+#[test]
+fn devices_that_cannot_be_used_are_clear_run_errors() {
+    let dir = TempDir::new("device");
+    let scenes = dir.path().join("scenes");
+    std::fs::create_dir_all(&scenes).unwrap();
+    write_scenes(&scenes, 8);
+    let sc = scenes.to_str().unwrap();
+    let gpu_missing = !planner::ego_mlp::tch::Cuda::is_available();
+    let mut cases = vec![
+        (
+            vec!["train", "--planner", "s2planner", "--device", "tpu", "--scenes", sc, "--out", "/tmp/x.st"],
+            "--device \"tpu\": expected cpu, cuda or cuda:N",
+        ),
+        (
+            vec!["score", sc, "--planner", "s2planner", "--device", "cuda:x", "--checkpoint", "/nonexistent.st"],
+            "expected cpu, cuda or cuda:N",
+        ),
+        (vec!["score", sc, "--planner", "pdm-closed", "--device", "cuda"], "runs on the CPU"),
+        (vec!["train", "--device", "cuda", "--scenes", sc, "--out", "/tmp/x.st"], "ego-mlp trains on the CPU"),
+    ];
+    if gpu_missing {
+        cases.push((
+            vec!["train", "--planner", "s2planner", "--device", "cuda", "--scenes", sc, "--out", "/tmp/x.st"],
+            "--device cuda: CUDA is not available",
+        ));
+        cases.push((
+            vec!["compute-report", "--planner", "s2planner", "--device", "cuda:1", "--iterations", "1"],
+            "--device cuda:1: CUDA is not available",
+        ));
+    }
+    for (args, want) in cases {
+        let out = s2sim(&args);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(stderr.contains(want), "{args:?}: want {want:?} in {stderr}");
+    }
+    // `--device cpu` is the default: bit-identical checkpoints.
+    let mut written = Vec::new();
+    for (name, device) in [("default", None), ("cpu", Some("cpu"))] {
+        let out_path = dir.path().join(format!("{name}.safetensors"));
+        let mut args = vec!["train", "--planner", "s2planner", "--config", "tiny", "--scenes", sc, "--epochs", "1"];
+        args.extend(["--seed", "3", "--out", out_path.to_str().unwrap()]);
+        if let Some(d) = device {
+            args.extend(["--device", d]);
+        }
+        let out = s2sim(&args);
+        assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+        written.push(std::fs::read(&out_path).unwrap());
+    }
+    assert!(written[0] == written[1], "--device cpu changed the weights");
 }

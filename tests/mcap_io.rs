@@ -77,6 +77,8 @@ fn a_corrupt_mcap_file_is_one_invalid_row_naming_the_file() {
     assert_eq!(rows[0].token, "broken_log");
     assert_eq!(rows[0].candidate, "*");
     let e = rows[0].result.as_ref().unwrap_err();
+    assert!(matches!(e.stage(), s2sim::EvalError::Input(_)), "{e:?}");
+    let e = e.to_string();
     assert!(e.contains("broken_log.mcap"), "{e}");
     // An MCAP file holding an invalid scene: the error names the file and the message.
     let good = json_files(&scenes_dir()).remove(0);
@@ -90,7 +92,7 @@ fn a_corrupt_mcap_file_is_one_invalid_row_naming_the_file() {
     scenarios::mcap_io::write_scenes(&p, &msgs, "test").unwrap();
     let rows = s2sim::run::score_paths(&[p], 1).unwrap();
     assert_eq!(rows.len(), 1);
-    let e = rows[0].result.as_ref().unwrap_err();
+    let e = rows[0].result.as_ref().unwrap_err().to_string();
     assert!(e.contains("half_bad.mcap") && e.contains("message 1") && e.contains("schema"), "{e}");
     std::fs::remove_dir_all(&d).ok();
 }

@@ -119,6 +119,8 @@ fn log_replay_reproduces_the_expert() {
     let rows = scene_rows_from(scene("x", 8.0, 0.0, false, false), CandidateSource::Planner(lr.as_ref()), None, None);
     assert_eq!(rows.len(), 1);
     let e = rows[0].result.as_ref().unwrap_err();
+    assert!(matches!(e, s2sim::EvalError::Planner { planner, .. } if planner == "log-replay"), "{e:?}");
+    let e = e.to_string();
     assert!(
         e.starts_with("planner `log-replay`: log replay: the scene has no candidate named `expert` (it has: stop)"),
         "{e}"

@@ -71,18 +71,7 @@ fn vocabulary_rows_equal_scoring_the_proposals_as_candidates() {
     for (v, c) in vocab_rows.iter().zip(cand_rows) {
         assert_eq!(v.get(0), c["token"].as_str());
         assert_eq!(format!("p{}", v.get(1).unwrap()), c["candidate"].as_str().unwrap());
-        for (i, key) in [
-            "no_at_fault_collisions",
-            "drivable_area_compliance",
-            "driving_direction_compliance",
-            "ego_progress",
-            "time_to_collision",
-            "comfort",
-            "score",
-        ]
-        .iter()
-        .enumerate()
-        {
+        for (i, key) in s2sim::report::CSV_COLUMNS[3..10].iter().enumerate() {
             let got: f64 = v.get(3 + i).unwrap().parse().unwrap();
             assert_eq!(got, c[*key].as_f64().unwrap(), "{:?} {key}", v);
         }

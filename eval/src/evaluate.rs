@@ -8,6 +8,7 @@ use sim::simulator::simulate;
 use sim::state::StateRow;
 use sim::DT_S;
 
+use crate::error::EvalError;
 use crate::reference_cache::{scene_key, CachedReference, ReferenceCache, CACHE_SCHEMA};
 
 /// One scored (scenario, candidate) pair.
@@ -16,7 +17,7 @@ pub struct Row {
     pub token: String,
     pub candidate: String,
     /// `Ok` with the scores, or the reason the row is invalid.
-    pub result: Result<PdmScore, String>,
+    pub result: Result<PdmScore, EvalError>,
 }
 
 impl Row {
@@ -25,8 +26,8 @@ impl Row {
     }
 
     /// An invalid row; quoted values in `error` are cut short (sim::limits::clip_quoted) so a cell stays small.
-    pub fn invalid(token: impl Into<String>, candidate: impl Into<String>, error: impl Into<String>) -> Row {
-        Row { token: token.into(), candidate: candidate.into(), result: Err(sim::limits::clip_quoted(&error.into())) }
+    pub fn invalid(token: impl Into<String>, candidate: impl Into<String>, error: EvalError) -> Row {
+        Row { token: token.into(), candidate: candidate.into(), result: Err(error.clipped()) }
     }
 }
 
@@ -85,9 +86,9 @@ fn simulate_reference_states(scenario: &Scenario, refs: &[StateRow]) -> Vec<Stat
 }
 
 /// The scorer's view of a prepared scene.
-pub fn scene_context<'a>(scenario: &Scenario, prepared: &'a PreparedScene) -> Result<SceneContext<'a>, String> {
+pub fn scene_context<'a>(scenario: &Scenario, prepared: &'a PreparedScene) -> Result<SceneContext<'a>, EvalError> {
     let centerline = prepared.centerline.as_ref().ok_or_else(|| {
-        "no centerline: no route lane could be found as the starting lane (map.route_roadblock_ids)".to_string()
+        EvalError::scene("no centerline: no route lane could be found as the starting lane (map.route_roadblock_ids)")
     })?;
     Ok(SceneContext {
         drivable_map: &prepared.drivable_map,
@@ -105,7 +106,7 @@ pub fn compute_reference(
     scenario: &Scenario,
     prepared: &PreparedScene,
     ctx: &SceneContext,
-) -> Result<SceneReference, String> {
+) -> Result<SceneReference, EvalError> {
     let entry = |weighted: f64, raw: f64, nc: f64, dac: f64, traj: Vec<[f64; 3]>| CachedReference {
         schema: CACHE_SCHEMA.into(),
         s2sim_version: env!("CARGO_PKG_VERSION").into(),
@@ -136,7 +137,8 @@ pub fn compute_reference(
             })
         }
         Reference::PdmClosed => {
-            let pdm = planner::pdm_closed(scenario, prepared).map_err(|e| format!("PDM-Closed reference: {e}"))?;
+            let pdm = planner::pdm_closed(scenario, prepared)
+                .map_err(|e| EvalError::scene(format!("PDM-Closed reference: {e}")))?;
             let refs = planner::reference_states_41(scenario, &pdm);
             let states = simulate_reference_states(scenario, &refs);
             let m = score_rollout(ctx, &states);
@@ -152,13 +154,16 @@ pub fn compute_reference(
 }
 
 /// Evaluates every candidate of a scene. Errors are scene-level (every candidate's row is invalid with it).
-pub fn evaluate_scene(scenario: &Scenario) -> Result<SceneEvaluation, String> {
+pub fn evaluate_scene(scenario: &Scenario) -> Result<SceneEvaluation, EvalError> {
     evaluate_scene_cached(scenario, None)
 }
 
 /// [`evaluate_scene`], taking the reference from `cache` when it holds this scene (and storing it otherwise).
-pub fn evaluate_scene_cached(scenario: &Scenario, cache: Option<&ReferenceCache>) -> Result<SceneEvaluation, String> {
-    let prepared = prepare(scenario).map_err(|e| e.to_string())?;
+pub fn evaluate_scene_cached(
+    scenario: &Scenario,
+    cache: Option<&ReferenceCache>,
+) -> Result<SceneEvaluation, EvalError> {
+    let prepared = prepare(scenario).map_err(|e| EvalError::scene(e.to_string()))?;
     let ctx = scene_context(scenario, &prepared)?;
     let key = cache.map(|_| scene_key(scenario));
     let cached = cache.zip(key.as_ref()).and_then(|(c, k)| c.get(k));
@@ -193,7 +198,7 @@ pub fn evaluate_scene_cached(scenario: &Scenario, cache: Option<&ReferenceCache>
 
 /// A score whose every number is finite, or the error naming the first that is not: a valid row never holds NaN
 /// or ±inf (extreme but finite inputs, e.g. a centerline coordinate of 1e300, can still overflow inside).
-pub fn checked_finite(s: PdmScore) -> Result<PdmScore, String> {
+pub fn checked_finite(s: PdmScore) -> Result<PdmScore, EvalError> {
     let fields = [
         ("no_at_fault_collisions", s.nc),
         ("drivable_area_compliance", s.dac),
@@ -205,9 +210,7 @@ pub fn checked_finite(s: PdmScore) -> Result<PdmScore, String> {
     ];
     match fields.iter().find(|(_, v)| !v.is_finite()) {
         None => Ok(s),
-        Some((name, v)) => {
-            Err(format!("{name} is {v}: the scene's numbers overflow the arithmetic (check its coordinates)"))
-        }
+        Some(&(metric, value)) => Err(EvalError::NonFinite { metric, value }),
     }
 }
 
@@ -226,7 +229,11 @@ pub fn scene_rows_observed(
     observer: Option<SceneObserver>,
 ) -> Vec<Row> {
     if scenario.candidates.is_empty() {
-        return vec![Row::invalid(&scenario.token, "*", "candidates: the scene has no candidate trajectory")];
+        return vec![Row::invalid(
+            &scenario.token,
+            "*",
+            EvalError::scene("candidates: the scene has no candidate trajectory"),
+        )];
     }
     match evaluate_scene_cached(scenario, cache) {
         Ok(ev) => {
@@ -251,8 +258,8 @@ mod tests {
         let ok = PdmScore { nc: 1.0, dac: 1.0, ddc: 1.0, ep: 0.5, ttc: 1.0, comfort: 1.0, pdms: 0.79 };
         assert_eq!(checked_finite(ok), Ok(ok));
         let e = checked_finite(PdmScore { ep: f64::NAN, pdms: f64::NAN, ..ok }).unwrap_err();
-        assert!(e.starts_with("ego_progress is NaN"), "{e}");
+        assert!(e.to_string().starts_with("ego_progress is NaN"), "{e}");
         let e = checked_finite(PdmScore { ttc: f64::INFINITY, ..ok }).unwrap_err();
-        assert!(e.starts_with("time_to_collision is inf"), "{e}");
+        assert!(e.to_string().starts_with("time_to_collision is inf"), "{e}");
     }
 }

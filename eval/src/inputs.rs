@@ -1,5 +1,6 @@
 //! Finding and loading scenario files.
 
+use crate::error::EvalError;
 use std::path::{Path, PathBuf};
 
 use sim::format::load_scenario;
@@ -180,48 +181,27 @@ pub fn collect_with(paths: &[PathBuf], opts: WalkOptions) -> Vec<Input> {
 }
 
 /// Loads a scenario (and its camera images), with the file named in the error.
-pub fn load(path: &Path) -> Result<Scenario, String> {
-    let mut s = load_scenario(path).map_err(|e| format!("{}: {e}", path.display()))?;
+pub fn load(path: &Path) -> Result<Scenario, EvalError> {
+    let mut s = load_scenario(path).map_err(|e| EvalError::input(format!("{}: {e}", path.display())))?;
     attach_camera_images(&mut s, path)?;
     Ok(s)
 }
 
-/// Reads the PNG images a scene's `cameras` name, relative to the folder of `scene_file` (the scene's JSON or
-/// MCAP file). 8-bit or 16-bit RGB, RGBA, grey or grey-alpha; alpha is dropped. Errors name the file and field.
-pub fn attach_camera_images(scenario: &mut Scenario, scene_file: &Path) -> Result<(), String> {
+/// Reads the images a scene's `cameras` name (PNG or JPEG, see [`crate::camera_image`]), relative to the folder of
+/// `scene_file` (the scene's JSON or MCAP file). Errors name the file and field.
+pub fn attach_camera_images(scenario: &mut Scenario, scene_file: &Path) -> Result<(), EvalError> {
     let Some(cams) = scenario.cameras.as_mut() else { return Ok(()) };
     let base = scene_file.parent().unwrap_or(Path::new("."));
     for (i, cam) in cams.cameras.iter_mut().enumerate() {
         let path = base.join(&cam.image);
-        let err = |m: String| format!("{}: cameras[{i}].image: {}: {m}", scene_file.display(), path.display());
-        let file = std::fs::File::open(&path).map_err(|e| err(format!("cannot read: {e}")))?;
-        let mut dec = png::Decoder::new(std::io::BufReader::new(file));
-        dec.set_transformations(png::Transformations::EXPAND | png::Transformations::STRIP_16);
-        let mut reader = dec.read_info().map_err(|e| err(format!("not a PNG image: {e}")))?;
-        let mut buf = vec![0; reader.output_buffer_size().ok_or_else(|| err("image too large".into()))?];
-        let info = reader.next_frame(&mut buf).map_err(|e| err(format!("corrupt PNG image: {e}")))?;
-        let px = &buf[..info.buffer_size()];
-        let channels = match info.color_type {
-            png::ColorType::Rgb => 3,
-            png::ColorType::Rgba => 4,
-            png::ColorType::Grayscale => 1,
-            png::ColorType::GrayscaleAlpha => 2,
-            other => return Err(err(format!("unsupported colour type {other:?}"))),
+        let err = |m: String| {
+            EvalError::input(format!("{}: cameras[{i}].image: {}: {m}", scene_file.display(), path.display()))
         };
-        let mut rgb = Vec::with_capacity(info.width as usize * info.height as usize * 3);
-        for p in px.chunks_exact(channels) {
-            if channels >= 3 {
-                rgb.extend_from_slice(&p[..3]);
-            } else {
-                rgb.extend_from_slice(&[p[0], p[0], p[0]]);
-            }
-        }
-        if info.width == 0 || info.height == 0 {
-            return Err(err("empty image".into()));
-        }
-        cam.width = info.width;
-        cam.height = info.height;
-        cam.rgb = rgb;
+        let bytes = sim::limits::read_file(&path).map_err(|e| err(e.to_string()))?;
+        let image = crate::camera_image::decode_rgb(&bytes).map_err(err)?;
+        cam.width = image.width;
+        cam.height = image.height;
+        cam.rgb = image.rgb;
     }
     Ok(())
 }
@@ -229,17 +209,17 @@ pub fn attach_camera_images(scenario: &mut Scenario, scene_file: &Path) -> Resul
 /// Loads every scene of a file, in file order: one for a `*.json` file, all messages on `/s2sim/scene` for an
 /// MCAP log (`docs/mcap.md`). Any unreadable file or invalid scene fails the whole file, with the file (and the
 /// message index) named in the error.
-pub fn load_all(path: &Path) -> Result<Vec<Scenario>, String> {
+pub fn load_all(path: &Path) -> Result<Vec<Scenario>, EvalError> {
     if !is_mcap_file(path) {
         return load(path).map(|s| vec![s]);
     }
-    let messages = scenarios::mcap_io::read_scenes(path)?;
+    let messages = scenarios::mcap_io::read_scenes(path).map_err(|e| EvalError::input(e.to_string()))?;
     messages
         .iter()
         .enumerate()
         .map(|(i, m)| {
             let mut s = sim::format::parse_scenario(&m.json)
-                .map_err(|e| format!("{}: message {i} on /s2sim/scene: {e}", path.display()))?;
+                .map_err(|e| EvalError::input(format!("{}: message {i} on /s2sim/scene: {e}", path.display())))?;
             attach_camera_images(&mut s, path)?;
             Ok(s)
         })

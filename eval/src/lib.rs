@@ -12,6 +12,7 @@
 //! | planners and submissions as candidates | [`plan`], [`submission`] |
 //! | NAVSIM's metric caches and its result CSV | [`navsim_cache`], [`navsim_csv`] |
 //! | rows out (CSV, JSON) | [`report::render`] |
+//! | why a row is invalid | [`EvalError`] (its `Display` is the row's message) |
 //!
 //! # Examples
 //!
@@ -21,6 +22,8 @@
 //! print!("{}", s2sim_eval::report::render(&rows, s2sim_eval::report::Format::Csv));
 //! ```
 
+pub mod camera_image;
+mod error;
 pub mod evaluate;
 pub mod inputs;
 pub mod navsim_cache;
@@ -32,3 +35,5 @@ pub mod report;
 pub mod run;
 pub mod submission;
 pub mod vocabulary;
+
+pub use error::EvalError;

@@ -18,6 +18,7 @@ use sim::simulator::simulate;
 use sim::state::StateRow;
 use sim::{VehicleParameters, DT_S};
 
+use crate::error::EvalError;
 use crate::evaluate::{checked_finite, Row};
 use crate::submission::Submission;
 
@@ -78,10 +79,10 @@ fn reference_states_of(cache: &MetricCache, trajectory: &Trajectory) -> Vec<Stat
 pub fn cache_row(token: &str, file: &Result<PathBuf, String>, submission: &Submission) -> Row {
     let name = submission.planner.clone();
     let result = (|| {
-        let file = file.as_ref().map_err(|e| e.clone())?;
+        let file = file.as_ref().map_err(|e| EvalError::input(e.clone()))?;
         let trajectory = submission.trajectory_for(token)?;
-        let cache = read_metric_cache(file).map_err(|e| e.to_string())?;
-        checked_finite(evaluate_cache(&cache, &trajectory).score).map_err(|e| format!("{}: {e}", file.display()))
+        let cache = read_metric_cache(file).map_err(|e| EvalError::input(e.to_string()))?;
+        checked_finite(evaluate_cache(&cache, &trajectory).score).map_err(|e| e.in_file(file))
     })();
     Row { token: token.to_string(), candidate: name, result }
 }
@@ -124,7 +125,7 @@ pub fn score_navsim_cache(
 }
 
 /// Lists a cache folder and scores it (see [`score_navsim_cache`]); `Err` when `dir` is not a folder.
-pub fn score_navsim_dir(dir: &Path, submission: &Submission) -> Result<(Vec<Row>, Vec<String>), String> {
-    let listing = list_cache(dir)?;
+pub fn score_navsim_dir(dir: &Path, submission: &Submission) -> Result<(Vec<Row>, Vec<String>), EvalError> {
+    let listing = list_cache(dir).map_err(EvalError::input)?;
     Ok(score_navsim_cache(dir, &listing, submission, &|| {}))
 }

@@ -124,7 +124,7 @@ mod tests {
         let rows = vec![
             Row { token: "a".into(), candidate: "p".into(), result: Ok(ok(1.0)) },
             Row { token: "b".into(), candidate: "p".into(), result: Ok(ok(0.5)) },
-            Row::invalid("c", "p", "broken"),
+            Row::invalid("c", "p", crate::EvalError::scene("broken")),
         ];
         let csv = render_navsim_csv(&rows);
         let lines: Vec<&str> = csv.lines().collect();

@@ -16,6 +16,7 @@ use sim::Scenario;
 
 use planner::{plan_scenario, Planner};
 
+use crate::error::EvalError;
 use crate::evaluate::{scene_rows_observed, Row, SceneObserver};
 use crate::inputs::{fallback_token, load_all, Input};
 use crate::reference_cache::ReferenceCache;
@@ -43,14 +44,9 @@ impl CandidateSource<'_> {
     }
 }
 
-/// The row error of a planner failure.
-pub fn planner_error_message(planner: &str, message: &str) -> String {
-    format!("planner `{planner}`: {message}")
-}
-
 /// Runs `planner` on one scene: its trajectory, or the row error.
-pub fn plan_one(planner: &dyn Planner, scenario: &Scenario) -> Result<Trajectory, String> {
-    plan_scenario(planner, scenario, None).map_err(|e| planner_error_message(planner.name(), &e.to_string()))
+pub fn plan_one(planner: &dyn Planner, scenario: &Scenario) -> Result<Trajectory, EvalError> {
+    plan_scenario(planner, scenario, None).map_err(|e| EvalError::planner(planner.name(), e.to_string()))
 }
 
 /// The rows of one scene with its candidates taken from `source`.
@@ -80,7 +76,7 @@ pub fn scene_rows_from(
 pub fn map_scenes<T: Send>(
     inputs: &[Input],
     on_done: &(dyn Fn() + Sync),
-    problem: &(dyn Fn(String, String) -> T + Sync),
+    problem: &(dyn Fn(String, EvalError) -> T + Sync),
     per_scene: &(dyn Fn(Scenario) -> Vec<T> + Sync),
 ) -> Vec<T> {
     let per_input: Vec<Vec<T>> = inputs
@@ -88,7 +84,7 @@ pub fn map_scenes<T: Send>(
         .map(|input| {
             let out = match input {
                 Input::Problem { path, error } => {
-                    vec![problem(fallback_token(path), format!("{}: {error}", path.display()))]
+                    vec![problem(fallback_token(path), EvalError::input(error.clone()).in_file(path))]
                 }
                 Input::File(path) => match load_all(path) {
                     Ok(scenes) => scenes.into_par_iter().flat_map_iter(per_scene).collect(),
@@ -174,7 +170,7 @@ pub fn plan_inputs(inputs: &[Input], planner: &dyn Planner, on_done: &(dyn Fn() 
                         run.planned += 1;
                     }
                     Err(e) => {
-                        run.problems.push(format!("{token}: {}", planner_error_message(planner.name(), &e)));
+                        run.problems.push(format!("{token}: {}", EvalError::planner(planner.name(), e.clone())));
                         run.submission.failures.insert(token, e);
                     }
                 }
@@ -200,6 +196,10 @@ pub struct SourceArgs {
     /// (`ego-mlp`) or `s2sim train --planner s2planner` (`s2planner`).
     #[arg(long, value_name = "FILE", requires = "planner")]
     pub checkpoint: Option<std::path::PathBuf>,
+    /// Where `s2planner` runs: cpu (default), cuda or cuda:N (a build with a CUDA libtorch and a visible GPU; an
+    /// unavailable device is a run error). Other planners run on the CPU.
+    #[arg(long, value_name = "DEVICE", requires = "planner")]
+    pub device: Option<String>,
     /// Score the trajectories of this submission file (`s2sim-submission/1`, see docs/submission.md) instead of the
     /// files' candidates: scenes it lacks get an invalid row, tokens it has beyond the scenes a warning.
     #[arg(long, value_name = "FILE")]
@@ -215,13 +215,14 @@ pub enum LoadedSource {
 
 impl SourceArgs {
     /// Looks the planner up or reads the submission (an unknown name or an unreadable file is a run error).
-    pub fn open(&self) -> anyhow::Result<LoadedSource> {
+    pub fn open(&self) -> Result<LoadedSource, EvalError> {
         if let Some(name) = &self.planner {
-            let options = planner::PlannerOptions { checkpoint: self.checkpoint.clone() };
-            return Ok(LoadedSource::Planner(planner::planner_with_options(name, &options)?));
+            let options = planner::PlannerOptions { checkpoint: self.checkpoint.clone(), device: self.device.clone() };
+            let planner = planner::planner_with_options(name, &options).map_err(|e| EvalError::Usage(e.to_string()))?;
+            return Ok(LoadedSource::Planner(planner));
         }
         if let Some(path) = &self.submission {
-            return Ok(LoadedSource::Submission(Submission::load(path).map_err(anyhow::Error::msg)?));
+            return Ok(LoadedSource::Submission(Submission::load(path)?));
         }
         Ok(LoadedSource::Files)
     }
@@ -288,47 +289,15 @@ pub struct PlanArgs {
     pub threads: usize,
 }
 
-/// Runs `s2sim plan`: `Ok(true)` when every scene was planned, `Ok(false)` when some were not (each reported on
-/// stderr, recorded in the file's `failures` when the planner failed), `Err` on a run error.
-pub fn run_plan(args: &PlanArgs) -> anyhow::Result<bool> {
-    use anyhow::Context;
-    let planner =
-        planner::planner_with_options(&args.planner, &planner::PlannerOptions { checkpoint: args.checkpoint.clone() })?;
-    let inputs = crate::inputs::collect(&args.paths);
-    let bar = crate::progress::Progress::new(inputs.len(), "planning", "files")?;
-    let pool = crate::run::thread_pool(args.threads)?;
-    let run = pool.install(|| plan_inputs(&inputs, planner.as_ref(), &|| bar.inc()));
-    bar.finish();
-    let mut written = Vec::new();
-    if let Some(out) = &args.out {
-        crate::report::write_atomic(out, &run.submission.to_json())
-            .with_context(|| format!("writing {}", out.display()))?;
-        written.push(out.display().to_string());
-    }
-    if let Some(out) = &args.navsim_submission {
-        let bytes = navsim_submission_bytes(&run.submission).with_context(|| format!("writing {}", out.display()))?;
-        crate::report::write_atomic(out, &bytes).with_context(|| format!("writing {}", out.display()))?;
-        written.push(out.display().to_string());
-    }
-    for p in &run.problems {
-        eprintln!("error: {p}");
-    }
-    eprintln!(
-        "{}: {} scenes planned, {} problems; wrote {}",
-        planner.name(),
-        run.planned,
-        run.problems.len(),
-        written.join(" and ")
-    );
-    Ok(run.problems.is_empty())
-}
-
 /// A submission as navsim's pickle (tokens sorted; all trajectories must share one interval, as a navsim
 /// `TrajectorySampling` per file does in practice).
-pub fn navsim_submission_bytes(submission: &Submission) -> anyhow::Result<Vec<u8>> {
+pub fn navsim_submission_bytes(submission: &Submission) -> Result<Vec<u8>, EvalError> {
     let interval = submission.trajectories.values().next().map(|t| t.interval_length).unwrap_or(0.5);
     if let Some((token, t)) = submission.trajectories.iter().find(|(_, t)| t.interval_length != interval) {
-        anyhow::bail!("trajectory of {token} has interval {} s, others {interval} s", t.interval_length);
+        return Err(EvalError::submission(format!(
+            "trajectory of {token} has interval {} s, others {interval} s",
+            t.interval_length
+        )));
     }
     let trajectories: Vec<(String, Vec<[f64; 3]>)> =
         submission.trajectories.iter().map(|(k, t)| (k.clone(), t.poses.clone())).collect();

@@ -7,7 +7,6 @@ use std::io::IsTerminal;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-use anyhow::Context;
 use indicatif::{ProgressBar, ProgressState, ProgressStyle};
 
 /// Default seconds between plain-text progress lines.
@@ -34,7 +33,7 @@ struct Plain {
 impl Progress {
     /// Progress over `len` inputs counted in `unit` (e.g. "files"), labelled `what` (e.g. "scoring"): a bar when
     /// stderr is a terminal, plain-text lines otherwise.
-    pub fn new(len: usize, what: &str, unit: &str) -> anyhow::Result<Progress> {
+    pub fn new(len: usize, what: &str, unit: &str) -> Result<Progress, indicatif::style::TemplateError> {
         if std::io::stderr().is_terminal() {
             Ok(Progress { bar: bar(len, what, unit)?, plain: None })
         } else {
@@ -77,12 +76,11 @@ impl Progress {
 }
 
 /// The terminal bar, its rate with one decimal.
-fn bar(len: usize, what: &str, unit: &str) -> anyhow::Result<ProgressBar> {
+fn bar(len: usize, what: &str, unit: &str) -> Result<ProgressBar, indicatif::style::TemplateError> {
     let bar = ProgressBar::new(len as u64);
     let style = ProgressStyle::with_template(&format!(
         "{{spinner}} {what} [{{bar:40}}] {{pos}}/{{len}} {unit} ({{rate}}, eta {{eta}}) {{msg}}"
-    ))
-    .context("progress bar template")?
+    ))?
     .with_key("rate", |s: &ProgressState, w: &mut dyn std::fmt::Write| {
         let _ = write!(w, "{}/s", rate_text(s.per_sec()));
     })

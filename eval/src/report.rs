@@ -84,7 +84,7 @@ struct JsonRow<'a> {
     time_to_collision: Option<f64>,
     comfort: Option<f64>,
     score: Option<f64>,
-    error: Option<&'a str>,
+    error: Option<String>,
 }
 
 fn json_row(r: &Row) -> JsonRow<'_> {
@@ -100,17 +100,26 @@ fn json_row(r: &Row) -> JsonRow<'_> {
         time_to_collision: s.map(|s| s.ttc),
         comfort: s.map(|s| s.comfort),
         score: s.map(|s| s.pdms),
-        error: r.result.as_ref().err().map(|e| e.as_str()),
+        error: r.result.as_ref().err().map(|e| e.to_string()),
     }
 }
 
-/// One CSV field, quoted (RFC 4180) when it holds a comma, quote or line break.
+/// One CSV field as the `csv` crate writes it (RFC 4180): quoted, quotes doubled, when it holds a comma, quote or
+/// line break; as is otherwise.
 pub fn csv_field(s: &str) -> String {
-    if s.contains([',', '"', '\n', '\r']) {
-        format!("\"{}\"", s.replace('"', "\"\""))
-    } else {
-        s.to_string()
+    if s.is_empty() {
+        return String::new();
     }
+    let mut w = csv::WriterBuilder::new()
+        .quote_style(csv::QuoteStyle::Necessary)
+        .terminator(csv::Terminator::Any(b'\n'))
+        .from_writer(Vec::new());
+    // Writing into a Vec cannot fail (its io::Write never errors), and the bytes are `s`'s UTF-8 plus ASCII quotes
+    // and the record's `\n` terminator, which is cut off (a one-field record: the field is the rest).
+    w.write_record([s]).expect("writing into a Vec");
+    let mut bytes = w.into_inner().expect("flushing into a Vec");
+    bytes.pop();
+    String::from_utf8(bytes).expect("UTF-8 in, UTF-8 out")
 }
 
 fn opt(v: Option<f64>) -> String {
@@ -138,7 +147,7 @@ pub fn render(rows: &[Row], format: Format) -> String {
                     opt(j.time_to_collision),
                     opt(j.comfort),
                     opt(j.score),
-                    csv_field(j.error.unwrap_or("")),
+                    csv_field(j.error.as_deref().unwrap_or("")),
                 ];
                 out.push_str(&fields.join(","));
                 out.push('\n');
@@ -248,4 +257,29 @@ pub fn quiet_broken_stderr() {
         }
         default(info);
     }));
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn csv_fields_are_quoted_only_when_needed() {
+        for (raw, want) in [
+            ("", ""),
+            ("plain", "plain"),
+            ("a,b", "\"a,b\""),
+            ("say \"hi\"", "\"say \"\"hi\"\"\""),
+            ("two\nlines", "\"two\nlines\""),
+            ("cr\r", "\"cr\r\""),
+            (" spaced ", " spaced "),
+            ("ünïcode `x`", "ünïcode `x`"),
+        ] {
+            assert_eq!(csv_field(raw), want, "{raw:?}");
+            let line = format!("{want},end\n");
+            let mut r = csv::ReaderBuilder::new().has_headers(false).from_reader(line.as_bytes());
+            let rec = r.records().next().expect("a record").expect("parses");
+            assert_eq!(&rec[0], raw);
+        }
+    }
 }

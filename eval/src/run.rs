@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use rayon::prelude::*;
 
+use crate::error::EvalError;
 use crate::evaluate::{scene_rows_observed, Row, SceneObserver};
 use crate::inputs::{collect, fallback_token, load_all, Input};
 use crate::reference_cache::{CachedReference, ReferenceCache};
@@ -25,7 +26,7 @@ pub fn score_inputs_observed(
         .map(|input| {
             let rows = match input {
                 Input::Problem { path, error } => {
-                    vec![Row::invalid(fallback_token(path), "*", format!("{}: {error}", path.display()))]
+                    vec![Row::invalid(fallback_token(path), "*", EvalError::input(error.clone()).in_file(path))]
                 }
                 Input::File(path) => match load_all(path) {
                     // One file may hold several scenes (MCAP): score them in parallel, rows in file order.
@@ -46,12 +47,9 @@ pub fn score_inputs_observed(
 /// prefixed with the path unless they already hold it.
 pub fn name_the_file(input: &Input, mut rows: Vec<Row>) -> Vec<Row> {
     if let Input::File(path) = input {
-        let shown = path.display().to_string();
         for r in &mut rows {
             if let Err(e) = &mut r.result {
-                if !e.contains(&shown) {
-                    *e = format!("{shown}: {e}");
-                }
+                *e = e.clone().in_file(path);
             }
         }
     }
@@ -62,14 +60,16 @@ pub fn name_the_file(input: &Input, mut rows: Vec<Row>) -> Vec<Row> {
 pub const MAX_THREADS: usize = 1024;
 
 /// The worker pool of a run: `threads` threads (0 = one per core), at most [`MAX_THREADS`].
-pub fn thread_pool(threads: usize) -> anyhow::Result<rayon::ThreadPool> {
+pub fn thread_pool(threads: usize) -> Result<rayon::ThreadPool, EvalError> {
     if threads > MAX_THREADS {
-        anyhow::bail!("--threads {threads}: at most {MAX_THREADS} worker threads (0 = one per core)");
+        return Err(EvalError::Usage(format!(
+            "--threads {threads}: at most {MAX_THREADS} worker threads (0 = one per core)"
+        )));
     }
     rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
-        .map_err(|e| anyhow::anyhow!("building the thread pool: {e}"))
+        .map_err(|e| EvalError::Usage(format!("building the thread pool: {e}")))
 }
 
 /// Convenience: collect and score paths on a pool of `threads` threads (0 = all cores).
@@ -84,20 +84,20 @@ pub fn prepare_inputs(
     inputs: &[Input],
     cache: &ReferenceCache,
     on_done: &(dyn Fn() + Sync),
-) -> Vec<(String, Result<CachedReference, String>)> {
-    let per_input: Vec<Vec<(String, Result<CachedReference, String>)>> = inputs
+) -> Vec<(String, Result<CachedReference, EvalError>)> {
+    let per_input: Vec<Vec<(String, Result<CachedReference, EvalError>)>> = inputs
         .par_iter()
         .map(|input| {
             let out = match input {
                 Input::Problem { path, error } => {
-                    vec![(fallback_token(path), Err(format!("{}: {error}", path.display())))]
+                    vec![(fallback_token(path), Err(EvalError::input(error.clone()).in_file(path)))]
                 }
                 Input::File(path) => match load_all(path) {
                     Err(e) => vec![(fallback_token(path), Err(e))],
                     Ok(scenes) => scenes
                         .par_iter()
                         .map(|scenario| {
-                            let r = evaluate_reference(scenario, cache).map_err(|e| format!("{}: {e}", path.display()));
+                            let r = evaluate_reference(scenario, cache).map_err(|e| e.in_file(path));
                             (scenario.token.clone(), r)
                         })
                         .collect(),
@@ -110,15 +110,15 @@ pub fn prepare_inputs(
     per_input.into_iter().flatten().collect()
 }
 
-fn evaluate_reference(scenario: &sim::Scenario, cache: &ReferenceCache) -> Result<CachedReference, String> {
+fn evaluate_reference(scenario: &sim::Scenario, cache: &ReferenceCache) -> Result<CachedReference, EvalError> {
     let key = crate::reference_cache::scene_key(scenario);
     if let Some(entry) = cache.get(&key) {
         return Ok(entry);
     }
-    let prepared = sim::prepare::prepare(scenario).map_err(|e| e.to_string())?;
+    let prepared = sim::prepare::prepare(scenario).map_err(|e| EvalError::scene(e.to_string()))?;
     let ctx = crate::evaluate::scene_context(scenario, &prepared)?;
     let mut r = crate::evaluate::compute_reference(scenario, &prepared, &ctx)?;
     r.entry.key = key;
-    cache.put(&r.entry).map_err(|e| format!("writing the cache entry: {e}"))?;
+    cache.put(&r.entry).map_err(|e| EvalError::Output(format!("writing the cache entry: {e}")))?;
     Ok(r.entry)
 }

@@ -6,6 +6,8 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
+
+use crate::error::EvalError;
 use sim::scenario::Trajectory;
 use sim::Pose2;
 
@@ -34,13 +36,13 @@ impl SubmittedTrajectory {
     }
 
     /// The trajectory to score, checked as a planner's output is (finite, spanning 4 s).
-    pub fn to_trajectory(&self) -> Result<Trajectory, String> {
+    pub fn to_trajectory(&self) -> Result<Trajectory, EvalError> {
         let round = |v: f64| if self.float32 { v as f32 as f64 } else { v };
         let t = Trajectory {
             interval_length_s: self.interval_length,
             poses: self.poses.iter().map(|p| Pose2::new(round(p[0]), round(p[1]), round(p[2]))).collect(),
         };
-        planner::interface::check_trajectory(&t)?;
+        planner::interface::check_trajectory(&t).map_err(|e| EvalError::trajectory(e.to_string()))?;
         Ok(t)
     }
 }
@@ -76,7 +78,11 @@ impl Submission {
 
     /// Parses and checks a submission (schema, non-empty planner name). Trajectories are checked when used, so
     /// that one bad entry only invalidates its scene's row.
-    pub fn parse(bytes: &[u8]) -> Result<Submission, String> {
+    pub fn parse(bytes: &[u8]) -> Result<Submission, EvalError> {
+        Self::parse_text(bytes).map_err(EvalError::submission)
+    }
+
+    fn parse_text(bytes: &[u8]) -> Result<Submission, String> {
         if scenarios::navsim::submission::looks_like_pickle(bytes) {
             let s = scenarios::navsim::parse_submission(bytes)
                 .map_err(|e| format!("not a navsim submission pickle: {e}"))?;
@@ -120,9 +126,9 @@ impl Submission {
     }
 
     /// Reads a submission file.
-    pub fn load(path: &Path) -> Result<Submission, String> {
-        let bytes = sim::limits::read_file(path).map_err(|e| format!("{}: {e}", path.display()))?;
-        Self::parse(&bytes).map_err(|e| format!("{}: {e}", path.display()))
+    pub fn load(path: &Path) -> Result<Submission, EvalError> {
+        let bytes = sim::limits::read_file(path).map_err(|e| EvalError::input(format!("{}: {e}", path.display())))?;
+        Self::parse(&bytes).map_err(|e| e.in_file(path))
     }
 
     /// The file's bytes: JSON with one line per token (sorted), numbers written so they read back bit for bit.
@@ -155,17 +161,19 @@ impl Submission {
     }
 
     /// The trajectory for `token`, or why there is none (the row error).
-    pub fn trajectory_for(&self, token: &str) -> Result<Trajectory, String> {
+    pub fn trajectory_for(&self, token: &str) -> Result<Trajectory, EvalError> {
         if let Some(e) = self.unusable.get(token) {
-            return Err(format!("submission: {e}"));
+            return Err(EvalError::submission(format!("submission: {e}")));
         }
         match self.trajectories.get(token) {
-            Some(t) => t.to_trajectory().map_err(|e| format!("submission: trajectories.{token}: {e}")),
+            Some(t) => {
+                t.to_trajectory().map_err(|e| EvalError::submission(format!("submission: trajectories.{token}: {e}")))
+            }
             None => match self.failures.get(token) {
-                Some(msg) => Err(crate::plan::planner_error_message(&self.planner, msg)),
-                None => Err(format!(
+                Some(msg) => Err(EvalError::planner(&self.planner, msg)),
+                None => Err(EvalError::submission(format!(
                     "submission: no trajectory for scene `{token}` (the submission does not hold this token)"
-                )),
+                ))),
             },
         }
     }

@@ -14,12 +14,12 @@
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 
-use anyhow::{bail, Context};
 use rayon::prelude::*;
 use scorer::{score_against_reference, score_rollout};
 use sim::scenario::{Scenario, Trajectory};
 use sim::Pose2;
 
+use crate::error::EvalError;
 use crate::evaluate::{compute_reference, scene_context, simulate_trajectory};
 use crate::inputs::{load_all, Input};
 use crate::reference_cache::{scene_key, ReferenceCache};
@@ -33,13 +33,20 @@ pub struct Vocabulary {
 /// The largest vocabulary read (proposals).
 pub const MAX_PROPOSALS: usize = 1 << 20;
 
-fn check(proposals: &[Trajectory], path: &Path) -> anyhow::Result<()> {
+/// `return Err(EvalError::Input(format!(...)))`.
+macro_rules! bail {
+    ($($arg:tt)*) => {
+        return Err(EvalError::Input(format!($($arg)*)))
+    };
+}
+
+fn check(proposals: &[Trajectory], path: &Path) -> Result<(), EvalError> {
     if proposals.is_empty() {
         bail!("{}: the vocabulary is empty", path.display());
     }
     for (i, t) in proposals.iter().enumerate() {
         planner::interface::check_trajectory(t)
-            .map_err(|e| anyhow::anyhow!("{}: proposal {i}: {e}", path.display()))?;
+            .map_err(|e| EvalError::input(format!("{}: proposal {i}: {e}", path.display())))?;
     }
     Ok(())
 }
@@ -79,11 +86,11 @@ fn npy_header(bytes: &[u8]) -> Result<(String, bool, Vec<usize>, usize), String>
 }
 
 /// Reads a vocabulary file (`.npy` or JSON).
-pub fn read_vocabulary(path: &Path) -> anyhow::Result<Vocabulary> {
-    let bytes = sim::limits::read_file(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+pub fn read_vocabulary(path: &Path) -> Result<Vocabulary, EvalError> {
+    let bytes = sim::limits::read_file(path).map_err(|e| EvalError::input(format!("{}: {e}", path.display())))?;
     let proposals = if bytes.starts_with(b"\x93NUMPY") {
         let (descr, fortran, shape, offset) =
-            npy_header(&bytes).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+            npy_header(&bytes).map_err(|e| EvalError::input(format!("{}: {e}", path.display())))?;
         if fortran {
             bail!("{}: Fortran-ordered arrays are not read (save with np.ascontiguousarray)", path.display());
         }
@@ -129,7 +136,10 @@ pub fn read_vocabulary(path: &Path) -> anyhow::Result<Vocabulary> {
             Full { interval_length: f64, poses: Vec<Vec<[f64; 3]>> },
         }
         let v: Json = serde_json::from_slice(&bytes).map_err(|e| {
-            anyhow::anyhow!("{}: not a vocabulary (.npy (N, 8, 3) or JSON [[[x, y, h] x 8] x N]): {e}", path.display())
+            EvalError::input(format!(
+                "{}: not a vocabulary (.npy (N, 8, 3) or JSON [[[x, y, h] x 8] x N]): {e}",
+                path.display()
+            ))
         })?;
         let (dt, poses) = match v {
             Json::Bare(p) => (0.5, p),
@@ -190,8 +200,8 @@ pub struct ScenePlan {
 }
 
 /// Prepares `scenario` and computes (or takes from `cache`) its EP reference.
-pub fn plan_scene(scenario: &Scenario, cache: Option<&ReferenceCache>) -> Result<ScenePlan, String> {
-    let prepared = sim::prepare::prepare(scenario).map_err(|e| e.to_string())?;
+pub fn plan_scene(scenario: &Scenario, cache: Option<&ReferenceCache>) -> Result<ScenePlan, EvalError> {
+    let prepared = sim::prepare::prepare(scenario).map_err(|e| EvalError::scene(e.to_string()))?;
     let ctx = scene_context(scenario, &prepared)?;
     let key = cache.map(|_| scene_key(scenario));
     let reference = match cache.zip(key.as_ref()).and_then(|(c, k)| c.get(k)) {
@@ -213,7 +223,7 @@ pub fn score_planned(
     scenario: &Scenario,
     plan: &ScenePlan,
     proposals: &[Trajectory],
-) -> Result<Vec<ProposalScore>, String> {
+) -> Result<Vec<ProposalScore>, EvalError> {
     let ctx = scene_context(scenario, &plan.prepared)?;
     let reference = plan.reference_weighted_progress_m;
     let scores: Vec<ProposalScore> = proposals
@@ -235,7 +245,9 @@ pub fn score_planned(
         })
         .collect();
     if let Some(i) = scores.iter().position(|s| s.values().iter().any(|v| !v.is_finite())) {
-        return Err(format!("proposal {i}: a score is not finite (the scene's numbers overflow the arithmetic)"));
+        return Err(EvalError::trajectory(format!(
+            "proposal {i}: a score is not finite (the scene's numbers overflow the arithmetic)"
+        )));
     }
     Ok(scores)
 }
@@ -246,14 +258,14 @@ pub fn score_proposals(
     scenario: &Scenario,
     proposals: &[Trajectory],
     cache: Option<&ReferenceCache>,
-) -> Result<Vec<ProposalScore>, String> {
+) -> Result<Vec<ProposalScore>, EvalError> {
     score_planned(scenario, &plan_scene(scenario, cache)?, proposals)
 }
 
 /// One scene's outcome.
 pub struct SceneScores {
     pub token: String,
-    pub result: Result<Vec<ProposalScore>, String>,
+    pub result: Result<Vec<ProposalScore>, EvalError>,
 }
 
 /// Output format, from the file name: `.npz` or CSV.
@@ -302,7 +314,7 @@ pub fn write_scores(
     out: &Path,
     n_proposals: usize,
     scenes: impl Iterator<Item = SceneScores>,
-) -> anyhow::Result<usize> {
+) -> Result<usize, EvalError> {
     let mut invalid = 0;
     if !is_npz(out) {
         sim::output::write_atomic_with(out, |w| {
@@ -322,21 +334,21 @@ pub fn write_scores(
                             "{},*,false,{},{}",
                             crate::report::csv_field(&s.token),
                             ",".repeat(7),
-                            crate::report::csv_field(e)
+                            crate::report::csv_field(&e.to_string())
                         )?;
                     }
                 }
             }
             Ok(())
         })
-        .with_context(|| format!("writing {}", out.display()))?;
+        .map_err(|e| EvalError::Output(format!("writing {}: {e}", out.display())))?;
         return Ok(invalid);
     }
     let mut spools: Vec<Spool> = ProposalScore::NAMES
         .iter()
         .map(|n| Spool::new(out, n))
         .collect::<std::io::Result<_>>()
-        .context("creating spool files")?;
+        .map_err(|e| EvalError::Output(format!("creating spool files: {e}")))?;
     let mut tokens = Vec::new();
     let mut valid = Vec::new();
     let mut errors = Vec::new();
@@ -347,18 +359,20 @@ pub fn write_scores(
         };
         for (k, sp) in spools.iter_mut().enumerate() {
             for r in &rows {
-                sp.file.write_all(&r.values()[k].to_le_bytes()).context("writing a spool file")?;
+                sp.file
+                    .write_all(&r.values()[k].to_le_bytes())
+                    .map_err(|e| EvalError::Output(format!("writing a spool file: {e}")))?;
             }
         }
         valid.push(s.result.is_ok());
         if s.result.is_err() {
             invalid += 1;
         }
-        errors.push(s.result.as_ref().err().cloned().unwrap_or_default());
+        errors.push(s.result.as_ref().err().map(|e| e.to_string()).unwrap_or_default());
         tokens.push(s.token);
     }
     for sp in &mut spools {
-        sp.file.flush()?;
+        sp.file.flush().map_err(|e| EvalError::Output(format!("writing a spool file: {e}")))?;
     }
     let n_scenes = tokens.len();
     let unicode = |v: &[String]| -> (String, Vec<u8>) {
@@ -404,7 +418,7 @@ pub fn write_scores(
         z.finish().map_err(to_io)?;
         Ok(())
     })
-    .with_context(|| format!("writing {}", out.display()))?;
+    .map_err(|e| EvalError::Output(format!("writing {}: {e}", out.display())))?;
     Ok(invalid)
 }
 
@@ -421,7 +435,7 @@ pub fn score_inputs<'a>(
             Input::Problem { path, error } => {
                 vec![SceneScores {
                     token: crate::inputs::fallback_token(path),
-                    result: Err(format!("{}: {error}", path.display())),
+                    result: Err(EvalError::input(error.clone()).in_file(path)),
                 }]
             }
             Input::File(path) => match load_all(path) {
@@ -430,8 +444,7 @@ pub fn score_inputs<'a>(
                     .iter()
                     .map(|s| SceneScores {
                         token: s.token.clone(),
-                        result: score_proposals(s, &vocabulary.proposals, cache)
-                            .map_err(|e| format!("{}: {e}", path.display())),
+                        result: score_proposals(s, &vocabulary.proposals, cache).map_err(|e| e.in_file(path)),
                     })
                     .collect(),
             },

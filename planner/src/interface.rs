@@ -204,23 +204,34 @@ pub fn to_ego_frame(origin: &Pose2, pose: &Pose2) -> Pose2 {
     sim::frame::pose_in_ego(origin, pose)
 }
 
+/// Why a trajectory cannot be scored.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum TrajectoryError {
+    #[error("interval_length must be finite and > 0, got {0}")]
+    Interval(f64),
+    #[error("{poses} poses at {interval_s} s span {horizon_s} s; a trajectory must span 4 s (8 poses at 0.5 s)")]
+    Horizon { poses: usize, interval_s: f64, horizon_s: f64 },
+    #[error("poses[{index}] = [{x}, {y}, {heading}] is not finite")]
+    NotFinite { index: usize, x: f64, y: f64, heading: f64 },
+}
+
 /// Checks a planner's output: poses spanning exactly 4 s (the contract is 8 at 0.5 s; other samplings spanning
 /// 4 s are accepted, as in scenario files and NAVSIM), all finite.
-pub fn check_trajectory(t: &Trajectory) -> Result<(), String> {
+pub fn check_trajectory(t: &Trajectory) -> Result<(), TrajectoryError> {
     if !(t.interval_length_s.is_finite() && t.interval_length_s > 0.0) {
-        return Err(format!("interval_length must be finite and > 0, got {}", t.interval_length_s));
+        return Err(TrajectoryError::Interval(t.interval_length_s));
     }
     let horizon = t.interval_length_s * t.poses.len() as f64;
     if t.poses.is_empty() || (horizon - sim::format::TRAJECTORY_HORIZON_S).abs() > 1e-9 {
-        return Err(format!(
-            "{} poses at {} s span {horizon} s; a trajectory must span 4 s (8 poses at 0.5 s)",
-            t.poses.len(),
-            t.interval_length_s
-        ));
+        return Err(TrajectoryError::Horizon {
+            poses: t.poses.len(),
+            interval_s: t.interval_length_s,
+            horizon_s: horizon,
+        });
     }
-    for (i, p) in t.poses.iter().enumerate() {
+    for (index, p) in t.poses.iter().enumerate() {
         if !(p.x.is_finite() && p.y.is_finite() && p.heading.is_finite()) {
-            return Err(format!("poses[{i}] = [{}, {}, {}] is not finite", p.x, p.y, p.heading));
+            return Err(TrajectoryError::NotFinite { index, x: p.x, y: p.y, heading: p.heading });
         }
     }
     Ok(())
@@ -229,7 +240,7 @@ pub fn check_trajectory(t: &Trajectory) -> Result<(), String> {
 fn checked(planner: &dyn Planner, r: Result<Trajectory, PlanError>) -> Result<Trajectory, PlanError> {
     let t = r?;
     check_trajectory(&t)
-        .map_err(|message| PlanError::InvalidOutput { planner: planner.name().to_string(), message })?;
+        .map_err(|e| PlanError::InvalidOutput { planner: planner.name().to_string(), message: e.to_string() })?;
     Ok(t)
 }
 

@@ -23,11 +23,14 @@ pub mod pdm_closed;
 pub mod registry;
 #[cfg(feature = "torch")]
 pub mod s2planner;
+pub mod training_scenes;
 #[cfg(feature = "torch")]
 pub mod weights;
 
 pub use baselines::{ConstantVelocity, LogReplay, PdmClosedPlanner};
-pub use interface::{plan_scenario, plan_scenarios, Access, CameraInputs, PlanError, Planner, PlannerInput};
+pub use interface::{
+    plan_scenario, plan_scenarios, Access, CameraInputs, PlanError, Planner, PlannerInput, TrajectoryError,
+};
 pub use pdm_closed::{pdm_closed, reference_states_41, PdmClosedError, PdmClosedOutput, ProposalSummary};
 pub use registry::{
     needs_feature_message, planner_by_name, planner_names, planner_with_options, PlannerLookupError, PlannerOptions,

@@ -24,11 +24,13 @@ pub struct UnknownPlanner {
     pub name: String,
 }
 
-/// What some planners need beyond their name (today: the checkpoint of the learned planner `ego-mlp`).
+/// What some planners need beyond their name: the learned planners' checkpoint, and where `s2planner` runs.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct PlannerOptions {
     /// A model checkpoint (`--checkpoint FILE`).
     pub checkpoint: Option<std::path::PathBuf>,
+    /// `--device cpu|cuda|cuda:N` for `s2planner` (default cpu); every other planner runs on the CPU.
+    pub device: Option<String>,
 }
 
 /// Why [`planner_with_options`] gave no planner.
@@ -44,6 +46,10 @@ pub enum PlannerLookupError {
     Checkpoint { planner: String, message: String },
     #[error("{}", needs_feature_message(.planner, .feature))]
     NeedsFeature { planner: String, feature: &'static str },
+    #[error("planner `{planner}` runs on the CPU (--device {device} applies to s2planner only)")]
+    CpuOnly { planner: String, device: String },
+    #[error("planner `{planner}`: {message}")]
+    Device { planner: String, message: String },
 }
 
 /// The planners that exist only in a build with a cargo feature: `(name, feature)`. In a build without it, asking
@@ -66,6 +72,12 @@ pub fn needs_feature_message(what: &str, feature: &str) -> String {
 /// The planner registered under `name`, built with `options`: [`planner_by_name`]'s planners (no options), and in a
 /// build with the `torch` feature `ego-mlp` and `s2planner` loaded from `options.checkpoint`.
 pub fn planner_with_options(name: &str, options: &PlannerOptions) -> Result<Box<dyn Planner>, PlannerLookupError> {
+    // Only s2planner runs elsewhere than on the CPU; asking another known planner for a device is an error.
+    if let Some(device) = options.device.as_deref().filter(|d| d.trim() != "cpu") {
+        if name != "s2planner" && planner_names().contains(&name) {
+            return Err(PlannerLookupError::CpuOnly { planner: name.into(), device: device.into() });
+        }
+    }
     #[cfg(feature = "torch")]
     if name == crate::ego_mlp::NAME {
         let path = options.checkpoint.as_ref().ok_or_else(|| PlannerLookupError::NeedsCheckpoint(name.into()))?;
@@ -75,8 +87,10 @@ pub fn planner_with_options(name: &str, options: &PlannerOptions) -> Result<Box<
     }
     #[cfg(feature = "torch")]
     if name == crate::s2planner::NAME {
+        let device = crate::s2planner::resolve_device(options.device.as_deref().unwrap_or("cpu"))
+            .map_err(|e| PlannerLookupError::Device { planner: name.into(), message: e.to_string() })?;
         let path = options.checkpoint.as_ref().ok_or_else(|| PlannerLookupError::NeedsCheckpoint(name.into()))?;
-        return crate::s2planner::S2PlannerPlanner::load(path)
+        return crate::s2planner::S2PlannerPlanner::load_on(path, device)
             .map(|p| Box::new(p) as Box<dyn Planner>)
             .map_err(|e| PlannerLookupError::Checkpoint { planner: name.into(), message: e.to_string() });
     }
@@ -120,7 +134,13 @@ mod tests {
         assert_eq!(e.to_string(), format!("unknown planner `no-such-planner`; valid names: {valid}"));
         // Options: a checkpoint is refused by planners that take none; ego-mlp needs one (torch builds) or is
         // unknown (default build).
-        let ckpt = PlannerOptions { checkpoint: Some("m.safetensors".into()) };
+        let ckpt = PlannerOptions { checkpoint: Some("m.safetensors".into()), ..Default::default() };
+        let gpu = PlannerOptions { device: Some("cuda".into()), ..Default::default() };
+        let e = planner_with_options("pdm-closed", &gpu).err().unwrap();
+        assert!(matches!(e, PlannerLookupError::CpuOnly { .. }), "{e}");
+        assert_eq!(e.to_string(), "planner `pdm-closed` runs on the CPU (--device cuda applies to s2planner only)");
+        let cpu = PlannerOptions { device: Some("cpu".into()), ..Default::default() };
+        assert!(planner_with_options("pdm-closed", &cpu).is_ok());
         let e = planner_with_options("constant-velocity", &ckpt).err().unwrap();
         assert!(matches!(e, PlannerLookupError::TakesNoCheckpoint(_)), "{e}");
         assert_eq!(planner_with_options("log-replay", &PlannerOptions::default()).unwrap().name(), "log-replay");

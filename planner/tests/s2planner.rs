@@ -281,45 +281,21 @@ fn no_camera_hit_leaves_the_query_unchanged() {
     assert!(max_abs_diff(&out, &q) > 1e-4);
 }
 
-/// `n` scenes over 3 logs on a wide road with a parked car; the expert follows an arc whose curvature depends on
-/// the driving command, at the current speed.
+/// `n` scenes over 4 logs (`planner::training_scenes`: curvature ±0.04, a 250 × 60 m road, a car parked at
+/// y = 6 m), speeds, gaps and commands varied deterministically.
 fn scenes(n: usize) -> Vec<sim::Scenario> {
-    use serde_json::json;
     let cmds = ["left", "straight", "right"];
     (0..n)
         .map(|i| {
             let v = 3.0 + (i * 5 % 11) as f64;
             let gap = 12.0 + (i * 13 % 30) as f64;
-            let cmd = cmds[i % 3];
-            let kappa = match cmd {
-                "left" => 0.04,
-                "right" => -0.04,
-                _ => 0.0,
-            };
-            let expert: Vec<[f64; 3]> = (1..=8)
-                .map(|k| {
-                    let d = v * 0.5 * k as f64;
-                    if kappa == 0.0 {
-                        [d, 0.0, 0.0]
-                    } else {
-                        [(kappa * d).sin() / kappa, (1.0 - (kappa * d).cos()) / kappa, kappa * d]
-                    }
-                })
-                .collect();
-            let hist: Vec<[f64; 3]> = (0..4).map(|k| [-((3 - k) as f64) * 0.5 * v, 0.0, 0.0]).collect();
-            let car = json!({"id": "car", "type": "vehicle", "x": gap, "y": 6.0, "heading": 0.0, "length": 4.5, "width": 2.0, "height": 1.6, "vx": 0.0, "vy": 0.0});
-            let frames: Vec<_> = (0..11).map(|k| json!({"time_s": k as f64 * 0.5, "boxes": [car.clone()]})).collect();
-            let j = json!({
-                "schema": "s2sim-scenario/1", "token": format!("s{i:03}"), "log_id": format!("log{}", i % 4),
-                "ego": {"x": 0.0, "y": 0.0, "heading": 0.0, "vx": v, "vy": 0.0, "ax": 0.0, "ay": 0.0},
-                "ego_history_xyh_2hz": hist, "driving_command": cmd,
-                "map": {"drivable_areas": [{"id": "road", "type": "roadblock", "polygon": [[-50.0, -30.0], [200.0, -30.0], [200.0, 30.0], [-50.0, 30.0]]}],
-                        "route_centerline": [[-50.0, 0.0], [200.0, 0.0]], "speed_limit_mps": 15.0},
-                "agents": {"frames": frames},
-                "candidates": [{"name": "expert", "interval_length": 0.5, "poses": expert}],
-                "reference": {"mode": "pdm_closed"}
-            });
-            sim::format::parse_scenario(j.to_string().as_bytes()).unwrap()
+            let mut a =
+                planner::training_scenes::ArcScene::new(format!("s{i:03}"), format!("log{}", i % 4), v, cmds[i % 3]);
+            a.curvature_per_m = 0.04;
+            a.road_from_m = -50.0;
+            a.road_half_width_m = 30.0;
+            a.parked_car_m = Some([gap, 6.0]);
+            a.scenario()
         })
         .collect()
 }

@@ -19,23 +19,22 @@ from typing import Dict, Iterable, Optional, Sequence, Union
 
 import numpy as np
 
-from ._s2sim import Scene, __version__, _score_paths, _score_proposals, _score_scenes, load_scene, load_scenes
+from ._s2sim import (
+    METRICS,
+    PROPOSAL_METRICS,
+    Scene,
+    __version__,
+    _score_paths,
+    _score_proposals,
+    _score_scenes,
+    load_scene,
+    load_scenes,
+)
 
 __all__ = ["Scene", "load_scene", "load_scenes", "score", "score_proposals", "METRICS", "PROPOSAL_METRICS", "__version__"]
 
-#: The metric columns of `score`, in the CLI's order.
-METRICS = (
-    "no_at_fault_collisions",
-    "drivable_area_compliance",
-    "driving_direction_compliance",
-    "ego_progress",
-    "time_to_collision",
-    "comfort",
-    "score",
-)
-
-#: The arrays `score_proposals` returns.
-PROPOSAL_METRICS = ("nc", "dac", "ddc", "ep", "ttc", "comfort", "pdms", "raw_progress_m")
+# METRICS: the metric columns of `score`, in the CLI's order; PROPOSAL_METRICS: the arrays `score_proposals`
+# returns. Both come from the extension (the CLI's CSV columns and vocabulary columns), so they cannot drift.
 
 
 def _columns(rows) -> Dict[str, np.ndarray]:
@@ -95,5 +94,6 @@ def score_proposals(scene: Scene, proposals, *, interval_length: float = 0.5, th
         data, f32 = np.ascontiguousarray(a, dtype="<f4"), True
     else:
         data, f32 = np.ascontiguousarray(a, dtype="<f8"), False
-    out, _rust_ns = _score_proposals(scene, data.tobytes(), a.shape[0], f32, float(interval_length), int(threads))
+    # Read in place by the extension (no copy when `proposals` is already a C-contiguous <f4/<f8 array).
+    out, _rust_ns = _score_proposals(scene, data, f32, float(interval_length), int(threads))
     return {name: np.frombuffer(b, dtype="<f8") for name, b in zip(PROPOSAL_METRICS, out)}

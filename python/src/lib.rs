@@ -1,7 +1,7 @@
 //! The Python binding of s2sim (`import s2sim`): scenes loaded once, scored many times, from a training loop.
 //!
-//! The Rust side takes and returns plain values (bytes of little-endian float64 for arrays); `s2sim/__init__.py`
-//! turns them into numpy arrays. Every call that scores releases the GIL and runs on rayon threads; errors are
+//! The Rust side reads proposal arrays in place from numpy's buffer (no copy; see `proposal_values`) and returns
+//! plain values (bytes of little-endian float64 for arrays); `s2sim/__init__.py` turns them into numpy arrays. Every call that scores releases the GIL and runs on rayon threads; errors are
 //! `ValueError`s carrying the same messages as the CLI's invalid rows.
 
 use std::path::PathBuf;
@@ -13,13 +13,18 @@ use pyo3::types::PyDict;
 use sim::scenario::{Scenario, Trajectory};
 use sim::Pose2;
 
+/// The `ValueError` of a library error: the message of the CLI's invalid row.
+fn value_error(e: s2sim::EvalError) -> PyErr {
+    PyValueError::new_err(e.to_string())
+}
+
 /// One scene, parsed and validated (the file's first scene; `load_scenes` returns every scene of MCAP logs).
 #[pyclass(frozen, module = "s2sim")]
 struct Scene {
     scenario: Arc<Scenario>,
     path: String,
     /// Prepared and its EP reference computed on the first `score_proposals`, reused by later calls.
-    plan: std::sync::OnceLock<Result<Arc<s2sim::vocabulary::ScenePlan>, String>>,
+    plan: std::sync::OnceLock<Result<Arc<s2sim::vocabulary::ScenePlan>, s2sim::EvalError>>,
 }
 
 impl Scene {
@@ -105,7 +110,7 @@ impl Scene {
 }
 
 fn load(path: &str) -> PyResult<Vec<Scenario>> {
-    s2sim::inputs::load_all(&PathBuf::from(path)).map_err(PyValueError::new_err)
+    s2sim::inputs::load_all(&PathBuf::from(path)).map_err(value_error)
 }
 
 /// Reads one scene file (`.json` or a one-scene `.mcap`).
@@ -127,7 +132,7 @@ fn load_scenes(paths: Vec<String>) -> PyResult<Vec<Scene>> {
         match input {
             s2sim::inputs::Input::File(p) => {
                 let shown = p.display().to_string();
-                for s in s2sim::inputs::load_all(&p).map_err(PyValueError::new_err)? {
+                for s in s2sim::inputs::load_all(&p).map_err(value_error)? {
                     out.push(Scene::new(s, shown.clone()));
                 }
             }
@@ -173,7 +178,7 @@ fn rows_out(rows: Vec<s2sim::evaluate::Row>) -> Vec<RowTuple> {
             Ok(s) => {
                 (r.token, r.candidate, true, vec![s.nc, s.dac, s.ddc, s.ep, s.ttc, s.comfort, s.pdms], String::new())
             }
-            Err(e) => (r.token, r.candidate, false, vec![f64::NAN; 7], e),
+            Err(e) => (r.token, r.candidate, false, vec![f64::NAN; 7], e.to_string()),
         })
         .collect()
 }
@@ -278,7 +283,7 @@ fn _render(rows: Vec<RowTuple>, format: &str) -> PyResult<String> {
                     pdms: m[6],
                 }),
                 true => return Err(PyValueError::new_err(format!("rows[{i}]: {} metrics, expected 7", m.len()))),
-                false => Err(error),
+                false => Err(s2sim::EvalError::Reported(error)),
             };
             Ok(s2sim::evaluate::Row { token, candidate, result })
         })
@@ -301,33 +306,71 @@ fn _score_scenes(py: Python<'_>, scenes: Vec<Py<Scene>>, threads: usize) -> PyRe
     Ok(rows_out(rows))
 }
 
-/// Scores N proposals against one scene. `data` holds (N, 8, 3) little-endian float64 or float32 values (x, y,
-/// heading in the ego rear-axle frame at 0.5 … 4.0 s). The scene is prepared and its EP reference computed on the
-/// first call and kept with the `Scene`; returns per metric (nc, dac, ddc, ep, ttc, comfort, pdms,
-/// raw_progress_m) the N values as little-endian float64 bytes, and the nanoseconds the Rust scoring took.
+/// The (N, 8, 3) values of a C-contiguous numpy array of little-endian float64 (`float32` false) or float32,
+/// read in place (no copy of the buffer) while the GIL is held, widened to f64.
+///
+/// The buffer is found through `__array_interface__` of an object whose type is exactly `numpy.ndarray`, so its
+/// data pointer, shape, strides and type string are numpy's own: C-contiguous (`strides` None), `typestr` `<f8` or
+/// `<f4`, shape (N, 8, 3). Reads are unaligned, so a misaligned view is read correctly.
+fn proposal_values(py: Python<'_>, array: &Bound<'_, PyAny>, float32: bool) -> PyResult<(usize, Vec<f64>)> {
+    let ndarray = py.import("numpy")?.getattr("ndarray")?;
+    if !array.get_type().is(&ndarray) {
+        return Err(PyValueError::new_err("proposals: expected a numpy.ndarray"));
+    }
+    let interface = array.getattr("__array_interface__")?;
+    let typestr: String = interface.get_item("typestr")?.extract()?;
+    let want = if float32 { "<f4" } else { "<f8" };
+    if typestr != want {
+        return Err(PyValueError::new_err(format!("proposals: dtype {typestr}, expected {want}")));
+    }
+    let shape: Vec<usize> = interface.get_item("shape")?.extract()?;
+    if shape.len() != 3 || shape[1] != 8 || shape[2] != 3 {
+        return Err(PyValueError::new_err(format!("proposals: shape {shape:?}, expected (N, 8, 3)")));
+    }
+    if !interface.get_item("strides")?.is_none() {
+        return Err(PyValueError::new_err("proposals: not C-contiguous"));
+    }
+    let (ptr, _read_only): (usize, bool) = interface.get_item("data")?.extract()?;
+    let n = shape[0];
+    let count = n * 24;
+    let mut values = Vec::with_capacity(count);
+    if count > 0 {
+        // SAFETY: `array` is a numpy.ndarray (exact type checked above), alive for this call, and the GIL is held
+        // throughout, so no Python code can resize or free it. numpy's `__array_interface__` of a C-contiguous
+        // array (strides None) of shape (n, 8, 3) and item type `want` describes `count` consecutive items of
+        // `size` bytes starting at `ptr`; every read below stays inside them and tolerates misalignment.
+        unsafe {
+            if float32 {
+                let base = ptr as *const f32;
+                values.extend(
+                    (0..count).map(|k| f32::from_bits(u32::from_le(base.add(k).read_unaligned().to_bits())) as f64),
+                );
+            } else {
+                let base = ptr as *const f64;
+                values.extend((0..count).map(|k| f64::from_bits(u64::from_le(base.add(k).read_unaligned().to_bits()))));
+            }
+        }
+    }
+    Ok((n, values))
+}
+
+/// Scores N proposals against one scene. `proposals` is a C-contiguous numpy array of shape (N, 8, 3),
+/// little-endian float64 or float32 (`float32`), read in place (x, y, heading in the ego rear-axle frame at
+/// 0.5 … 4.0 s). The scene is prepared and its EP reference computed on the first call and kept with the `Scene`;
+/// returns per metric (nc, dac, ddc, ep, ttc, comfort, pdms, raw_progress_m) the N values as little-endian float64
+/// bytes, and the nanoseconds the Rust scoring took.
 #[pyfunction]
-#[pyo3(signature = (scene, data, n, float32, interval_length=0.5, threads=0))]
+#[pyo3(signature = (scene, proposals, float32, interval_length=0.5, threads=0))]
 fn _score_proposals(
     py: Python<'_>,
     scene: &Scene,
-    data: &[u8],
-    n: usize,
+    proposals: &Bound<'_, PyAny>,
     float32: bool,
     interval_length: f64,
     threads: usize,
 ) -> PyResult<(Vec<Vec<u8>>, u64)> {
-    let size = if float32 { 4 } else { 8 };
-    if data.len() != n * 24 * size {
-        return Err(PyValueError::new_err(format!("proposals: {} bytes for {n} proposals of (8, 3)", data.len())));
-    }
-    let value = |k: usize| -> f64 {
-        let b = &data[k * size..(k + 1) * size];
-        if float32 {
-            f32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64
-        } else {
-            f64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]])
-        }
-    };
+    let (n, values) = proposal_values(py, proposals, float32)?;
+    let value = |k: usize| values[k];
     let proposals: Vec<Trajectory> = (0..n)
         .map(|i| Trajectory {
             interval_length_s: interval_length,
@@ -367,5 +410,9 @@ fn _s2sim(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(_render, m)?)?;
     m.add_function(wrap_pyfunction!(_score_proposals, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    // The metric columns of `score` (the CLI's CSV columns between `valid` and `error`) and of `score_proposals`.
+    let columns = &s2sim::report::CSV_COLUMNS;
+    m.add("METRICS", pyo3::types::PyTuple::new(m.py(), &columns[3..columns.len() - 1])?)?;
+    m.add("PROPOSAL_METRICS", pyo3::types::PyTuple::new(m.py(), s2sim::vocabulary::ProposalScore::NAMES)?)?;
     Ok(())
 }

@@ -78,6 +78,46 @@ def test_score_proposals_equals_scoring_them_as_candidates(dtype):
     assert got["raw_progress_m"].shape == (len(props),) and np.isfinite(got["raw_progress_m"]).all()
 
 
+def test_proposals_are_read_in_place_from_any_numpy_layout():
+    scene = s2sim.load_scene(os.path.join(SCENES, "highway_cut_in.json"))
+    props = proposals(16, seed=3)
+    want = s2sim.score_proposals(scene, props)
+    with tempfile.TemporaryDirectory() as d:
+        # A memory-mapped, read-only .npy is scored in place (the extension reads numpy's buffer, not a copy).
+        f = os.path.join(d, "vocab.npy")
+        np.save(f, props)
+        mapped = np.load(f, mmap_mode="r")
+        got = s2sim.score_proposals(scene, mapped)
+        del mapped
+    for k in s2sim.PROPOSAL_METRICS:
+        assert got[k].tobytes() == want[k].tobytes(), k
+    # A strided view, a big-endian copy and a misaligned buffer give the same numbers.
+    wide = np.zeros((16, 8, 6))
+    wide[:, :, ::2] = props
+    big = props.astype(">f8")
+    raw = np.zeros(props.nbytes + 1, dtype=np.uint8)
+    misaligned = raw[1:].view("<f8").reshape(props.shape)
+    misaligned[...] = props
+    for variant in (wide[:, :, ::2], big, misaligned):
+        got = s2sim.score_proposals(scene, variant)
+        for k in s2sim.PROPOSAL_METRICS:
+            assert got[k].tobytes() == want[k].tobytes(), k
+    # The extension only reads numpy arrays of the stated layout: anything else is an error, never a raw read.
+    from s2sim._s2sim import _score_proposals
+
+    class Fake:
+        __array_interface__ = {"data": (8, True), "shape": (1, 8, 3), "strides": None, "typestr": "<f8", "version": 3}
+
+    with pytest.raises(ValueError, match="numpy.ndarray"):
+        _score_proposals(scene, Fake(), False)
+    with pytest.raises(ValueError, match="dtype"):
+        _score_proposals(scene, props.astype("<f4"), False)
+    with pytest.raises(ValueError, match="C-contiguous"):
+        _score_proposals(scene, wide[:, :, ::2], False)
+    with pytest.raises(ValueError, match="shape"):
+        _score_proposals(scene, np.zeros((2, 8, 2)), False)
+
+
 def test_results_do_not_depend_on_the_thread_count():
     scene = s2sim.load_scene(os.path.join(SCENES, "urban_cone_row.json"))
     props = proposals(64, seed=1)

@@ -86,7 +86,7 @@ pub fn category_kind(category: &str) -> Option<AgentKind> {
 /// Reads all record batches of a Feather v2 (Arrow IPC file) file.
 pub fn read_feather(path: &Path) -> Result<Vec<RecordBatch>, ConvertError> {
     // Size-checked and regular files only (sim::limits), then parsed from memory.
-    let bytes = sim::limits::read_file(path).map_err(|e| ConvertError::new(path, e))?;
+    let bytes = sim::limits::read_file(path).map_err(|e| ConvertError::new(path, e.to_string()))?;
     let reader = arrow_ipc::reader::FileReader::try_new(std::io::Cursor::new(bytes), None)
         .map_err(|e| ConvertError::new(path, format!("not a readable Feather v2 / Arrow IPC file: {e}")))?;
     reader
@@ -325,7 +325,7 @@ fn read_map(dir: &Path, warnings: &mut Vec<String>) -> Result<(PathBuf, Av2Map),
     files.sort();
     let path =
         files.first().cloned().ok_or_else(|| ConvertError::new(&map_dir, "no map file `log_map_archive_*.json`"))?;
-    let bytes = sim::limits::read_file(&path).map_err(|e| ConvertError::new(&path, e))?;
+    let bytes = sim::limits::read_file(&path).map_err(|e| ConvertError::new(&path, e.to_string()))?;
     let v: Value =
         serde_json::from_slice(&bytes).map_err(|e| ConvertError::new(&path, format!("malformed JSON: {e}")))?;
     let segs = v

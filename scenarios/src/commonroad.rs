@@ -122,8 +122,8 @@ impl Node {
     }
 }
 
-/// Parses an XML document into its root element.
-pub fn parse_xml(text: &str) -> Result<Node, String> {
+/// Parses an XML document into its root element (the error says where; `read_scenario` adds the file).
+fn parse_xml(text: &str) -> Result<Node, String> {
     let mut reader = quick_xml::Reader::from_str(text);
     reader.config_mut().trim_text(true);
     let mut stack: Vec<Node> = vec![Node::default()];
@@ -284,7 +284,7 @@ struct Scenario {
 
 fn read_scenario(path: &Path) -> Result<Scenario, ConvertError> {
     let e = |m: String| ConvertError::new(path, m);
-    let bytes = sim::limits::read_file(path).map_err(e)?;
+    let bytes = sim::limits::read_file(path).map_err(|r| e(r.to_string()))?;
     let text = String::from_utf8(bytes).map_err(|_| e("not UTF-8 text".into()))?;
     let root = parse_xml(&text).map_err(e)?;
     if root.name != "commonRoad" {

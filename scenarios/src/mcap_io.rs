@@ -44,6 +44,26 @@ pub const SCENE_JSON_SCHEMA: &str = r#"{
   }
 }"#;
 
+/// Why a scene log could not be read or written.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum McapIoError {
+    /// The bytes are not a readable scene log (the message says which record and why).
+    #[error("{0}")]
+    Corrupt(String),
+    /// The file could not be read or written.
+    #[error("{0}")]
+    Io(String),
+    /// Either of the above, in the named file.
+    #[error("{path}: {inner}")]
+    InFile { path: String, inner: Box<McapIoError> },
+}
+
+impl McapIoError {
+    fn in_file(self, path: &Path) -> Self {
+        McapIoError::InFile { path: path.display().to_string(), inner: Box::new(self) }
+    }
+}
+
 /// One scene message: the timestamp and the native JSON.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SceneMessage {
@@ -52,18 +72,17 @@ pub struct SceneMessage {
 }
 
 /// Writes scenes (in order) to `path` as one MCAP file; `source` goes into the `s2sim` metadata record.
-pub fn write_scenes(path: &Path, scenes: &[SceneMessage], source: &str) -> Result<(), String> {
-    let err = |e: mcap::McapError| format!("{}: cannot write MCAP: {e}", path.display());
+pub fn write_scenes(path: &Path, scenes: &[SceneMessage], source: &str) -> Result<(), McapIoError> {
     // Through the safe writer: atomic, never over a non-regular file.
     let mut failure: Option<String> = None;
     sim::output::write_atomic_with(path, |out| {
         write_scenes_to(out, scenes, source).map_err(|e| {
-            let io = std::io::Error::other(err(e));
-            failure = Some(io.to_string());
-            io
+            let message = format!("cannot write MCAP: {e}");
+            failure = Some(message.clone());
+            std::io::Error::other(message)
         })
     })
-    .map_err(|e| failure.unwrap_or_else(|| format!("{}: cannot write: {e}", path.display())))
+    .map_err(|e| McapIoError::Io(failure.unwrap_or_else(|| format!("cannot write: {e}"))).in_file(path))
 }
 
 fn write_scenes_to<W: std::io::Write + std::io::Seek>(
@@ -100,15 +119,19 @@ fn write_scenes_to<W: std::io::Write + std::io::Seek>(
 
 /// Reads the scene messages of an MCAP file in file order. Errors name the file; a file without any message on
 /// [`SCENE_TOPIC`] is an error too.
-pub fn read_scenes(path: &Path) -> Result<Vec<SceneMessage>, String> {
-    let buf = sim::limits::read_file(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    read_scenes_from(&buf).map_err(|e| format!("{}: {e}", path.display()))
+pub fn read_scenes(path: &Path) -> Result<Vec<SceneMessage>, McapIoError> {
+    let buf = sim::limits::read_file(path).map_err(|e| McapIoError::Io(e.to_string()).in_file(path))?;
+    read_scenes_from(&buf).map_err(|e| e.in_file(path))
 }
 
 /// Checks the top-level record lengths of an MCAP file before the `mcap` crate reads it: every record fits in the
 /// file, and every chunk's uncompressed size is at most the file size limit ([`sim::limits::max_file_bytes`]), so a
 /// corrupt length field cannot make the reader reserve gigabytes.
-pub fn check_record_lengths(buf: &[u8]) -> Result<(), String> {
+pub fn check_record_lengths(buf: &[u8]) -> Result<(), McapIoError> {
+    record_lengths(buf).map_err(McapIoError::Corrupt)
+}
+
+fn record_lengths(buf: &[u8]) -> Result<(), String> {
     const MAGIC: &[u8] = b"\x89MCAP0\r\n";
     if buf.len() < MAGIC.len() || &buf[..MAGIC.len()] != MAGIC {
         return Err("not a readable MCAP file: bad magic".into());
@@ -150,10 +173,14 @@ pub fn check_record_lengths(buf: &[u8]) -> Result<(), String> {
 /// [`read_scenes`] on bytes. Read with `mcap`'s sans-io reader and a record length limit (the size of the file
 /// or the file size limit, whichever is larger: chunk contents may exceed the file), because its `MessageStream`
 /// sets none inside chunks and so trusts any length field it decompresses.
-pub fn read_scenes_from(buf: &[u8]) -> Result<Vec<SceneMessage>, String> {
+pub fn read_scenes_from(buf: &[u8]) -> Result<Vec<SceneMessage>, McapIoError> {
+    read_scene_messages(buf).map_err(McapIoError::Corrupt)
+}
+
+fn read_scene_messages(buf: &[u8]) -> Result<Vec<SceneMessage>, String> {
     use mcap::records::Record;
     use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
-    check_record_lengths(buf)?;
+    record_lengths(buf)?;
     let limit = (sim::limits::max_file_bytes().min(usize::MAX as u64) as usize).max(buf.len());
     let mut reader = LinearReader::new_with_options(LinearReaderOptions::default().with_record_length_limit(limit));
     let mut rest = buf;
@@ -248,10 +275,12 @@ mod tests {
         let mut big = bytes.clone();
         big[at + 9 + 16..at + 9 + 24].copy_from_slice(&(4u64 << 30).to_le_bytes());
         let e = read_scenes_from(&big).unwrap_err();
+        assert!(matches!(e, McapIoError::Corrupt(_)), "{e:?}");
+        let e = e.to_string();
         assert!(e.contains("uncompressed size 4294967296"), "{e}");
         let mut long = bytes.clone();
         long[at + 1..at + 9].copy_from_slice(&(1u64 << 40).to_le_bytes());
-        let e = read_scenes_from(&long).unwrap_err();
+        let e = read_scenes_from(&long).unwrap_err().to_string();
         assert!(e.contains("runs past the end"), "{e}");
         std::fs::remove_dir_all(&d).ok();
     }
@@ -261,9 +290,11 @@ mod tests {
         let d = tmp("bad");
         let p = d.join("garbage.mcap");
         std::fs::write(&p, b"this is not an mcap file at all").unwrap();
-        let e = read_scenes(&p).unwrap_err();
+        let e = read_scenes(&p).unwrap_err().to_string();
         assert!(e.contains("garbage.mcap") && e.contains("MCAP"), "{e}");
         let e = read_scenes(&d.join("missing.mcap")).unwrap_err();
+        assert!(matches!(&e, McapIoError::InFile { inner, .. } if matches!(**inner, McapIoError::Io(_))), "{e:?}");
+        let e = e.to_string();
         assert!(e.contains("missing.mcap") && e.contains("cannot read"), "{e}");
         // Truncated file.
         let good = d.join("good.mcap");
@@ -273,7 +304,7 @@ mod tests {
         assert!(read_scenes(&p).is_err());
         // Empty log.
         write_scenes(&good, &[], "t").unwrap();
-        let e = read_scenes(&good).unwrap_err();
+        let e = read_scenes(&good).unwrap_err().to_string();
         assert!(e.contains("no messages on topic /s2sim/scene"), "{e}");
         std::fs::remove_dir_all(&d).ok();
     }

@@ -244,13 +244,7 @@ pub fn point_at(line: &[P], s: f64) -> P {
     *line.last().unwrap_or(&[0.0, 0.0])
 }
 
-pub fn wrap(a: f64) -> f64 {
-    let mut x = (a + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI;
-    if x <= -std::f64::consts::PI {
-        x += 2.0 * std::f64::consts::PI;
-    }
-    x
-}
+pub use sim::angle::wrap_floored as wrap;
 
 /// `pose` (world) expressed in the frame of `origin` (world), heading wrapped: NAVSIM's human trajectory.
 pub fn relative_pose(origin: &[f64; 3], pose: &[f64; 3]) -> [f64; 3] {

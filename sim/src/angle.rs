@@ -1,7 +1,9 @@
 //! Angle conventions of the original (spec §8.4).
 //!
 //! NAVSIM and nuPlan use three different ways of bringing an angle into range; each is reproduced here
-//! because they differ exactly at ±π and in rounding.
+//! because they differ exactly at ±π and in rounding. s2sim's own converters use two more, kept so that converted
+//! scenes stay bit-identical: [`wrap_remainder`] (synthetic scenes, NAVSIM cache → scene) and [`wrap_floored`]
+//! (AV2 and CommonRoad).
 
 use std::f64::consts::PI;
 
@@ -31,6 +33,30 @@ pub fn python_mod(a: f64, b: f64) -> f64 {
     } else {
         0.0_f64.copysign(b)
     }
+}
+
+/// `a % 2π` (Rust's truncated remainder), then shifted by 2π into (−π, π]: the synthetic scene builder's and the
+/// NAVSIM-cache converter's wrap.
+#[inline]
+pub fn wrap_remainder(angle_rad: f64) -> f64 {
+    let mut a = angle_rad % (2.0 * PI);
+    if a > PI {
+        a -= 2.0 * PI;
+    } else if a <= -PI {
+        a += 2.0 * PI;
+    }
+    a
+}
+
+/// `((a + π) mod 2π) − π` with the floored (Euclidean) modulo, moved from −π to π so the range is (−π, π]: the
+/// AV2 and CommonRoad converters' wrap (it rounds differently from [`wrap_remainder`]).
+#[inline]
+pub fn wrap_floored(angle_rad: f64) -> f64 {
+    let mut x = (angle_rad + PI).rem_euclid(2.0 * PI) - PI;
+    if x <= -PI {
+        x += 2.0 * PI;
+    }
+    x
 }
 
 /// `numpy.unwrap` with the default discontinuity π and period 2π, in place.
@@ -71,6 +97,17 @@ mod tests {
         assert_eq!(principal_value(PI), -PI);
         assert!((principal_value(3.0 * PI / 2.0) + PI / 2.0).abs() < 1e-15);
         assert_eq!(normalize_angle(PI), PI);
+    }
+
+    #[test]
+    fn converter_wraps_are_half_open_at_minus_pi() {
+        for wrap in [wrap_remainder, wrap_floored] {
+            assert_eq!(wrap(PI), PI);
+            assert_eq!(wrap(-PI), PI);
+            assert!((wrap(3.0 * PI / 2.0) + PI / 2.0).abs() < 1e-15);
+            assert!((wrap(-7.0) - (-7.0 + 2.0 * PI)).abs() < 1e-15);
+            assert_eq!(wrap(0.25), 0.25);
+        }
     }
 
     #[test]

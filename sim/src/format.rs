@@ -319,7 +319,7 @@ fn cameras(raw: Vec<RawCamera>) -> Result<CameraInputs> {
 
 /// Reads and validates a scenario file (either schema).
 pub fn load_scenario(path: &Path) -> Result<Scenario> {
-    let bytes = crate::limits::read_file(path).map_err(|e| FormatError::new("(file)", e))?;
+    let bytes = crate::limits::read_file(path).map_err(|e| FormatError::new("(file)", e.to_string()))?;
     parse_scenario(&bytes)
 }
 

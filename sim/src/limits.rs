@@ -53,31 +53,43 @@ fn mb(bytes: u64) -> String {
     format!("{:.1} MiB", bytes as f64 / (1u64 << 20) as f64)
 }
 
-/// Reads a whole regular file of at most [`max_file_bytes`]. Errors (without the path: callers name it) say why:
-/// not a regular file, over the limit, or the I/O error.
-pub fn read_file(path: &Path) -> Result<Vec<u8>, String> {
+/// Why a file was not read (without the path: callers name it).
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum ReadError {
+    /// The operating system's error.
+    #[error("cannot read: {0}")]
+    Io(String),
+    /// A folder, FIFO, device, socket or link ([`file_kind`]).
+    #[error("cannot read: not a regular file ({0})")]
+    NotAFile(&'static str),
+    #[error("file is {}, over the size limit of {} (raise it with --max-file-mb or S2SIM_MAX_FILE_MB)", mb(*size_bytes), mb(*limit_bytes))]
+    TooLarge { size_bytes: u64, limit_bytes: u64 },
+    #[error("file grew past the size limit of {} while being read", mb(*limit_bytes))]
+    Grew { limit_bytes: u64 },
+}
+
+/// Reads a whole regular file of at most [`max_file_bytes`]. Errors say why: not a regular file, over the limit,
+/// or the I/O error.
+pub fn read_file(path: &Path) -> Result<Vec<u8>, ReadError> {
     let limit = max_file_bytes();
-    let meta = std::fs::metadata(path).map_err(|e| format!("cannot read: {e}"))?;
+    let io = |e: std::io::Error| ReadError::Io(e.to_string());
+    let meta = std::fs::metadata(path).map_err(io)?;
     if !meta.is_file() {
-        return Err(format!("cannot read: not a regular file ({})", file_kind(&meta)));
+        return Err(ReadError::NotAFile(file_kind(&meta)));
     }
     if meta.len() > limit {
-        return Err(format!(
-            "file is {}, over the size limit of {} (raise it with --max-file-mb or S2SIM_MAX_FILE_MB)",
-            mb(meta.len()),
-            mb(limit)
-        ));
+        return Err(ReadError::TooLarge { size_bytes: meta.len(), limit_bytes: limit });
     }
-    let file = std::fs::File::open(path).map_err(|e| format!("cannot read: {e}"))?;
+    let file = std::fs::File::open(path).map_err(io)?;
     // The file may have been swapped since the metadata call: check what was opened, and bound the read anyway.
-    let opened = file.metadata().map_err(|e| format!("cannot read: {e}"))?;
+    let opened = file.metadata().map_err(io)?;
     if !opened.is_file() {
-        return Err(format!("cannot read: not a regular file ({})", file_kind(&opened)));
+        return Err(ReadError::NotAFile(file_kind(&opened)));
     }
     let mut buf = Vec::with_capacity(opened.len().min(limit) as usize);
-    file.take(limit + 1).read_to_end(&mut buf).map_err(|e| format!("cannot read: {e}"))?;
+    file.take(limit + 1).read_to_end(&mut buf).map_err(io)?;
     if buf.len() as u64 > limit {
-        return Err(format!("file grew past the size limit of {} while being read", mb(limit)));
+        return Err(ReadError::Grew { limit_bytes: limit });
     }
     Ok(buf)
 }
@@ -167,8 +179,9 @@ mod tests {
     #[test]
     fn devices_and_folders_are_refused_before_reading() {
         let e = read_file(Path::new("/dev/zero")).unwrap_err();
-        assert!(e.contains("not a regular file (a device)"), "{e}");
+        assert_eq!(e, ReadError::NotAFile("a device"));
+        assert!(e.to_string().contains("not a regular file (a device)"), "{e}");
         let e = read_file(Path::new("/")).unwrap_err();
-        assert!(e.contains("a folder"), "{e}");
+        assert!(e.to_string().contains("a folder"), "{e}");
     }
 }

@@ -142,9 +142,9 @@ pub fn remove_stale_temps(dir: &Path, target: Option<&str>) -> usize {
 /// A file name for `token` (plus `ext`, e.g. `.json`) that stays inside its folder: path separators, NUL and other
 /// control characters become `_`, a leading `.` becomes `_` (no hidden files, no `..`), an empty token is refused,
 /// and names longer than [`MAX_NAME_BYTES`] are cut and end in a hash of the whole token so they stay distinct.
-pub fn safe_file_name(token: &str, ext: &str) -> Result<String, String> {
+pub fn safe_file_name(token: &str, ext: &str) -> Result<String, NameError> {
     if token.is_empty() {
-        return Err("empty token: no file name".into());
+        return Err(NameError::Empty);
     }
     let mut name: String =
         token.chars().map(|c| if c == '/' || c == '\\' || c == ':' || c.is_control() { '_' } else { c }).collect();
@@ -162,13 +162,22 @@ pub fn safe_file_name(token: &str, ext: &str) -> Result<String, String> {
     Ok(format!("{name}{ext}"))
 }
 
+/// Why a token gives no file name.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum NameError {
+    #[error("empty token: no file name")]
+    Empty,
+    #[error("token `{0}` gives no safe file name")]
+    Unsafe(String),
+}
+
 /// `dir/NAME` for a token, checked to be a plain name directly inside `dir`.
-pub fn path_in(dir: &Path, token: &str, ext: &str) -> Result<PathBuf, String> {
+pub fn path_in(dir: &Path, token: &str, ext: &str) -> Result<PathBuf, NameError> {
     let name = safe_file_name(token, ext)?;
     let mut comps = Path::new(&name).components();
     match (comps.next(), comps.next()) {
         (Some(std::path::Component::Normal(_)), None) => Ok(dir.join(name)),
-        _ => Err(format!("token `{}` gives no safe file name", crate::limits::clip(token))),
+        _ => Err(NameError::Unsafe(crate::limits::clip(token))),
     }
 }
 

@@ -817,17 +817,21 @@ pub fn run_sweep(
 const CSV_HEADER: &str = "env,planner,density,aggressiveness,seed,steps,windows,nc,dac,ttc,comfort,ep,pdms,progress_m,\
 at_fault_collisions,collisions,env_crashed,plan_failures,ours_ms_per_step,env_ms_per_step,error";
 
-fn csv_escape(s: &str) -> String {
-    format!("\"{}\"", s.replace('"', "\"\"").replace('\n', " "))
-}
-
 /// The per-episode CSV.
 pub fn render_csv(rows: &[EpisodeRow]) -> String {
     let mut out = String::from(CSV_HEADER);
     out.push('\n');
     for r in rows {
         let c = &r.config;
-        out.push_str(&format!("{},{},{},{},{},", c.env, r.planner, c.density, c.aggressiveness, c.seed));
+        let field = crate::report::csv_field;
+        out.push_str(&format!(
+            "{},{},{},{},{},",
+            field(&c.env),
+            field(&r.planner),
+            c.density,
+            c.aggressiveness,
+            c.seed
+        ));
         match &r.result {
             Ok(s) => out.push_str(&format!(
                 "{},{},{},{},{},{},{:.4},{:.4},{:.2},{},{},{},{},{:.3},{:.3},\n",
@@ -847,7 +851,7 @@ pub fn render_csv(rows: &[EpisodeRow]) -> String {
                 s.ours_ms_per_step,
                 s.env_ms_per_step
             )),
-            Err(e) => out.push_str(&format!(",,,,,,,,,,,,,,,{}\n", csv_escape(e))),
+            Err(e) => out.push_str(&format!(",,,,,,,,,,,,,,,{}\n", field(e))),
         }
     }
     out

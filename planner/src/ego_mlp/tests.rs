@@ -2,49 +2,12 @@
 
 use super::train::stack;
 use super::*;
-use sim::format::parse_scenario;
 
-/// A scene: ego at the origin heading `heading` at `v` m/s on a wide straight road, a straight 2 Hz history, and
-/// an `expert` that follows an arc whose curvature depends on the command (left +0.03, straight 0, right −0.03).
+/// A scene of `crate::training_scenes` (curvature ±0.03, road 300 × 200 m) heading `heading` at `v` m/s.
 pub(crate) fn scene(token: &str, log: &str, v: f64, heading: f64, cmd: &str) -> Scenario {
-    let kappa = match cmd {
-        "left" => 0.03,
-        "right" => -0.03,
-        _ => 0.0,
-    };
-    let (s, c) = heading.sin_cos();
-    let w = |x: f64, y: f64| [x * c - y * s, x * s + y * c];
-    let road: Vec<[f64; 2]> =
-        [[-100.0, -100.0], [200.0, -100.0], [200.0, 100.0], [-100.0, 100.0]].iter().map(|p| w(p[0], p[1])).collect();
-    let centerline: Vec<[f64; 2]> = [[-100.0, 0.0], [200.0, 0.0]].iter().map(|p| w(p[0], p[1])).collect();
-    let expert: Vec<[f64; 3]> = (1..=8)
-        .map(|k| {
-            let d = v * 0.5 * k as f64;
-            if kappa == 0.0 {
-                [d, 0.0, 0.0]
-            } else {
-                [(kappa * d).sin() / kappa, (1.0 - (kappa * d).cos()) / kappa, kappa * d]
-            }
-        })
-        .collect();
-    let hist: Vec<[f64; 3]> = (0..4)
-        .map(|k| {
-            let p = w(-(3 - k) as f64 * 0.5 * v, 0.0);
-            [p[0], p[1], heading]
-        })
-        .collect();
-    let j = serde_json::json!({
-        "schema": "s2sim-scenario/1", "token": token, "log_id": log,
-        "ego": {"x": 0.0, "y": 0.0, "heading": heading, "vx": v, "vy": 0.0, "ax": 0.0, "ay": 0.0},
-        "ego_history_xyh_2hz": hist,
-        "driving_command": cmd,
-        "map": {"drivable_areas": [{"id": "road", "type": "roadblock", "polygon": road}],
-                "route_centerline": centerline, "speed_limit_mps": 15.0},
-        "agents": {"frames": (0..11).map(|k| serde_json::json!({"time_s": k as f64 * 0.5, "boxes": []})).collect::<Vec<_>>()},
-        "candidates": [{"name": "expert", "interval_length": 0.5, "poses": expert}],
-        "reference": {"mode": "pdm_closed"}
-    });
-    parse_scenario(j.to_string().as_bytes()).expect("valid scene")
+    let mut a = crate::training_scenes::ArcScene::new(token, log, v, cmd);
+    a.heading_rad = heading;
+    a.scenario()
 }
 
 /// `n` scenes over 4 logs, speeds and commands varied deterministically.

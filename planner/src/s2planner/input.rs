@@ -90,6 +90,19 @@ pub struct Batch {
     pub height_px: f64,
 }
 
+impl Batch {
+    /// The batch on `device` (shallow copies where the tensors are there already).
+    pub fn on(&self, device: tch::Device) -> Batch {
+        Batch {
+            images: self.images.to_device(device),
+            ego: self.ego.to_device(device),
+            img_from_ego: self.img_from_ego.to_device(device),
+            width_px: self.width_px,
+            height_px: self.height_px,
+        }
+    }
+}
+
 /// Stacks scenes (all of one image size) into a batch.
 pub fn batch_of(scenes: &[&SceneInput]) -> Batch {
     let b = scenes.len() as i64;

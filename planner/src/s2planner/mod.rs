@@ -21,6 +21,7 @@ pub mod checkpoint;
 pub mod config;
 pub mod decoder;
 pub mod deform;
+pub mod device;
 pub mod input;
 pub mod loss;
 pub mod model;
@@ -33,5 +34,6 @@ pub mod tsa;
 pub mod vit;
 
 pub use config::S2PlannerConfig;
+pub use device::{resolve_device, DeviceError};
 pub use model::{S2Planner, S2PlannerError, S2PlannerMeta, NAME};
 pub use planner::S2PlannerPlanner;

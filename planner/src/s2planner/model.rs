@@ -87,6 +87,8 @@ pub enum S2PlannerError {
     Data(String),
     #[error("libtorch: {0}")]
     Torch(#[from] tch::TchError),
+    #[error("{0}")]
+    Device(#[from] super::device::DeviceError),
 }
 
 /// Everything the model predicts for a batch.
@@ -111,10 +113,15 @@ impl std::fmt::Debug for S2Planner {
 }
 
 impl S2Planner {
-    /// A freshly initialised model (libtorch's global seed decides the init).
+    /// A freshly initialised model on the CPU (libtorch's global seed decides the init).
     pub fn new(config: S2PlannerConfig) -> Result<Self, S2PlannerError> {
+        Self::new_on(config, Device::Cpu)
+    }
+
+    /// A freshly initialised model with its parameters on `device` (see [`super::device::resolve_device`]).
+    pub fn new_on(config: S2PlannerConfig, device: Device) -> Result<Self, S2PlannerError> {
         config.validate()?;
-        let vs = nn::VarStore::new(Device::Cpu);
+        let vs = nn::VarStore::new(device);
         let root = vs.root();
         let vit = DinoV3Vit::new(&(&root / "backbone"), &config.backbone);
         let adapter = SpatialTuningAdapter::new(
@@ -191,8 +198,16 @@ impl S2Planner {
         &self.vit
     }
 
-    /// Runs the model. `train` switches batch-norm statistics and RoPE rescaling.
+    /// Where the parameters live; [`Self::forward`] moves its batch there.
+    pub fn device(&self) -> Device {
+        self.vs.device()
+    }
+
+    /// Runs the model on its device (the batch is moved there). `train` switches batch-norm statistics and RoPE
+    /// rescaling.
     pub fn forward(&self, batch: &Batch, train: bool) -> ModelOutput {
+        let moved = batch.on(self.device());
+        let batch = &moved;
         let v = self.vit.forward(&batch.images, train);
         let features = self.adapter.forward(&v.taps, &batch.images, train);
         let cams = CameraFeatures {
@@ -217,7 +232,7 @@ impl S2Planner {
         });
         let b = out.size()[0] as usize;
         let mut flat = vec![0f32; b * 24];
-        out.to_kind(Kind::Float).copy_data(&mut flat, b * 24);
+        out.to_device(Device::Cpu).to_kind(Kind::Float).copy_data(&mut flat, b * 24);
         flat.chunks(24).map(|c| c.try_into().expect("chunk of 24")).collect()
     }
 
@@ -236,7 +251,7 @@ impl S2Planner {
         vars.sort_by(|a, b| a.0.cmp(&b.0));
         let mut blobs = Vec::with_capacity(vars.len());
         for (name, t) in &vars {
-            let t = t.detach().to_kind(Kind::Float).contiguous();
+            let t = t.detach().to_device(Device::Cpu).to_kind(Kind::Float).contiguous();
             let n = t.numel();
             let mut data = vec![0f32; n];
             t.copy_data(&mut data, n);
@@ -256,8 +271,13 @@ impl S2Planner {
         sim::output::write_atomic(path, &bytes).map_err(|e| werr(e.to_string()))
     }
 
-    /// Reads and checks a checkpoint written by [`Self::save`].
+    /// Reads and checks a checkpoint written by [`Self::save`], onto the CPU.
     pub fn load(path: &Path) -> Result<Self, S2PlannerError> {
+        Self::load_on(path, Device::Cpu)
+    }
+
+    /// [`Self::load`] with the parameters on `device`.
+    pub fn load_on(path: &Path, device: Device) -> Result<Self, S2PlannerError> {
         let bytes = std::fs::read(path).map_err(|source| S2PlannerError::Read { path: path.into(), source })?;
         let not_st = |e: safetensors::SafeTensorError| S2PlannerError::NotSafetensors {
             path: path.into(),
@@ -283,7 +303,7 @@ impl S2Planner {
         meta.config
             .validate()
             .map_err(|e| S2PlannerError::BadMetadata { path: path.into(), message: e.to_string() })?;
-        let mut model = S2Planner::new(meta.config.clone())?;
+        let mut model = S2Planner::new_on(meta.config.clone(), device)?;
         model.meta = meta;
         let file = checkpoint::read_safetensors(path)
             .map_err(|e| S2PlannerError::Tensors { path: path.into(), problems: e.to_string() })?;

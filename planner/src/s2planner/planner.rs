@@ -23,7 +23,13 @@ pub struct S2PlannerPlanner {
 
 impl S2PlannerPlanner {
     pub fn load(checkpoint: &Path) -> Result<Self, S2PlannerError> {
-        Ok(S2PlannerPlanner { model: Mutex::new(S2Planner::load(checkpoint)?), checkpoint: checkpoint.into() })
+        Self::load_on(checkpoint, tch::Device::Cpu)
+    }
+
+    /// [`Self::load`] with the model on `device`.
+    pub fn load_on(checkpoint: &Path, device: tch::Device) -> Result<Self, S2PlannerError> {
+        let model = S2Planner::load_on(checkpoint, device)?;
+        Ok(S2PlannerPlanner { model: Mutex::new(model), checkpoint: checkpoint.into() })
     }
 
     pub fn from_model(model: S2Planner) -> Self {

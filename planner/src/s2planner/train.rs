@@ -74,7 +74,8 @@ pub fn evaluate(model: &S2Planner, scenes: &[&TrainScene], batch_size: usize) ->
             let inputs: Vec<&SceneInput> = chunk.iter().map(|s| &s.input).collect();
             let b = batch_of(&inputs);
             let o = model.forward(&b, false).decoder;
-            let l = loss(&model.config().loss, &o.coarse, &o.stages, &o.scores, &targets(chunk));
+            let l =
+                loss(&model.config().loss, &o.coarse, &o.stages, &o.scores, &targets(chunk).to_device(model.device()));
             total += l.total.double_value(&[]) * chunk.len() as f64;
             pred += l.pred_gt.double_value(&[]) * chunk.len() as f64;
             n += chunk.len();
@@ -121,7 +122,8 @@ pub fn train(
             let inputs: Vec<&SceneInput> = batch_scenes.iter().map(|s| &s.input).collect();
             let b = batch_of(&inputs);
             let o = model.forward(&b, true).decoder;
-            let l = loss(&model.config().loss, &o.coarse, &o.stages, &o.scores, &targets(&batch_scenes));
+            let gt = targets(&batch_scenes).to_device(model.device());
+            let l = loss(&model.config().loss, &o.coarse, &o.stages, &o.scores, &gt);
             opt.set_lr(learning_rate_at(opts, step, total_steps));
             step += 1;
             opt.zero_grad();

@@ -7,7 +7,7 @@ pub mod metric_cache;
 pub mod pickle;
 pub mod submission;
 pub mod to_scene;
-pub mod tree;
+pub(crate) mod tree;
 pub mod wkb;
 
 pub use cache_dir::{list_cache, CacheEntry, CacheListing};

@@ -72,15 +72,7 @@ fn longest_chord(ring: &[Point]) -> Vec<[f64; 2]> {
     vec![[ring[best.1].x, ring[best.1].y], [ring[best.2].x, ring[best.2].y]]
 }
 
-fn wrap(a: f64) -> f64 {
-    let mut a = a % (2.0 * std::f64::consts::PI);
-    if a > std::f64::consts::PI {
-        a -= 2.0 * std::f64::consts::PI;
-    } else if a <= -std::f64::consts::PI {
-        a += 2.0 * std::f64::consts::PI;
-    }
-    a
-}
+use sim::angle::wrap_remainder as wrap;
 
 /// The native scene (`s2sim-scenario/1`) of one cache, as JSON, checked by the native loader.
 pub fn scene_json(token: &str, cache: &MetricCache, candidate: Option<&SceneCandidate>) -> Result<Vec<u8>, String> {

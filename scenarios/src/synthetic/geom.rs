@@ -34,15 +34,9 @@ impl Pose {
     }
 }
 
-/// Wraps an angle to (−π, π].
+/// Wraps an angle to (−π, π] (sim's `wrap_remainder`).
 pub fn wrap(a: f64) -> f64 {
-    let mut a = a % (2.0 * PI);
-    if a > PI {
-        a -= 2.0 * PI;
-    } else if a <= -PI {
-        a += 2.0 * PI;
-    }
-    a
+    sim::angle::wrap_remainder(a)
 }
 
 /// Rotates a point about the origin.
