@@ -198,7 +198,8 @@ fn _score_paths(
     if let Some(p) = paths.iter().find(|p| !p.exists()) {
         return Err(PyValueError::new_err(format!("{}: no such file or folder", p.display())));
     }
-    let args = s2sim::plan::SourceArgs { planner, checkpoint: None, submission: submission.map(PathBuf::from) };
+    let args =
+        s2sim::plan::SourceArgs { planner, checkpoint: None, device: None, submission: submission.map(PathBuf::from) };
     let source = args.open().map_err(|e| PyValueError::new_err(format!("{e:#}")))?;
     let pool = pool(threads)?;
     let rows = py.detach(|| {
@@ -244,7 +245,8 @@ fn _score_inputs(
             Some(error) => s2sim::inputs::Input::Problem { path, error },
         })
         .collect();
-    let args = s2sim::plan::SourceArgs { planner, checkpoint: None, submission: submission.map(PathBuf::from) };
+    let args =
+        s2sim::plan::SourceArgs { planner, checkpoint: None, device: None, submission: submission.map(PathBuf::from) };
     let source = args.open().map_err(|e| PyValueError::new_err(format!("{e:#}")))?;
     let pool = pool(threads)?;
     let rows = py.detach(|| {
