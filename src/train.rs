@@ -212,9 +212,9 @@ mod with_torch {
         let loaded: Vec<Result<Vec<Result<Sample, String>>, String>> = inputs
             .par_iter()
             .map(|i| match i {
-                Input::File(p) => {
-                    load_all(p).map(|ss| ss.iter().map(ego_mlp::sample_from).collect()).map_err(|e| e.to_string())
-                }
+                Input::File(p) => load_all(p)
+                    .map(|ss| ss.iter().map(|s| ego_mlp::sample_from(s).map_err(|e| e.to_string())).collect())
+                    .map_err(|e| e.to_string()),
                 Input::Problem { path, error } => Err(format!("{}: {error}", path.display())),
             })
             .collect();

@@ -59,7 +59,7 @@ pub fn run_train(args: &TrainArgs) -> anyhow::Result<bool> {
     let prepared: Vec<Result<TrainScene, String>> = scenes
         .par_iter()
         .map(|s| {
-            let sample: Sample = ego_mlp::sample_from(s)?;
+            let sample: Sample = ego_mlp::sample_from(s).map_err(|e| e.to_string())?;
             let input =
                 scene_input(&PlannerInput::agent_view(s), &cfg.image).map_err(|e| format!("{}: {e}", s.token))?;
             bar.inc();

@@ -773,7 +773,7 @@ impl RawScenario {
             time_us: e.time_us.unwrap_or(0),
         };
         let vehicle = self.vehicle.unwrap_or_default();
-        vehicle.validate().map_err(|m| FormatError::new("vehicle", m))?;
+        vehicle.validate().map_err(|m| FormatError::new("vehicle", m.to_string()))?;
         let map = build_map(self.map)?;
         let agents = self.agents.validate(native)?;
 

@@ -40,7 +40,7 @@ pub struct PreparedScene {
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum PrepareError {
     #[error("map.route_roadblock_ids: {0}")]
-    Route(String),
+    Route(#[from] crate::route::UnknownRoadblock),
 }
 
 /// The ego box centre in the world frame for the ego state's own vehicle.

@@ -41,8 +41,13 @@ pub const LOOP_OVERLAP_AREA_M2: f64 = 1.0;
 /// `_load_route_dicts`: drops repeated ids (keeping the first occurrence, in order) and resolves each id as a
 /// ROADBLOCK or else a ROADBLOCK_CONNECTOR (ids are unique across the map, so one lookup does both).
 ///
-/// An id that names no roadblock or connector gives `Err` naming the id (the original would fail on `block.id`).
-pub fn load_route(map: &Map, ids: &[String]) -> Result<Vec<RoadblockIdx>, String> {
+/// A route id that names no roadblock or connector (the original would fail on `block.id`).
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("route roadblock id `{0}` is neither a roadblock nor a roadblock connector")]
+pub struct UnknownRoadblock(pub String);
+
+/// An id that names no roadblock or connector gives `Err` naming the id.
+pub fn load_route(map: &Map, ids: &[String]) -> Result<Vec<RoadblockIdx>, UnknownRoadblock> {
     let mut seen = HashSet::new();
     let mut out = Vec::with_capacity(ids.len());
     for id in ids {
@@ -51,7 +56,7 @@ pub fn load_route(map: &Map, ids: &[String]) -> Result<Vec<RoadblockIdx>, String
         }
         match map.roadblock_index(id) {
             Some(ri) => out.push(ri),
-            None => return Err(format!("route roadblock id `{id}` is neither a roadblock nor a roadblock connector")),
+            None => return Err(UnknownRoadblock(id.clone())),
         }
     }
     Ok(out)
@@ -708,7 +713,7 @@ mod tests {
         .expect("map");
         let route = load_route(&map, &map.route_roadblock_ids).expect("route");
         assert_eq!(names(&map, &remove_route_loops(&map, &route)), ["a", "k1"]);
-        assert!(load_route(&map, &["a".into(), "nope".into()]).unwrap_err().contains("nope"));
+        assert_eq!(load_route(&map, &["a".into(), "nope".into()]).unwrap_err(), UnknownRoadblock("nope".into()));
         assert_eq!(load_route(&map, &["a".into(), "e".into(), "a".into()]).expect("ok"), vec![0, 3]);
         assert_eq!(route_lanes(&map, &[3, 0, 3]).len(), 2);
     }

@@ -44,7 +44,7 @@ impl VehicleParameters {
     }
 
     /// Validates that every dimension is finite and positive.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), VehicleError> {
         let fields = [
             ("width", self.width),
             ("front_length", self.front_length),
@@ -54,14 +54,23 @@ impl VehicleParameters {
         ];
         for (name, v) in fields {
             if !(v.is_finite() && v > 0.0) {
-                return Err(format!("vehicle.{name} must be a positive finite number, got {v}"));
+                return Err(VehicleError::NotPositive { field: name, value: v });
             }
         }
         if !self.cog_position_from_rear_axle.is_finite() {
-            return Err("vehicle.cog_position_from_rear_axle must be finite".into());
+            return Err(VehicleError::CogNotFinite);
         }
         Ok(())
     }
+}
+
+/// A vehicle dimension that cannot be simulated.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum VehicleError {
+    #[error("vehicle.{field} must be a positive finite number, got {value}")]
+    NotPositive { field: &'static str, value: f64 },
+    #[error("vehicle.cog_position_from_rear_axle must be finite")]
+    CogNotFinite,
 }
 
 impl Default for VehicleParameters {

@@ -44,22 +44,30 @@ pub struct Sample {
     pub target: [f32; OUTPUT_DIM],
 }
 
+/// Why a scene gives no training sample.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum SampleError {
+    #[error("scene `{0}` has no `expert` candidate")]
+    NoExpert(String),
+    #[error("scene `{token}`: expert has {poses} poses at {interval_s} s, need {NUM_POSES} at {INTERVAL_LENGTH_S} s")]
+    ExpertShape { token: String, poses: usize, interval_s: f64 },
+}
+
 /// The sample of a scene: its agent-view features and its `expert` candidate (8 poses at 0.5 s). Errors name what
 /// is missing.
-pub fn sample_from(scenario: &Scenario) -> Result<Sample, String> {
+pub fn sample_from(scenario: &Scenario) -> Result<Sample, SampleError> {
     let expert = scenario
         .candidates
         .iter()
         .find(|c| c.name == crate::baselines::EXPERT_CANDIDATE)
-        .ok_or_else(|| format!("scene `{}` has no `expert` candidate", scenario.token))?;
+        .ok_or_else(|| SampleError::NoExpert(scenario.token.clone()))?;
     let t = &expert.trajectory;
     if t.poses.len() != NUM_POSES || (t.interval_length_s - INTERVAL_LENGTH_S).abs() > 1e-9 {
-        return Err(format!(
-            "scene `{}`: expert has {} poses at {} s, need {NUM_POSES} at {INTERVAL_LENGTH_S} s",
-            scenario.token,
-            t.poses.len(),
-            t.interval_length_s
-        ));
+        return Err(SampleError::ExpertShape {
+            token: scenario.token.clone(),
+            poses: t.poses.len(),
+            interval_s: t.interval_length_s,
+        });
     }
     let mut target = [0f32; OUTPUT_DIM];
     for (k, p) in t.poses.iter().enumerate() {
