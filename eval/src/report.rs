@@ -110,7 +110,9 @@ pub fn csv_field(s: &str) -> String {
     if s.is_empty() {
         return String::new();
     }
+    // A buffer the size of the quoted field, not the default 8 KiB: this runs once per cell.
     let mut w = csv::WriterBuilder::new()
+        .buffer_capacity(2 * s.len() + 3)
         .quote_style(csv::QuoteStyle::Necessary)
         .terminator(csv::Terminator::Any(b'\n'))
         .from_writer(Vec::new());

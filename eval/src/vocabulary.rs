@@ -320,22 +320,18 @@ pub fn write_scores(
         sim::output::write_atomic_with(out, |w| {
             writeln!(w, "token,proposal,valid,{},error", ProposalScore::NAMES.join(","))?;
             for s in scenes {
+                // Escaped once per scene: every proposal row of the scene carries the same token.
+                let token = crate::report::csv_field(&s.token);
                 match &s.result {
                     Ok(rows) => {
                         for (i, r) in rows.iter().enumerate() {
                             let v: Vec<String> = r.values().iter().map(|x| x.to_string()).collect();
-                            writeln!(w, "{},{i},true,{},", crate::report::csv_field(&s.token), v.join(","))?;
+                            writeln!(w, "{token},{i},true,{},", v.join(","))?;
                         }
                     }
                     Err(e) => {
                         invalid += 1;
-                        writeln!(
-                            w,
-                            "{},*,false,{},{}",
-                            crate::report::csv_field(&s.token),
-                            ",".repeat(7),
-                            crate::report::csv_field(&e.to_string())
-                        )?;
+                        writeln!(w, "{token},*,false,{},{}", ",".repeat(7), crate::report::csv_field(&e.to_string()))?;
                     }
                 }
             }
