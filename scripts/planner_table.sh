@@ -1,18 +1,29 @@
 #!/usr/bin/env bash
-# Regenerates the README's rows for the non-learned planners (constant-velocity, log-replay, pdm-closed) on the
-# scenes converted from the 7 logs of ../shared/data the README's tables were made on (both AV2 logs and the five
-# CommonRoad files below; ../shared/data/commonroad now holds more), exactly as the README describes the runs:
-#   333 scenes: `convert av2`, `convert commonroad --keep-off-map-egos` (the ego-mlp table);
-#   317 scenes: `convert av2`, `convert commonroad` with the default filter (the S²Planner table);
-# then `prepare --cache` and `score --planner NAME --cache`, and prints each row as the README's Markdown
-# (means over valid rows, 3 decimals). tests/first_hour.rs runs it and checks that the README holds every row.
+# Regenerates every planner score of the README, from scratch, writing its scenes, splits, checkpoints and CSVs to
+# WORK_DIR (a temporary folder when none is given). Two parts:
+#
+# 1. The non-learned planners (constant-velocity, log-replay, pdm-closed) and ego-mlp (seed 0) on the 333 scenes
+#    converted from the 7 logs the first tables were made on (both AV2 logs and the five CommonRoad files below,
+#    `convert commonroad --keep-off-map-egos`), then `prepare --cache` and `score --planner NAME --cache`; each row
+#    as the README's Markdown (means over valid rows, 3 decimals).
+# 2. The protocol of issue #15 (with `--features torch`): every recording of $SHARED/data (all CommonRoad files,
+#    both AV2 logs) converted with the default filters, split three ways by place (`s2sim split --seed 0`: 20 %
+#    validation, 20 % test, a CommonRoad map section or an AV2 log on one side only), the learned planners —
+#    ego-mlp, the ego-state-only control (`--config tiny+ego-only`: S²Planner's decoder and training without the
+#    image branch) and S²Planner tiny — trained on the training side for seeds 0–2 with selection on validation,
+#    and every number reported on the test side only (scripts/protocol_table.py: means, mean ± std over seeds,
+#    paired 95 % intervals from `s2sim compare --split split.json --side test`).
+#
+# The whole run takes ≈ 45 min on 2 cores (BENCHMARKS.md), most of it the 3 × 2 trainings of the S²Planner decoder
+# on ≈ 1,060 scenes. tests/first_hour.rs runs it reduced (PROTOCOL_SEEDS=0 PROTOCOL_EPOCHS=1) and checks that the
+# README holds every row that does not depend on the learned planners' training (part 1, the split, the protocol's
+# baselines); with S2SIM_FULL_PROTOCOL=1 it runs it whole and checks every row.
 #
 # Usage: bash scripts/planner_table.sh [WORK_DIR]
-#   S2SIM=BINARY   the s2sim to run (default: `cargo build --release`, then target/release/s2sim)
-#   SHARED=DIR     the shared folder (default ../shared)
-# With `--features torch` it also trains ego-mlp (seeds 0–2, the 333 scenes) and s2planner tiny (seeds 0–2, the 317
-# scenes, ~1 min each on 2 threads) and prints their rows and each seed's held-out comparison against constant velocity
-# (`s2sim compare cv.csv new.csv --split F.split.json`), so every planner score the README states comes from here.
+#   S2SIM=BINARY          the s2sim to run (default: `cargo build --release`, then target/release/s2sim)
+#   SHARED=DIR            the shared folder (default ../shared)
+#   PROTOCOL_SEEDS="0 1 2" the seeds of the protocol's learned planners
+#   PROTOCOL_EPOCHS=N     train S²Planner and the ego-state-only control for N epochs (default: the configuration's)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 if [ -z "${S2SIM:-}" ]; then
@@ -34,27 +45,10 @@ done
 
 "$S2SIM" convert av2 "${av2[@]}" --out "$WORK/d333/av2" 2>/dev/null
 "$S2SIM" convert commonroad "${cr[@]}" --out "$WORK/d333/commonroad" --keep-off-map-egos 2>/dev/null
-mkdir -p "$WORK/d317"
-cp -r "$WORK/d333/av2" "$WORK/d317/av2"
-"$S2SIM" convert commonroad "${cr[@]}" --out "$WORK/d317/commonroad" 2>/dev/null
 
 # The `average` row (last line) of a score CSV: NC DAC DDC EP TTC C PDMS with 3 decimals, and the scene count.
 average() {
   tail -n 1 "$1" | awk -F, '{ split($3, v, "/"); printf "%d %.3f %.3f %.3f %.3f %.3f %.3f %.3f\n", v[2], $4, $5, $6, $7, $8, $9, $10 }'
-}
-
-# One row of a held-out table from `s2sim compare BASE NEW --split SPLIT` (validation side, 10 000 resamples):
-# | seed | scenes (logs) | base PDMS | new PDMS | new - base | 95 % CI | better / worse / tied |
-heldout_row() {
-  local seed=$1 base=$2 new=$3 split=$4 out logs
-  out="$("$S2SIM" compare "$base" "$new" --split "$split")"
-  logs="$(python3 -c 'import json,sys; print(len(json.load(open(sys.argv[1]))["val_logs"]))' "$split")"
-  printf '%s\n' "$out" | awk -F'|' -v seed="$seed" -v logs="$logs" '
-    NR == 1 { n = $0; sub(/ .*/, "", n) }
-    $2 == " PDMS " {
-      split($6, ci, " … ")
-      printf "| %s | %d (%d) | %.3f | %.3f | %+.3f | %+.3f … %+.3f | %d / %d / %d |\n", seed, n, logs, $3, $4, $5, ci[1], ci[2], $7, $8, $9
-    }'
 }
 
 # Trains a torch planner (`train ARGS... --seed S --out F`); 0 if it trained, 3 when this s2sim has no torch.
@@ -71,52 +65,67 @@ train_torch() {
 }
 
 no_torch=0
-for set in d333 d317; do
-  "$S2SIM" prepare "$WORK/$set" --cache "$WORK/$set.cache" 2>/dev/null
-  for planner in constant-velocity log-replay pdm-closed; do
-    # Exit status 1 (some invalid rows) still gives a complete file; anything else stops the script.
-    "$S2SIM" score "$WORK/$set" --planner "$planner" --cache "$WORK/$set.cache" --out "$WORK/$set.$planner.csv" 2>/dev/null \
-      || [ $? -eq 1 ]
-    read -r n nc dac ddc ep ttc c pdms < <(average "$WORK/$set.$planner.csv")
-    if [ "$set" = d333 ]; then
-      echo "| $planner | $nc | $dac | $ddc | $ep | $ttc | $c | $pdms |"
-    else
-      echo "| $planner | all $n | $nc | $dac | $ddc | $ep | $ttc | $c | $pdms |"
-    fi
-  done
-  heldout=()
-  for seed in 0 1 2; do
-    [ "$no_torch" = 1 ] && break
-    if [ "$set" = d333 ]; then
-      # ego-mlp: the all-scene row for seed 0, the held-out comparison for each seed.
-      status=0
-      train_torch --scenes "$WORK/d333" --out "$WORK/ego_mlp.s$seed.safetensors" --seed "$seed" || status=$?
-      if [ "$status" -eq 3 ]; then
-        echo "planner_table: no ego-mlp or s2planner rows: this s2sim was built without --features torch" >&2
-        no_torch=1
-        break
-      fi
-      csv="$WORK/d333.ego-mlp.s$seed.csv"
-      "$S2SIM" score "$WORK/d333" --planner ego-mlp --checkpoint "$WORK/ego_mlp.s$seed.safetensors" \
-        --cache "$WORK/d333.cache" --out "$csv" 2>/dev/null || [ $? -eq 1 ]
-      if [ "$seed" = 0 ]; then
-        read -r n nc dac ddc ep ttc c pdms < <(average "$csv")
-        echo "| ego-mlp | $nc | $dac | $ddc | $ep | $ttc | $c | $pdms |"
-      fi
-      heldout+=("$(heldout_row "$seed" "$WORK/d333.constant-velocity.csv" "$csv" "$WORK/ego_mlp.s$seed.split.json")")
-    else
-      # s2planner, tiny configuration, from scratch on 2 threads: a row per seed and its held-out comparison.
-      train_torch --planner s2planner --config tiny --scenes "$WORK/d317" --out "$WORK/s2p.s$seed.safetensors" \
-        --seed "$seed" --threads 2
-      csv="$WORK/d317.s2planner.s$seed.csv"
-      "$S2SIM" score "$WORK/d317" --planner s2planner --checkpoint "$WORK/s2p.s$seed.safetensors" \
-        --cache "$WORK/d317.cache" --out "$csv" 2>/dev/null || [ $? -eq 1 ]
-      read -r n nc dac ddc ep ttc c pdms < <(average "$csv")
-      echo "| s2planner (tiny, seed $seed) | all $n | $nc | $dac | $ddc | $ep | $ttc | $c | $pdms |"
-      heldout+=("$(heldout_row "$seed" "$WORK/d317.constant-velocity.csv" "$csv" "$WORK/s2p.s$seed.split.json")")
-    fi
-  done
-  for row in "${heldout[@]+"${heldout[@]}"}"; do
-    echo "$row"
-  done
+"$S2SIM" prepare "$WORK/d333" --cache "$WORK/d333.cache" 2>/dev/null
+for planner in constant-velocity log-replay pdm-closed; do
+  # Exit status 1 (some invalid rows) still gives a complete file; anything else stops the script.
+  "$S2SIM" score "$WORK/d333" --planner "$planner" --cache "$WORK/d333.cache" --out "$WORK/d333.$planner.csv" 2>/dev/null \
+    || [ $? -eq 1 ]
+  read -r n nc dac ddc ep ttc c pdms < <(average "$WORK/d333.$planner.csv")
+  echo "| $planner | $nc | $dac | $ddc | $ep | $ttc | $c | $pdms |"
 done
+status=0
+train_torch --scenes "$WORK/d333" --out "$WORK/ego_mlp.s0.safetensors" --seed 0 || status=$?
+if [ "$status" -eq 3 ]; then
+  echo "planner_table: no ego-mlp or s2planner rows: this s2sim was built without --features torch" >&2
+  no_torch=1
+else
+  "$S2SIM" score "$WORK/d333" --planner ego-mlp --checkpoint "$WORK/ego_mlp.s0.safetensors" \
+    --cache "$WORK/d333.cache" --out "$WORK/d333.ego-mlp.s0.csv" 2>/dev/null || [ $? -eq 1 ]
+  read -r n nc dac ddc ep ttc c pdms < <(average "$WORK/d333.ego-mlp.s0.csv")
+  echo "| ego-mlp | $nc | $dac | $ddc | $ep | $ttc | $c | $pdms |"
+fi
+
+# 2. The protocol: all recordings, a place-disjoint three-way split, numbers on the test side only.
+P="$WORK/protocol"
+mkdir -p "$P"
+# Exit status 1: some recording gave no scene (e.g. no car tracked for 5.5 s); it is listed in convert.err and the
+# others are converted.
+"$S2SIM" convert av2 "${av2[@]}" --out "$P/scenes/av2" 2>"$P/convert.err" || [ $? -eq 1 ]
+"$S2SIM" convert commonroad "$SHARED"/data/commonroad/*.xml --out "$P/scenes/commonroad" 2>>"$P/convert.err" \
+  || [ $? -eq 1 ]
+"$S2SIM" split "$P/scenes" --out "$P/split.json" --seed 0 2>"$P/split.txt"
+# Only the test side is scored: its scene files, listed from the split (converted files are named TOKEN.json).
+mapfile -t test_files < <(python3 -c '
+import json, os, sys
+test = set(json.load(open(sys.argv[1]))["test_tokens"])
+for root, _, files in os.walk(sys.argv[2]):
+    for f in sorted(files):
+        if f.endswith(".json") and f[:-5] in test:
+            print(os.path.join(root, f))
+' "$P/split.json" "$P/scenes" | sort)
+"$S2SIM" prepare "${test_files[@]}" --cache "$P/cache" 2>/dev/null
+for planner in constant-velocity pdm-closed; do
+  "$S2SIM" score "${test_files[@]}" --planner "$planner" --cache "$P/cache" --out "$P/$planner.csv" 2>/dev/null \
+    || [ $? -eq 1 ]
+done
+seeds=(${PROTOCOL_SEEDS:-0 1 2})
+epochs=()
+[ -n "${PROTOCOL_EPOCHS:-}" ] && epochs=(--epochs "$PROTOCOL_EPOCHS")
+learned=()
+if [ "$no_torch" = 0 ]; then
+  learned=(ego-mlp ego-only s2planner)
+  for seed in "${seeds[@]}"; do
+    train_torch --scenes "$P/scenes" --split "$P/split.json" --out "$P/ego-mlp.s$seed.safetensors" --seed "$seed"
+    "$S2SIM" score "${test_files[@]}" --planner ego-mlp --checkpoint "$P/ego-mlp.s$seed.safetensors" \
+      --cache "$P/cache" --out "$P/ego-mlp.s$seed.csv" 2>/dev/null || [ $? -eq 1 ]
+    for model in ego-only s2planner; do
+      config=tiny
+      [ "$model" = ego-only ] && config=tiny+ego-only
+      train_torch --planner s2planner --config "$config" --scenes "$P/scenes" --split "$P/split.json" \
+        --out "$P/$model.s$seed.safetensors" --seed "$seed" --threads 2 "${epochs[@]+"${epochs[@]}"}"
+      "$S2SIM" score "${test_files[@]}" --planner s2planner --checkpoint "$P/$model.s$seed.safetensors" \
+        --cache "$P/cache" --out "$P/$model.s$seed.csv" 2>/dev/null || [ $? -eq 1 ]
+    done
+  done
+fi
+PROTOCOL_SEEDS="${seeds[*]}" python3 scripts/protocol_table.py "$S2SIM" "$P" "${learned[@]+"${learned[@]}"}"

@@ -17,6 +17,8 @@ use sim::rng::SplitMix64;
 pub enum Side {
     Val,
     Train,
+    /// The test side of a three-way split written by `s2sim split`.
+    Test,
 }
 
 /// `s2sim compare`.
@@ -26,7 +28,8 @@ pub struct CompareArgs {
     pub base: PathBuf,
     /// The rows compared against it.
     pub new: PathBuf,
-    /// Keep only the scenes of one side of a split file written by `s2sim train` (`<stem>.split.json`).
+    /// Keep only the scenes of one side of a split file written by `s2sim train` (`<stem>.split.json`) or by
+    /// `s2sim split` (which also has a test side).
     #[arg(long, value_name = "FILE")]
     pub split: Option<PathBuf>,
     /// The side of `--split` to keep.
@@ -137,6 +140,7 @@ pub fn run_compare(args: &CompareArgs) -> anyhow::Result<bool> {
             let field = match args.side {
                 Side::Val => "val_tokens",
                 Side::Train => "train_tokens",
+                Side::Test => "test_tokens",
             };
             let tokens = v[field]
                 .as_array()
@@ -162,6 +166,7 @@ pub fn run_compare(args: &CompareArgs) -> anyhow::Result<bool> {
         match (&args.split, args.side) {
             (Some(p), Side::Val) => format!(", validation side of {}", p.display()),
             (Some(p), Side::Train) => format!(", training side of {}", p.display()),
+            (Some(p), Side::Test) => format!(", test side of {}", p.display()),
             (None, _) => String::new(),
         },
         args.base.display(),

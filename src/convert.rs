@@ -5,6 +5,8 @@
 //!   MCAP file (layout: `docs/mcap.md`);
 //! * `s2sim convert commonroad FILE.xml... --out DIR` likewise, dropping (and listing on stderr) the windows whose
 //!   recorded ego footprint leaves the lanelet map's drivable area (`--keep-off-map-egos` keeps them);
+//! * `s2sim convert openscene LOG.pkl... --sensor-blobs DIR --out DIR`: NAVSIM's OpenScene logs into training
+//!   scenes with cameras (`scenarios::openscene`);
 //! * `s2sim convert json FILE_OR_DIR... --mcap FILE` packs scenario files into one MCAP file, and
 //!   `s2sim convert mcap FILE.mcap... --out DIR` unpacks MCAP logs into `TOKEN.json` files (byte-identical to what
 //!   was packed).
@@ -115,6 +117,22 @@ pub enum ConvertCommand {
         #[arg(long, value_name = "FILE")]
         submission: Option<PathBuf>,
     },
+    /// NAVSIM's OpenScene logs (`navsim_logs/<split>/*.pkl`) → training scenes with the three front cameras of
+    /// `sensor_blobs/<split>` (windows of 4 + 10 frames as navsim's SceneLoader cuts them; the map is a stand-in
+    /// corridor along the recorded path, since the logs hold none: `scenarios/src/openscene.rs`).
+    Openscene {
+        /// Log pickles, or folders of them.
+        #[arg(required = true)]
+        logs: Vec<PathBuf>,
+        #[command(flatten)]
+        output: OutputArgs,
+        /// The folder the frames' camera `data_path`s are relative to (`sensor_blobs/<split>`).
+        #[arg(long, value_name = "DIR")]
+        sensor_blobs: PathBuf,
+        /// Frames between scene starts (navtrain and navtest: 1; all_scenes: 14).
+        #[arg(long, default_value_t = 1)]
+        frame_interval: usize,
+    },
     /// Unpack MCAP scenario logs into JSON files (`--out DIR`).
     Mcap {
         #[arg(required = true)]
@@ -122,6 +140,38 @@ pub enum ConvertCommand {
         #[command(flatten)]
         output: OutputArgs,
     },
+}
+
+/// The `*.pkl` files of `paths` (folders recursively, sorted), and the paths that are not readable.
+fn pickle_files(paths: &[PathBuf]) -> Vec<(PathBuf, Result<(), String>)> {
+    let mut out = Vec::new();
+    for p in paths {
+        if p.is_dir() {
+            let mut found: Vec<PathBuf> = walk_pickles(p);
+            found.sort();
+            if found.is_empty() {
+                out.push((p.clone(), Err(format!("{}: folder holds no *.pkl log", p.display()))));
+            }
+            out.extend(found.into_iter().map(|f| (f, Ok(()))));
+        } else {
+            out.push((p.clone(), Ok(())));
+        }
+    }
+    out
+}
+
+fn walk_pickles(dir: &Path) -> Vec<PathBuf> {
+    let Ok(entries) = std::fs::read_dir(dir) else { return Vec::new() };
+    let mut out = Vec::new();
+    for e in entries.flatten() {
+        let p = e.path();
+        match e.file_type() {
+            Ok(t) if t.is_dir() => out.extend(walk_pickles(&p)),
+            Ok(t) if t.is_file() && p.extension().is_some_and(|x| x == "pkl") => out.push(p),
+            _ => {}
+        }
+    }
+    out
 }
 
 fn stem(p: &Path) -> String {
@@ -227,6 +277,18 @@ pub fn run_convert(cmd: ConvertCommand) -> anyhow::Result<bool> {
             let r = files.iter().map(|f| (f.clone(), mcap_log(f))).collect();
             (output, r, "mcap")
         }
+        ConvertCommand::Openscene { logs, output, sensor_blobs, frame_interval } => {
+            let opts = scenarios::openscene::OpenSceneOptions { sensor_blobs, frame_interval };
+            let r = pickle_files(&logs)
+                .into_iter()
+                .map(|(p, found)| {
+                    let log =
+                        found.and_then(|()| scenarios::openscene::convert_log(&p, &opts).map_err(|e| e.to_string()));
+                    (p, log)
+                })
+                .collect();
+            (output, r, "openscene")
+        }
         ConvertCommand::NavsimCache { dir, output, submission } => {
             (output, navsim_logs(&dir, submission.as_deref())?, "navsim")
         }
@@ -296,11 +358,12 @@ pub fn run_convert(cmd: ConvertCommand) -> anyhow::Result<bool> {
                     eprintln!("{}: {} scenes", src.display(), log.scenes.len());
                 } else {
                     eprintln!(
-                        "{}: {} scenes, {} window{} dropped (recorded ego off the map)",
+                        "{}: {} scenes, {} window{} dropped ({})",
                         src.display(),
                         log.scenes.len(),
                         log.dropped.len(),
-                        if log.dropped.len() == 1 { "" } else { "s" }
+                        if log.dropped.len() == 1 { "" } else { "s" },
+                        if source == "openscene" { "see above" } else { "recorded ego off the map" }
                     );
                 }
             }
@@ -315,6 +378,11 @@ pub fn run_convert(cmd: ConvertCommand) -> anyhow::Result<bool> {
     }
     if dropped == 0 {
         eprintln!("{total} scenes written");
+    } else if source == "openscene" {
+        eprintln!(
+            "{total} scenes written; {dropped} window{} dropped (listed above)",
+            if dropped == 1 { "" } else { "s" }
+        );
     } else {
         eprintln!(
             "{total} scenes written; {dropped} window{} dropped because the recorded ego footprint leaves the map's \

@@ -19,6 +19,7 @@ pub mod plan_cmd;
 #[cfg(feature = "reactive")]
 pub mod reactive;
 pub mod render;
+pub mod split_cmd;
 pub mod stress;
 pub mod train;
 pub mod train_s2planner;

@@ -127,6 +127,12 @@ enum Command {
     /// batched throughput, peak memory (needs `--features torch`).
     #[command(after_help = examples::COMPUTE_REPORT)]
     ComputeReport(s2sim::train::ComputeReportArgs),
+    /// Split scenes three ways (train / validation / test), disjoint by place: a CommonRoad map section or an
+    /// Argoverse 2 log stays on one side; for `s2sim train --split` and `s2sim compare --split F --side test`.
+    ///
+    /// Exit status: 0 on success, 1 when some input could not be read (the split covers the rest), 2 on a run error.
+    #[command(after_help = examples::SPLIT)]
+    Split(s2sim::split_cmd::SplitArgs),
     /// Compare two scoring runs scene by scene (paired): per metric the two means, the mean difference with a
     /// seeded bootstrap 95 % interval, and how many scenes got better, worse or tied; `--split` keeps one side of
     /// a training split (e.g. the held-out logs).
@@ -247,7 +253,12 @@ Examples (build with --features torch):
 Examples:
   s2sim score D --planner constant-velocity --out cv.csv
   s2sim score D --planner s2planner --checkpoint s2p.safetensors --out s2p.csv
-  s2sim compare cv.csv s2p.csv --split s2p.split.json --side val";
+  s2sim compare cv.csv s2p.csv --split s2p.split.json --side val
+  s2sim compare cv.csv s2p.csv --split split.json --side test";
+    pub const SPLIT: &str = "\
+Examples:
+  s2sim split D --out split.json --seed 0 --val-fraction 0.2 --test-fraction 0.2
+  s2sim train --planner s2planner --scenes D --split split.json --out s2p.safetensors";
     pub const RENDER: &str = "\
 Examples:
   s2sim render scenarios/scenes --out views/
@@ -498,6 +509,7 @@ fn main() -> ExitCode {
         Command::Stress(args) => s2sim::stress::run_stress(&args),
         Command::Render(args) => require_existing(&args.paths).and_then(|()| s2sim::render::run_render(&args)),
         Command::Compare(args) => s2sim::compare::run_compare(&args),
+        Command::Split(args) => require_existing(&args.paths).and_then(|()| s2sim::split_cmd::run_split(&args)),
         Command::Report(args) => require_existing(&args.runs).and_then(|()| s2sim::html_report::run_report(&args)),
         Command::Bench { paths, iterations, out, navsim_cache, submission } => match (navsim_cache, submission) {
             (Some(dir), Some(sub)) => require_existing(&[dir.clone(), sub.clone()])

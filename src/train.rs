@@ -36,6 +36,10 @@ pub struct TrainArgs {
     /// Fraction of scenes (whole logs, chosen by `log_id` from the seed) held out for validation.
     #[arg(long, default_value_t = 0.2)]
     pub val_fraction: f64,
+    /// Use the train and validation sides of a place-disjoint split written by `s2sim split` instead (its test
+    /// scenes, and scenes it does not list, are left out of training entirely; `--val-fraction` is unused).
+    #[arg(long, value_name = "FILE")]
+    pub split: Option<PathBuf>,
     /// `ego-mlp`: width of the hidden layers (the defaults, 128 × 1, had the lowest validation L1 of 7 settings
     /// tried on the scenes converted from ../shared/data, seeds 0–2; docs/ego_mlp.md).
     #[arg(long, default_value_t = 128)]
@@ -59,6 +63,19 @@ pub struct TrainArgs {
     /// unavailable device is an error before anything is read). ego-mlp trains on the CPU.
     #[arg(long, default_value = "cpu", value_name = "DEVICE")]
     pub device: String,
+    /// `s2planner`: continue the run whose state is in `<stem>.epochs/resume.safetensors` beside `--out` (written
+    /// after every epoch with a checkpoint per epoch, `<stem>.epochs/epoch-NNN.safetensors`); the same scenes,
+    /// configuration and options are required, and the result is bit-identical to an uninterrupted run.
+    #[arg(long)]
+    pub resume: bool,
+    /// `s2planner`: read each batch's scenes from their files and prepare their views when the batch needs them
+    /// (a loader thread, the batch's scenes in parallel, `--prefetch` batches ahead) instead of holding every
+    /// scene's views: memory stays flat whatever the number of scenes, and the weights are the same.
+    #[arg(long)]
+    pub stream: bool,
+    /// `--stream`: batches prepared ahead of the one being trained.
+    #[arg(long, default_value_t = 2, value_name = "BATCHES")]
+    pub prefetch: usize,
 }
 
 /// `s2sim compute-report`.
@@ -109,7 +126,9 @@ pub fn run_compute_report(_args: &ComputeReportArgs) -> anyhow::Result<bool> {
 }
 
 #[cfg(feature = "torch")]
-pub(crate) use with_torch::{cpu_name, create_out_dir, percentile, report_left_out, report_scenes, write_sidecars};
+pub(crate) use with_torch::{
+    cpu_name, create_out_dir, percentile, report_left_out, report_scenes, sidecar, training_split, write_sidecars,
+};
 #[cfg(feature = "torch")]
 pub use with_torch::{run_compute_report, run_train};
 
@@ -124,6 +143,7 @@ pub fn memory_kib() -> (Option<u64>, Option<u64>) {
 
 #[cfg(feature = "torch")]
 mod with_torch {
+    use std::collections::BTreeSet;
     use std::io::Write;
     use std::time::Instant;
 
@@ -138,6 +158,51 @@ mod with_torch {
     pub(crate) fn sidecar(out: &std::path::Path, suffix: &str) -> std::path::PathBuf {
         let stem = out.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "checkpoint".into());
         out.with_file_name(format!("{stem}{suffix}"))
+    }
+
+    /// The train / validation split of a training run over `samples` (sorted by token): `--split FILE`'s train and
+    /// validation sides restricted to these scenes (the rest is left out, and said so), or a log-disjoint split
+    /// from `--seed` and `--val-fraction`. Both token lists come back sorted.
+    pub(crate) fn training_split(args: &TrainArgs, samples: &[Sample]) -> anyhow::Result<ego_mlp::Split> {
+        let Some(path) = &args.split else {
+            return Ok(ego_mlp::split_by_log(samples, args.seed, args.val_fraction)?);
+        };
+        let text = std::fs::read_to_string(path).with_context(|| format!("--split {}: cannot read", path.display()))?;
+        let file =
+            planner::split::PlaceSplit::from_json(&text).with_context(|| format!("--split {}", path.display()))?;
+        let (train, val, test): (BTreeSet<&str>, BTreeSet<&str>, BTreeSet<&str>) = (
+            file.train_tokens.iter().map(|s| s.as_str()).collect(),
+            file.val_tokens.iter().map(|s| s.as_str()).collect(),
+            file.test_tokens.iter().map(|s| s.as_str()).collect(),
+        );
+        let pick = |side: &BTreeSet<&str>| -> Vec<String> {
+            samples.iter().filter(|s| side.contains(s.token.as_str())).map(|s| s.token.clone()).collect()
+        };
+        let (train_tokens, val_tokens) = (pick(&train), pick(&val));
+        let in_test = samples.iter().filter(|s| test.contains(s.token.as_str())).count();
+        let unlisted = samples.len() - train_tokens.len() - val_tokens.len() - in_test;
+        eprintln!(
+            "train: split {}: {} training and {} validation scenes; left out {in_test} test scenes and {unlisted} scenes the split does not list",
+            path.display(),
+            train_tokens.len(),
+            val_tokens.len()
+        );
+        anyhow::ensure!(
+            !train_tokens.is_empty() && !val_tokens.is_empty(),
+            "--split {}: none of the given scenes is on its {} side",
+            path.display(),
+            if train_tokens.is_empty() { "training" } else { "validation" }
+        );
+        Ok(ego_mlp::Split {
+            schema: "s2sim-split/1".into(),
+            key: "place".into(),
+            seed: file.seed,
+            val_fraction: file.val_fraction,
+            train_logs: file.train_places.clone(),
+            val_logs: file.val_places.clone(),
+            train_tokens,
+            val_tokens,
+        })
     }
 
     /// Prints the inputs that could not be read (errors) and the scenes left out of training (a warning).
@@ -207,6 +272,7 @@ mod with_torch {
             "--device {}: ego-mlp trains on the CPU (--device applies to --planner s2planner)",
             args.device
         );
+        anyhow::ensure!(!args.resume, "--resume applies to --planner s2planner (ego-mlp trains in seconds)");
         let inputs = collect(&args.scenes);
         let mut problems = Vec::new();
         let loaded: Vec<Result<Vec<Result<Sample, String>>, String>> = inputs
@@ -239,7 +305,10 @@ mod with_torch {
             "no scene with an `expert` candidate (8 poses at 0.5 s) in the given paths"
         );
         samples.sort_by(|a, b| a.token.cmp(&b.token));
-        let split = ego_mlp::split_by_log(&samples, args.seed, args.val_fraction)?;
+        let split = training_split(args, &samples)?;
+        samples.retain(|s| {
+            split.train_tokens.binary_search(&s.token).is_ok() || split.val_tokens.binary_search(&s.token).is_ok()
+        });
         eprintln!(
             "train: {} scenes ({} logs) for training, {} scenes ({} logs: {}) for validation; seed {}",
             split.train_tokens.len(),

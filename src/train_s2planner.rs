@@ -2,15 +2,18 @@
 
 #![cfg(feature = "torch")]
 
+use std::borrow::Cow;
 use std::io::Write;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
 use planner::ego_mlp::tch;
 use planner::ego_mlp::{self, Sample};
-use planner::s2planner::input::{batch_of, scene_input};
-use planner::s2planner::train::{train, TrainOptions, TrainScene};
+use planner::s2planner::input::SceneInput;
+use planner::s2planner::input::{batch_of, model_input};
+use planner::s2planner::train::{train, EpochFiles, SceneSource, TrainOptions, TrainScene};
+use planner::s2planner::S2PlannerError;
 use planner::s2planner::{S2Planner, S2PlannerConfig};
 use planner::PlannerInput;
 use rayon::prelude::*;
@@ -33,52 +36,147 @@ pub fn resolve_config(spec: &str) -> anyhow::Result<S2PlannerConfig> {
     S2PlannerConfig::from_json(&text).with_context(|| format!("configuration {}", path.display()))
 }
 
+/// A training scene as read: its sample, where it is (file, position in the file), whether its views are
+/// rendered, and its prepared input unless training streams.
+struct Scanned {
+    sample: Sample,
+    file: PathBuf,
+    index: usize,
+    rendered: bool,
+    input: Option<SceneInput>,
+}
+
+/// Reads every scene of `args.scenes` once, files in parallel, each file's scenes dropped once their samples (and,
+/// without `--stream`, their inputs) are taken: (unreadable files, scenes left out, scenes sorted by token).
+fn read_scenes(args: &TrainArgs, cfg: &S2PlannerConfig) -> anyhow::Result<(Vec<String>, Vec<String>, Vec<Scanned>)> {
+    let inputs = collect(&args.scenes);
+    let bar = crate::progress::Progress::new(inputs.len(), "reading scenes", "files")?;
+    type FileScan = Result<Vec<Result<Scanned, String>>, String>;
+    let read: Vec<FileScan> = inputs
+        .par_iter()
+        .map(|i| {
+            let r = match i {
+                Input::File(p) => load_all(p).map_err(|e| e.to_string()).map(|scenes| {
+                    scenes.iter().enumerate().map(|(index, s)| scan(p, index, s, cfg, args.stream)).collect()
+                }),
+                Input::Problem { path, error } => Err(format!("{}: {error}", path.display())),
+            };
+            bar.inc();
+            r
+        })
+        .collect();
+    bar.finish();
+    let (mut problems, mut skipped, mut data) = (Vec::new(), Vec::new(), Vec::new());
+    for r in read {
+        match r {
+            Ok(v) => {
+                for s in v {
+                    match s {
+                        Ok(s) => data.push(s),
+                        Err(e) => skipped.push(e),
+                    }
+                }
+            }
+            Err(e) => problems.push(e),
+        }
+    }
+    data.sort_by(|a, b| a.sample.token.cmp(&b.sample.token));
+    Ok((problems, skipped, data))
+}
+
+fn scan(file: &Path, index: usize, s: &sim::Scenario, cfg: &S2PlannerConfig, stream: bool) -> Result<Scanned, String> {
+    let sample: Sample = ego_mlp::sample_from(s).map_err(|e| e.to_string())?;
+    let rendered = cfg.variant().has_images() && s.cameras.is_none();
+    let input = match stream {
+        true => None,
+        false => Some(model_input(&PlannerInput::agent_view(s), cfg).map_err(|e| format!("{}: {e}", s.token))?),
+    };
+    Ok(Scanned { sample, file: file.to_path_buf(), index, rendered, input })
+}
+
+/// The training scenes, held (inputs prepared once) or streamed.
+enum Source {
+    Held(Vec<TrainScene>),
+    Streamed(Box<Streamed>),
+}
+
+impl Source {
+    fn new(data: Vec<Scanned>, cfg: &S2PlannerConfig, prefetch: Option<usize>) -> Source {
+        match prefetch {
+            None => Source::Held(
+                data.into_iter().filter_map(|d| d.input.map(|input| TrainScene { sample: d.sample, input })).collect(),
+            ),
+            Some(prefetch) => Source::Streamed(Box::new(Streamed {
+                rendered: data.iter().all(|d| d.rendered),
+                entries: data.iter().map(|d| (d.file.clone(), d.index)).collect(),
+                samples: data.into_iter().map(|d| d.sample).collect(),
+                config: cfg.clone(),
+                prefetch,
+            })),
+        }
+    }
+
+    fn get(&self) -> &dyn SceneSource {
+        match self {
+            Source::Held(v) => v,
+            Source::Streamed(s) => s.as_ref(),
+        }
+    }
+}
+
+/// `train --stream`: samples in memory; each scene's file read again and its input prepared when a batch needs it
+/// (an MCAP log of many scenes is read whole for each of its scenes).
+struct Streamed {
+    entries: Vec<(PathBuf, usize)>,
+    samples: Vec<Sample>,
+    config: S2PlannerConfig,
+    rendered: bool,
+    prefetch: usize,
+}
+
+impl SceneSource for Streamed {
+    fn len(&self) -> usize {
+        self.samples.len()
+    }
+    fn sample(&self, i: usize) -> &Sample {
+        &self.samples[i]
+    }
+    fn input(&self, i: usize) -> Result<Cow<'_, SceneInput>, S2PlannerError> {
+        let (path, index) = &self.entries[i];
+        let token = &self.samples[i].token;
+        let gone = |what: String| S2PlannerError::Data(format!("{}: {what} since training began", path.display()));
+        let mut scenes = load_all(path).map_err(|e| S2PlannerError::Data(format!("{e} (read again for a batch)")))?;
+        if *index >= scenes.len() {
+            return Err(gone(format!("scene {index} (`{token}`) is no longer there")));
+        }
+        let scene = scenes.swap_remove(*index);
+        if scene.token != *token {
+            return Err(gone(format!("scene {index} changed from `{token}` to `{}`", scene.token)));
+        }
+        model_input(&PlannerInput::agent_view(&scene), &self.config)
+            .map(Cow::Owned)
+            .map_err(|e| S2PlannerError::Data(format!("{}: {e}", path.display())))
+    }
+    fn all_rendered(&self) -> bool {
+        self.rendered
+    }
+    fn prefetch(&self) -> usize {
+        self.prefetch
+    }
+}
+
 pub fn run_train(args: &TrainArgs) -> anyhow::Result<bool> {
     // An unavailable device fails here, before any scene is read.
     let device = planner::s2planner::resolve_device(&args.device)?;
     let cfg = resolve_config(&args.config)?;
-    let inputs = collect(&args.scenes);
-    let mut problems = Vec::new();
-    let mut skipped = Vec::new();
-    let mut data: Vec<TrainScene> = Vec::new();
-    let loaded: Vec<Result<Vec<sim::Scenario>, String>> = inputs
-        .par_iter()
-        .map(|i| match i {
-            Input::File(p) => load_all(p).map_err(|e| e.to_string()),
-            Input::Problem { path, error } => Err(format!("{}: {error}", path.display())),
-        })
-        .collect();
-    let mut scenes = Vec::new();
-    for r in loaded {
-        match r {
-            Ok(v) => scenes.extend(v),
-            Err(e) => problems.push(e),
-        }
-    }
-    let bar = crate::progress::Progress::new(scenes.len(), "preparing views", "scenes")?;
-    let prepared: Vec<Result<TrainScene, String>> = scenes
-        .par_iter()
-        .map(|s| {
-            let sample: Sample = ego_mlp::sample_from(s).map_err(|e| e.to_string())?;
-            let input =
-                scene_input(&PlannerInput::agent_view(s), &cfg.image).map_err(|e| format!("{}: {e}", s.token))?;
-            bar.inc();
-            Ok(TrainScene { sample, input })
-        })
-        .collect();
-    bar.finish();
-    for p in prepared {
-        match p {
-            Ok(t) => data.push(t),
-            Err(e) => skipped.push(e),
-        }
-    }
+    let (problems, skipped, data) = read_scenes(args, &cfg)?;
     report_left_out(&problems, &skipped);
     anyhow::ensure!(!data.is_empty(), "no scene with an `expert` candidate (8 poses at 0.5 s) in the given paths");
-    data.sort_by(|a, b| a.sample.token.cmp(&b.sample.token));
     let samples: Vec<Sample> = data.iter().map(|d| d.sample.clone()).collect();
-    let split = ego_mlp::split_by_log(&samples, args.seed, args.val_fraction)?;
-    let rendered = data.iter().filter(|d| d.input.rendered).count();
+    let split = crate::train::training_split(args, &samples)?;
+    let used = |t: &String| split.train_tokens.binary_search(t).is_ok() || split.val_tokens.binary_search(t).is_ok();
+    let data: Vec<Scanned> = data.into_iter().filter(|d| used(&d.sample.token)).collect();
+    let rendered = data.iter().filter(|d| d.rendered).count();
     eprintln!(
         "train s2planner ({}): {} scenes ({} logs) for training, {} scenes ({} logs) for validation; {} with rendered views; seed {}",
         cfg.name,
@@ -95,20 +193,23 @@ pub fn run_train(args: &TrainArgs) -> anyhow::Result<bool> {
         let (layout, report) = model.load_backbone(b)?;
         eprintln!("train: backbone from {} ({layout:?} layout, {} keys)", b.display(), report.loaded.len());
     }
-    let opts = TrainOptions {
-        epochs: args.epochs.unwrap_or(cfg.training.epochs),
-        seed: args.seed,
-        batch_size: args.batch_size.unwrap_or(cfg.training.batch_size),
-        learning_rate: args.lr.unwrap_or(cfg.training.learning_rate),
-        weight_decay: args.weight_decay.unwrap_or(cfg.training.weight_decay),
-        grad_clip_norm: cfg.training.grad_clip_norm,
-        final_learning_rate: cfg.training.final_learning_rate,
-        decay_power: cfg.training.decay_power,
-    };
+    let mut opts = TrainOptions::from_config(&cfg.training, args.seed);
+    opts.epochs = args.epochs.unwrap_or(opts.epochs);
+    opts.batch_size = args.batch_size.unwrap_or(opts.batch_size);
+    opts.learning_rate = args.lr.unwrap_or(opts.learning_rate);
+    opts.weight_decay = args.weight_decay.unwrap_or(opts.weight_decay);
+    create_out_dir(&args.out)?;
+    let files = EpochFiles { dir: crate::train::sidecar(&args.out, ".epochs"), resume: args.resume };
+    std::fs::create_dir_all(&files.dir).with_context(|| format!("creating {}", files.dir.display()))?;
     let bar = crate::progress::Progress::new(opts.epochs, "training", "epochs")?;
     let mut history = String::from("epoch,train_loss,val_loss,val_pred_l1,best\n");
     let started = Instant::now();
-    train(&mut model, &data, &split, &opts, &mut |e| {
+    let mut restored = 0;
+    let source = Source::new(data, &cfg, args.stream.then_some(args.prefetch.max(1)));
+    train(&mut model, source.get(), &split, &opts, Some(&files), &mut |e| {
+        if e.restored {
+            restored = e.epoch;
+        }
         history
             .push_str(&format!("{},{:.6},{:.6},{:.6},{}\n", e.epoch, e.train_loss, e.val_loss, e.val_pred_l1, e.best));
         bar.set_message(format!(
@@ -118,9 +219,15 @@ pub fn run_train(args: &TrainArgs) -> anyhow::Result<bool> {
         bar.inc();
     })?;
     bar.finish();
+    if args.resume {
+        eprintln!("train: resumed after epoch {restored} of {} ({})", opts.epochs, files.resume_path().display());
+    }
     let elapsed = started.elapsed().as_secs_f64();
-    create_out_dir(&args.out)?;
     model.save(&args.out)?;
+    if let (Some(peak_kib), _) = crate::train::memory_kib() {
+        let how = if args.stream { "views streamed per batch" } else { "views held in memory" };
+        eprintln!("train: peak memory {:.1} MiB ({how})", peak_kib as f64 / 1024.0);
+    }
     let (split_path, hist_path) = write_sidecars(&args.out, &split, &history)?;
     let info = model.meta().training.clone().context("training summary")?;
     eprintln!(
@@ -131,7 +238,13 @@ pub fn run_train(args: &TrainArgs) -> anyhow::Result<bool> {
         info.best_epoch,
         model.num_parameters()
     );
-    eprintln!("train: wrote {}, {}, {}", args.out.display(), split_path.display(), hist_path.display());
+    eprintln!(
+        "train: wrote {}, {}, {} and a checkpoint per epoch in {}",
+        args.out.display(),
+        split_path.display(),
+        hist_path.display(),
+        files.dir.display()
+    );
     Ok(problems.is_empty())
 }
 
@@ -154,8 +267,7 @@ pub fn run_compute_report(args: &ComputeReportArgs) -> anyhow::Result<bool> {
     for k in 0..warm + args.iterations {
         let s = &scenes[k % scenes.len()];
         let t0 = Instant::now();
-        let input =
-            scene_input(&PlannerInput::agent_view(s), &cfg.image).map_err(|e| anyhow::anyhow!("{}: {e}", s.token))?;
+        let input = model_input(&PlannerInput::agent_view(s), &cfg).map_err(|e| anyhow::anyhow!("{}: {e}", s.token))?;
         let t1 = Instant::now();
         let rows = model.plan(&batch_of(&[&input]));
         let t2 = Instant::now();
@@ -178,10 +290,27 @@ pub fn run_compute_report(args: &ComputeReportArgs) -> anyhow::Result<bool> {
     };
     let (h, w) = (cfg.image.height_px as usize, cfg.image.width_px as usize);
     let b = &cfg.backbone;
-    let f_vit = planner::s2planner::vit::flops(b, h, 3 * w);
-    let f_sta = planner::s2planner::sta::flops(b.embed_dim, cfg.adapter.conv_inplane, cfg.decoder.d_model, h, 3 * w);
-    let px: Vec<u64> = [8usize, 16, 32].iter().map(|s| (h / s * (3 * w / s)) as u64).collect();
-    let f_dec = planner::s2planner::decoder::flops(&cfg.decoder, &px);
+    let variant = cfg.variant();
+    use planner::s2planner::config::{AdapterKind, BackboneKind};
+    let (f_vit, dims) = match variant.backbone {
+        BackboneKind::Dinov3Vit => (planner::s2planner::vit::flops(b, h, 3 * w), Some([b.embed_dim; 3])),
+        BackboneKind::Resnet34 => {
+            (planner::s2planner::resnet::flops(h, 3 * w), Some(planner::s2planner::resnet::LEVEL_CHANNELS))
+        }
+        BackboneKind::None => (0, None),
+    };
+    let d = cfg.decoder.d_model;
+    let f_sta = match (dims, variant.adapter) {
+        (None, _) => 0,
+        (Some(dims), AdapterKind::Sta) => planner::s2planner::sta::flops(dims, cfg.adapter.conv_inplane, d, h, 3 * w),
+        (Some(dims), AdapterKind::Projection) => planner::s2planner::neck::flops(dims, d, h, 3 * w),
+    };
+    let px: Vec<u64> = if dims.is_some() {
+        [8usize, 16, 32].iter().map(|s| (h / s * (3 * w / s)) as u64).collect()
+    } else {
+        Vec::new()
+    };
+    let f_dec = planner::s2planner::decoder::flops(&cfg.decoder, &px, variant.cross_attention);
     let g = |f: u64| format!("{:.2}", f as f64 / 1e9);
     let mut rows: Vec<(String, String)> = vec![
         ("planner".into(), format!("s2planner, configuration `{}`", cfg.name)),
@@ -195,15 +324,20 @@ pub fn run_compute_report(args: &ComputeReportArgs) -> anyhow::Result<bool> {
         ("input".into(), format!("3 cameras × {w} × {h} px, stitched {} × {h}", 3 * w)),
         (
             "backbone".into(),
-            format!(
-                "DINOv3 ViT D={} depth={} heads={} taps {:?}; {} tokens",
-                b.embed_dim,
-                b.depth,
-                b.heads,
-                b.taps,
-                (h / 16) * (3 * w / 16) + 1 + b.registers
-            ),
+            match variant.backbone {
+                BackboneKind::Dinov3Vit => format!(
+                    "DINOv3 ViT D={} depth={} heads={} taps {:?}; {} tokens",
+                    b.embed_dim,
+                    b.depth,
+                    b.heads,
+                    b.taps,
+                    (h / 16) * (3 * w / 16) + 1 + b.registers
+                ),
+                BackboneKind::Resnet34 => "ResNet-34 (stages 2–4)".into(),
+                BackboneKind::None => "none (ego-state-only control)".into(),
+            },
         ),
+        ("variant".into(), format!("{:?}", variant)),
         (
             "decoder".into(),
             format!(

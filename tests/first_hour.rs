@@ -308,26 +308,42 @@ fn shared_data() -> Option<PathBuf> {
     None
 }
 
+/// `scripts/planner_table.sh` regenerates the README's planner rows. The whole protocol (3 seeds × 3 learned
+/// planners on ≈ 1,060 training scenes) takes ≈ 45 min on 2 cores, so by default it runs reduced — seed 0, one
+/// epoch of S²Planner and the ego-state-only control — and every row that does not depend on those trainings (the
+/// 333-scene table, the split, the protocol's baselines) must be in the README, the learned rows well formed.
+/// `S2SIM_FULL_PROTOCOL=1` runs it whole and checks every row.
 #[test]
 fn readme_planner_rows_are_what_the_script_regenerates() {
     let Some(shared) = shared_data() else { return };
+    let full = std::env::var("S2SIM_FULL_PROTOCOL").as_deref() == Ok("1");
     let dir = Tmp::new("planner-table");
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let o = Command::new("bash")
-        .arg(root.join("scripts").join("planner_table.sh"))
+    let mut cmd = Command::new("bash");
+    cmd.arg(root.join("scripts").join("planner_table.sh"))
         .arg(&dir.0)
         .env("S2SIM", env!("CARGO_BIN_EXE_s2sim"))
-        .env("SHARED", &shared)
-        .output()
-        .expect("bash runs");
+        .env("SHARED", &shared);
+    if !full {
+        cmd.env("PROTOCOL_SEEDS", "0").env("PROTOCOL_EPOCHS", "1");
+    }
+    let o = cmd.output().expect("bash runs");
     let table = text(&o.stdout);
     assert!(o.status.success(), "scripts/planner_table.sh failed:\n{table}\n{}", text(&o.stderr));
     let rows: Vec<&str> = table.lines().collect();
-    // Three planners on each of the two scene sets; where this build can train them, ego-mlp (seed 0) and its
-    // three held-out comparisons, three s2planner seeds and their held-out comparisons.
-    assert_eq!(rows.len(), if cfg!(feature = "torch") { 16 } else { 6 }, "{table}");
+    // Three planners on the 333 scenes, the protocol's split line and its two baselines; where this build can
+    // train them, ego-mlp (seed 0) on the 333 scenes, then on the protocol's test side the three learned planners
+    // (mean ± std over the seeds), each seed against constant velocity and S²Planner against the ego-state-only
+    // control.
+    let seeds = if full { 3 } else { 1 };
+    let learned_rows = if cfg!(feature = "torch") { 3 + 4 * seeds } else { 0 };
+    let other_rows = if cfg!(feature = "torch") { 7 } else { 6 };
+    assert_eq!(rows.len(), other_rows + learned_rows, "{table}");
+    let learned = |r: &str| r.contains(", seed") || r.contains(" − ");
+    assert_eq!(rows.iter().filter(|r| learned(r)).count(), learned_rows, "{table}");
     let readme = std::fs::read_to_string(root.join("README.md")).unwrap();
-    let stale: Vec<&str> = rows.iter().copied().filter(|r| !readme.lines().any(|l| l == *r)).collect();
+    let stale: Vec<&str> =
+        rows.iter().copied().filter(|r| full || !learned(r)).filter(|r| !readme.lines().any(|l| l == *r)).collect();
     assert!(
         stale.is_empty(),
         "README rows differ from scripts/planner_table.sh; put these in README.md:\n{}",

@@ -177,6 +177,207 @@ fn small_s2planner_config(dir: &Path) -> PathBuf {
     path
 }
 
+/// `s2sim split` puts whole places on one side; `train --split` never reads the test side; `compare --side test`
+/// reports on it.
+#[cfg(feature = "torch")]
+#[test]
+fn split_by_place_keeps_test_scenes_out_of_training() {
+    let dir = TempDir::new("split");
+    let scenes = dir.path().join("scenes");
+    std::fs::create_dir_all(&scenes).unwrap();
+    write_scenes(&scenes, 24);
+    let sc = scenes.to_str().unwrap();
+    let split = dir.path().join("split.json");
+    let out = s2sim(&["split", sc, "--out", split.to_str().unwrap(), "--seed", "1"]);
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&split).unwrap()).unwrap();
+    let tokens = |side: &str| -> Vec<String> {
+        v[side].as_array().unwrap().iter().map(|t| t.as_str().unwrap().to_string()).collect()
+    };
+    let (train, val, test) = (tokens("train_tokens"), tokens("val_tokens"), tokens("test_tokens"));
+    assert_eq!(train.len() + val.len() + test.len(), 24);
+    assert!(!train.is_empty() && !val.is_empty() && !test.is_empty());
+    // The 4 logs are 4 places: each side holds whole logs (scene i is in log i % 4).
+    let log = |t: &String| t[1..].parse::<usize>().unwrap() % 4;
+    for (a, b) in [(&train, &val), (&train, &test), (&val, &test)] {
+        assert!(a.iter().all(|x| b.iter().all(|y| log(x) != log(y))), "{a:?} / {b:?}");
+    }
+
+    let ckpt = dir.path().join("m.safetensors");
+    let ck = ckpt.to_str().unwrap();
+    let out = s2sim(&["train", "--scenes", sc, "--split", split.to_str().unwrap(), "--out", ck, "--epochs", "3"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{stderr}");
+    assert!(stderr.contains(&format!("left out {} test scenes", test.len())), "{stderr}");
+    let used: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("m.split.json")).unwrap()).unwrap();
+    for side in ["train_tokens", "val_tokens"] {
+        for t in used[side].as_array().unwrap() {
+            assert!(!test.iter().any(|x| x == t.as_str().unwrap()), "test scene {t} used for {side}");
+        }
+    }
+    let cv = dir.path().join("cv.csv");
+    let mlp = dir.path().join("mlp.csv");
+    let _ = s2sim(&["score", sc, "--planner", "constant-velocity", "--out", cv.to_str().unwrap()]);
+    let _ = s2sim(&["score", sc, "--planner", "ego-mlp", "--checkpoint", ck, "--out", mlp.to_str().unwrap()]);
+    let out = s2sim(&[
+        "compare",
+        cv.to_str().unwrap(),
+        mlp.to_str().unwrap(),
+        "--split",
+        split.to_str().unwrap(),
+        "--side",
+        "test",
+    ]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        stdout.starts_with(&format!("{} scenes paired", test.len())) && stdout.contains("test side of"),
+        "{stdout}"
+    );
+
+    // A bad split file is a run error naming it.
+    let bad = dir.path().join("bad.json");
+    std::fs::write(&bad, "{\"schema\": \"s2sim-split/2\"}").unwrap();
+    let out = s2sim(&["train", "--scenes", sc, "--split", bad.to_str().unwrap(), "--out", ck]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_ne!(out.status.code(), Some(0));
+    assert!(stderr.contains("bad.json") && stderr.contains("missing field"), "{stderr}");
+}
+
+/// `train --stream` (views prepared per batch by the loader thread) trains exactly the weights of the run that holds
+/// every scene's views, and its peak memory does not grow with the dataset: from 100 to 1,000 scenes the peak
+/// (VmHWM, the lower of two runs, one libtorch and one rayon thread, one malloc arena, so that allocator noise —
+/// ±15 MiB between identical runs — stays small) rises by less than 32 MiB. Holding the tiny configuration's views
+/// (3 × 128 × 64 RGB, 72 KiB a scene) instead adds ≈ 85 MiB over the same range (measured: 466 → 550 MiB).
+#[cfg(feature = "torch")]
+#[test]
+fn s2planner_streaming_loader_gives_the_same_weights_in_flat_memory() {
+    let dir = TempDir::new("s2planner-stream");
+    let run = |n: usize, stream: bool| -> (Vec<u8>, f64) {
+        let scenes = dir.path().join(format!("scenes{n}"));
+        if !scenes.exists() {
+            std::fs::create_dir_all(&scenes).unwrap();
+            write_scenes(&scenes, n);
+        }
+        let out = dir.path().join(format!("m{n}-{stream}.safetensors"));
+        let (sc, o) = (scenes.to_str().unwrap(), out.to_str().unwrap());
+        let mut a = vec!["train", "--planner", "s2planner", "--config", "tiny", "--scenes", sc, "--out", o];
+        a.extend(["--epochs", "1", "--threads", "1"]);
+        if stream {
+            a.push("--stream");
+        }
+        let r = Command::new(env!("CARGO_BIN_EXE_s2sim"))
+            .args(&a)
+            .env("RAYON_NUM_THREADS", "1")
+            .env("MALLOC_ARENA_MAX", "1")
+            .output()
+            .expect("run s2sim");
+        let stderr = String::from_utf8_lossy(&r.stderr);
+        assert_eq!(r.status.code(), Some(0), "{stderr}");
+        let peak_mib: f64 = stderr
+            .split("peak memory ")
+            .nth(1)
+            .and_then(|r| r.split_whitespace().next())
+            .and_then(|v| v.parse().ok())
+            .unwrap_or_else(|| panic!("no peak memory in {stderr}"));
+        (std::fs::read(&out).unwrap(), peak_mib)
+    };
+    let (held, _) = run(100, false);
+    let (streamed, first_mib) = run(100, true);
+    assert!(held == streamed, "streamed weights differ from held ones");
+    let small_mib = first_mib.min(run(100, true).1);
+    let large_mib = run(1000, true).1.min(run(1000, true).1);
+    assert!(
+        large_mib - small_mib < 32.0,
+        "peak memory grew from {small_mib:.1} MiB (100 scenes) to {large_mib:.1} MiB (1,000 scenes)"
+    );
+}
+
+/// A run killed (SIGKILL) after its first epochs and continued with `--resume` ends with exactly the weights of
+/// an uninterrupted run; every epoch leaves a loadable checkpoint; a resume state is only accepted for its own run.
+#[cfg(feature = "torch")]
+#[test]
+fn s2planner_resume_after_a_kill_gives_the_uninterrupted_weights() {
+    let dir = TempDir::new("s2planner-resume");
+    let scenes = dir.path().join("scenes");
+    std::fs::create_dir_all(&scenes).unwrap();
+    write_scenes(&scenes, 16);
+    let cfg = small_s2planner_config(dir.path());
+    let (sc, cf) = (scenes.to_str().unwrap(), cfg.to_str().unwrap());
+    const EPOCHS: usize = 8;
+    let args = |out: &Path, seed: &str, resume: bool| {
+        let mut a: Vec<String> = ["train", "--planner", "s2planner", "--config", cf, "--scenes", sc, "--out"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        a.extend([out.to_str().unwrap().to_string(), "--epochs".into(), EPOCHS.to_string(), "--seed".into()]);
+        a.push(seed.into());
+        if resume {
+            a.push("--resume".into());
+        }
+        a
+    };
+    let whole = dir.path().join("whole.safetensors");
+    let out = Command::new(env!("CARGO_BIN_EXE_s2sim")).args(args(&whole, "2", false)).output().unwrap();
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    for e in 1..=EPOCHS {
+        let p = dir.path().join(format!("whole.epochs/epoch-{e:03}.safetensors"));
+        assert!(p.exists(), "{}", p.display());
+    }
+    let last_epoch = dir.path().join(format!("whole.epochs/epoch-{EPOCHS:03}.safetensors"));
+    let scored = s2sim(&["score", sc, "--planner", "s2planner", "--checkpoint", last_epoch.to_str().unwrap()]);
+    assert_eq!(scored.status.code(), Some(0), "an epoch checkpoint is a checkpoint");
+
+    // Killed once the first epoch's state is on disk.
+    let cut = dir.path().join("cut.safetensors");
+    let state = dir.path().join("cut.epochs/resume.safetensors");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_s2sim"))
+        .args(args(&cut, "2", false))
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let started = std::time::Instant::now();
+    while !state.exists() {
+        assert!(started.elapsed().as_secs() < 600, "no resume state after 10 minutes");
+        assert!(child.try_wait().unwrap().is_none(), "the run ended before it could be killed");
+        std::thread::sleep(std::time::Duration::from_millis(2));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(!cut.exists(), "the killed run wrote no final checkpoint");
+
+    // Another run's state is refused, naming what differs.
+    let other = s2sim(&args(&cut, "3", true).iter().map(|s| s.as_str()).collect::<Vec<_>>());
+    let stderr = String::from_utf8_lossy(&other.stderr);
+    assert_ne!(other.status.code(), Some(0), "{stderr}");
+    assert!(stderr.contains("belongs to another run") && stderr.contains("training options"), "{stderr}");
+    let none =
+        s2sim(&args(&dir.path().join("never.safetensors"), "2", true).iter().map(|s| s.as_str()).collect::<Vec<_>>());
+    assert!(
+        String::from_utf8_lossy(&none.stderr).contains("does not exist"),
+        "{}",
+        String::from_utf8_lossy(&none.stderr)
+    );
+
+    let resumed = s2sim(&args(&cut, "2", true).iter().map(|s| s.as_str()).collect::<Vec<_>>());
+    let stderr = String::from_utf8_lossy(&resumed.stderr);
+    assert_eq!(resumed.status.code(), Some(0), "{stderr}");
+    let k: usize = stderr
+        .split("resumed after epoch ")
+        .nth(1)
+        .and_then(|r| r.split_whitespace().next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("{stderr}"));
+    assert!((1..EPOCHS).contains(&k), "resumed after epoch {k}");
+    assert_eq!(std::fs::read(&whole).unwrap(), std::fs::read(&cut).unwrap(), "resumed run ≠ uninterrupted run");
+    assert_eq!(
+        std::fs::read_to_string(dir.path().join("whole.history.csv")).unwrap(),
+        std::fs::read_to_string(dir.path().join("cut.history.csv")).unwrap()
+    );
+}
+
 #[cfg(feature = "torch")]
 #[test]
 fn s2planner_train_score_and_report_through_the_cli() {

@@ -16,6 +16,7 @@ mod learned_planners;
 mod mcap_io;
 mod mcap_python;
 mod navsim_cache;
+mod openscene;
 mod planners;
 mod python_api;
 mod reactive;

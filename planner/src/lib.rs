@@ -9,6 +9,8 @@
 //!
 //! `ego_mlp` (feature `torch`): the learned ego-state-only planner `ego-mlp` (tch), its training and checkpoints.
 //!
+//! [`split`]: the three-way train / validation / test split of scenes, disjoint by place.
+//!
 //! [`pdm_closed`]: NAVSIM v1.1's PDM-Closed as run inside metric caching (the EP reference of the PDM score), with
 //! its parts `pdm_closed::{path, idm, forecast, corridor, strtree}`.
 
@@ -23,6 +25,7 @@ pub mod pdm_closed;
 pub mod registry;
 #[cfg(feature = "torch")]
 pub mod s2planner;
+pub mod split;
 pub mod training_scenes;
 #[cfg(feature = "torch")]
 pub mod weights;

@@ -8,7 +8,9 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 use planner::cameras::navsim_front_cameras;
-use planner::s2planner::config::{BackboneConfig, S2PlannerConfig};
+use planner::s2planner::config::{
+    AdapterKind, BackboneConfig, BackboneKind, CrossAttentionKind, S2PlannerConfig, VariantConfig,
+};
 use planner::s2planner::input::{batch_of, scene_input, SceneInput};
 use planner::s2planner::model::S2Planner;
 use planner::s2planner::projection::{footprint_points, pillar_anchors, project, stitched_u};
@@ -256,7 +258,7 @@ fn no_camera_hit_leaves_the_query_unchanged() {
     tch::manual_seed(0);
     let cfg = test_config();
     let vs = nn::VarStore::new(tch::Device::Cpu);
-    let sca = SpatialCrossAttention::new(&vs.root(), &cfg.decoder, 3);
+    let sca = SpatialCrossAttention::new(&vs.root(), &cfg.decoder, 3, CrossAttentionKind::Deformable);
     let cams = navsim_front_cameras(64, 32);
     let p: Vec<f32> = cams.iter().flat_map(|c| c.img_from_ego().concat().into_iter().map(|v| v as f32)).collect();
     let p = Tensor::from_slice(&p).view([1, 3, 3, 4]);
@@ -366,16 +368,13 @@ fn short_training_on_rendered_scenes_lowers_the_loss_and_save_load_is_identical(
         samples.into_iter().zip(inputs).map(|(sample, input)| TrainScene { sample, input }).collect();
     let opts = TrainOptions {
         epochs: 16,
-        seed: 0,
         batch_size: 8,
         learning_rate: 3e-3,
-        weight_decay: 1e-2,
-        grad_clip_norm: 1.0,
         final_learning_rate: None,
-        decay_power: 1.0,
+        ..TrainOptions::from_config(&cfg.training, 0)
     };
     let mut logs = Vec::new();
-    let history = train(&mut model, &data, &split, &opts, &mut |e| logs.push(e.clone())).unwrap();
+    let history = train(&mut model, &data, &split, &opts, None, &mut |e| logs.push(e.clone())).unwrap();
     assert_eq!(history.len(), 16);
     let (first, last) = (history[0].train_loss, history[15].train_loss);
     assert!(
@@ -484,14 +483,10 @@ fn real_camera_images_replace_rendered_views() {
 fn polynomial_learning_rate_decay() {
     use planner::s2planner::train::learning_rate_at;
     let mut o = TrainOptions {
-        epochs: 1,
-        seed: 0,
-        batch_size: 1,
         learning_rate: 1e-4,
-        weight_decay: 0.0,
-        grad_clip_norm: 1.0,
         final_learning_rate: None,
         decay_power: 1.0,
+        ..TrainOptions::from_config(&test_config().training, 0)
     };
     assert_eq!(learning_rate_at(&o, 50, 100), 1e-4);
     o.final_learning_rate = Some(1e-5);
@@ -500,4 +495,93 @@ fn polynomial_learning_rate_decay() {
     assert!((learning_rate_at(&o, 100, 100) - 1e-5).abs() < 1e-18);
     o.decay_power = 2.0;
     assert!((learning_rate_at(&o, 50, 100) - (9e-5 * 0.25 + 1e-5)).abs() < 1e-15);
+}
+
+/// Trainable parameters whose name starts with `prefix`.
+fn params_under(m: &S2Planner, pred: impl Fn(&str) -> bool) -> usize {
+    m.var_store().variables().iter().filter(|(k, v)| v.requires_grad() && pred(k)).map(|(_, v)| v.numel()).sum()
+}
+
+/// Each switch of the paper's ablations and the ego-state-only control builds, trains (one epoch of one optimiser
+/// step) and has exactly the parameters it should: the ego-only control is the decoder without SCA, the ResNet
+/// torchvision's ResNet-34 without its classifier, the adapter-free levels one 1 × 1 projection + batch norm per
+/// level, dense cross-attention four projections where deformable attention had its sampling layers.
+#[test]
+fn each_variant_builds_trains_one_step_and_has_the_expected_parameters() {
+    tch::set_num_threads(1);
+    let base = test_config();
+    let with = |f: &dyn Fn(&mut VariantConfig)| {
+        let mut c = base.clone();
+        let mut v = c.variant();
+        f(&mut v);
+        c.variant = Some(v);
+        c.validate().unwrap();
+        c
+    };
+    let ss = scenes(8);
+    let samples: Vec<_> = ss.iter().map(|s| planner::ego_mlp::sample_from(s).unwrap()).collect();
+    let split = planner::ego_mlp::split_by_log(&samples, 0, 0.3).unwrap();
+    let build = |c: &S2PlannerConfig| {
+        tch::manual_seed(7);
+        let mut m = S2Planner::new(c.clone()).unwrap();
+        let data: Vec<TrainScene> =
+            samples.iter().cloned().zip(prepared(c, &ss)).map(|(sample, input)| TrainScene { sample, input }).collect();
+        let before = m.var_store().variables()["decoder.traj_tokens"].copy();
+        let opts = TrainOptions { epochs: 1, batch_size: 8, ..TrainOptions::from_config(&c.training, 0) };
+        let h = train(&mut m, &data, &split, &opts, None, &mut |_| {}).unwrap();
+        assert!(h[0].train_loss.is_finite() && h[0].val_loss.is_finite(), "{}: {h:?}", c.name);
+        let after = &m.var_store().variables()["decoder.traj_tokens"];
+        assert!(max_abs_diff(&before, after) > 0.0, "{}: one step changed nothing", c.name);
+        m
+    };
+    let paper = build(&base);
+    assert_eq!(base.variant(), VariantConfig::paper());
+    let part = |m: &S2Planner, name: &str| m.parameters_by_part().into_iter().find(|p| p.0 == name).map_or(0, |p| p.1);
+    let d = base.decoder.d_model;
+    let sca = |m: &S2Planner| {
+        params_under(m, |k| k.starts_with("decoder.") && (k.contains(".sca.") || k.contains(".norm2.")))
+    };
+
+    let ego = build(&with(&|v| v.backbone = BackboneKind::None));
+    assert_eq!((part(&ego, "backbone"), part(&ego, "adapter"), sca(&ego)), (0, 0, 0));
+    assert_eq!(part(&ego, "decoder"), part(&paper, "decoder") - sca(&paper));
+    assert!(ego.backbone().is_none() && paper.backbone().is_some());
+
+    let resnet = build(&with(&|v| v.backbone = BackboneKind::Resnet34));
+    assert_eq!(part(&resnet, "backbone"), 21_797_672 - 513_000, "torchvision resnet34 without fc");
+    let dv = base.backbone.embed_dim;
+    assert_eq!(part(&resnet, "adapter"), part(&paper, "adapter") + (128 + 256 + 512 - 3 * dv) * d);
+
+    let projection = build(&with(&|v| v.adapter = AdapterKind::Projection));
+    assert_eq!(part(&projection, "adapter"), 3 * (dv * d + 2 * d));
+    assert_eq!(part(&projection, "backbone"), part(&paper, "backbone"));
+
+    let dense = build(&with(&|v| v.cross_attention = CrossAttentionKind::Dense));
+    let blocks = base.decoder.blocks;
+    assert_eq!(sca(&dense), blocks * (5 * (d * d + d) + 2 * d), "dense q, k, v, o + output projection + LN");
+    assert_eq!(part(&dense, "decoder") - sca(&dense), part(&paper, "decoder") - sca(&paper));
+
+    // The ablation chain of the paper's table: A0 ResNet without STA and deformable attention.
+    let a0 = build(&with(&|v| {
+        v.backbone = BackboneKind::Resnet34;
+        v.adapter = AdapterKind::Projection;
+        v.cross_attention = CrossAttentionKind::Dense;
+    }));
+    assert_eq!(part(&a0, "adapter"), (128 + 256 + 512) * d + 3 * 2 * d);
+    assert_eq!(S2PlannerConfig::builtin("tiny+resnet34+no-sta+dense").unwrap().variant(), a0.config().variant());
+
+    // The constant-velocity prior: same parameters; untrained plans start on the constant-velocity line with it,
+    // at the ego without it.
+    tch::manual_seed(7);
+    let cv = S2Planner::new(with(&|v| v.constant_velocity_prior = true)).unwrap();
+    tch::manual_seed(7);
+    let no_cv = S2Planner::new(base.clone()).unwrap();
+    assert_eq!(cv.num_parameters(), no_cv.num_parameters());
+    let inputs = prepared(&base, &ss[..2]);
+    let b = batch_of(&inputs.iter().collect::<Vec<_>>());
+    for (i, s) in ss[..2].iter().enumerate() {
+        let v = s.ego.vx_mps;
+        let (x_cv, x_no) = (cv.plan(&b)[i][21], no_cv.plan(&b)[i][21]);
+        assert!((x_cv as f64 - 4.0 * v).abs() < 1.0 && x_no.abs() < 1.0, "v {v}: {x_cv} / {x_no}");
+    }
 }

@@ -6,4 +6,5 @@ pub mod av2;
 pub mod commonroad;
 pub mod mcap_io;
 pub mod navsim;
+pub mod openscene;
 pub mod realmap;

@@ -8,6 +8,8 @@
 //! let mut b = SplitMix64::new(7);
 //! assert_eq!(a.next_u64(), b.next_u64());
 //! assert!((0.0..1.0).contains(&a.next_f64()));
+//! let mut resumed = SplitMix64::new(a.state());
+//! assert_eq!(resumed.next_u64(), a.next_u64());
 //! ```
 
 /// SplitMix64 state.
@@ -17,6 +19,11 @@ pub struct SplitMix64(u64);
 impl SplitMix64 {
     pub fn new(seed: u64) -> SplitMix64 {
         SplitMix64(seed)
+    }
+
+    /// The whole state: `SplitMix64::new(g.state())` continues exactly where `g` is (checkpointed training).
+    pub fn state(&self) -> u64 {
+        self.0
     }
 
     pub fn next_u64(&mut self) -> u64 {

@@ -3,8 +3,20 @@
 
 use serde::{Deserialize, Serialize};
 
-/// `format` of a configuration file.
-pub const CONFIG_FORMAT: &str = "s2sim-s2planner-config/1";
+/// The switches [`S2PlannerConfig::builtin`] accepts after a base name, and what each sets in the variant.
+pub const VARIANT_SWITCHES: [(&str, &str); 5] = [
+    ("ego-only", "backbone: none (the ego-state-only control)"),
+    ("resnet34", "backbone: resnet34 (ablation A0)"),
+    ("no-sta", "adapter: projection (ablations A0, A1)"),
+    ("dense", "cross_attention: dense (ablations A0–A2)"),
+    ("cv-prior", "constant_velocity_prior: true"),
+];
+
+/// `format` of a configuration file: the current one, with the [`VariantConfig`] block.
+pub const CONFIG_FORMAT: &str = "s2sim-s2planner-config/2";
+/// The first format (no `variant` block; read as the paper's model with the constant-velocity prior on, which is
+/// what it meant), still accepted so that older files and checkpoints load unchanged.
+pub const CONFIG_FORMAT_V1: &str = "s2sim-s2planner-config/1";
 
 /// The whole model and its training objective.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -14,12 +26,86 @@ pub struct S2PlannerConfig {
     pub format: String,
     /// A label for reports (`s2planner-s16`, …).
     pub name: String,
+    /// The model variant: the paper's model, its ablations, the ego-state-only control. Required in format `/2`,
+    /// absent in format `/1` (see [`Self::variant`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub variant: Option<VariantConfig>,
     pub image: ImageConfig,
     pub backbone: BackboneConfig,
     pub adapter: AdapterConfig,
     pub decoder: DecoderConfig,
     pub loss: LossConfig,
     pub training: TrainingConfig,
+}
+
+/// Which image backbone (paper ablation A0; `none`: the ego-state-only control).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BackboneKind {
+    /// The DINOv3 ViT of `backbone` (the paper).
+    Dinov3Vit,
+    /// A ResNet-34 (torchvision's layout) whose stages 2–4 (strides 8, 16, 32) are the feature levels; the
+    /// `backbone` block is then unused.
+    Resnet34,
+    /// No image branch at all: the same decoder and training without spatial cross-attention — the ego-state-only
+    /// control the paper asks for.
+    None,
+}
+
+/// How the backbone's maps become the three feature levels (paper ablation A1).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AdapterKind {
+    /// DEIMv2's Spatial Tuning Adapter (its detail CNN fused with the backbone's maps).
+    Sta,
+    /// No adapter: the ViT's last tap resized to strides 8, 16 and 32 (the ResNet's stages as they are), each
+    /// projected to the decoder's width by a 1 × 1 convolution and batch norm.
+    Projection,
+}
+
+/// How the trajectory queries read the camera features (paper ablation A2).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CrossAttentionKind {
+    /// Multi-scale deformable attention around the projected anchors (the paper).
+    Deformable,
+    /// Plain multi-head cross-attention over every feature of each camera's band (all levels, 2-D sine position
+    /// encoding on the keys), camera hits and averaging as in the deformable case.
+    Dense,
+}
+
+/// The model variant (format `/2`). The paper's model is `dinov3_vit`, `sta`, `deformable`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VariantConfig {
+    pub backbone: BackboneKind,
+    pub adapter: AdapterKind,
+    pub cross_attention: CrossAttentionKind,
+    /// Waypoints predicted relative to the constant-velocity extrapolation of the current speed (`true`) or to the
+    /// ego's current pose (`false`, the default: the paper has no such prior).
+    pub constant_velocity_prior: bool,
+}
+
+impl VariantConfig {
+    /// The paper's model, no prior.
+    pub fn paper() -> Self {
+        VariantConfig {
+            backbone: BackboneKind::Dinov3Vit,
+            adapter: AdapterKind::Sta,
+            cross_attention: CrossAttentionKind::Deformable,
+            constant_velocity_prior: false,
+        }
+    }
+
+    /// What a format `/1` configuration meant: the paper's model with the constant-velocity prior.
+    pub fn format_v1() -> Self {
+        VariantConfig { constant_velocity_prior: true, ..Self::paper() }
+    }
+
+    /// Whether the model reads camera images.
+    pub fn has_images(&self) -> bool {
+        self.backbone != BackboneKind::None
+    }
 }
 
 /// Each camera's image after resizing; the three front cameras are stitched side by side to `height × 3·width`.
@@ -99,11 +185,27 @@ pub struct LossConfig {
     pub lambda: f64,
 }
 
-/// Optimiser defaults (the paper's manuscript: Adam(W), lr 1e-4 with polynomial decay to 1e-5, weight decay 1e-2,
-/// gradient clipping at 1).
+/// The optimiser (paper: Adam with weight decay).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OptimizerKind {
+    /// Adam with L2 weight decay added to the gradient (`torch.optim.Adam(weight_decay=…)`; the paper).
+    Adam,
+    /// AdamW: decoupled weight decay (`torch.optim.AdamW`).
+    Adamw,
+}
+
+/// Optimiser defaults (the paper's manuscript: Adam, β = (0.9, 0.999), lr 1e-4 with polynomial decay to 1e-5,
+/// weight decay 1e-2, gradient clipping at 1).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrainingConfig {
+    /// `adam` (the paper; the default when absent) or `adamw`.
+    #[serde(default = "adam")]
+    pub optimizer: OptimizerKind,
+    /// The backbone's learning rate is `learning_rate ×` this (1: the same as the rest).
+    #[serde(default = "one")]
+    pub backbone_lr_multiplier: f64,
     pub learning_rate: f64,
     /// Polynomial decay over all optimiser steps: `lr(t) = (lr − lr_end)·(1 − t/T)^power + lr_end`; `null`: constant.
     #[serde(default)]
@@ -119,6 +221,10 @@ pub struct TrainingConfig {
 
 fn one() -> f64 {
     1.0
+}
+
+fn adam() -> OptimizerKind {
+    OptimizerKind::Adam
 }
 
 /// A configuration that cannot be built, naming the field.
@@ -142,21 +248,58 @@ impl S2PlannerConfig {
         Ok(cfg)
     }
 
-    /// The built-in configurations (the files in `planner/configs/`): `s16`, `b16`, `tiny`.
+    /// The built-in configurations (the files in `planner/configs/`): `s16`, `b16`, `tiny`, each optionally
+    /// followed by variant switches joined with `+` (see [`VARIANT_SWITCHES`]): `tiny+ego-only`,
+    /// `s16+no-sta+dense` (ablation A1), `tiny+resnet34+no-sta+dense` (A0), `tiny+cv-prior`. The name becomes
+    /// the configuration's `name`. `None` for an unknown base or switch.
     pub fn builtin(name: &str) -> Option<Self> {
-        let text = match name {
+        let mut parts = name.split('+');
+        let text = match parts.next()? {
             "s16" | "s2planner-s16" => include_str!("../../configs/s2planner_s16.json"),
             "b16" | "s2planner-b16" => include_str!("../../configs/s2planner_b16.json"),
             "tiny" | "s2planner-tiny" => include_str!("../../configs/s2planner_tiny.json"),
             _ => return None,
         };
-        Some(Self::from_json(text).expect("built-in configurations are valid (unit test)"))
+        let mut cfg = Self::from_json(text).expect("built-in configurations are valid (unit test)");
+        let mut v = cfg.variant();
+        let mut any = false;
+        for switch in parts {
+            any = true;
+            match switch {
+                "ego-only" => v.backbone = BackboneKind::None,
+                "resnet34" => v.backbone = BackboneKind::Resnet34,
+                "no-sta" => v.adapter = AdapterKind::Projection,
+                "dense" => v.cross_attention = CrossAttentionKind::Dense,
+                "cv-prior" => v.constant_velocity_prior = true,
+                _ => return None,
+            }
+        }
+        if any {
+            cfg.variant = Some(v);
+            cfg.name = format!("s2planner-{name}").replace("s2planner-s2planner-", "s2planner-");
+        }
+        Some(cfg)
+    }
+
+    /// The model variant (a format `/1` configuration: [`VariantConfig::format_v1`]).
+    pub fn variant(&self) -> VariantConfig {
+        self.variant.clone().unwrap_or_else(VariantConfig::format_v1)
     }
 
     /// Checks every constraint the model relies on.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        if self.format != CONFIG_FORMAT {
-            return Err(bad("format", format!("must be `{CONFIG_FORMAT}`, got `{}`", self.format)));
+        match (self.format.as_str(), &self.variant) {
+            (CONFIG_FORMAT, Some(_)) | (CONFIG_FORMAT_V1, None) => {}
+            (CONFIG_FORMAT, None) => return Err(bad("variant", "missing (required in format `/2`)")),
+            (CONFIG_FORMAT_V1, Some(_)) => {
+                return Err(bad("variant", format!("not part of format `{CONFIG_FORMAT_V1}`; use `{CONFIG_FORMAT}`")))
+            }
+            _ => {
+                return Err(bad(
+                    "format",
+                    format!("must be `{CONFIG_FORMAT}` (or `{CONFIG_FORMAT_V1}`), got `{}`", self.format),
+                ))
+            }
         }
         let i = &self.image;
         if i.width_px == 0 || i.width_px % 32 != 0 {
@@ -240,6 +383,12 @@ impl S2PlannerConfig {
             return Err(bad(
                 "training.learning_rate",
                 "learning_rate > 0, weight_decay ≥ 0, grad_clip_norm > 0, batch_size ≥ 1",
+            ));
+        }
+        if !(t.backbone_lr_multiplier >= 0.0 && t.backbone_lr_multiplier.is_finite()) {
+            return Err(bad(
+                "training.backbone_lr_multiplier",
+                format!("must be finite and ≥ 0, got {}", t.backbone_lr_multiplier),
             ));
         }
         if let Some(f) = t.final_learning_rate {

@@ -7,15 +7,19 @@
 //! an MLP give the coarse waypoints `T_0`. Then K spatial-transformer blocks, each TSA → LN → SCA → LN →
 //! FFN (residual) → LN, with its own waypoint MLP `T_k = MLP_k(Q_k)`; the references of block k are `T_{k−1}`,
 //! detached. The score head max-pools each mode's L tokens of `Q_K` and maps them to one logit.
-//! Waypoint heads predict (x/10 m, y/10 m, ψ) relative to the constant-velocity extrapolation of the current
-//! longitudinal speed (x_l = v_x · 0.5 s · (l + 1)), scaled back to metres: at initialisation every mode starts on
-//! that line, in front of the cameras, so spatial cross-attention sees image features from the first step (with
-//! waypoints at the origin every anchor would sit behind or below the cameras and SCA would get no gradient).
-//! This is a fixed prior, not a trajectory vocabulary: the modes remain learned tokens.
+//! Waypoint heads predict (x/10 m, y/10 m, ψ) in the ego frame, scaled back to metres; with
+//! `constant_velocity_prior` they are relative to the constant-velocity extrapolation of the current longitudinal
+//! speed (x_l = v_x · 0.5 s · (l + 1)), so that at initialisation every mode starts on that line, in front of the
+//! cameras. That is a fixed prior, not a trajectory vocabulary (the modes remain learned tokens); it is off by
+//! default because the paper has none. Without it the untrained modes start at the ego, where most anchors sit
+//! behind or below the cameras, and SCA gets image features as the waypoints learn to move ahead.
+//!
+//! The ego-state-only control (`backbone: none`) is this decoder without SCA and its LayerNorm: each block is
+//! TSA → LN → FFN (residual) → LN.
 
 use tch::{nn, Kind, Tensor};
 
-use super::config::DecoderConfig;
+use super::config::{DecoderConfig, VariantConfig};
 use super::sca::{CameraFeatures, SpatialCrossAttention};
 use super::tsa::TrajectorySelfAttention;
 
@@ -39,13 +43,18 @@ impl Mha {
     }
 
     pub fn forward(&self, x: &Tensor, kv: &Tensor) -> Tensor {
+        self.forward_kv(x, kv, kv)
+    }
+
+    /// Queries `x` `[B, Q, D]`, keys from `k_in` and values from `v_in` (both `[B, N, D]`).
+    pub fn forward_kv(&self, x: &Tensor, k_in: &Tensor, v_in: &Tensor) -> Tensor {
         let (b, nq, d) = x.size3().expect("3-D");
-        let nk = kv.size()[1];
+        let nk = k_in.size()[1];
         let hd = d / self.heads;
         let split = |t: Tensor, n: i64| t.view([b, n, self.heads, hd]).transpose(1, 2);
         let q = split(x.apply(&self.q), nq);
-        let k = split(kv.apply(&self.k), nk);
-        let v = split(kv.apply(&self.v), nk);
+        let k = split(k_in.apply(&self.k), nk);
+        let v = split(v_in.apply(&self.v), nk);
         let att = (q.matmul(&k.transpose(-2, -1)) * (1.0 / (hd as f64).sqrt())).softmax(-1, Kind::Float);
         att.matmul(&v).transpose(1, 2).reshape([b, nq, d]).apply(&self.o)
     }
@@ -84,8 +93,8 @@ fn ln(p: nn::Path, d: i64) -> nn::LayerNorm {
 struct SpatialBlock {
     tsa: TrajectorySelfAttention,
     norm1: nn::LayerNorm,
-    sca: SpatialCrossAttention,
-    norm2: nn::LayerNorm,
+    /// SCA and its LayerNorm; `None` in the ego-state-only control.
+    sca: Option<(SpatialCrossAttention, nn::LayerNorm)>,
     ffn: nn::Sequential,
     norm3: nn::LayerNorm,
     head: nn::Sequential,
@@ -93,6 +102,7 @@ struct SpatialBlock {
 
 pub struct Decoder {
     cfg: DecoderConfig,
+    cv_prior: bool,
     traj_tokens: Tensor,
     hist_mlp: nn::Sequential,
     hist_frame: Tensor,
@@ -119,7 +129,7 @@ pub struct DecoderOutput {
 }
 
 impl Decoder {
-    pub fn new(p: &nn::Path, cfg: &DecoderConfig, levels: i64) -> Self {
+    pub fn new(p: &nn::Path, cfg: &DecoderConfig, levels: i64, variant: &VariantConfig) -> Self {
         let d = cfg.d_model as i64;
         let f = cfg.ffn_dim as i64;
         let ml = (cfg.modes * cfg.waypoints) as i64;
@@ -130,8 +140,12 @@ impl Decoder {
                 SpatialBlock {
                     tsa: TrajectorySelfAttention::new(&(&b / "tsa"), cfg),
                     norm1: ln(&b / "norm1", d),
-                    sca: SpatialCrossAttention::new(&(&b / "sca"), cfg, levels),
-                    norm2: ln(&b / "norm2", d),
+                    sca: variant.has_images().then(|| {
+                        (
+                            SpatialCrossAttention::new(&(&b / "sca"), cfg, levels, variant.cross_attention),
+                            ln(&b / "norm2", d),
+                        )
+                    }),
                     ffn: mlp(&(&b / "ffn"), &[d, f, d]),
                     norm3: ln(&b / "norm3", d),
                     head: waypoint_head(&(&b / "head"), d),
@@ -140,6 +154,7 @@ impl Decoder {
             .collect();
         Decoder {
             cfg: cfg.clone(),
+            cv_prior: variant.constant_velocity_prior,
             traj_tokens: p.var("traj_tokens", &[ml, d], std),
             hist_mlp: mlp(&(p / "hist_mlp"), &[4, d, d]),
             hist_frame: p.var("hist_frame", &[HISTORY_FRAMES, d], std),
@@ -154,14 +169,18 @@ impl Decoder {
         }
     }
 
-    fn waypoints(&self, head: &nn::Sequential, q: &Tensor, prior: &Tensor) -> Tensor {
+    fn waypoints(&self, head: &nn::Sequential, q: &Tensor, prior: Option<&Tensor>) -> Tensor {
         let b = q.size()[0];
         let scale = Tensor::from_slice(&[10f32, 10.0, 1.0]).to_device(q.device());
-        (q.apply(head) * scale).view([b, self.cfg.modes as i64, self.cfg.waypoints as i64, 3]) + prior
+        let t = (q.apply(head) * scale).view([b, self.cfg.modes as i64, self.cfg.waypoints as i64, 3]);
+        match prior {
+            Some(p) => t + p,
+            None => t,
+        }
     }
 
     /// The constant-velocity prior `[B, 1, L, 3]` from the raw ego features.
-    fn prior(&self, ego: &Tensor) -> Tensor {
+    fn cv_prior(&self, ego: &Tensor) -> Tensor {
         let b = ego.size()[0];
         let l = self.cfg.waypoints as i64;
         let vx = ego.select(1, 3 * HISTORY_FRAMES).view([b, 1, 1]);
@@ -171,8 +190,9 @@ impl Decoder {
         Tensor::cat(&[x.shallow_clone(), x.zeros_like(), x.zeros_like()], -1).view([b, 1, l, 3])
     }
 
-    /// `ego` `[B, 20]` raw ego features; `cams` the camera features.
-    pub fn forward(&self, ego: &Tensor, cams: &CameraFeatures) -> DecoderOutput {
+    /// `ego` `[B, 20]` raw ego features; `cams` the camera features (`None` only for the ego-state-only control,
+    /// which has no SCA).
+    pub fn forward(&self, ego: &Tensor, cams: Option<&CameraFeatures>) -> DecoderOutput {
         let b = ego.size()[0];
         let d = self.cfg.d_model as i64;
         // Ego history: 4 frames of (x, y, ψ) at t = −1.5 … 0 s.
@@ -195,20 +215,23 @@ impl Decoder {
         let q_hat = qn * (scale_m + 1.0) + shift_m;
         let q_dit = &q_coarse + self.self_attn.forward(&q_hat, &q_hat);
         let mut q = &q_dit + q_dit.apply(&self.ffn);
-        let prior = self.prior(ego);
-        let coarse = self.waypoints(&self.coarse_head, &q, &prior);
+        let prior = self.cv_prior.then(|| self.cv_prior(ego));
+        let coarse = self.waypoints(&self.coarse_head, &q, prior.as_ref());
         let mut refs = coarse.detach();
         let mut stages = Vec::with_capacity(self.blocks.len());
         let mut last_hits = Tensor::zeros([b, 0, 0], (Kind::Float, ego.device()));
         for blk in &self.blocks {
             q = blk.tsa.forward(&q, &refs).apply(&blk.norm1);
-            let (q2, hits) = blk.sca.forward(&q, &refs, cams);
-            q = q2.apply(&blk.norm2);
+            if let Some((sca, norm2)) = &blk.sca {
+                let cams = cams.expect("a decoder with spatial cross-attention is given camera features");
+                let (q2, hits) = sca.forward(&q, &refs, cams);
+                q = q2.apply(norm2);
+                last_hits = hits;
+            }
             q = (&q + q.apply(&blk.ffn)).apply(&blk.norm3);
-            let t = self.waypoints(&blk.head, &q, &prior);
+            let t = self.waypoints(&blk.head, &q, prior.as_ref());
             refs = t.detach();
             stages.push(t);
-            last_hits = hits;
         }
         let (m, l) = (self.cfg.modes as i64, self.cfg.waypoints as i64);
         let pooled = q.view([b, m, l, d]).amax([2i64].as_slice(), false);
@@ -217,8 +240,9 @@ impl Decoder {
     }
 }
 
-/// Approximate FLOPs (×2 multiply-adds) of the decoder, dominated by its Linears and attention.
-pub fn flops(cfg: &DecoderConfig, level_px: &[u64]) -> u64 {
+/// Approximate FLOPs (×2 multiply-adds) of the decoder, dominated by its Linears and attention; `level_px`: the
+/// stitched cells of each feature level (empty for the ego-state-only control).
+pub fn flops(cfg: &DecoderConfig, level_px: &[u64], cross_attention: super::config::CrossAttentionKind) -> u64 {
     let d = cfg.d_model as u64;
     let f = cfg.ffn_dim as u64;
     let q = (cfg.modes * cfg.waypoints) as u64;
@@ -237,10 +261,19 @@ pub fn flops(cfg: &DecoderConfig, level_px: &[u64]) -> u64 {
         let tsa_p = 5 * cfg.tsa_points as u64;
         total += lin(q, d, heads * tsa_p * 3) + lin(q, d, d) * 2 + 2 * q * heads * tsa_p * (d / heads) * 4;
         let sca_p = a * cfg.sca_points as u64 * lv;
-        total += lin(q, d, heads * sca_p * 3)
-            + lin(value_px, d, d)
-            + cams * 2 * q * heads * sca_p * (d / heads) * 4
-            + lin(q, d, d);
+        if level_px.is_empty() {
+            // The ego-state-only control has no SCA.
+        } else if cross_attention == super::config::CrossAttentionKind::Dense {
+            // Per camera: query and output projections of its copy of the queries, keys and values of its band,
+            // the score and weighted-sum products over every cell; then the output projection.
+            total +=
+                cams * (lin(q, d, d) * 2 + 2 * 2 * q * (value_px / cams) * d) + lin(value_px, d, d) * 2 + lin(q, d, d);
+        } else {
+            total += lin(q, d, heads * sca_p * 3)
+                + lin(value_px, d, d)
+                + cams * 2 * q * heads * sca_p * (d / heads) * 4
+                + lin(q, d, d);
+        }
         total += lin(q, d, f) + lin(q, f, d) + lin(q, d, d) + lin(q, d, 3);
     }
     total + lin(cfg.modes as u64, d, d) + lin(cfg.modes as u64, d, 1)

@@ -25,6 +25,22 @@ pub struct SceneInput {
     pub rendered: bool,
 }
 
+/// The model input of one scene for `config`'s variant: [`scene_input`], or for the ego-state-only control
+/// (no image branch) the ego features alone — no views are rendered or resized (an empty image, the NAVSIM-like
+/// calibrations; `rendered` is false).
+pub fn model_input(input: &PlannerInput, config: &super::config::S2PlannerConfig) -> Result<SceneInput, PlanError> {
+    if config.variant().has_images() {
+        return scene_input(input, &config.image);
+    }
+    let (w, h) = (config.image.width_px, config.image.height_px);
+    Ok(SceneInput {
+        stitched: Image { width: 0, height: 0, rgb: Vec::new() },
+        calibrations: navsim_front_cameras(w, h).to_vec(),
+        ego: crate::ego_mlp::features(input),
+        rendered: false,
+    })
+}
+
 /// The model input of one scene.
 pub fn scene_input(input: &PlannerInput, image: &ImageConfig) -> Result<SceneInput, PlanError> {
     let (w, h) = (image.width_px, image.height_px);

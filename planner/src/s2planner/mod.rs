@@ -5,12 +5,14 @@
 //! * [`config`]: every size, count and loss weight, from one JSON file (`planner/configs/`).
 //! * [`vit`]: the DINOv3 ViT-S/16 or B/16 (RoPE, registers, LayerScale, masked key bias, taps);
 //!   [`checkpoint`]: loading the official (or Hugging Face) DINOv3 weights, reporting every key.
-//! * [`sta`]: strides 8/16/32 from the taps and the detail CNN.
+//! * [`sta`]: strides 8/16/32 from the taps and the detail CNN; [`neck`]: the levels without it (ablations A0,
+//!   A1); [`resnet`]: the ResNet-34 of ablation A0.
 //! * [`deform`]: multi-scale deformable attention; [`projection`]: footprint references, pillar anchors,
 //!   per-camera projection; [`tsa`]: trajectory self-attention; [`sca`]: spatial cross-attention.
 //! * [`decoder`]: initial trajectory encoding (history cross-attention, scale-and-shift block, coarse
 //!   waypoints), K spatial-transformer blocks with waypoint updates, the score head.
-//! * [`loss`]: the paper's objective; [`train`]: training with validation-based selection.
+//! * [`loss`]: the paper's objective; [`optim`]: Adam / AdamW with parameter groups and checkpointable state;
+//!   [`train`]: training with validation-based selection, per-epoch checkpoints and resumption.
 //! * [`input`]: images (real, or rendered by [`crate::cameras::render`]) and ego features into batches;
 //!   [`model`]: the whole network and its checkpoints; [`planner`]: the [`crate::Planner`].
 //!
@@ -25,8 +27,11 @@ pub mod device;
 pub mod input;
 pub mod loss;
 pub mod model;
+pub mod neck;
+pub mod optim;
 pub mod planner;
 pub mod projection;
+pub mod resnet;
 pub mod sca;
 pub mod sta;
 pub mod train;

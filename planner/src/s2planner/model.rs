@@ -16,9 +16,11 @@ use serde::{Deserialize, Serialize};
 use tch::{nn, Device, Kind, Tensor};
 
 use super::checkpoint::{self, CheckpointError, CheckpointLayout, LoadReport};
-use super::config::{ConfigError, S2PlannerConfig};
+use super::config::{AdapterKind, BackboneKind, ConfigError, S2PlannerConfig};
 use super::decoder::{Decoder, DecoderOutput};
 use super::input::Batch;
+use super::neck::Projection;
+use super::resnet::ResNet34;
 use super::sca::CameraFeatures;
 use super::sta::SpatialTuningAdapter;
 use super::vit::DinoV3Vit;
@@ -98,11 +100,23 @@ pub struct ModelOutput {
     pub features: Vec<Tensor>,
 }
 
+/// The image backbone of the configured variant.
+enum Backbone {
+    Vit(DinoV3Vit),
+    ResNet(ResNet34),
+}
+
+/// How the backbone's maps become the three levels.
+enum Adapter {
+    Sta(Box<SpatialTuningAdapter>),
+    Projection(Projection),
+}
+
 pub struct S2Planner {
     vs: nn::VarStore,
     meta: S2PlannerMeta,
-    vit: DinoV3Vit,
-    adapter: SpatialTuningAdapter,
+    /// `None`: the ego-state-only control.
+    images: Option<(Backbone, Adapter)>,
     decoder: Decoder,
 }
 
@@ -123,14 +137,26 @@ impl S2Planner {
         config.validate()?;
         let vs = nn::VarStore::new(device);
         let root = vs.root();
-        let vit = DinoV3Vit::new(&(&root / "backbone"), &config.backbone);
-        let adapter = SpatialTuningAdapter::new(
-            &(&root / "adapter"),
-            config.backbone.embed_dim,
-            config.adapter.conv_inplane,
-            config.decoder.d_model,
-        );
-        let decoder = Decoder::new(&(&root / "decoder"), &config.decoder, 3);
+        let variant = config.variant();
+        let (bp, ap) = (&root / "backbone", &root / "adapter");
+        let d = config.decoder.d_model;
+        let adapter = |dims: [usize; 3]| match variant.adapter {
+            AdapterKind::Sta => {
+                Adapter::Sta(Box::new(SpatialTuningAdapter::new(&ap, dims, config.adapter.conv_inplane, d)))
+            }
+            AdapterKind::Projection => Adapter::Projection(Projection::new(&ap, dims, d)),
+        };
+        let images = match variant.backbone {
+            BackboneKind::Dinov3Vit => {
+                let e = config.backbone.embed_dim;
+                Some((Backbone::Vit(DinoV3Vit::new(&bp, &config.backbone)), adapter([e; 3])))
+            }
+            BackboneKind::Resnet34 => {
+                Some((Backbone::ResNet(ResNet34::new(&bp)), adapter(super::resnet::LEVEL_CHANNELS)))
+            }
+            BackboneKind::None => None,
+        };
+        let decoder = Decoder::new(&(&root / "decoder"), &config.decoder, 3, &variant);
         let meta = S2PlannerMeta {
             format: CHECKPOINT_FORMAT.into(),
             planner: Some(NAME.into()),
@@ -139,7 +165,7 @@ impl S2Planner {
             backbone_init: "random init".into(),
             training: None,
         };
-        Ok(S2Planner { vs, meta, vit, adapter, decoder })
+        Ok(S2Planner { vs, meta, images, decoder })
     }
 
     pub fn config(&self) -> &S2PlannerConfig {
@@ -185,17 +211,28 @@ impl S2Planner {
     }
 
     /// Loads DINOv3 weights (official or Hugging Face layout) onto the backbone; nothing changes unless every key
-    /// fits.
+    /// fits. An error for a variant without a DINOv3 backbone.
     pub fn load_backbone(&mut self, path: &Path) -> Result<(CheckpointLayout, LoadReport), S2PlannerError> {
+        if self.backbone().is_none() {
+            return Err(S2PlannerError::Data(format!(
+                "{}: a DINOv3 backbone checkpoint needs `variant.backbone: dinov3_vit`; this configuration's is `{:?}`",
+                path.display(),
+                self.meta.config.variant().backbone
+            )));
+        }
         let b = &self.meta.config.backbone;
         let r = checkpoint::load_backbone(path, &self.backbone_vars(), b.rope_base, b.embed_dim / b.heads)?;
         self.meta.backbone_init = format!("{} ({:?} layout)", path.display(), r.0);
         Ok(r)
     }
 
-    /// The backbone alone (for the fixture check): its taps and final hidden state.
-    pub fn backbone(&self) -> &DinoV3Vit {
-        &self.vit
+    /// The DINOv3 backbone alone (for the fixture check): its taps and final hidden state. `None` for the ResNet
+    /// and the ego-state-only variants.
+    pub fn backbone(&self) -> Option<&DinoV3Vit> {
+        match &self.images {
+            Some((Backbone::Vit(v), _)) => Some(v),
+            _ => None,
+        }
     }
 
     /// Where the parameters live; [`Self::forward`] moves its batch there.
@@ -208,15 +245,33 @@ impl S2Planner {
     pub fn forward(&self, batch: &Batch, train: bool) -> ModelOutput {
         let moved = batch.on(self.device());
         let batch = &moved;
-        let v = self.vit.forward(&batch.images, train);
-        let features = self.adapter.forward(&v.taps, &batch.images, train);
+        let Some((backbone, adapter)) = &self.images else {
+            return ModelOutput { decoder: self.decoder.forward(&batch.ego, None), features: Vec::new() };
+        };
+        let maps = match backbone {
+            Backbone::Vit(vit) => {
+                let taps = vit.forward(&batch.images, train).taps;
+                match adapter {
+                    Adapter::Sta(_) => taps,
+                    // Ablation A1: the last tap, at every level.
+                    Adapter::Projection(_) => {
+                        vec![taps[2].shallow_clone(), taps[2].shallow_clone(), taps[2].shallow_clone()]
+                    }
+                }
+            }
+            Backbone::ResNet(r) => r.forward(&batch.images, train),
+        };
+        let features = match adapter {
+            Adapter::Sta(sta) => sta.forward(&maps, &batch.images, train),
+            Adapter::Projection(p) => p.forward(&maps, &batch.images, train),
+        };
         let cams = CameraFeatures {
             levels: &features,
             img_from_ego: &batch.img_from_ego,
             width_px: batch.width_px,
             height_px: batch.height_px,
         };
-        let decoder = self.decoder.forward(&batch.ego, &cams);
+        let decoder = self.decoder.forward(&batch.ego, Some(&cams));
         ModelOutput { decoder, features }
     }
 
@@ -246,29 +301,9 @@ impl S2Planner {
 
     /// Writes the checkpoint atomically (temporary file, then rename).
     pub fn save(&self, path: &Path) -> Result<(), S2PlannerError> {
-        let werr = |message: String| S2PlannerError::Write { path: path.into(), message };
-        let mut vars: Vec<(String, Tensor)> = self.vs.variables().into_iter().collect();
-        vars.sort_by(|a, b| a.0.cmp(&b.0));
-        let mut blobs = Vec::with_capacity(vars.len());
-        for (name, t) in &vars {
-            let t = t.detach().to_device(Device::Cpu).to_kind(Kind::Float).contiguous();
-            let n = t.numel();
-            let mut data = vec![0f32; n];
-            t.copy_data(&mut data, n);
-            let shape: Vec<usize> = t.size().iter().map(|&d| d as usize).collect();
-            blobs.push((name.clone(), shape, data.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>()));
-        }
-        let mut views = Vec::with_capacity(blobs.len());
-        for (name, shape, bytes) in &blobs {
-            let v = safetensors::tensor::TensorView::new(safetensors::Dtype::F32, shape.clone(), bytes)
-                .map_err(|e| werr(format!("{e:?}")))?;
-            views.push((name.clone(), v));
-        }
-        let json = serde_json::to_string(&self.meta).map_err(|e| werr(e.to_string()))?;
-        let info = Some(HashMap::from([(META_KEY.to_string(), json)]));
-        // One atomic writer for the project (sim::output): temp file beside it, synced, renamed.
-        let bytes = safetensors::tensor::serialize(views, &info).map_err(|e| werr(format!("{e:?}")))?;
-        sim::output::write_atomic(path, &bytes).map_err(|e| werr(e.to_string()))
+        let json = serde_json::to_string(&self.meta)
+            .map_err(|e| S2PlannerError::Write { path: path.into(), message: e.to_string() })?;
+        write_tensor_file(path, self.vs.variables().into_iter().collect(), META_KEY, &json)
     }
 
     /// Reads and checks a checkpoint written by [`Self::save`], onto the CPU.
@@ -314,4 +349,65 @@ impl S2Planner {
         }
         Ok(model)
     }
+}
+
+/// Writes `tensors` (as float32, sorted by name) and one metadata entry `key: json` to a safetensors file,
+/// atomically (sim::output's writer: temporary file beside it, synced, renamed).
+pub(crate) fn write_tensor_file(
+    path: &Path,
+    mut tensors: Vec<(String, Tensor)>,
+    key: &str,
+    json: &str,
+) -> Result<(), S2PlannerError> {
+    let werr = |message: String| S2PlannerError::Write { path: path.into(), message };
+    tensors.sort_by(|a, b| a.0.cmp(&b.0));
+    let mut blobs = Vec::with_capacity(tensors.len());
+    for (name, t) in &tensors {
+        let t = t.detach().to_device(Device::Cpu).to_kind(Kind::Float).contiguous();
+        let n = t.numel();
+        let mut data = vec![0f32; n];
+        t.copy_data(&mut data, n);
+        let shape: Vec<usize> = t.size().iter().map(|&d| d as usize).collect();
+        blobs.push((name.clone(), shape, data.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>()));
+    }
+    let mut views = Vec::with_capacity(blobs.len());
+    for (name, shape, bytes) in &blobs {
+        let v = safetensors::tensor::TensorView::new(safetensors::Dtype::F32, shape.clone(), bytes)
+            .map_err(|e| werr(format!("{e:?}")))?;
+        views.push((name.clone(), v));
+    }
+    let info = Some(HashMap::from([(key.to_string(), json.to_string())]));
+    let bytes = safetensors::tensor::serialize(views, &info).map_err(|e| werr(format!("{e:?}")))?;
+    sim::output::write_atomic(path, &bytes).map_err(|e| werr(e.to_string()))
+}
+
+/// Reads a file written by [`write_tensor_file`]: every tensor (float32, on the CPU) and the metadata entry `key`.
+pub(crate) fn read_tensor_file(path: &Path, key: &str) -> Result<(HashMap<String, Tensor>, String), S2PlannerError> {
+    let bytes = std::fs::read(path).map_err(|source| S2PlannerError::Read { path: path.into(), source })?;
+    let not_st = |e: safetensors::SafeTensorError| S2PlannerError::NotSafetensors {
+        path: path.into(),
+        message: format!("{e:?}"),
+    };
+    let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).map_err(not_st)?;
+    let json = header
+        .metadata()
+        .as_ref()
+        .and_then(|m| m.get(key))
+        .cloned()
+        .ok_or_else(|| S2PlannerError::BadMetadata { path: path.into(), message: format!("no `{key}` entry") })?;
+    let st = safetensors::SafeTensors::deserialize(&bytes).map_err(not_st)?;
+    let mut out = HashMap::new();
+    for (name, view) in st.tensors() {
+        if view.dtype() != safetensors::Dtype::F32 {
+            return Err(S2PlannerError::Tensors {
+                path: path.into(),
+                problems: format!("`{name}` is {:?}, expected F32", view.dtype()),
+            });
+        }
+        let data: Vec<f32> =
+            view.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
+        let shape: Vec<i64> = view.shape().iter().map(|&d| d as i64).collect();
+        out.insert(name, Tensor::from_slice(&data).view(shape.as_slice()));
+    }
+    Ok((out, json))
 }

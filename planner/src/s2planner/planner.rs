@@ -10,7 +10,7 @@ use sim::Pose2;
 
 use crate::interface::{PlanError, Planner, PlannerInput, INTERVAL_LENGTH_S, NUM_POSES};
 
-use super::input::{batch_of, scene_input, SceneInput};
+use super::input::{batch_of, model_input, SceneInput};
 use super::model::{S2Planner, S2PlannerError, NAME};
 
 /// Scenes per forward pass in [`Planner::plan_batch`].
@@ -68,7 +68,7 @@ impl Planner for S2PlannerPlanner {
     fn plan_batch(&self, inputs: &[PlannerInput]) -> Vec<Result<Trajectory, PlanError>> {
         self.with_model(|m| {
             let prepared: Vec<Result<SceneInput, PlanError>> =
-                inputs.iter().map(|i| scene_input(i, &m.config().image)).collect();
+                inputs.iter().map(|i| model_input(i, m.config())).collect();
             let ok: Vec<(usize, &SceneInput)> =
                 prepared.iter().enumerate().filter_map(|(i, r)| r.as_ref().ok().map(|s| (i, s))).collect();
             let mut out: Vec<Option<Result<Trajectory, PlanError>>> =

@@ -2,8 +2,9 @@
 //!
 //! Detail branch (`SpatialPriorModulev2`; 3 × 3 convs with stride 2, no bias): stem conv 3→C, BN, GELU, max-pool
 //! (stride 4) → conv C→2C, BN (stride 8, no activation) → GELU, conv 2C→4C, BN (stride 16) → GELU, conv 4C→4C, BN
-//! (stride 32). Semantic branch: tap 0 resized ×2, tap 1 ×1, tap 2 ×½ (bilinear, `align_corners = false`, no
-//! antialias). Fusion per scale: concat [semantic, detail] → 1 × 1 conv without bias → BN, no activation.
+//! (stride 32). Semantic branch: each of the three backbone maps resized to its detail map's size (bilinear,
+//! `align_corners = false`, no antialias): for the ViT's stride-16 taps, tap 0 ×2, tap 1 ×1, tap 2 ×½; a ResNet's
+//! stages, already at strides 8, 16, 32, as they are. Fusion per scale: concat [semantic, detail] → 1 × 1 conv without bias → BN, no activation.
 
 use tch::{nn, nn::ModuleT, Tensor};
 
@@ -28,8 +29,9 @@ fn bn(p: nn::Path, c: usize) -> nn::BatchNorm {
 }
 
 impl SpatialTuningAdapter {
-    /// `vit_dim`: the taps' channels; `c`: the detail width; `hidden`: the output channels.
-    pub fn new(p: &nn::Path, vit_dim: usize, c: usize, hidden: usize) -> Self {
+    /// `semantic_dims`: the channels of the three backbone maps; `c`: the detail width; `hidden`: the output
+    /// channels.
+    pub fn new(p: &nn::Path, semantic_dims: [usize; 3], c: usize, hidden: usize) -> Self {
         let spm = p / "spm";
         let detail = [2 * c, 4 * c, 4 * c];
         let fuse = (0..3)
@@ -37,7 +39,7 @@ impl SpatialTuningAdapter {
                 let f = p / "fuse" / l;
                 let conv = nn::conv2d(
                     &f / "conv",
-                    (vit_dim + detail[l]) as i64,
+                    (semantic_dims[l] + detail[l]) as i64,
                     hidden as i64,
                     1,
                     nn::ConvConfig { bias: false, ..Default::default() },
@@ -58,8 +60,8 @@ impl SpatialTuningAdapter {
         }
     }
 
-    /// `taps`: three `[B, D, H/16, W/16]` maps; `images`: the normalised input `[B, 3, H, W]`. Returns the
-    /// stride-8, 16 and 32 maps, `[B, hidden, H/s, W/s]`.
+    /// `taps`: the three backbone maps (the ViT's `[B, D, H/16, W/16]`, or maps at strides 8, 16, 32);
+    /// `images`: the normalised input `[B, 3, H, W]`. Returns the stride-8, 16 and 32 maps, `[B, hidden, H/s, W/s]`.
     pub fn forward(&self, taps: &[Tensor], images: &Tensor, train: bool) -> Vec<Tensor> {
         let s = self.stem_bn.forward_t(&images.apply(&self.stem_conv), train).gelu("none").max_pool2d(
             [3, 3],
@@ -72,15 +74,9 @@ impl SpatialTuningAdapter {
         let c16 = self.bn3.forward_t(&c8.gelu("none").apply(&self.conv3), train);
         let c32 = self.bn4.forward_t(&c16.gelu("none").apply(&self.conv4), train);
         let detail = [c8, c16, c32];
-        let (_, _, hp, wp) = taps[0].size4().expect("taps are 4-D");
-        let sizes = [[2 * hp, 2 * wp], [hp, wp], [hp / 2, wp / 2]];
         (0..3)
             .map(|l| {
-                let sem = if sizes[l] == [hp, wp] {
-                    taps[l].shallow_clone()
-                } else {
-                    taps[l].upsample_bilinear2d(sizes[l], false, None::<f64>, None::<f64>)
-                };
+                let sem = super::neck::resized(&taps[l], super::neck::spatial_size(&detail[l]));
                 let (conv, norm) = &self.fuse[l];
                 norm.forward_t(&Tensor::cat(&[sem, detail[l].shallow_clone()], 1).apply(conv), train)
             })
@@ -89,14 +85,14 @@ impl SpatialTuningAdapter {
 }
 
 /// FLOPs (×2 multiply-adds) of the adapter for an `h × w` input.
-pub fn flops(vit_dim: usize, c: usize, hidden: usize, h: usize, w: usize) -> u64 {
+pub fn flops(semantic_dims: [usize; 3], c: usize, hidden: usize, h: usize, w: usize) -> u64 {
     let px = |s: usize| (h / s * (w / s)) as u64;
     let conv = |s: usize, i: usize, o: usize, k: usize| 2 * px(s) * (i * o * k * k) as u64;
     conv(2, 3, c, 3)
         + conv(8, c, 2 * c, 3)
         + conv(16, 2 * c, 4 * c, 3)
         + conv(32, 4 * c, 4 * c, 3)
-        + conv(8, vit_dim + 2 * c, hidden, 1)
-        + conv(16, vit_dim + 4 * c, hidden, 1)
-        + conv(32, vit_dim + 4 * c, hidden, 1)
+        + conv(8, semantic_dims[0] + 2 * c, hidden, 1)
+        + conv(16, semantic_dims[1] + 4 * c, hidden, 1)
+        + conv(32, semantic_dims[2] + 4 * c, hidden, 1)
 }
