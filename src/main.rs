@@ -216,7 +216,8 @@ Examples:
   s2sim convert av2 LOG_DIR --mcap log.mcap
   s2sim convert json scenarios/scenes --mcap scenes.mcap
   s2sim convert mcap scenes.mcap --out unpacked/
-  s2sim convert navsim-cache exp/metric_cache --out D/navsim --submission submission.pkl";
+  s2sim convert navsim-cache exp/metric_cache --out D/navsim --submission submission.pkl
+  s2sim convert openscene navsim_logs/mini --sensor-blobs sensor_blobs/mini --out D/openscene";
     pub const CONVERT_AV2: &str = "\
 Examples:
   s2sim convert av2 ../shared/data/av2/*/ --out D/av2
@@ -236,6 +237,11 @@ Examples:
 Examples:
   s2sim convert navsim-cache exp/metric_cache --out D/navsim
   s2sim convert navsim-cache exp/metric_cache --out D/navsim --submission submission.pkl";
+    pub const CONVERT_OPENSCENE: &str = "\
+Examples:
+  s2sim convert openscene navsim_logs/trainval --sensor-blobs sensor_blobs/trainval --out D/openscene
+  s2sim convert openscene LOG.pkl --sensor-blobs sensor_blobs/mini --out D --frame-interval 14
+  s2sim train --planner s2planner --scenes D/openscene --out s2p.safetensors --stream";
     pub const STRESS: &str = "\
 Examples (build with --features reactive, after bash scripts/setup.sh):
   s2sim stress --env highway --planner pdm-closed --episodes 10 --seed 0 --density 0.5 1 2
@@ -284,6 +290,7 @@ fn command() -> clap::Command {
             .mut_subcommand("json", |s| s.after_help(examples::CONVERT_JSON))
             .mut_subcommand("mcap", |s| s.after_help(examples::CONVERT_MCAP))
             .mut_subcommand("navsim-cache", |s| s.after_help(examples::CONVERT_NAVSIM_CACHE))
+            .mut_subcommand("openscene", |s| s.after_help(examples::CONVERT_OPENSCENE))
     })
 }
 

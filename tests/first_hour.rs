@@ -111,7 +111,7 @@ fn score_out_prints_the_first_invalid_reasons_on_stderr() {
 }
 
 /// Every subcommand (and each `convert` source) as typed before `--help`.
-const SUBCOMMANDS: [&[&str]; 19] = [
+const SUBCOMMANDS: [&[&str]; 21] = [
     &[],
     &["score"],
     &["plan"],
@@ -129,6 +129,8 @@ const SUBCOMMANDS: [&[&str]; 19] = [
     &["render"],
     &["report"],
     &["convert", "navsim-cache"],
+    &["convert", "openscene"],
+    &["split"],
     &["bench"],
     &["help"],
 ];
