@@ -314,20 +314,12 @@ impl S2Planner {
     /// [`Self::load`] with the parameters on `device`.
     pub fn load_on(path: &Path, device: Device) -> Result<Self, S2PlannerError> {
         let bytes = std::fs::read(path).map_err(|source| S2PlannerError::Read { path: path.into(), source })?;
-        let not_st = |e: safetensors::SafeTensorError| S2PlannerError::NotSafetensors {
-            path: path.into(),
-            message: format!("{e:?}"),
-        };
-        let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).map_err(not_st)?;
-        let json = header
-            .metadata()
-            .as_ref()
-            .and_then(|m| m.get(META_KEY))
-            .ok_or_else(|| S2PlannerError::NoMetadata { path: path.into() })?;
-        if let Some(other) = crate::checkpoint_owner::written_by(json).filter(|p| p != NAME) {
+        let json =
+            metadata_entry(&bytes, path, META_KEY)?.ok_or_else(|| S2PlannerError::NoMetadata { path: path.into() })?;
+        if let Some(other) = crate::checkpoint_owner::written_by(&json).filter(|p| p != NAME) {
             return Err(S2PlannerError::WrongPlanner { path: path.into(), written_by: other });
         }
-        let meta: S2PlannerMeta = serde_json::from_str(json)
+        let meta: S2PlannerMeta = serde_json::from_str(&json)
             .map_err(|e| S2PlannerError::BadMetadata { path: path.into(), message: e.to_string() })?;
         if meta.format != CHECKPOINT_FORMAT {
             return Err(S2PlannerError::BadMetadata {
@@ -381,21 +373,22 @@ pub(crate) fn write_tensor_file(
     sim::output::write_atomic(path, &bytes).map_err(|e| werr(e.to_string()))
 }
 
+fn not_safetensors(path: &Path, e: safetensors::SafeTensorError) -> S2PlannerError {
+    S2PlannerError::NotSafetensors { path: path.into(), message: format!("{e:?}") }
+}
+
+/// The header metadata entry `key` of the safetensors bytes of `path` (`None` when absent).
+fn metadata_entry(bytes: &[u8], path: &Path, key: &str) -> Result<Option<String>, S2PlannerError> {
+    let (_, header) = safetensors::SafeTensors::read_metadata(bytes).map_err(|e| not_safetensors(path, e))?;
+    Ok(header.metadata().as_ref().and_then(|m| m.get(key)).cloned())
+}
+
 /// Reads a file written by [`write_tensor_file`]: every tensor (float32, on the CPU) and the metadata entry `key`.
 pub(crate) fn read_tensor_file(path: &Path, key: &str) -> Result<(HashMap<String, Tensor>, String), S2PlannerError> {
     let bytes = std::fs::read(path).map_err(|source| S2PlannerError::Read { path: path.into(), source })?;
-    let not_st = |e: safetensors::SafeTensorError| S2PlannerError::NotSafetensors {
-        path: path.into(),
-        message: format!("{e:?}"),
-    };
-    let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).map_err(not_st)?;
-    let json = header
-        .metadata()
-        .as_ref()
-        .and_then(|m| m.get(key))
-        .cloned()
+    let json = metadata_entry(&bytes, path, key)?
         .ok_or_else(|| S2PlannerError::BadMetadata { path: path.into(), message: format!("no `{key}` entry") })?;
-    let st = safetensors::SafeTensors::deserialize(&bytes).map_err(not_st)?;
+    let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| not_safetensors(path, e))?;
     let mut out = HashMap::new();
     for (name, view) in st.tensors() {
         if view.dtype() != safetensors::Dtype::F32 {
