@@ -30,6 +30,16 @@ pub mod training_scenes;
 #[cfg(feature = "torch")]
 pub mod weights;
 
+/// libtorch's random generator is one per process, and `cargo test` runs unit tests on parallel threads: every unit
+/// test that draws from it (random parameter initialisation, `randn`, `manual_seed`) holds this lock, so that one
+/// test's seeded draws are never interleaved with another's (a same-seed comparison would otherwise differ).
+#[cfg(all(test, feature = "torch"))]
+pub(crate) fn torch_rng_lock() -> std::sync::MutexGuard<'static, ()> {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    // A test that panicked while holding the lock leaves nothing to repair: the generator is reseeded by the next.
+    LOCK.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
 pub use baselines::{ConstantVelocity, LogReplay, PdmClosedPlanner};
 pub use interface::{
     plan_scenario, plan_scenarios, Access, CameraInputs, PlanError, Planner, PlannerInput, TrajectoryError,

@@ -74,6 +74,7 @@ fn split_is_log_disjoint_and_deterministic() {
 
 #[test]
 fn training_lowers_the_validation_loss_and_keeps_the_best_epoch() {
+    let _rng = crate::torch_rng_lock();
     let s = samples(60);
     let split = split_by_log(&s, 7, 0.25).unwrap();
     let mut seen = 0;
@@ -95,6 +96,7 @@ fn training_lowers_the_validation_loss_and_keeps_the_best_epoch() {
 
 #[test]
 fn save_and_load_give_identical_outputs() {
+    let _rng = crate::torch_rng_lock();
     let s = samples(24);
     let split = split_by_log(&s, 1, 0.25).unwrap();
     let t = train(&s, &split, &small_opts(5), &mut |_| {}).unwrap();
@@ -143,6 +145,7 @@ fn raw_parts(model: &EgoMlp) -> Vec<(String, Vec<usize>, Vec<f32>)> {
 
 #[test]
 fn missing_or_mismatched_checkpoints_are_clear_errors() {
+    let _rng = crate::torch_rng_lock();
     let dir = tmp("errors");
     let s = samples(16);
     let split = split_by_log(&s, 1, 0.25).unwrap();
@@ -221,6 +224,7 @@ fn safetensors_metadata(path: &Path) -> String {
 
 #[test]
 fn a_checkpoint_of_the_other_learned_planner_is_refused_by_name() {
+    let _rng = crate::torch_rng_lock();
     let dir = tmp("other-planner");
     // An s2planner checkpoint's metadata (with and without the `planner` field, which older files lack): ego-mlp
     // says who wrote it instead of serde's first missing field.

@@ -213,6 +213,7 @@ mod tests {
     /// Two stores with the same weights (copied: libtorch's global seed is shared with tests running beside),
     /// inputs and targets.
     fn problem(seed: i64) -> (nn::VarStore, nn::VarStore, Tensor, Tensor) {
+        let _rng = crate::torch_rng_lock();
         tch::manual_seed(seed);
         let store = || {
             let vs = nn::VarStore::new(tch::Device::Cpu);
@@ -327,6 +328,7 @@ mod tests {
 
     #[test]
     fn backbone_gets_its_multiplier_and_norms_no_decay() {
+        let _rng = crate::torch_rng_lock();
         let vs = nn::VarStore::new(tch::Device::Cpu);
         let _ = nn::linear(vs.root() / "backbone" / "fc", 2, 2, Default::default());
         let _ = nn::layer_norm(vs.root() / "decoder" / "norm1", vec![2], Default::default());

@@ -135,6 +135,7 @@ mod tests {
 
     #[test]
     fn torchvision_parameter_count_and_level_shapes() {
+        let _rng = crate::torch_rng_lock();
         let vs = nn::VarStore::new(tch::Device::Cpu);
         let r = ResNet34::new(&vs.root());
         let n: i64 = vs.trainable_variables().iter().map(|t| t.numel() as i64).sum();
