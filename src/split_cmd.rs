@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use planner::split::{split_by_place, SceneKey};
 
-use crate::inputs::{collect, load_all, Input};
+use crate::inputs::{collect, load_all_with, Images, Input};
 
 /// `s2sim split`.
 #[derive(clap::Args, Debug, Clone)]
@@ -34,7 +34,7 @@ pub fn run_split(args: &SplitArgs) -> anyhow::Result<bool> {
     let mut ok = true;
     for i in collect(&args.paths) {
         match i {
-            Input::File(p) => match load_all(&p) {
+            Input::File(p) => match load_all_with(&p, Images::CheckHeaders) {
                 Ok(scenes) => keys.extend(scenes.into_iter().map(|s| SceneKey { token: s.token, log_id: s.log_id })),
                 Err(e) => {
                     eprintln!("error: {e}");

@@ -153,7 +153,7 @@ mod with_torch {
     use rayon::prelude::*;
 
     use super::{memory_kib, ComputeReportArgs, TrainArgs};
-    use crate::inputs::{collect, load_all, Input};
+    use crate::inputs::{collect, load_all, load_all_with, Images, Input};
 
     pub(crate) fn sidecar(out: &std::path::Path, suffix: &str) -> std::path::PathBuf {
         let stem = out.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "checkpoint".into());
@@ -278,7 +278,8 @@ mod with_torch {
         let loaded: Vec<Result<Vec<Result<Sample, String>>, String>> = inputs
             .par_iter()
             .map(|i| match i {
-                Input::File(p) => load_all(p)
+                // ego-mlp sees the ego state only: images are checked, not decoded.
+                Input::File(p) => load_all_with(p, Images::CheckHeaders)
                     .map(|ss| ss.iter().map(|s| ego_mlp::sample_from(s).map_err(|e| e.to_string())).collect())
                     .map_err(|e| e.to_string()),
                 Input::Problem { path, error } => Err(format!("{}: {error}", path.display())),

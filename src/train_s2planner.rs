@@ -18,7 +18,7 @@ use planner::s2planner::{S2Planner, S2PlannerConfig};
 use planner::PlannerInput;
 use rayon::prelude::*;
 
-use crate::inputs::{collect, load_all, Input};
+use crate::inputs::{collect, load_all, load_all_with, Images, Input};
 use crate::train::{
     cpu_name, create_out_dir, memory_kib, percentile, report_left_out, report_scenes, write_sidecars,
     ComputeReportArgs, TrainArgs,
@@ -51,12 +51,14 @@ struct Scanned {
 fn read_scenes(args: &TrainArgs, cfg: &S2PlannerConfig) -> anyhow::Result<(Vec<String>, Vec<String>, Vec<Scanned>)> {
     let inputs = collect(&args.scenes);
     let bar = crate::progress::Progress::new(inputs.len(), "reading scenes", "files")?;
+    let images = if args.stream { Images::CheckHeaders } else { Images::Decode };
     type FileScan = Result<Vec<Result<Scanned, String>>, String>;
     let read: Vec<FileScan> = inputs
         .par_iter()
         .map(|i| {
             let r = match i {
-                Input::File(p) => load_all(p).map_err(|e| e.to_string()).map(|scenes| {
+                // Streaming prepares inputs per batch, so this pass only checks the images' headers.
+                Input::File(p) => load_all_with(p, images).map_err(|e| e.to_string()).map(|scenes| {
                     scenes.iter().enumerate().map(|(index, s)| scan(p, index, s, cfg, args.stream)).collect()
                 }),
                 Input::Problem { path, error } => Err(format!("{}: {error}", path.display())),

@@ -119,3 +119,51 @@ fn a_missing_openscene_image_drops_its_scene_and_a_hostile_pickle_is_refused() {
     assert_eq!(code, Some(1), "{stderr}");
     assert!(stderr.contains("dict.pkl") && stderr.contains("list of frame dicts"), "{stderr}");
 }
+
+/// Passes that need the scenes but not their pixels (`split`, ego-mlp training, a streamed S²Planner training's
+/// first scan) read only each image's header: a JPEG cut short past its header passes there and fails where it
+/// is decoded; a missing image fails both, naming the scene's field.
+#[test]
+fn passes_without_pixels_read_image_headers_only() {
+    let dir = TempDir::new("openscene-headers");
+    let f = fixture();
+    let blobs = dir.path().join("blobs");
+    for cam in ["CAM_L0", "CAM_F0", "CAM_R0"] {
+        let to = blobs.join("fixture_log").join(cam);
+        std::fs::create_dir_all(&to).unwrap();
+        for e in std::fs::read_dir(f.join("sensor_blobs/mini/fixture_log").join(cam)).unwrap() {
+            let e = e.unwrap();
+            std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
+        }
+    }
+    let out = dir.path().join("scenes");
+    let (code, stderr) = convert(&f.join("navsim_logs/mini/fixture_log.pkl"), &blobs, &out);
+    assert_eq!(code, Some(0), "{stderr}");
+    let scene = out.join("a0035eed5eed5eed.json");
+    let s = s2sim::inputs::load_with(&scene, s2sim::inputs::Images::CheckHeaders).unwrap();
+    let cams = s.cameras.expect("cameras");
+    assert!(cams.cameras.iter().all(|c| c.rgb.is_empty()), "headers only: no pixels");
+    let jpeg = blobs.join("fixture_log/CAM_F0/a0035eed5eed5eed.jpg");
+    assert_eq!(out.join(&cams.cameras[1].image), jpeg);
+    let bytes = std::fs::read(&jpeg).unwrap();
+    std::fs::write(&jpeg, &bytes[..bytes.len() * 3 / 4]).unwrap();
+    let e = s2sim::inputs::load(&scene).unwrap_err().to_string();
+    assert!(e.contains("cameras[1].image") && e.contains("corrupt JPEG"), "{e}");
+    s2sim::inputs::load_with(&scene, s2sim::inputs::Images::CheckHeaders).unwrap();
+
+    // `split` reads all 3 scenes (and then says one place is too few for a three-way split).
+    let split = |what: &str| {
+        let o = s2sim(&["split", out.to_str().unwrap(), "--out", dir.path().join("split.json").to_str().unwrap()]);
+        let stderr = String::from_utf8_lossy(&o.stderr).into_owned();
+        assert_eq!(o.status.code(), Some(2), "{what}: {stderr}");
+        stderr
+    };
+    let stderr = split("cut image");
+    assert!(stderr.contains("got 1 (3 scenes)") && !stderr.contains("JPEG"), "{stderr}");
+    std::fs::remove_file(&jpeg).unwrap();
+    let stderr = split("missing image");
+    assert!(
+        stderr.contains("a0035eed5eed5eed.json: cameras[1].image") && stderr.contains("got 1 (2 scenes)"),
+        "{stderr}"
+    );
+}

@@ -40,6 +40,35 @@ pub fn decode_rgb(bytes: &[u8]) -> Result<RgbImage, String> {
     Ok(image)
 }
 
+/// Reads only the header of a PNG or JPEG file's bytes: its width and height, with the same signature and size
+/// checks as [`decode_rgb`] but no pixel decoded (a file corrupt past its header passes here and fails there).
+///
+/// # Examples
+///
+/// ```
+/// let e = s2sim_eval::camera_image::probe_size(b"\xFF\xD8\xFF\xE0\0\x10").unwrap_err();
+/// assert!(e.contains("not a JPEG image"));
+/// ```
+pub fn probe_size(bytes: &[u8]) -> Result<(u32, u32), String> {
+    let (w, h) = if bytes.starts_with(b"\x89PNG\r\n\x1a\n") {
+        let reader =
+            png::Decoder::new(std::io::Cursor::new(bytes)).read_info().map_err(|e| format!("not a PNG image: {e}"))?;
+        (reader.info().width, reader.info().height)
+    } else if bytes.starts_with(&[0xFF, 0xD8, 0xFF]) {
+        let mut dec = jpeg_decoder(bytes);
+        dec.decode_headers().map_err(|e| format!("not a JPEG image: {e}"))?;
+        let (w, h) = dec.dimensions().ok_or("not a JPEG image: no frame header")?;
+        (w as u32, h as u32)
+    } else {
+        return Err("neither a PNG nor a JPEG image (unknown signature)".into());
+    };
+    check_size(w as u64, h as u64)?;
+    if w == 0 || h == 0 {
+        return Err("empty image".into());
+    }
+    Ok((w, h))
+}
+
 fn check_size(width: u64, height: u64) -> Result<(), String> {
     if width * height > MAX_IMAGE_PIXELS {
         return Err(format!("image is {width} × {height} pixels, more than the {MAX_IMAGE_PIXELS} read"));
@@ -74,7 +103,8 @@ fn decode_png(bytes: &[u8]) -> Result<RgbImage, String> {
     Ok(RgbImage { width: info.width, height: info.height, rgb })
 }
 
-fn decode_jpeg(bytes: &[u8]) -> Result<RgbImage, String> {
+/// zune-jpeg's decoder as both readers configure it: strict, portable, RGB out.
+fn jpeg_decoder(bytes: &[u8]) -> zune_jpeg::JpegDecoder<zune_jpeg::zune_core::bytestream::ZCursor<&[u8]>> {
     use zune_jpeg::zune_core::bytestream::ZCursor;
     use zune_jpeg::zune_core::colorspace::ColorSpace;
     use zune_jpeg::zune_core::options::DecoderOptions;
@@ -84,7 +114,11 @@ fn decode_jpeg(bytes: &[u8]) -> Result<RgbImage, String> {
         .set_max_width(side)
         .set_max_height(side)
         .jpeg_set_out_colorspace(ColorSpace::RGB);
-    let mut dec = zune_jpeg::JpegDecoder::new_with_options(ZCursor::new(bytes), options);
+    zune_jpeg::JpegDecoder::new_with_options(ZCursor::new(bytes), options)
+}
+
+fn decode_jpeg(bytes: &[u8]) -> Result<RgbImage, String> {
+    let mut dec = jpeg_decoder(bytes);
     dec.decode_headers().map_err(|e| format!("not a JPEG image: {e}"))?;
     let (w, h) = dec.dimensions().ok_or("not a JPEG image: no frame header")?;
     check_size(w as u64, h as u64)?;
@@ -104,5 +138,25 @@ mod tests {
         assert!(decode_rgb(b"").unwrap_err().contains("unknown signature"));
         assert!(decode_rgb(&[0xFF, 0xD8, 0xFF, 0xE0, 0, 16]).unwrap_err().contains("JPEG"));
         assert!(decode_rgb(b"\x89PNG\r\n\x1a\n\0\0").unwrap_err().contains("PNG"));
+        assert!(probe_size(b"").unwrap_err().contains("unknown signature"));
+        assert!(probe_size(b"\x89PNG\r\n\x1a\n\0\0").unwrap_err().contains("PNG"));
+    }
+
+    /// The probe reads a good file's size without decoding it, and passes a file whose pixel data is cut off
+    /// (which only decoding finds).
+    #[test]
+    fn probe_reads_the_header_only() {
+        let mut png_bytes = Vec::new();
+        {
+            let mut enc = png::Encoder::new(&mut png_bytes, 5, 3);
+            enc.set_color(png::ColorType::Rgb);
+            enc.set_depth(png::BitDepth::Eight);
+            enc.write_header().unwrap().write_image_data(&[7; 5 * 3 * 3]).unwrap();
+        }
+        assert_eq!(probe_size(&png_bytes).unwrap(), (5, 3));
+        assert_eq!(decode_rgb(&png_bytes).unwrap().rgb.len(), 45);
+        let cut = &png_bytes[..png_bytes.len() - 20];
+        assert_eq!(probe_size(cut).unwrap(), (5, 3));
+        assert!(decode_rgb(cut).is_err());
     }
 }

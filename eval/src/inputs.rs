@@ -182,9 +182,48 @@ pub fn collect_with(paths: &[PathBuf], opts: WalkOptions) -> Vec<Input> {
 
 /// Loads a scenario (and its camera images), with the file named in the error.
 pub fn load(path: &Path) -> Result<Scenario, EvalError> {
+    load_with(path, Images::Decode)
+}
+
+/// What loading does with the images a scene's `cameras` name.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Images {
+    /// Read and decode each into the scene's cameras (what planners that see images need).
+    Decode,
+    /// Read each file's header only (format and size checked, [`crate::camera_image::probe_size`]) and leave the
+    /// cameras without pixels: for passes that need the scene but not its images (a split, ego-state training, a
+    /// streamed training's first scan), so that a missing or unreadable image is still found there.
+    CheckHeaders,
+}
+
+/// [`load`] with a choice of what happens to camera images.
+pub fn load_with(path: &Path, images: Images) -> Result<Scenario, EvalError> {
     let mut s = load_scenario(path).map_err(|e| EvalError::input(format!("{}: {e}", path.display())))?;
-    attach_camera_images(&mut s, path)?;
+    camera_images(&mut s, path, images)?;
     Ok(s)
+}
+
+fn camera_images(scenario: &mut Scenario, scene_file: &Path, images: Images) -> Result<(), EvalError> {
+    match images {
+        Images::Decode => attach_camera_images(scenario, scene_file),
+        Images::CheckHeaders => check_camera_images(scenario, scene_file),
+    }
+}
+
+/// Checks that each image a scene's `cameras` name reads as a PNG or JPEG header of a size within
+/// [`crate::camera_image::MAX_IMAGE_PIXELS`], without decoding it. Errors are those of [`attach_camera_images`].
+pub fn check_camera_images(scenario: &Scenario, scene_file: &Path) -> Result<(), EvalError> {
+    let Some(cams) = scenario.cameras.as_ref() else { return Ok(()) };
+    let base = scene_file.parent().unwrap_or(Path::new("."));
+    for (i, cam) in cams.cameras.iter().enumerate() {
+        let path = base.join(&cam.image);
+        let err = |m: String| {
+            EvalError::input(format!("{}: cameras[{i}].image: {}: {m}", scene_file.display(), path.display()))
+        };
+        let bytes = sim::limits::read_file(&path).map_err(|e| err(e.to_string()))?;
+        crate::camera_image::probe_size(&bytes).map_err(err)?;
+    }
+    Ok(())
 }
 
 /// Reads the images a scene's `cameras` name (PNG or JPEG, see [`crate::camera_image`]), relative to the folder of
@@ -210,8 +249,13 @@ pub fn attach_camera_images(scenario: &mut Scenario, scene_file: &Path) -> Resul
 /// MCAP log (`docs/mcap.md`). Any unreadable file or invalid scene fails the whole file, with the file (and the
 /// message index) named in the error.
 pub fn load_all(path: &Path) -> Result<Vec<Scenario>, EvalError> {
+    load_all_with(path, Images::Decode)
+}
+
+/// [`load_all`] with a choice of what happens to camera images.
+pub fn load_all_with(path: &Path, images: Images) -> Result<Vec<Scenario>, EvalError> {
     if !is_mcap_file(path) {
-        return load(path).map(|s| vec![s]);
+        return load_with(path, images).map(|s| vec![s]);
     }
     let messages = scenarios::mcap_io::read_scenes(path).map_err(|e| EvalError::input(e.to_string()))?;
     messages
@@ -220,7 +264,7 @@ pub fn load_all(path: &Path) -> Result<Vec<Scenario>, EvalError> {
         .map(|(i, m)| {
             let mut s = sim::format::parse_scenario(&m.json)
                 .map_err(|e| EvalError::input(format!("{}: message {i} on /s2sim/scene: {e}", path.display())))?;
-            attach_camera_images(&mut s, path)?;
+            camera_images(&mut s, path, images)?;
             Ok(s)
         })
         .collect()

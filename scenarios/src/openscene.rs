@@ -35,7 +35,7 @@ use sim::format::{
 use sim::scenario::{AgentBox, AgentKind, DrivingCommand};
 
 use crate::navsim::pickle::{self, Value};
-use crate::navsim::tree::{dict_get, int, items, ndarray, number, string};
+use crate::navsim::tree::{dict_get, int, items, ndarray, number, string, unicode_array};
 use crate::realmap::{finish_scene, relative_pose, ConvertError, ConvertedLog, ConvertedScene, DroppedWindow};
 
 /// History frames of a navsim scene (the current one included).
@@ -107,61 +107,12 @@ fn fixed<const N: usize>(v: &Value, path: &str) -> Result<[f64; N], String> {
     f.as_slice().try_into().map_err(|_| format!("{path}: expected {N} numbers, found {}", f.len()))
 }
 
-/// A list of str, or a numpy unicode array (`<U n`: n UTF-32 code units per element).
+/// A list of str, or a numpy unicode array ([`unicode_array`]).
 fn strings(v: &Value, path: &str) -> Result<Vec<String>, String> {
-    let Value::Object(o) = v else {
-        return items(v, path)?
-            .iter()
-            .enumerate()
-            .map(|(i, s)| Ok(string(s, &format!("{path}[{i}]"))?.to_string()))
-            .collect();
-    };
-    let o = o.borrow();
-    let bad = || format!("{path}: expected a list of str or a numpy unicode array, found {}", o.path());
-    let Some(Value::Tuple(s)) = &o.state else { return Err(bad()) };
-    if o.name() != "_reconstruct" || s.len() != 5 {
-        return Err(bad());
+    if matches!(v, Value::Object(_)) {
+        return unicode_array(v, path);
     }
-    let count: usize = items(&s[1], path)?.iter().try_fold(1usize, |a, d| {
-        let n = usize::try_from(int(d, path)?).map_err(|_| format!("{path}: negative dimension"))?;
-        a.checked_mul(n).ok_or_else(|| format!("{path}: shape overflows"))
-    })?;
-    let Value::Object(d) = &s[2] else { return Err(bad()) };
-    let code = match d.borrow().args.first() {
-        Some(Value::Str(c)) => c.to_string(),
-        _ => return Err(bad()),
-    };
-    let little = match &d.borrow().state {
-        Some(Value::Tuple(t)) if t.len() >= 2 => !matches!(&t[1], Value::Str(b) if &**b == ">"),
-        _ => true,
-    };
-    let width: usize = code
-        .strip_prefix('U')
-        .and_then(|n| n.parse().ok())
-        .ok_or_else(|| format!("{path}: numpy dtype {code:?} is not a unicode string type"))?;
-    let Value::Bytes(raw) = &s[4] else { return Err(bad()) };
-    if width.checked_mul(4).and_then(|w| w.checked_mul(count)) != Some(raw.len()) {
-        return Err(format!("{path}: {count} strings of {width} characters in {} bytes", raw.len()));
-    }
-    if width == 0 {
-        return Ok(vec![String::new(); count]);
-    }
-    raw.chunks_exact(width * 4)
-        .map(|e| {
-            e.chunks_exact(4)
-                .map(|c| {
-                    let c: [u8; 4] = [c[0], c[1], c[2], c[3]];
-                    if little {
-                        u32::from_le_bytes(c)
-                    } else {
-                        u32::from_be_bytes(c)
-                    }
-                })
-                .take_while(|&u| u != 0)
-                .map(|u| char::from_u32(u).ok_or_else(|| format!("{path}: invalid character {u:#x}")))
-                .collect()
-        })
-        .collect()
+    items(v, path)?.iter().enumerate().map(|(i, s)| Ok(string(s, &format!("{path}[{i}]"))?.to_string())).collect()
 }
 
 /// pyquaternion's `yaw_pitch_roll[0]` of (w, x, y, z).

@@ -86,7 +86,12 @@ pub struct FileTensor {
 /// Reads every tensor of a safetensors file as f32 (bf16 and f16 widened exactly).
 pub fn read_safetensors(path: &Path) -> Result<BTreeMap<String, FileTensor>, CheckpointError> {
     let bytes = std::fs::read(path).map_err(|source| CheckpointError::Read { path: path.into(), source })?;
-    let st = safetensors::SafeTensors::deserialize(&bytes)
+    parse_safetensors(&bytes, path)
+}
+
+/// [`read_safetensors`] of bytes already read from `path` (named in errors).
+pub fn parse_safetensors(bytes: &[u8], path: &Path) -> Result<BTreeMap<String, FileTensor>, CheckpointError> {
+    let st = safetensors::SafeTensors::deserialize(bytes)
         .map_err(|e| CheckpointError::NotSafetensors { path: path.into(), message: format!("{e:?}") })?;
     let mut out = BTreeMap::new();
     for (name, view) in st.tensors() {

@@ -332,7 +332,7 @@ impl S2Planner {
             .map_err(|e| S2PlannerError::BadMetadata { path: path.into(), message: e.to_string() })?;
         let mut model = S2Planner::new_on(meta.config.clone(), device)?;
         model.meta = meta;
-        let file = checkpoint::read_safetensors(path)
+        let file = checkpoint::parse_safetensors(&bytes, path)
             .map_err(|e| S2PlannerError::Tensors { path: path.into(), problems: e.to_string() })?;
         let vars: HashMap<String, Tensor> = model.vs.variables();
         let report = checkpoint::assign(&vars, &file);

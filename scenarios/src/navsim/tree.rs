@@ -161,17 +161,68 @@ pub fn dtype(v: &Value, path: &str) -> Result<NumpyDtype, String> {
         "i4" => Dtype::I4,
         other => return err(path, format!("numpy dtype {other:?} is not read (f8, f4, i8, i4 are)")),
     };
-    let Value::Object(o) = v else { return err(path, "expected a dtype") };
-    let little = match &o.borrow().state {
+    Ok(NumpyDtype { dtype, little: little_endian(obj, path)? })
+}
+
+/// A numpy dtype's byte order, from its state `(version, order, ...)`: little-endian unless it says `>`.
+fn little_endian(dtype: &std::cell::RefCell<super::pickle::Object>, path: &str) -> Result<bool, String> {
+    match &dtype.borrow().state {
         Some(Value::Tuple(t)) if t.len() >= 2 => match &t[1] {
-            Value::Str(s) if &**s == "<" || &**s == "=" || &**s == "|" => true,
-            Value::Str(s) if &**s == ">" => false,
-            other => return err(path, format!("numpy byte order {}", other.kind())),
+            Value::Str(s) if &**s == "<" || &**s == "=" || &**s == "|" => Ok(true),
+            Value::Str(s) if &**s == ">" => Ok(false),
+            other => err(path, format!("numpy byte order {}", other.kind())),
         },
-        None => true,
-        _ => return err(path, "numpy dtype state is not a tuple"),
+        None => Ok(true),
+        _ => err(path, "numpy dtype state is not a tuple"),
+    }
+}
+
+/// A numpy unicode array (dtype `<U n`: n UTF-32 code units per element, NUL-padded), pickled as
+/// [`ndarray`]'s `_reconstruct` form, as its strings in C order.
+pub fn unicode_array(v: &Value, path: &str) -> Result<Vec<String>, String> {
+    let bad = || format!("{path}: expected a list of str or a numpy unicode array, found {}", v.kind());
+    let Value::Object(o) = v else { return Err(bad()) };
+    let o = o.borrow();
+    let Some(Value::Tuple(s)) = &o.state else { return Err(bad()) };
+    if o.name() != "_reconstruct" || s.len() != 5 {
+        return Err(bad());
+    }
+    let count = shape_of(&s[1], &format!("{path}.shape"))?
+        .into_iter()
+        .try_fold(1usize, |a, n| a.checked_mul(n).ok_or_else(|| format!("{path}: shape overflows")))?;
+    let Value::Object(d) = &s[2] else { return Err(bad()) };
+    let code = match d.borrow().args.first() {
+        Some(Value::Str(c)) => c.to_string(),
+        _ => return Err(bad()),
     };
-    Ok(NumpyDtype { dtype, little })
+    let little = little_endian(d, &format!("{path}.dtype"))?;
+    let width: usize = code
+        .strip_prefix('U')
+        .and_then(|n| n.parse().ok())
+        .ok_or_else(|| format!("{path}: numpy dtype {code:?} is not a unicode string type"))?;
+    let Value::Bytes(raw) = &s[4] else { return Err(bad()) };
+    if width.checked_mul(4).and_then(|w| w.checked_mul(count)) != Some(raw.len()) {
+        return Err(format!("{path}: {count} strings of {width} characters in {} bytes", raw.len()));
+    }
+    if width == 0 {
+        return Ok(vec![String::new(); count]);
+    }
+    raw.chunks_exact(width * 4)
+        .map(|e| {
+            e.chunks_exact(4)
+                .map(|c| {
+                    let c: [u8; 4] = [c[0], c[1], c[2], c[3]];
+                    if little {
+                        u32::from_le_bytes(c)
+                    } else {
+                        u32::from_be_bytes(c)
+                    }
+                })
+                .take_while(|&u| u != 0)
+                .map(|u| char::from_u32(u).ok_or_else(|| format!("{path}: invalid character {u:#x}")))
+                .collect()
+        })
+        .collect()
 }
 
 fn decode(d: NumpyDtype, b: &[u8]) -> Scalar {
