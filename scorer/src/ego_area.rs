@@ -170,6 +170,7 @@ mod tests {
             center,
             rear_axle: center,
             heading,
+            heading_sin_cos: heading.sin_cos(),
             speed_mps: 0.0,
         }
     }

@@ -752,12 +752,22 @@ impl Quad {
     /// nuPlan `OrientedBox` corners / NAVSIM `translate_lon_and_lat`: centre ± half length along the heading,
     /// ± half width to the left.
     pub fn from_center(center: &Point, heading_rad: f64, length_m: f64, width_m: f64) -> Quad {
+        let half_pi = std::f64::consts::FRAC_PI_2;
+        Quad::from_center_turned(center, heading_rad.sin_cos(), (heading_rad + half_pi).sin_cos(), length_m, width_m)
+    }
+
+    /// [`Quad::from_center`] given `heading_rad.sin_cos()` and `(heading_rad + π/2).sin_cos()` (callers that
+    /// need them too compute them once): the same corners, bit for bit.
+    pub fn from_center_turned(
+        center: &Point,
+        (s, c): (f64, f64),
+        (sl, cl): (f64, f64),
+        length_m: f64,
+        width_m: f64,
+    ) -> Quad {
         let half_l = length_m / 2.0;
         let half_w = width_m / 2.0;
         let signs = [(1.0, 1.0), (-1.0, 1.0), (-1.0, -1.0), (1.0, -1.0)];
-        let half_pi = std::f64::consts::FRAC_PI_2;
-        let (s, c) = heading_rad.sin_cos();
-        let (sl, cl) = (heading_rad + half_pi).sin_cos();
         let corners = signs.map(|(lon_sign, lat_sign)| {
             let lon = lon_sign * half_l;
             let lat = lat_sign * half_w;

@@ -75,6 +75,7 @@ mod tests {
                 center,
                 rear_axle: center,
                 heading: 0.0,
+                heading_sin_cos: (0.0, 1.0),
                 speed_mps: 0.0,
             }
         };

@@ -48,7 +48,7 @@ pub fn time_to_collision(
     let projected: Vec<[Quad; OFFSETS_STEPS.len()]> = boxes
         .iter()
         .map(|ego| {
-            let (s, c) = ego.heading.sin_cos();
+            let (s, c) = ego.heading_sin_cos;
             let dxy = Vector2::new(c * ego.speed_mps, s * ego.speed_mps);
             OFFSETS_STEPS.map(|k| ego.quad.translated(&(dxy * (k as f64 * dt_s))))
         })
