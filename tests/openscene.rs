@@ -151,6 +151,12 @@ fn passes_without_pixels_read_image_headers_only() {
     assert!(e.contains("cameras[1].image") && e.contains("corrupt JPEG"), "{e}");
     s2sim::inputs::load_with(&scene, s2sim::inputs::Images::CheckHeaders).unwrap();
 
+    // Scoring the scenes' own candidates needs no pixels either: every row is valid.
+    let o = s2sim(&["score", out.to_str().unwrap(), "--format", "csv"]);
+    let rows = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert_eq!(o.status.code(), Some(0), "{rows}{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(rows.lines().filter(|l| l.contains("eed5eed")).count(), 3, "{rows}");
+
     // `split` reads all 3 scenes (and then says one place is too few for a three-way split).
     let split = |what: &str| {
         let o = s2sim(&["split", out.to_str().unwrap(), "--out", dir.path().join("split.json").to_str().unwrap()]);
@@ -161,6 +167,10 @@ fn passes_without_pixels_read_image_headers_only() {
     let stderr = split("cut image");
     assert!(stderr.contains("got 1 (3 scenes)") && !stderr.contains("JPEG"), "{stderr}");
     std::fs::remove_file(&jpeg).unwrap();
+    let o = s2sim(&["score", out.to_str().unwrap(), "--format", "csv"]);
+    let rows = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert_ne!(o.status.code(), Some(0), "{rows}");
+    assert!(rows.contains("cameras[1].image"), "a missing image is an invalid row naming the field: {rows}");
     let stderr = split("missing image");
     assert!(
         stderr.contains("a0035eed5eed5eed.json: cameras[1].image") && stderr.contains("got 1 (2 scenes)"),

@@ -191,8 +191,9 @@ pub enum Images {
     /// Read and decode each into the scene's cameras (what planners that see images need).
     Decode,
     /// Read each file's header only (format and size checked, [`crate::camera_image::probe_size`]) and leave the
-    /// cameras without pixels: for passes that need the scene but not its images (a split, ego-state training, a
-    /// streamed training's first scan), so that a missing or unreadable image is still found there.
+    /// cameras without pixels: for passes that need the scene but not its images (scoring a scene's own
+    /// candidates or a vocabulary, reference caching, a split, ego-state training, a streamed training's first
+    /// scan), so that a missing or unreadable image is still found there.
     CheckHeaders,
 }
 

@@ -6,7 +6,7 @@ use rayon::prelude::*;
 
 use crate::error::EvalError;
 use crate::evaluate::{scene_rows_observed, Row, SceneObserver};
-use crate::inputs::{collect, fallback_token, load_all, Input};
+use crate::inputs::{collect, fallback_token, load_all_with, Images, Input};
 use crate::reference_cache::{CachedReference, ReferenceCache};
 
 /// Scores every input on the current rayon pool; `on_done` is called once per input (for progress bars).
@@ -28,7 +28,8 @@ pub fn score_inputs_observed(
                 Input::Problem { path, error } => {
                     vec![Row::invalid(fallback_token(path), "*", EvalError::input(error.clone()).in_file(path))]
                 }
-                Input::File(path) => match load_all(path) {
+                // Scoring a scene's own candidates never looks at its pixels: image headers are checked only.
+                Input::File(path) => match load_all_with(path, Images::CheckHeaders) {
                     // One file may hold several scenes (MCAP): score them in parallel, rows in file order.
                     Ok(scenes) => {
                         scenes.par_iter().flat_map_iter(|s| scene_rows_observed(s, cache, observer)).collect()
@@ -92,7 +93,7 @@ pub fn prepare_inputs(
                 Input::Problem { path, error } => {
                     vec![(fallback_token(path), Err(EvalError::input(error.clone()).in_file(path)))]
                 }
-                Input::File(path) => match load_all(path) {
+                Input::File(path) => match load_all_with(path, Images::CheckHeaders) {
                     Err(e) => vec![(fallback_token(path), Err(e))],
                     Ok(scenes) => scenes
                         .par_iter()

@@ -21,7 +21,7 @@ use sim::Pose2;
 
 use crate::error::EvalError;
 use crate::evaluate::{compute_reference, scene_context, simulate_trajectory};
-use crate::inputs::{load_all, Input};
+use crate::inputs::{load_all_with, Images, Input};
 use crate::reference_cache::{scene_key, ReferenceCache};
 
 /// The vocabulary's proposals.
@@ -434,7 +434,7 @@ pub fn score_inputs<'a>(
                     result: Err(EvalError::input(error.clone()).in_file(path)),
                 }]
             }
-            Input::File(path) => match load_all(path) {
+            Input::File(path) => match load_all_with(path, Images::CheckHeaders) {
                 Err(e) => vec![SceneScores { token: crate::inputs::fallback_token(path), result: Err(e) }],
                 Ok(scenes) => scenes
                     .iter()
