@@ -11,6 +11,20 @@ fn fixture() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/openscene")
 }
 
+/// A copy of the fixture's `sensor_blobs/mini` under `dir/blobs`, for tests that damage images.
+fn copy_blobs(dir: &Path) -> PathBuf {
+    let blobs = dir.join("blobs");
+    for cam in ["CAM_L0", "CAM_F0", "CAM_R0"] {
+        let to = blobs.join("fixture_log").join(cam);
+        std::fs::create_dir_all(&to).unwrap();
+        for e in std::fs::read_dir(fixture().join("sensor_blobs/mini/fixture_log").join(cam)).unwrap() {
+            let e = e.unwrap();
+            std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
+        }
+    }
+    blobs
+}
+
 fn convert(logs: &Path, blobs: &Path, out: &Path) -> (Option<i32>, String) {
     let o = s2sim(&[
         "convert",
@@ -89,15 +103,7 @@ fn the_openscene_fixture_loads_into_scenes_with_three_cameras() {
 fn a_missing_openscene_image_drops_its_scene_and_a_hostile_pickle_is_refused() {
     let dir = TempDir::new("openscene-bad");
     let f = fixture();
-    let blobs = dir.path().join("blobs");
-    for cam in ["CAM_L0", "CAM_F0", "CAM_R0"] {
-        let to = blobs.join("fixture_log").join(cam);
-        std::fs::create_dir_all(&to).unwrap();
-        for e in std::fs::read_dir(f.join("sensor_blobs/mini/fixture_log").join(cam)).unwrap() {
-            let e = e.unwrap();
-            std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
-        }
-    }
+    let blobs = copy_blobs(dir.path());
     std::fs::remove_file(blobs.join("fixture_log/CAM_F0/a0055eed5eed5eed.jpg")).unwrap();
     let out = dir.path().join("scenes");
     let (code, stderr) = convert(&f.join("navsim_logs/mini/fixture_log.pkl"), &blobs, &out);
@@ -127,15 +133,7 @@ fn a_missing_openscene_image_drops_its_scene_and_a_hostile_pickle_is_refused() {
 fn passes_without_pixels_read_image_headers_only() {
     let dir = TempDir::new("openscene-headers");
     let f = fixture();
-    let blobs = dir.path().join("blobs");
-    for cam in ["CAM_L0", "CAM_F0", "CAM_R0"] {
-        let to = blobs.join("fixture_log").join(cam);
-        std::fs::create_dir_all(&to).unwrap();
-        for e in std::fs::read_dir(f.join("sensor_blobs/mini/fixture_log").join(cam)).unwrap() {
-            let e = e.unwrap();
-            std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
-        }
-    }
+    let blobs = copy_blobs(dir.path());
     let out = dir.path().join("scenes");
     let (code, stderr) = convert(&f.join("navsim_logs/mini/fixture_log.pkl"), &blobs, &out);
     assert_eq!(code, Some(0), "{stderr}");
