@@ -204,32 +204,10 @@ pub fn load_with(path: &Path, images: Images) -> Result<Scenario, EvalError> {
     Ok(s)
 }
 
-fn camera_images(scenario: &mut Scenario, scene_file: &Path, images: Images) -> Result<(), EvalError> {
-    match images {
-        Images::Decode => attach_camera_images(scenario, scene_file),
-        Images::CheckHeaders => check_camera_images(scenario, scene_file),
-    }
-}
-
-/// Checks that each image a scene's `cameras` name reads as a PNG or JPEG header of a size within
-/// [`crate::camera_image::MAX_IMAGE_PIXELS`], without decoding it. Errors are those of [`attach_camera_images`].
-pub fn check_camera_images(scenario: &Scenario, scene_file: &Path) -> Result<(), EvalError> {
-    let Some(cams) = scenario.cameras.as_ref() else { return Ok(()) };
-    let base = scene_file.parent().unwrap_or(Path::new("."));
-    for (i, cam) in cams.cameras.iter().enumerate() {
-        let path = base.join(&cam.image);
-        let err = |m: String| {
-            EvalError::input(format!("{}: cameras[{i}].image: {}: {m}", scene_file.display(), path.display()))
-        };
-        let bytes = sim::limits::read_file(&path).map_err(|e| err(e.to_string()))?;
-        crate::camera_image::probe_size(&bytes).map_err(err)?;
-    }
-    Ok(())
-}
-
 /// Reads the images a scene's `cameras` name (PNG or JPEG, see [`crate::camera_image`]), relative to the folder of
-/// `scene_file` (the scene's JSON or MCAP file). Errors name the file and field.
-pub fn attach_camera_images(scenario: &mut Scenario, scene_file: &Path) -> Result<(), EvalError> {
+/// `scene_file` (the scene's JSON or MCAP file): decoded into the cameras, or (`CheckHeaders`) their headers
+/// checked only. Errors name the file and field.
+fn camera_images(scenario: &mut Scenario, scene_file: &Path, images: Images) -> Result<(), EvalError> {
     let Some(cams) = scenario.cameras.as_mut() else { return Ok(()) };
     let base = scene_file.parent().unwrap_or(Path::new("."));
     for (i, cam) in cams.cameras.iter_mut().enumerate() {
@@ -238,12 +216,24 @@ pub fn attach_camera_images(scenario: &mut Scenario, scene_file: &Path) -> Resul
             EvalError::input(format!("{}: cameras[{i}].image: {}: {m}", scene_file.display(), path.display()))
         };
         let bytes = sim::limits::read_file(&path).map_err(|e| err(e.to_string()))?;
-        let image = crate::camera_image::decode_rgb(&bytes).map_err(err)?;
-        cam.width = image.width;
-        cam.height = image.height;
-        cam.rgb = image.rgb;
+        match images {
+            Images::Decode => {
+                let image = crate::camera_image::decode_rgb(&bytes).map_err(err)?;
+                cam.width = image.width;
+                cam.height = image.height;
+                cam.rgb = image.rgb;
+            }
+            Images::CheckHeaders => {
+                crate::camera_image::probe_size(&bytes).map_err(err)?;
+            }
+        }
     }
     Ok(())
+}
+
+/// Decodes the images a scene's `cameras` name into it ([`Images::Decode`]); errors name the file and field.
+pub fn attach_camera_images(scenario: &mut Scenario, scene_file: &Path) -> Result<(), EvalError> {
+    camera_images(scenario, scene_file, Images::Decode)
 }
 
 /// Loads every scene of a file, in file order: one for a `*.json` file, all messages on `/s2sim/scene` for an

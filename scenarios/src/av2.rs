@@ -26,14 +26,13 @@ use arrow_array::{Array, ArrayRef, RecordBatch};
 use arrow_schema::DataType;
 use serde_json::Value;
 use sim::format::{
-    RawAgents, RawArea, RawEgo, RawFrame, RawMap, RawReference, RawScenario, RawSource, RawTimedFrame, RawTrajectory,
-    NATIVE_SCHEMA,
+    RawAgents, RawArea, RawEgo, RawFrame, RawMap, RawReference, RawScenario, RawSource, RawTimedFrame, NATIVE_SCHEMA,
 };
 use sim::scenario::{AgentBox, AgentKind};
 
 use crate::realmap::{
-    centerline, central_velocities, finish_scene, intersection_areas, quadratic_fit, raw_roadblocks, relative_pose,
-    simple_ring, time_tag, ConvertError, ConvertedLog, ConvertedScene, LaneGraph, MapLane, P,
+    centerline, central_velocities, expert_candidates, finish_scene, intersection_areas, quadratic_fit, raw_roadblocks,
+    relative_pose, simple_ring, time_tag, ConvertError, ConvertedLog, ConvertedScene, LaneGraph, MapLane, P,
 };
 
 /// Conversion settings.
@@ -711,12 +710,7 @@ fn scene(
         agents: RawAgents { dt: None, frames: out_frames },
         driving_command: Some(command),
         trajectory: None,
-        candidates: Some(vec![RawTrajectory {
-            name: Some("expert".into()),
-            interval_length: 0.5,
-            poses: expert,
-            float32: false,
-        }]),
+        candidates: expert_candidates(expert),
         reference: RawReference::PdmClosed {},
         cameras: None,
     };

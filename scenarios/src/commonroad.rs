@@ -26,15 +26,14 @@ use std::path::Path;
 
 use quick_xml::events::Event;
 use sim::format::{
-    RawAgents, RawEgo, RawFrame, RawMap, RawReference, RawScenario, RawSource, RawTimedFrame, RawTrajectory,
-    NATIVE_SCHEMA,
+    RawAgents, RawEgo, RawFrame, RawMap, RawReference, RawScenario, RawSource, RawTimedFrame, NATIVE_SCHEMA,
 };
 use sim::scenario::{AgentBox, AgentKind};
 use sim::VehicleParameters;
 
 use crate::realmap::{
-    centerline, convex_hull, finish_scene_parsed, intersection_areas, polygon_of, raw_roadblocks, relative_pose,
-    simple_ring, wrap, ConvertError, ConvertedLog, ConvertedScene, DroppedWindow, LaneGraph, MapLane, P,
+    centerline, convex_hull, expert_candidates, finish_scene_parsed, intersection_areas, polygon_of, raw_roadblocks,
+    relative_pose, simple_ring, wrap, ConvertError, ConvertedLog, ConvertedScene, DroppedWindow, LaneGraph, MapLane, P,
 };
 
 /// Conversion settings.
@@ -758,7 +757,7 @@ fn scene(
         agents: RawAgents { dt: None, frames },
         driving_command: Some(command),
         trajectory: None,
-        candidates: Some(vec![RawTrajectory { name: Some("expert".into()), interval_length: 0.5, poses: expert, float32: false }]),
+        candidates: expert_candidates(expert),
         reference: RawReference::PdmClosed {},
         cameras: None,
     };

@@ -30,13 +30,15 @@ use std::path::{Path, PathBuf};
 
 use sim::format::{
     RawAgents, RawAreaType, RawCamera, RawEgo, RawFrame, RawMap, RawReference, RawScenario, RawTimedFrame,
-    RawTrajectory, RawTypedArea, NATIVE_SCHEMA,
+    RawTypedArea, NATIVE_SCHEMA,
 };
 use sim::scenario::{AgentBox, AgentKind, DrivingCommand};
 
 use crate::navsim::pickle::{self, Value};
 use crate::navsim::tree::{dict_get, int, items, ndarray, number, string, unicode_array};
-use crate::realmap::{finish_scene, relative_pose, ConvertError, ConvertedLog, ConvertedScene, DroppedWindow};
+use crate::realmap::{
+    expert_candidates, finish_scene, relative_pose, ConvertError, ConvertedLog, ConvertedScene, DroppedWindow,
+};
 
 /// History frames of a navsim scene (the current one included).
 pub const HISTORY_FRAMES: usize = 4;
@@ -334,12 +336,7 @@ fn scene(frames: &[Frame], start: usize, opts: &OpenSceneOptions, src: &Path) ->
         agents: RawAgents { dt: None, frames: agent_frames },
         driving_command: cur.command,
         trajectory: None,
-        candidates: Some(vec![RawTrajectory {
-            name: Some("expert".into()),
-            interval_length: 0.5,
-            poses: expert,
-            float32: false,
-        }]),
+        candidates: expert_candidates(expert),
         reference: RawReference::PdmClosed {},
         cameras: Some(cameras),
     };

@@ -63,6 +63,11 @@ pub struct DroppedWindow {
     pub reason: String,
 }
 
+/// The one candidate a converted scene carries: the logged future as `expert`, 8 poses at 0.5 s.
+pub fn expert_candidates(poses: Vec<[f64; 3]>) -> Option<Vec<sim::format::RawTrajectory>> {
+    Some(vec![sim::format::RawTrajectory { name: Some("expert".into()), interval_length: 0.5, poses, float32: false }])
+}
+
 /// Serialises a raw scene, then checks it against the native format's own validation so a converter can never
 /// write a file `s2sim score` rejects.
 pub fn finish_scene(raw: &sim::format::RawScenario, path: &Path) -> Result<Vec<u8>, ConvertError> {
