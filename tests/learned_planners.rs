@@ -247,9 +247,17 @@ fn split_by_place_keeps_test_scenes_out_of_training() {
 
 /// `train --stream` (views prepared per batch by the loader thread) trains exactly the weights of the run that holds
 /// every scene's views, and its peak memory does not grow with the dataset: from 100 to 1,000 scenes the peak
-/// (VmHWM, the lower of two runs, one libtorch and one rayon thread, one malloc arena, so that allocator noise —
-/// ±15 MiB between identical runs — stays small) rises by less than 32 MiB. Holding the tiny configuration's views
-/// (3 × 128 × 64 RGB, 72 KiB a scene) instead adds ≈ 85 MiB over the same range (measured: 466 → 550 MiB).
+/// (VmHWM; one libtorch and one rayon thread, one malloc arena) rises by less than 32 MiB. Holding the tiny
+/// configuration's views (3 × 128 × 64 RGB, 72 KiB a scene) instead adds ≈ 67 MiB over the same range (measured:
+/// 390 → 457 MiB).
+///
+/// The measured runs fix glibc's mmap threshold (`MALLOC_MMAP_THRESHOLD_`, 128 KiB, its default start), so that
+/// every large tensor is its own mapping, returned when freed. Left dynamic, glibc raises the threshold after the
+/// first large free and keeps later tensors in the heap, whose fragmentation grows with the number of optimiser
+/// steps rather than with the data: 100 scenes × 10 epochs peaked at 471–491 MiB, the same as 1,000 scenes × 1
+/// epoch (487–506 MiB), against 464 MiB for 100 × 1, and that spread (up to +88 MiB under CI load) is what made
+/// this test fail by chance. With the threshold fixed: 388.9 MiB (100 scenes), 390.8 MiB (1,000), 390.2 MiB
+/// (1,000, with a second training run beside it).
 #[cfg(feature = "torch")]
 #[test]
 fn s2planner_streaming_loader_gives_the_same_weights_in_flat_memory() {
@@ -271,6 +279,7 @@ fn s2planner_streaming_loader_gives_the_same_weights_in_flat_memory() {
             .args(&a)
             .env("RAYON_NUM_THREADS", "1")
             .env("MALLOC_ARENA_MAX", "1")
+            .env("MALLOC_MMAP_THRESHOLD_", "131072")
             .output()
             .expect("run s2sim");
         let stderr = String::from_utf8_lossy(&r.stderr);
@@ -284,10 +293,9 @@ fn s2planner_streaming_loader_gives_the_same_weights_in_flat_memory() {
         (std::fs::read(&out).unwrap(), peak_mib)
     };
     let (held, _) = run(100, false);
-    let (streamed, first_mib) = run(100, true);
+    let (streamed, small_mib) = run(100, true);
     assert!(held == streamed, "streamed weights differ from held ones");
-    let small_mib = first_mib.min(run(100, true).1);
-    let large_mib = run(1000, true).1.min(run(1000, true).1);
+    let large_mib = run(1000, true).1;
     assert!(
         large_mib - small_mib < 32.0,
         "peak memory grew from {small_mib:.1} MiB (100 scenes) to {large_mib:.1} MiB (1,000 scenes)"
