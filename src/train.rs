@@ -76,6 +76,24 @@ pub struct TrainArgs {
     /// `--stream`: batches prepared ahead of the one being trained.
     #[arg(long, default_value_t = 2, value_name = "BATCHES")]
     pub prefetch: usize,
+    /// `s2planner` with the DINOv3 backbone: the ViT's matrix products in `fp32` or `bf16` (mixed precision; the
+    /// weights stay float32), in training and validation (default: the configuration's `training.precision`).
+    #[arg(long, value_name = "fp32|bf16", value_parser = parse_precision)]
+    pub precision: Option<planner::s2planner::config::Precision>,
+    /// `s2planner` with the DINOv3 backbone: gradient checkpointing of the ViT blocks (each block recomputed in
+    /// the backward pass instead of keeping its activations; the same gradients; also set by the
+    /// configuration's `training.checkpoint_vit_blocks`).
+    #[arg(long)]
+    pub checkpoint_vit_blocks: bool,
+}
+
+fn parse_precision(s: &str) -> Result<planner::s2planner::config::Precision, String> {
+    use planner::s2planner::config::Precision;
+    match s {
+        "fp32" => Ok(Precision::Fp32),
+        "bf16" => Ok(Precision::Bf16),
+        other => Err(format!("`{other}`: expected fp32 or bf16")),
+    }
 }
 
 /// `s2sim compute-report`.
@@ -273,6 +291,10 @@ mod with_torch {
             args.device
         );
         anyhow::ensure!(!args.resume, "--resume applies to --planner s2planner (ego-mlp trains in seconds)");
+        anyhow::ensure!(
+            args.precision.is_none() && !args.checkpoint_vit_blocks,
+            "--precision and --checkpoint-vit-blocks apply to --planner s2planner (its ViT backbone)"
+        );
         let inputs = collect(&args.scenes);
         let mut problems = Vec::new();
         let loaded: Vec<Result<Vec<Result<Sample, String>>, String>> = inputs

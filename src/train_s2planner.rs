@@ -171,6 +171,16 @@ pub fn run_train(args: &TrainArgs) -> anyhow::Result<bool> {
     // An unavailable device fails here, before any scene is read.
     let device = planner::s2planner::resolve_device(&args.device)?;
     let cfg = resolve_config(&args.config)?;
+    {
+        use planner::s2planner::config::{BackboneKind, Precision};
+        let vit_only = args.checkpoint_vit_blocks || args.precision.is_some_and(|p| p != Precision::Fp32);
+        anyhow::ensure!(
+            !vit_only || cfg.variant().backbone == BackboneKind::Dinov3Vit,
+            "--precision bf16 and --checkpoint-vit-blocks need the DINOv3 backbone; configuration `{}` has `variant.backbone: {}`",
+            cfg.name,
+            serde_json::to_value(cfg.variant().backbone).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default()
+        );
+    }
     let (problems, skipped, data) = read_scenes(args, &cfg)?;
     report_left_out(&problems, &skipped);
     anyhow::ensure!(!data.is_empty(), "no scene with an `expert` candidate (8 poses at 0.5 s) in the given paths");
@@ -200,6 +210,8 @@ pub fn run_train(args: &TrainArgs) -> anyhow::Result<bool> {
     opts.batch_size = args.batch_size.unwrap_or(opts.batch_size);
     opts.learning_rate = args.lr.unwrap_or(opts.learning_rate);
     opts.weight_decay = args.weight_decay.unwrap_or(opts.weight_decay);
+    opts.precision = args.precision.unwrap_or(opts.precision);
+    opts.checkpoint_vit_blocks |= args.checkpoint_vit_blocks;
     create_out_dir(&args.out)?;
     let files = EpochFiles { dir: crate::train::sidecar(&args.out, ".epochs"), resume: args.resume };
     std::fs::create_dir_all(&files.dir).with_context(|| format!("creating {}", files.dir.display()))?;
@@ -207,11 +219,13 @@ pub fn run_train(args: &TrainArgs) -> anyhow::Result<bool> {
     let mut history = String::from("epoch,train_loss,val_loss,val_pred_l1,best\n");
     let started = Instant::now();
     let mut restored = 0;
+    let mut step_times_s: Vec<f64> = Vec::new();
     let source = Source::new(data, &cfg, args.stream.then_some(args.prefetch.max(1)));
     train(&mut model, source.get(), &split, &opts, Some(&files), &mut |e| {
         if e.restored {
             restored = e.epoch;
         }
+        step_times_s.extend(&e.step_times_s);
         history
             .push_str(&format!("{},{:.6},{:.6},{:.6},{}\n", e.epoch, e.train_loss, e.val_loss, e.val_pred_l1, e.best));
         bar.set_message(format!(
@@ -229,6 +243,9 @@ pub fn run_train(args: &TrainArgs) -> anyhow::Result<bool> {
     if let (Some(peak_kib), _) = crate::train::memory_kib() {
         let how = if args.stream { "views streamed per batch" } else { "views held in memory" };
         eprintln!("train: peak memory {:.1} MiB ({how})", peak_kib as f64 / 1024.0);
+    }
+    if let Some(line) = step_summary(&step_times_s, opts.batch_size, split.train_tokens.len()) {
+        eprintln!("train: {line}");
     }
     let (split_path, hist_path) = write_sidecars(&args.out, &split, &history)?;
     let info = model.meta().training.clone().context("training summary")?;
@@ -399,4 +416,31 @@ pub fn run_compute_report(args: &ComputeReportArgs) -> anyhow::Result<bool> {
         crate::report::write_atomic(path, text.as_bytes()).with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(true)
+}
+
+/// `N optimiser steps: step time median …, mean …; … scenes/s (… camera images/s)`, the first step left out of
+/// the figures when there are more (it pays for allocator and kernel warm-up). `None` without steps.
+fn step_summary(step_times_s: &[f64], batch_size: usize, train_scenes: usize) -> Option<String> {
+    let timed = if step_times_s.len() > 1 { &step_times_s[1..] } else { step_times_s };
+    if timed.is_empty() {
+        return None;
+    }
+    let mut sorted = timed.to_vec();
+    sorted.sort_by(|a, b| a.total_cmp(b));
+    let median = sorted[sorted.len() / 2];
+    let mean = timed.iter().sum::<f64>() / timed.len() as f64;
+    // Full batches only in the rate: the last one of an epoch may be short.
+    let per_step = batch_size.min(train_scenes.max(1)) as f64;
+    let scenes_per_s = per_step / median;
+    Some(format!(
+        "{} optimiser steps of {} scenes: step time median {:.1} ms, mean {:.1} ms{}; {:.2} scenes/s ({:.2} camera \
+         images/s, 3 per scene)",
+        step_times_s.len(),
+        per_step,
+        median * 1e3,
+        mean * 1e3,
+        if timed.len() < step_times_s.len() { " (first step left out)" } else { "" },
+        scenes_per_s,
+        3.0 * scenes_per_s
+    ))
 }

@@ -352,3 +352,42 @@ fn readme_planner_rows_are_what_the_script_regenerates() {
         stale.join("\n")
     );
 }
+
+/// `scripts/gpu_check.sh` on the CPU (the tests have no GPU): the tiny configuration for 3 optimiser steps of 2
+/// scenes prints the step time, images per second and the memory lines, and writes its summary to the output
+/// folder; a device this build cannot use fails with the trainer's own message.
+#[cfg(feature = "torch")]
+#[test]
+fn gpu_check_script_reports_step_time_images_per_second_and_memory() {
+    let Some(shared) = shared_data() else { return };
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let run = |dir: &Path, device: &str, extra: &[&str]| {
+        Command::new("bash")
+            .arg(root.join("scripts").join("gpu_check.sh"))
+            .args(["--device", device, "--config", "tiny", "--steps", "3", "--batch-size", "2", "--out"])
+            .arg(dir)
+            .args(extra)
+            .env("S2SIM_BIN", env!("CARGO_BIN_EXE_s2sim"))
+            .env("S2SIM_DATA", shared.join("data"))
+            .output()
+            .expect("bash runs")
+    };
+    let dir = Tmp::new("gpu-check");
+    let o = run(&dir.0, "cpu", &["--checkpoint-vit-blocks"]);
+    let out = text(&o.stdout);
+    assert!(o.status.success(), "{out}\n{}", text(&o.stderr));
+    for want in [
+        "config tiny, device cpu, precision fp32, ViT blocks checkpointed, 3 steps × 2 scenes",
+        "3 optimiser steps of 2 scenes: step time median ",
+        "camera images/s",
+        "peak host memory (VmHWM) ",
+        "peak GPU memory n/a (--device cpu)",
+    ] {
+        assert!(out.contains(want), "`{want}` missing:\n{out}");
+    }
+    assert_eq!(std::fs::read_to_string(dir.0.join("gpu_check.txt")).unwrap(), out);
+    let o = run(&dir.0, "cuda", &[]);
+    let err = text(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("training failed") && err.contains("cuda"), "{err}");
+}

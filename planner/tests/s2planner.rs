@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 
 use planner::cameras::navsim_front_cameras;
 use planner::s2planner::config::{
-    AdapterKind, BackboneConfig, BackboneKind, CrossAttentionKind, S2PlannerConfig, VariantConfig,
+    AdapterKind, BackboneConfig, BackboneKind, CrossAttentionKind, Precision, S2PlannerConfig, VariantConfig,
 };
 use planner::s2planner::input::{batch_of, scene_input, SceneInput};
 use planner::s2planner::model::S2Planner;
@@ -37,6 +37,13 @@ impl Drop for TempDir {
     fn drop(&mut self) {
         let _ = std::fs::remove_dir_all(&self.0);
     }
+}
+
+/// Held by every test of this file: libtorch's generator is process-wide, and tests that seed it and compare two
+/// runs must not see another test draw in between.
+fn torch_rng_lock() -> std::sync::MutexGuard<'static, ()> {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    LOCK.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 /// A small configuration for tests: 64 × 32 px per camera, a 3-block ViT, 4 modes, 2 refinement blocks.
@@ -84,6 +91,7 @@ fn max_abs_diff(a: &Tensor, b: &Tensor) -> f64 {
 
 #[test]
 fn vit_forward_matches_transformers_dinov3_within_1e_4() {
+    let _rng = torch_rng_lock();
     let io = read_io();
     for file in ["dinov3_tiny_hf.safetensors", "dinov3_tiny_official.safetensors"] {
         let vs = nn::VarStore::new(tch::Device::Cpu);
@@ -111,6 +119,7 @@ fn vit_forward_matches_transformers_dinov3_within_1e_4() {
 
 #[test]
 fn vit_rope_and_masked_key_bias_matter() {
+    let _rng = torch_rng_lock();
     // The official fixture stores a non-zero key bias (0.7) that bias_mask must cancel: zero the mask's k third
     // back to one and the output must move away from transformers'.
     let io = read_io();
@@ -173,6 +182,7 @@ fn random_official_checkpoint(
 
 #[test]
 fn synthetic_official_vits16_checkpoint_loads_and_bad_keys_are_named() {
+    let _rng = torch_rng_lock();
     let dir = TempDir::new("official");
     let mut model = S2Planner::new(S2PlannerConfig::builtin("s16").unwrap()).unwrap();
     assert_eq!(model.backbone_vars().len(), 188, "the official ViT-S/16 layout has 188 keys");
@@ -205,6 +215,7 @@ fn synthetic_official_vits16_checkpoint_loads_and_bad_keys_are_named() {
 
 #[test]
 fn projection_into_camera_bands() {
+    let _rng = torch_rng_lock();
     let cams = navsim_front_cameras(512, 288);
     // Ahead: the front camera only, at its band's centre; in stitched coordinates the middle of the image.
     let ahead = [30.0, 0.0, 1.5];
@@ -239,6 +250,7 @@ fn projection_into_camera_bands() {
 
 #[test]
 fn references_are_waypoint_and_footprint_corners_at_every_height() {
+    let _rng = torch_rng_lock();
     let traj = Tensor::from_slice(&[10f32, 2.0, std::f32::consts::FRAC_PI_2]).view([1, 1, 1, 3]);
     let pts = footprint_points(&traj, 2.0, 1.0, 1.5);
     let v: Vec<f32> = Vec::try_from(pts.flatten(0, -1)).unwrap();
@@ -255,6 +267,7 @@ fn references_are_waypoint_and_footprint_corners_at_every_height() {
 
 #[test]
 fn no_camera_hit_leaves_the_query_unchanged() {
+    let _rng = torch_rng_lock();
     tch::manual_seed(0);
     let cfg = test_config();
     let vs = nn::VarStore::new(tch::Device::Cpu);
@@ -308,6 +321,7 @@ fn prepared(cfg: &S2PlannerConfig, ss: &[sim::Scenario]) -> Vec<SceneInput> {
 
 #[test]
 fn gradients_reach_every_parameter() {
+    let _rng = torch_rng_lock();
     tch::manual_seed(1);
     let cfg = test_config();
     let model = S2Planner::new(cfg.clone()).unwrap();
@@ -355,6 +369,7 @@ fn gradients_reach_every_parameter() {
 
 #[test]
 fn short_training_on_rendered_scenes_lowers_the_loss_and_save_load_is_identical() {
+    let _rng = torch_rng_lock();
     tch::manual_seed(2);
     tch::set_num_threads(1);
     let cfg = test_config();
@@ -408,6 +423,7 @@ fn short_training_on_rendered_scenes_lowers_the_loss_and_save_load_is_identical(
 
 #[test]
 fn planner_plans_a_scene_through_the_interface() {
+    let _rng = torch_rng_lock();
     tch::manual_seed(3);
     let model = S2Planner::new(test_config()).unwrap();
     let p = planner::s2planner::S2PlannerPlanner::from_model(model);
@@ -429,6 +445,7 @@ fn planner_plans_a_scene_through_the_interface() {
 
 #[test]
 fn real_camera_images_replace_rendered_views() {
+    let _rng = torch_rng_lock();
     let cfg = test_config();
     let mut s = scenes(1).remove(0);
     let full = navsim_front_cameras(192, 108);
@@ -481,6 +498,7 @@ fn real_camera_images_replace_rendered_views() {
 
 #[test]
 fn polynomial_learning_rate_decay() {
+    let _rng = torch_rng_lock();
     use planner::s2planner::train::learning_rate_at;
     let mut o = TrainOptions {
         learning_rate: 1e-4,
@@ -508,6 +526,7 @@ fn params_under(m: &S2Planner, pred: impl Fn(&str) -> bool) -> usize {
 /// level, dense cross-attention four projections where deformable attention had its sampling layers.
 #[test]
 fn each_variant_builds_trains_one_step_and_has_the_expected_parameters() {
+    let _rng = torch_rng_lock();
     tch::set_num_threads(1);
     let base = test_config();
     let with = |f: &dyn Fn(&mut VariantConfig)| {
@@ -583,5 +602,211 @@ fn each_variant_builds_trains_one_step_and_has_the_expected_parameters() {
         let v = s.ego.vx_mps;
         let (x_cv, x_no) = (cv.plan(&b)[i][21], no_cv.plan(&b)[i][21]);
         assert!((x_cv as f64 - 4.0 * v).abs() < 1.0 && x_no.abs() < 1.0, "v {v}: {x_cv} / {x_no}");
+    }
+}
+
+/// Every trainable variable's gradient after one loss backward pass (`None`: no gradient reached it).
+fn gradients_of_one_step(
+    model: &S2Planner,
+    batch: &planner::s2planner::input::Batch,
+    gt: &Tensor,
+    checkpoint: bool,
+    precision: Precision,
+) -> (f64, Vec<(String, Option<Tensor>)>) {
+    let vars = model.var_store().variables();
+    for v in vars.values() {
+        let mut g = v.grad();
+        if g.defined() {
+            let _ = g.zero_();
+        }
+    }
+    let (o, replay) = if checkpoint {
+        model.forward_checkpointed(batch, true, precision)
+    } else {
+        (model.forward_in(batch, true, precision), None)
+    };
+    let cfg = model.config();
+    let l = planner::s2planner::loss::loss(&cfg.loss, &o.decoder.coarse, &o.decoder.stages, &o.decoder.scores, gt);
+    l.total.backward();
+    if let Some(r) = replay {
+        r.backward(model.backbone().unwrap());
+    }
+    let mut names: Vec<&String> = vars.keys().filter(|k| vars[*k].requires_grad()).collect();
+    names.sort();
+    let grads = names
+        .into_iter()
+        .map(|n| {
+            let g = vars[n].grad();
+            (n.clone(), g.defined().then(|| g.copy()))
+        })
+        .collect();
+    (l.total.double_value(&[]), grads)
+}
+
+/// Gradient checkpointing of the ViT blocks gives bit for bit the gradients of the plain backward pass, for every
+/// parameter (blocks after the last tap, which reach no loss, get none either way), and draws from libtorch's
+/// generator exactly what the plain pass draws (RoPE's random rescale is on here).
+#[test]
+fn vit_block_checkpointing_gives_the_plain_gradients() {
+    let _rng = torch_rng_lock();
+    tch::set_num_threads(1);
+    let mut cfg = test_config();
+    cfg.backbone.depth = 4; // taps 0, 1, 2: block 3 feeds nothing
+    cfg.backbone.rope_rescale_train = Some(2.0);
+    cfg.validate().unwrap();
+    tch::manual_seed(11);
+    let model = S2Planner::new(cfg.clone()).unwrap();
+    let ss = scenes(3);
+    let inputs = prepared(&cfg, &ss);
+    let refs: Vec<&SceneInput> = inputs.iter().collect();
+    let batch = batch_of(&refs);
+    let gt: Vec<f32> = ss.iter().flat_map(|s| planner::ego_mlp::sample_from(s).unwrap().target).collect();
+    let gt = Tensor::from_slice(&gt).view([3, 8, 3]);
+    // One AdamW step first, so that the zero-initialised deformable layers pass gradients on.
+    let mut opt = tch::nn::OptimizerConfig::build(nn::AdamW::default(), model.var_store(), 1e-3).unwrap();
+    let _ = gradients_of_one_step(&model, &batch, &gt, false, Precision::Fp32);
+    opt.step();
+    for precision in [Precision::Fp32, Precision::Bf16] {
+        tch::manual_seed(5);
+        let (plain_loss, plain) = gradients_of_one_step(&model, &batch, &gt, false, precision);
+        let plain_next = Tensor::rand([4], (Kind::Float, tch::Device::Cpu));
+        tch::manual_seed(5);
+        let (ckpt_loss, ckpt) = gradients_of_one_step(&model, &batch, &gt, true, precision);
+        let ckpt_next = Tensor::rand([4], (Kind::Float, tch::Device::Cpu));
+        assert_eq!(plain_loss.to_bits(), ckpt_loss.to_bits(), "{precision:?}: loss");
+        assert!(plain_next.equal(&ckpt_next), "{precision:?}: the replay drew from the generator");
+        let mut compared = 0;
+        for ((name, a), (_, b)) in plain.iter().zip(&ckpt) {
+            match (a, b) {
+                (Some(a), Some(b)) => {
+                    assert!(a.equal(b), "{precision:?}: {name}: max |Δ| {}", max_abs_diff(a, b));
+                    compared += 1;
+                }
+                (None, None) => {}
+                _ => {
+                    panic!("{precision:?}: {name}: a gradient on one side only ({:?}, {:?})", a.is_some(), b.is_some())
+                }
+            }
+        }
+        let backbone_grads = plain.iter().filter(|(n, g)| n.starts_with("backbone.") && g.is_some()).count();
+        assert!(
+            compared > 100 && backbone_grads > 20,
+            "{compared} gradients compared, {backbone_grads} in the backbone"
+        );
+        let unreached = plain.iter().filter(|(n, g)| n.starts_with("backbone.blocks.3.") && g.is_none()).count();
+        assert!(unreached > 0, "block 3 feeds no tap");
+    }
+    // Through `train`: the same weights after two epochs with and without checkpointing.
+    let samples: Vec<_> = ss.iter().chain(&scenes(8)[3..]).map(|s| planner::ego_mlp::sample_from(s).unwrap()).collect();
+    let all: Vec<sim::Scenario> = ss.iter().cloned().chain(scenes(8)[3..].iter().cloned()).collect();
+    let split = planner::ego_mlp::split_by_log(&samples, 0, 0.3).unwrap();
+    let weights = |checkpoint: bool| {
+        tch::manual_seed(3);
+        let mut m = S2Planner::new(cfg.clone()).unwrap();
+        let data: Vec<TrainScene> = samples
+            .iter()
+            .cloned()
+            .zip(prepared(&cfg, &all))
+            .map(|(sample, input)| TrainScene { sample, input })
+            .collect();
+        let opts = TrainOptions {
+            epochs: 2,
+            batch_size: 3,
+            checkpoint_vit_blocks: checkpoint,
+            ..TrainOptions::from_config(&cfg.training, 0)
+        };
+        train(&mut m, &data, &split, &opts, None, &mut |_| {}).unwrap();
+        m.var_store().variables()
+    };
+    let (a, b) = (weights(false), weights(true));
+    for (k, v) in &a {
+        assert!(v.equal(&b[k]), "{k}: max |Δ| {}", max_abs_diff(v, &b[k]));
+    }
+}
+
+/// `bf16` runs the ViT's products in bfloat16: its maps differ from float32 by bfloat16's rounding (more than
+/// nothing, less than 5 % of their spread), the loss stays within 2 %, the gradients are finite and point the same
+/// way (cosine > 0.98 over the backbone), and the weights a training step leaves are still float32.
+#[test]
+fn bf16_vit_products_stay_close_to_fp32_and_leave_float32_weights() {
+    let _rng = torch_rng_lock();
+    tch::set_num_threads(1);
+    let cfg = test_config();
+    tch::manual_seed(12);
+    let model = S2Planner::new(cfg.clone()).unwrap();
+    let ss = scenes(4);
+    let inputs = prepared(&cfg, &ss);
+    let refs: Vec<&SceneInput> = inputs.iter().collect();
+    let batch = batch_of(&refs);
+    let vit = model.backbone().unwrap();
+    let (f32_taps, bf16_taps) = tch::no_grad(|| {
+        (
+            vit.forward_in(&batch.images, false, Precision::Fp32).taps,
+            vit.forward_in(&batch.images, false, Precision::Bf16).taps,
+        )
+    });
+    for (a, b) in f32_taps.iter().zip(&bf16_taps) {
+        assert_eq!(b.kind(), Kind::Float);
+        let spread = a.std(false).double_value(&[]);
+        let d = max_abs_diff(a, b);
+        assert!(d > 0.0 && d < 0.05 * spread, "max |Δ| {d}, spread {spread}");
+    }
+    let gt: Vec<f32> = ss.iter().flat_map(|s| planner::ego_mlp::sample_from(s).unwrap().target).collect();
+    let gt = Tensor::from_slice(&gt).view([4, 8, 3]);
+    let mut opt = tch::nn::OptimizerConfig::build(nn::AdamW::default(), model.var_store(), 1e-3).unwrap();
+    let _ = gradients_of_one_step(&model, &batch, &gt, false, Precision::Fp32);
+    opt.step();
+    let (l32, g32) = gradients_of_one_step(&model, &batch, &gt, false, Precision::Fp32);
+    let (l16, g16) = gradients_of_one_step(&model, &batch, &gt, false, Precision::Bf16);
+    assert!((l16 - l32).abs() < 0.02 * l32.abs(), "loss {l32} (fp32) vs {l16} (bf16)");
+    let flat = |g: &[(String, Option<Tensor>)]| {
+        let parts: Vec<Tensor> = g
+            .iter()
+            .filter(|(n, _)| n.starts_with("backbone."))
+            .filter_map(|(_, t)| t.as_ref().map(|t| t.flatten(0, -1)))
+            .collect();
+        Tensor::cat(&parts, 0)
+    };
+    let (a, b) = (flat(&g32), flat(&g16));
+    assert!(b.isfinite().all().int64_value(&[]) == 1, "bf16 gradients not finite");
+    let cos = (&a * &b).sum(Kind::Double).double_value(&[]) / (a.norm().double_value(&[]) * b.norm().double_value(&[]));
+    assert!(cos > 0.98, "cosine of the backbone gradients {cos}");
+    // A training run in bf16: float32 weights, finite losses, moved.
+    let samples: Vec<_> = ss.iter().map(|s| planner::ego_mlp::sample_from(s).unwrap()).collect();
+    let split = planner::ego_mlp::split_by_log(&samples, 0, 0.3).unwrap();
+    let mut m = S2Planner::new(cfg.clone()).unwrap();
+    let before = m.var_store().variables()["backbone.blocks.0.attn.qkv.weight"].copy();
+    let data: Vec<TrainScene> =
+        samples.iter().cloned().zip(inputs).map(|(sample, input)| TrainScene { sample, input }).collect();
+    let opts = TrainOptions {
+        epochs: 2,
+        batch_size: 2,
+        precision: Precision::Bf16,
+        ..TrainOptions::from_config(&cfg.training, 0)
+    };
+    let h = train(&mut m, &data, &split, &opts, None, &mut |_| {}).unwrap();
+    assert!(h.iter().all(|e| e.train_loss.is_finite() && e.val_loss.is_finite()), "{h:?}");
+    let vars = m.var_store().variables();
+    assert!(vars.values().all(|v| v.kind() == Kind::Float), "a weight left float32");
+    assert!(max_abs_diff(&before, &vars["backbone.blocks.0.attn.qkv.weight"]) > 0.0);
+}
+
+/// Checkpointing and bf16 concern the ViT: a configuration without one says so, naming the field.
+#[test]
+fn vit_training_options_need_the_vit() {
+    let _rng = torch_rng_lock();
+    for (backbone, field) in [(BackboneKind::Resnet34, "checkpoint_vit_blocks"), (BackboneKind::None, "precision")] {
+        let mut c = test_config();
+        let mut v = c.variant();
+        v.backbone = backbone;
+        c.variant = Some(v);
+        c.validate().unwrap();
+        if field == "precision" {
+            c.training.precision = Precision::Bf16;
+        } else {
+            c.training.checkpoint_vit_blocks = true;
+        }
+        let e = c.validate().unwrap_err();
+        assert_eq!(e.field, format!("training.{field}"), "{e}");
     }
 }

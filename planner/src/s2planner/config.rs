@@ -195,6 +195,30 @@ pub enum OptimizerKind {
     Adamw,
 }
 
+/// Arithmetic of the ViT backbone's matrix products (patch embedding, qkv, attention, projections, MLP).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Precision {
+    /// float32 throughout.
+    #[default]
+    Fp32,
+    /// Mixed precision as `torch.autocast(dtype=torch.bfloat16)` treats these operations: their inputs and
+    /// weights cast to bfloat16, the products accumulated by the kernel and returned as float32; LayerNorm,
+    /// softmax, RoPE, LayerScale and the residual stream stay float32, and so do the weights (the optimiser
+    /// updates float32 masters; gradients flow back through the casts).
+    Bf16,
+}
+
+impl Precision {
+    /// The kind the products run in (`None`: float32 as they are).
+    pub fn kind(self) -> Option<tch::Kind> {
+        match self {
+            Precision::Fp32 => None,
+            Precision::Bf16 => Some(tch::Kind::BFloat16),
+        }
+    }
+}
+
 /// Optimiser defaults (the paper's manuscript: Adam, β = (0.9, 0.999), lr 1e-4 with polynomial decay to 1e-5,
 /// weight decay 1e-2, gradient clipping at 1).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -217,6 +241,15 @@ pub struct TrainingConfig {
     pub grad_clip_norm: f64,
     pub batch_size: usize,
     pub epochs: usize,
+    /// The ViT's matrix products in training and validation: `fp32` (default) or `bf16` ([`Precision`]).
+    #[serde(default)]
+    pub precision: Precision,
+    /// Gradient checkpointing of the ViT blocks: only each block's input is kept through the forward pass and
+    /// the blocks are recomputed one at a time in the backward pass (activation memory of one block instead of
+    /// all; about one more forward pass of the backbone). Needs the DINOv3 backbone. The gradients are those of
+    /// the plain pass.
+    #[serde(default)]
+    pub checkpoint_vit_blocks: bool,
 }
 
 fn one() -> f64 {
@@ -379,6 +412,17 @@ impl S2PlannerConfig {
             return Err(bad("loss.alpha", "alpha and lambda must be ≥ 0"));
         }
         let t = &self.training;
+        if self.variant().backbone != BackboneKind::Dinov3Vit {
+            if t.checkpoint_vit_blocks {
+                return Err(bad("training.checkpoint_vit_blocks", "needs `variant.backbone: dinov3_vit`"));
+            }
+            if t.precision != Precision::Fp32 {
+                return Err(bad(
+                    "training.precision",
+                    "bf16 applies to the DINOv3 backbone; `variant.backbone` is not",
+                ));
+            }
+        }
         if !(t.learning_rate > 0.0 && t.weight_decay >= 0.0 && t.grad_clip_norm > 0.0 && t.batch_size > 0) {
             return Err(bad(
                 "training.learning_rate",

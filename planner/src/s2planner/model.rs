@@ -16,14 +16,14 @@ use serde::{Deserialize, Serialize};
 use tch::{nn, Device, Kind, Tensor};
 
 use super::checkpoint::{self, CheckpointError, CheckpointLayout, LoadReport};
-use super::config::{AdapterKind, BackboneKind, ConfigError, S2PlannerConfig};
+use super::config::{AdapterKind, BackboneKind, ConfigError, Precision, S2PlannerConfig};
 use super::decoder::{Decoder, DecoderOutput};
 use super::input::Batch;
 use super::neck::Projection;
 use super::resnet::ResNet34;
 use super::sca::CameraFeatures;
 use super::sta::SpatialTuningAdapter;
-use super::vit::DinoV3Vit;
+use super::vit::{BlockReplay, DinoV3Vit};
 
 /// Registry name.
 pub const NAME: &str = "s2planner";
@@ -243,6 +243,38 @@ impl S2Planner {
     /// Runs the model on its device (the batch is moved there). `train` switches batch-norm statistics and RoPE
     /// rescaling.
     pub fn forward(&self, batch: &Batch, train: bool) -> ModelOutput {
+        self.forward_in(batch, train, Precision::Fp32)
+    }
+
+    /// [`Self::forward`] with the ViT's matrix products in `precision`.
+    pub fn forward_in(&self, batch: &Batch, train: bool, precision: Precision) -> ModelOutput {
+        self.forward_with(batch, train, &mut |vit, images| vit.forward_in(images, train, precision).taps)
+    }
+
+    /// [`Self::forward_in`] with gradient checkpointing of the ViT blocks: after the loss's `backward()`, call
+    /// [`BlockReplay::backward`] on the replay to carry the gradients through the backbone
+    /// ([`DinoV3Vit::forward_checkpointed`]). The replay is `None` without a ViT (nothing to checkpoint).
+    pub fn forward_checkpointed(
+        &self,
+        batch: &Batch,
+        train: bool,
+        precision: Precision,
+    ) -> (ModelOutput, Option<BlockReplay>) {
+        let mut replay = None;
+        let out = self.forward_with(batch, train, &mut |vit, images| {
+            let (o, r) = vit.forward_checkpointed(images, train, precision);
+            replay = Some(r);
+            o.taps
+        });
+        (out, replay)
+    }
+
+    fn forward_with(
+        &self,
+        batch: &Batch,
+        train: bool,
+        vit_taps: &mut dyn FnMut(&DinoV3Vit, &Tensor) -> Vec<Tensor>,
+    ) -> ModelOutput {
         let moved = batch.on(self.device());
         let batch = &moved;
         let Some((backbone, adapter)) = &self.images else {
@@ -250,7 +282,7 @@ impl S2Planner {
         };
         let maps = match backbone {
             Backbone::Vit(vit) => {
-                let taps = vit.forward(&batch.images, train).taps;
+                let taps = vit_taps(vit, &batch.images);
                 match adapter {
                     Adapter::Sta(_) => taps,
                     // Ablation A1: the last tap, at every level.

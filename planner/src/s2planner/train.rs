@@ -31,7 +31,7 @@ use tch::Tensor;
 
 use crate::ego_mlp::{Sample, Split, SplitMix64};
 
-use super::config::{OptimizerKind, S2PlannerConfig, TrainingConfig};
+use super::config::{OptimizerKind, Precision, S2PlannerConfig, TrainingConfig};
 use super::input::{batch_of, SceneInput};
 use super::loss::loss;
 use super::model::{read_tensor_file, write_tensor_file, S2Planner, S2PlannerError, TrainingSummary};
@@ -139,6 +139,12 @@ pub struct TrainOptions {
     pub decay_power: f64,
     pub optimizer: OptimizerKind,
     pub backbone_lr_multiplier: f64,
+    /// The ViT's matrix products in training and validation ([`Precision`]).
+    #[serde(default)]
+    pub precision: Precision,
+    /// Gradient checkpointing of the ViT blocks ([`S2Planner::forward_checkpointed`]); the same gradients.
+    #[serde(default)]
+    pub checkpoint_vit_blocks: bool,
 }
 
 impl TrainOptions {
@@ -155,6 +161,8 @@ impl TrainOptions {
             decay_power: t.decay_power,
             optimizer: t.optimizer,
             backbone_lr_multiplier: t.backbone_lr_multiplier,
+            precision: t.precision,
+            checkpoint_vit_blocks: t.checkpoint_vit_blocks,
         }
     }
 }
@@ -211,6 +219,10 @@ pub struct EpochLog {
     /// Read back from the resume state rather than trained in this call.
     #[serde(skip)]
     pub restored: bool,
+    /// Wall time of each optimiser step of this call (batch on the device to the loss read back, which waits for
+    /// the device; the loader's waits excluded); empty for restored epochs.
+    #[serde(skip)]
+    pub step_times_s: Vec<f64>,
 }
 
 /// What makes two runs the same run (checked on resumption).
@@ -251,12 +263,23 @@ pub fn evaluate(
     idx: &[usize],
     batch_size: usize,
 ) -> Result<(f64, f64), S2PlannerError> {
+    evaluate_in(model, source, idx, batch_size, Precision::Fp32)
+}
+
+/// [`evaluate`] with the ViT's products in `precision`.
+pub fn evaluate_in(
+    model: &S2Planner,
+    source: &dyn SceneSource,
+    idx: &[usize],
+    batch_size: usize,
+    precision: Precision,
+) -> Result<(f64, f64), S2PlannerError> {
     let (mut total, mut pred, mut n) = (0.0, 0.0, 0usize);
     let batches: Vec<Vec<usize>> = idx.chunks(batch_size.max(1)).map(|c| c.to_vec()).collect();
     tch::no_grad(|| {
         for_each_batch(source, &batches, &mut |chunk, inputs| {
             let b = batch_of(inputs);
-            let o = model.forward(&b, false).decoder;
+            let o = model.forward_in(&b, false, precision).decoder;
             let gt = targets(source, chunk).to_device(model.device());
             let l = loss(&model.config().loss, &o.coarse, &o.stages, &o.scores, &gt);
             total += l.total.double_value(&[]) * chunk.len() as f64;
@@ -293,6 +316,12 @@ pub fn train(
     if opts.epochs == 0 || opts.batch_size == 0 {
         return Err(S2PlannerError::Data("epochs and batch size must be ≥ 1".into()));
     }
+    if model.backbone().is_none() && (opts.checkpoint_vit_blocks || opts.precision != Precision::Fp32) {
+        return Err(S2PlannerError::Data(format!(
+            "gradient checkpointing of the ViT blocks and bf16 need the DINOv3 backbone; configuration `{}` has none",
+            model.config().name,
+        )));
+    }
     let mut opt = Optimizer::new(
         &model.var_store().variables(),
         OptimizerSettings {
@@ -324,7 +353,7 @@ pub fn train(
             (r.initial_val_loss, (r.best_val_loss, r.best_epoch, r.best), r.epochs_done + 1)
         }
         None => {
-            let (initial, _) = evaluate(model, scenes, &val_s, opts.batch_size)?;
+            let (initial, _) = evaluate_in(model, scenes, &val_s, opts.batch_size, opts.precision)?;
             (initial, (initial, 0usize, model.snapshot()), 1)
         }
     };
@@ -346,22 +375,33 @@ pub fn train(
         tch::manual_seed((opts.seed ^ (epoch as u64).wrapping_mul(0x9E37_79B9)) as i64);
         rng.shuffle(&mut order);
         let mut sum = 0.0;
+        let mut step_times_s = Vec::new();
         let batches: Vec<Vec<usize>> =
             order.chunks(opts.batch_size).map(|c| c.iter().map(|&k| train_s[k]).collect()).collect();
         for_each_batch(scenes, &batches, &mut |chunk, inputs| {
+            let started = std::time::Instant::now();
             let b = batch_of(inputs);
-            let o = model.forward(&b, true).decoder;
+            opt.zero_grad();
+            let (o, replay) = if opts.checkpoint_vit_blocks {
+                model.forward_checkpointed(&b, true, opts.precision)
+            } else {
+                (model.forward_in(&b, true, opts.precision), None)
+            };
+            let o = o.decoder;
             let gt = targets(scenes, chunk).to_device(model.device());
             let l = loss(&model.config().loss, &o.coarse, &o.stages, &o.scores, &gt);
             let lr = learning_rate_at(opts, opt.steps() as usize, total_steps);
-            opt.zero_grad();
             l.total.backward();
+            if let Some(r) = replay {
+                r.backward(model.backbone().expect("a replay comes from the ViT"));
+            }
             opt.clip_grad_norm(opts.grad_clip_norm);
             opt.step(lr);
             sum += l.total.double_value(&[]) * chunk.len() as f64;
+            step_times_s.push(started.elapsed().as_secs_f64());
             Ok(())
         })?;
-        let (val_loss, val_pred_l1) = evaluate(model, scenes, &val_s, opts.batch_size)?;
+        let (val_loss, val_pred_l1) = evaluate_in(model, scenes, &val_s, opts.batch_size, opts.precision)?;
         let improved = val_loss < best.0;
         if improved {
             best = (val_loss, epoch, model.snapshot());
@@ -373,6 +413,7 @@ pub fn train(
             val_pred_l1,
             best: improved,
             restored: false,
+            step_times_s,
         };
         history.push(log.clone());
         if let Some(f) = files {

@@ -14,7 +14,7 @@
 
 use tch::{nn, Kind, Tensor};
 
-use super::config::BackboneConfig;
+use super::config::{BackboneConfig, Precision};
 
 struct Block {
     norm1: nn::LayerNorm,
@@ -130,10 +130,80 @@ impl DinoV3Vit {
 
     /// Runs the backbone on normalised images `[B, 3, H, W]` (H, W multiples of 16).
     pub fn forward(&self, images: &Tensor, train: bool) -> VitOutput {
-        let p = images.apply(&self.patch);
+        self.forward_in(images, train, Precision::Fp32)
+    }
+
+    /// [`Self::forward`] with the matrix products in `precision` (see [`Precision`]).
+    pub fn forward_in(&self, images: &Tensor, train: bool, precision: Precision) -> VitOutput {
+        let e = self.embed(images, train, precision);
+        let mut h = e.tokens.shallow_clone();
+        let mut taps = Vec::new();
+        for (i, blk) in self.blocks.iter().enumerate() {
+            h = self.block(blk, &h, &e, precision);
+            if self.cfg.taps.contains(&i) {
+                taps.push(self.tap(&h, &e));
+            }
+        }
+        VitOutput { taps, last_hidden_state: h.apply(&self.norm) }
+    }
+
+    /// The forward pass for gradient checkpointing: the blocks run without autograd, keeping only each block's
+    /// input; the taps and the final state are built from leaves that require gradients, so the caller's
+    /// backward pass stops there. [`BlockReplay::backward`] then recomputes one block at a time, with autograd,
+    /// and carries the gradient down to the patch embedding. Same arithmetic as [`Self::forward_in`] (RoPE's
+    /// cos/sin, and its random rescale in training, are computed once and reused by the replay).
+    pub fn forward_checkpointed(&self, images: &Tensor, train: bool, precision: Precision) -> (VitOutput, BlockReplay) {
+        let e = tch::no_grad(|| self.embed(images, train, precision));
+        let mut inputs = Vec::with_capacity(self.blocks.len() + 1);
+        let mut h = e.tokens.shallow_clone();
+        tch::no_grad(|| {
+            for blk in &self.blocks {
+                let next = self.block(blk, &h, &e, precision);
+                inputs.push(std::mem::replace(&mut h, next));
+            }
+        });
+        let leaf = |t: &Tensor| t.detach().set_requires_grad(true);
+        let mut leaves = Vec::new();
+        let mut taps = Vec::new();
+        for i in 0..self.blocks.len() {
+            if self.cfg.taps.contains(&i) {
+                let l = leaf(if i + 1 < self.blocks.len() { &inputs[i + 1] } else { &h });
+                taps.push(self.tap(&l, &e));
+                leaves.push((i + 1, l));
+            }
+        }
+        let last = leaf(&h);
+        let out = VitOutput { taps, last_hidden_state: last.apply(&self.norm) };
+        leaves.push((self.blocks.len(), last));
+        (out, BlockReplay { images: images.shallow_clone(), precision, embed: e, inputs, leaves })
+    }
+
+    /// Patch embedding, prefix tokens and RoPE's tables.
+    fn embed(&self, images: &Tensor, train: bool, precision: Precision) -> Embedded {
+        let (tokens, hp, wp) = self.tokens(images, precision);
+        let (cos, sin) = self.rope(hp, wp, train);
+        Embedded { tokens, cos, sin, prefix: 1 + self.cfg.registers as i64, hp, wp }
+    }
+
+    /// `[class, registers, patches]` `[B, 1 + registers + hp·wp, D]`, hp, wp.
+    fn tokens(&self, images: &Tensor, precision: Precision) -> (Tensor, i64, i64) {
+        let p = match precision.kind() {
+            None => images.apply(&self.patch),
+            Some(k) => images
+                .to_kind(k)
+                .conv2d(
+                    &self.patch.ws.to_kind(k),
+                    self.patch.bs.as_ref().map(|b| b.to_kind(k)),
+                    [self.cfg.patch_size as i64; 2],
+                    [0, 0],
+                    [1, 1],
+                    1,
+                )
+                .to_kind(Kind::Float),
+        };
         let (b, d, hp, wp) = p.size4().expect("patch embedding is 4-D");
         let tokens = p.flatten(2, 3).transpose(1, 2);
-        let mut h = Tensor::cat(
+        let tokens = Tensor::cat(
             &[
                 self.cls_token.expand([b, 1, d], false),
                 self.storage_tokens.expand([b, self.cfg.registers as i64, d], false),
@@ -141,34 +211,106 @@ impl DinoV3Vit {
             ],
             1,
         );
-        let (cos, sin) = self.rope(hp, wp, train);
-        let prefix = 1 + self.cfg.registers as i64;
-        let mut taps = Vec::new();
-        for (i, blk) in self.blocks.iter().enumerate() {
-            h = self.block(blk, &h, &cos, &sin, prefix);
-            if self.cfg.taps.contains(&i) {
-                let t = h.apply(&self.norm).narrow(1, prefix, hp * wp);
-                taps.push(t.transpose(1, 2).reshape([b, d, hp, wp]));
-            }
-        }
-        VitOutput { taps, last_hidden_state: h.apply(&self.norm) }
+        (tokens, hp, wp)
     }
 
-    fn block(&self, blk: &Block, h: &Tensor, cos: &Tensor, sin: &Tensor, prefix: i64) -> Tensor {
+    /// A tap's map: the final LayerNorm of `h`, prefix tokens dropped, `[B, D, hp, wp]`.
+    fn tap(&self, h: &Tensor, e: &Embedded) -> Tensor {
+        let (b, _, d) = h.size3().expect("tokens are 3-D");
+        let t = h.apply(&self.norm).narrow(1, e.prefix, e.hp * e.wp);
+        t.transpose(1, 2).reshape([b, d, e.hp, e.wp])
+    }
+
+    fn block(&self, blk: &Block, h: &Tensor, e: &Embedded, precision: Precision) -> Tensor {
         let (b, n, d) = h.size3().expect("tokens are 3-D");
         let heads = self.cfg.heads as i64;
         let hd = d / heads;
+        let mm = precision.kind();
         let y = h.apply(&blk.norm1);
         let bias = &blk.qkv_bias * &blk.bias_mask;
-        let qkv = y.linear(&blk.qkv_weight, Some(&bias)).view([b, n, 3, heads, hd]).permute([2, 0, 3, 1, 4]);
+        let qkv = linear_in(&y, &blk.qkv_weight, Some(&bias), mm).view([b, n, 3, heads, hd]).permute([2, 0, 3, 1, 4]);
         let (q, k, v) = (qkv.get(0), qkv.get(1), qkv.get(2));
-        let q = rope_patches(&q, cos, sin, prefix);
-        let k = rope_patches(&k, cos, sin, prefix);
-        let att = (q.matmul(&k.transpose(-2, -1)) * (1.0 / (hd as f64).sqrt())).softmax(-1, Kind::Float);
-        let o = att.matmul(&v).transpose(1, 2).reshape([b, n, d]).apply(&blk.proj);
+        let q = rope_patches(&q, &e.cos, &e.sin, e.prefix);
+        let k = rope_patches(&k, &e.cos, &e.sin, e.prefix);
+        let att = (matmul_in(&q, &k.transpose(-2, -1), mm) * (1.0 / (hd as f64).sqrt())).softmax(-1, Kind::Float);
+        let o = matmul_in(&att, &v, mm).transpose(1, 2).reshape([b, n, d]);
+        let o = linear_in(&o, &blk.proj.ws, blk.proj.bs.as_ref(), mm);
         let h = h + &blk.ls1 * o;
-        let m = h.apply(&blk.norm2).apply(&blk.fc1).gelu("none").apply(&blk.fc2);
+        let m = linear_in(&h.apply(&blk.norm2), &blk.fc1.ws, blk.fc1.bs.as_ref(), mm).gelu("none");
+        let m = linear_in(&m, &blk.fc2.ws, blk.fc2.bs.as_ref(), mm);
         &h + &blk.ls2 * m
+    }
+}
+
+/// The patch embedding's output and what every block needs beside it.
+struct Embedded {
+    /// `[B, 1 + registers + patches, D]`.
+    tokens: Tensor,
+    cos: Tensor,
+    sin: Tensor,
+    prefix: i64,
+    hp: i64,
+    wp: i64,
+}
+
+/// What [`DinoV3Vit::forward_checkpointed`] kept: each block's input (no autograd history) and the leaves its
+/// outputs were given to the caller through.
+pub struct BlockReplay {
+    images: Tensor,
+    precision: Precision,
+    embed: Embedded,
+    /// `inputs[i]`: the input of block `i`.
+    inputs: Vec<Tensor>,
+    /// (index `j` of the hidden state after `j` blocks, its leaf).
+    leaves: Vec<(usize, Tensor)>,
+}
+
+impl BlockReplay {
+    /// After the caller's `backward()` has filled the leaves' gradients: replays the blocks from the last to the
+    /// first, each with autograd, back-propagating the gradient of its output (`(out · g).sum().backward()`,
+    /// whose gradient with respect to `out` is exactly `g`), then the patch embedding and the prefix tokens.
+    /// Parameter gradients accumulate as one backward pass would leave them.
+    pub fn backward(self, vit: &DinoV3Vit) {
+        let grad_of = |j: usize| -> Option<Tensor> {
+            self.leaves.iter().find(|(k, _)| *k == j).map(|(_, l)| l.grad()).filter(|g| g.defined())
+        };
+        let add = |a: Option<Tensor>, b: Option<Tensor>| match (a, b) {
+            (Some(a), Some(b)) => Some(a + b),
+            (a, b) => a.or(b),
+        };
+        let mut g = grad_of(vit.blocks.len());
+        for (i, blk) in vit.blocks.iter().enumerate().rev() {
+            let Some(go) = g.take() else {
+                // Nothing downstream of this block's output reached the loss.
+                g = grad_of(i);
+                continue;
+            };
+            let x = self.inputs[i].detach().set_requires_grad(true);
+            let out = vit.block(blk, &x, &self.embed, self.precision);
+            (out * go).sum(Kind::Float).backward();
+            let gx = x.grad();
+            g = add(gx.defined().then_some(gx), grad_of(i));
+        }
+        if let Some(go) = g {
+            // The tokens alone: RoPE's tables (and their random rescale) are not drawn again.
+            (vit.tokens(&self.images, self.precision).0 * go).sum(Kind::Float).backward();
+        }
+    }
+}
+
+/// `x · wᵀ + b`, in `kind` when given (the result back in float32).
+fn linear_in(x: &Tensor, w: &Tensor, b: Option<&Tensor>, kind: Option<Kind>) -> Tensor {
+    match kind {
+        None => x.linear(w, b),
+        Some(k) => x.to_kind(k).linear(&w.to_kind(k), b.map(|b| b.to_kind(k)).as_ref()).to_kind(Kind::Float),
+    }
+}
+
+/// `a @ b`, in `kind` when given (the result back in float32).
+fn matmul_in(a: &Tensor, b: &Tensor, kind: Option<Kind>) -> Tensor {
+    match kind {
+        None => a.matmul(b),
+        Some(k) => a.to_kind(k).matmul(&b.to_kind(k)).to_kind(Kind::Float),
     }
 }
 
