@@ -8,13 +8,14 @@
 #       only the headers and five shared libraries go into DEST (486 MB), and DEST/lib/libtorch.so is a linker
 #       script for libtorch_cpu.so. Idempotent: exits at once when DEST/build-version already says 2.13.0.
 #   scripts/setup_libtorch.sh --cuda DEST [CACHE]   CUDA 13.0: the same torch wheel (PyPI's is the CUDA build) plus
-#       the 14 NVIDIA runtime wheels libtorch_cuda.so needs (~2.4 GB download, ~4.2 GB DEST); all headers, the real
-#       libtorch.so and every shared library of torch/lib and nvidia/*/lib flattened into DEST/lib, then checks that
-#       every DT_NEEDED resolves in DEST/lib or to the C/C++ runtime. libcuda.so.1 (and libnvidia-ml.so.1, which is
-#       dlopen()ed) come from the NVIDIA driver on the GPU machine and are not shipped. Idempotent: exits at once
-#       when DEST/build-version says 2.13.0 and DEST/lib/libtorch_cuda.so exists (so a CPU DEST gets replaced).
-#       A binary only uses CUDA if libtorch_cuda.so is really loaded; with the default --as-needed it is not (the
-#       linker drops it), so the crate's build.rs must add -Wl,--no-as-needed -ltorch_cuda (see planner/build.rs).
+#       the 14 NVIDIA runtime wheels libtorch_cuda.so needs (2.5 GB download in all, 3.6 GiB DEST): all headers, the
+#       real libtorch.so and every shared library of torch/lib and nvidia/*/lib, flattened into DEST/lib; then checks
+#       that every DT_NEEDED resolves in DEST/lib or to the C/C++ runtime. libcuda.so.1 (and libnvidia-ml.so.1,
+#       which is dlopen()ed) are the NVIDIA driver's, on the GPU machine, and are not shipped. Idempotent: exits at
+#       once when DEST/build-version says 2.13.0 and DEST/lib/libtorch_cuda.so exists (a CPU DEST gets replaced).
+#       A binary only sees the GPU if libtorch_cuda.so is really loaded, and the linker's --as-needed drops it (no
+#       symbol of it is referenced), so the crate linking tch must pass -Wl,--no-as-needed,-ltorch_cuda,--as-needed
+#       from its build.rs when $LIBTORCH/lib/libtorch_cuda.so exists.
 set -euo pipefail
 if [ "${1:-}" = "--cuda" ]; then
   DEST=${2:?usage: setup_libtorch.sh --cuda DEST [CACHE]}

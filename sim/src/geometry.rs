@@ -136,9 +136,21 @@ pub fn segment_segment_distance(a: &Point, b: &Point, c: &Point, d: &Point) -> f
 pub struct Polygon {
     ring: Vec<Point>,
     aabb: Aabb,
-    /// Edge indices bucketed by horizontal strips of the bounding box: strip k holds every edge whose closed y-range
-    /// meets the strip's closed y-range, so a point only visits the edges that can matter to it.
-    strips: Vec<Vec<u32>>,
+    /// The edges bucketed by horizontal strips of the bounding box: strip k holds every edge whose closed y-range
+    /// meets the strip's closed y-range, so a point only visits the edges that can matter to it. Within a strip
+    /// the edges are sorted by their larger x, decreasing, so that the crossing count stops at the first edge
+    /// wholly left of the point (every later one is too).
+    strips: Vec<Vec<StripEdge>>,
+}
+
+/// One edge of a strip, its end points copied in (no index arithmetic in the crossing count).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct StripEdge {
+    a: Point,
+    b: Point,
+    /// `max(a.x, b.x)`; +∞ when either is NaN (such an edge is never skipped, as the unsorted test never skipped
+    /// it).
+    max_x: f64,
 }
 
 /// Why a ring is not a valid simple polygon.
@@ -304,14 +316,16 @@ impl Polygon {
         }
         // Crossing number with exact boundary detection (GEOS RayCrossingCounter). Edges whose y-range misses p.y
         // neither cross the ray nor hold p, so only the point's strip is visited.
+        // An edge with both ends left of p (`a.x < p.x && b.x < p.x`, i.e. max_x < p.x) neither crosses the
+        // rightward ray nor holds p; the strip is sorted by max_x decreasing, so the first such edge ends the scan.
+        // The count is a parity and the early returns depend on one edge each, so the order of the edges does not
+        // change the answer.
         let mut crossings = 0usize;
-        let n = self.ring.len();
-        for &e in &self.strips[self.strip_of(p.y)] {
-            let i = e as usize;
-            let (a, b) = (&self.ring[i], &self.ring[(i + 1) % n]);
-            if a.x < p.x && b.x < p.x {
-                continue;
+        for e in &self.strips[self.strip_of(p.y)] {
+            if e.max_x < p.x {
+                break;
             }
+            let (a, b) = (&e.a, &e.b);
             if p.x == b.x && p.y == b.y {
                 return false;
             }
@@ -681,19 +695,24 @@ fn strip_index(y: f64, aabb: &Aabb, count: usize) -> usize {
     }
 }
 
-fn build_strips(ring: &[Point], aabb: &Aabb) -> Vec<Vec<u32>> {
+fn build_strips(ring: &[Point], aabb: &Aabb) -> Vec<Vec<StripEdge>> {
     let n = ring.len();
     let count = (n / 4).clamp(1, 64);
     let mut strips = vec![Vec::new(); count];
     for i in 0..n {
-        let (a, b) = (&ring[i], &ring[(i + 1) % n]);
+        let (a, b) = (ring[i], ring[(i + 1) % n]);
         // strip_index is monotone in y (correctly rounded arithmetic is monotone), so every y in the edge's range
         // maps to a strip between these two.
         let lo = strip_index(a.y.min(b.y), aabb, count);
         let hi = strip_index(a.y.max(b.y), aabb, count);
+        let max_x = if a.x.is_nan() || b.x.is_nan() { f64::INFINITY } else { a.x.max(b.x) };
         for strip in strips.iter_mut().take(hi + 1).skip(lo) {
-            strip.push(i as u32);
+            strip.push(StripEdge { a, b, max_x });
         }
+    }
+    for strip in &mut strips {
+        // Stable: equal keys keep ring order.
+        strip.sort_by(|p: &StripEdge, q: &StripEdge| q.max_x.total_cmp(&p.max_x));
     }
     strips
 }
@@ -908,6 +927,124 @@ mod tests {
     fn square() -> Polygon {
         Polygon::new(vec![Point::new(0.0, 0.0), Point::new(2.0, 0.0), Point::new(2.0, 2.0), Point::new(0.0, 2.0)])
             .expect("valid square")
+    }
+
+    /// The crossing count as GEOS's RayCrossingCounter writes it: every edge, in ring order, no strips.
+    fn contains_point_every_edge(poly: &Polygon, p: &Point) -> bool {
+        if !poly.aabb().contains_point(p) {
+            return false;
+        }
+        let ring = poly.ring();
+        let n = ring.len();
+        let mut crossings = 0usize;
+        for i in 0..n {
+            let (a, b) = (&ring[i], &ring[(i + 1) % n]);
+            if a.x < p.x && b.x < p.x {
+                continue;
+            }
+            if p.x == b.x && p.y == b.y {
+                return false;
+            }
+            if a.y == p.y && b.y == p.y {
+                let (mn, mx) = if a.x < b.x { (a.x, b.x) } else { (b.x, a.x) };
+                if p.x >= mn && p.x <= mx {
+                    return false;
+                }
+                continue;
+            }
+            if (a.y > p.y && b.y <= p.y) || (b.y > p.y && a.y <= p.y) {
+                let mut sign = orient(a, b, p);
+                if sign == 0.0 {
+                    return false;
+                }
+                if b.y < a.y {
+                    sign = -sign;
+                }
+                if sign > 0.0 {
+                    crossings += 1;
+                }
+            }
+        }
+        crossings % 2 == 1
+    }
+
+    /// The strip-sorted scan with its early stop decides exactly as the scan of every edge: random stars, wavy
+    /// lane-like strips at UTM-scale coordinates and axis-aligned staircases (horizontal edges, shared vertex
+    /// heights), queried at random points, at every vertex, at edge midpoints and at points level with vertices.
+    #[test]
+    fn strip_scan_decides_as_the_scan_of_every_edge() {
+        let mut seed = 0x5EED_u64;
+        let mut rnd = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut polys = Vec::new();
+        for k in 0..30 {
+            let n = 8 + (rnd() * 200.0) as usize;
+            let (ox, oy) = (664_000.0 + rnd() * 1e3, 3_997_000.0 + rnd() * 1e3);
+            let ring: Vec<Point> = match k % 3 {
+                0 => (0..n)
+                    .map(|i| {
+                        let a = i as f64 * std::f64::consts::TAU / n as f64;
+                        let r = 5.0 + rnd() * 20.0;
+                        Point::new(ox + r * a.cos(), oy + r * a.sin())
+                    })
+                    .collect(),
+                1 => {
+                    let len = 50.0 + rnd() * 150.0;
+                    let mut top: Vec<Point> = (0..=n)
+                        .map(|i| {
+                            let x = len * i as f64 / n as f64;
+                            Point::new(ox + x, oy + 4.0 + 0.3 * (x / 7.0).sin())
+                        })
+                        .collect();
+                    let bottom: Vec<Point> = (0..=n)
+                        .rev()
+                        .map(|i| {
+                            let x = len * i as f64 / n as f64;
+                            Point::new(ox + x, oy - 0.5 * (x / 11.0).cos())
+                        })
+                        .collect();
+                    top.extend(bottom);
+                    top
+                }
+                _ => {
+                    let steps = n.min(40);
+                    let mut ring = vec![Point::new(ox, oy)];
+                    for i in 0..steps {
+                        ring.push(Point::new(ox + i as f64 + 1.0, oy + i as f64));
+                        ring.push(Point::new(ox + i as f64 + 1.0, oy + i as f64 + 1.0));
+                    }
+                    ring.push(Point::new(ox, oy + steps as f64));
+                    ring
+                }
+            };
+            polys.push(Polygon::new(ring).expect("valid test polygon"));
+        }
+        let mut checked = 0;
+        for poly in &polys {
+            let a = *poly.aabb();
+            let ring = poly.ring().to_vec();
+            let mut points: Vec<Point> = (0..400)
+                .map(|_| {
+                    Point::new(
+                        a.min.x - 1.0 + rnd() * (a.max.x - a.min.x + 2.0),
+                        a.min.y - 1.0 + rnd() * (a.max.y - a.min.y + 2.0),
+                    )
+                })
+                .collect();
+            for (i, v) in ring.iter().enumerate() {
+                let w = &ring[(i + 1) % ring.len()];
+                points.push(*v);
+                points.push(Point::new((v.x + w.x) / 2.0, (v.y + w.y) / 2.0));
+                points.push(Point::new(a.min.x + rnd() * (a.max.x - a.min.x), v.y));
+            }
+            for p in &points {
+                assert_eq!(poly.contains_point(p), contains_point_every_edge(poly, p), "{p:?}");
+                checked += 1;
+            }
+        }
+        assert!(checked > 20_000, "{checked}");
     }
 
     #[test]
