@@ -24,6 +24,7 @@ if [ "${1:-}" = "--cuda" ]; then
   if [ "$(cat "$DEST/build-version" 2>/dev/null)" = "$TORCH_VER" ] && [ -f "$DEST/lib/libtorch_cuda.so" ]; then
     echo "setup: CUDA libtorch $TORCH_VER already in $DEST"; exit 0
   fi
+  command -v readelf >/dev/null || { echo "setup: libtorch: --cuda needs readelf (binutils) for its check" >&2; exit 1; }
   mkdir -p "$CACHE"
   REQ=$(mktemp -d)
   trap 'rm -rf "$REQ"' EXIT

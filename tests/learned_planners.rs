@@ -723,7 +723,8 @@ fn devices_that_cannot_be_used_are_clear_run_errors() {
     std::fs::create_dir_all(&scenes).unwrap();
     write_scenes(&scenes, 8);
     let sc = scenes.to_str().unwrap();
-    let gpu_missing = !planner::ego_mlp::tch::Cuda::is_available();
+    // The tests' libtorch is the CPU-only one scripts/setup.sh installs.
+    let gpu_missing = !planner::ego_mlp::tch::Cuda::is_available() && !planner::ego_mlp::tch::utils::has_cudart();
     let mut cases = vec![
         (
             vec!["train", "--planner", "s2planner", "--device", "tpu", "--scenes", sc, "--out", "/tmp/x.st"],
@@ -739,11 +740,11 @@ fn devices_that_cannot_be_used_are_clear_run_errors() {
     if gpu_missing {
         cases.push((
             vec!["train", "--planner", "s2planner", "--device", "cuda", "--scenes", sc, "--out", "/tmp/x.st"],
-            "--device cuda: CUDA is not available",
+            "--device cuda: this build's libtorch has no CUDA backend",
         ));
         cases.push((
             vec!["compute-report", "--planner", "s2planner", "--device", "cuda:1", "--iterations", "1"],
-            "--device cuda:1: CUDA is not available",
+            "--device cuda:1: this build's libtorch has no CUDA backend",
         ));
     }
     for (args, want) in cases {

@@ -1,8 +1,8 @@
 //! `--device cpu|cuda|cuda:N`: where the model's parameters and every tensor of a forward pass live.
 //!
 //! The spelling is libtorch's (`cuda` is `cuda:0`). A CUDA device is checked before anything is built: with a
-//! CPU-only libtorch, or no visible GPU, or an index past the last GPU, the error says which and what there is,
-//! instead of a libtorch failure halfway through a run.
+//! CPU-only libtorch, or a CUDA one without a visible GPU, or an index past the last GPU, the error says which and
+//! what there is, instead of a libtorch failure halfway through a run.
 
 use tch::Device;
 
@@ -12,9 +12,13 @@ pub enum DeviceError {
     #[error("--device {0:?}: expected cpu, cuda or cuda:N")]
     Unknown(String),
     #[error(
-        "--device {0}: CUDA is not available (this libtorch is built without CUDA, or no NVIDIA GPU is visible); use --device cpu"
+        "--device {0}: this build's libtorch has no CUDA backend (scripts/setup.sh installs a CPU-only one; scripts/setup_libtorch.sh --cuda assembles a CUDA one); use --device cpu"
     )]
     NoCuda(String),
+    #[error(
+        "--device {0}: this libtorch has CUDA, but no NVIDIA GPU is visible (no GPU, no driver, or CUDA_VISIBLE_DEVICES hides them); use --device cpu"
+    )]
+    NoGpu(String),
     #[error("--device {spec}: this machine has {count} CUDA device(s), numbered from 0")]
     NoSuchGpu { spec: String, count: usize },
 }
@@ -41,7 +45,9 @@ pub fn resolve_device(spec: &str) -> Result<Device, DeviceError> {
     let device = parse_device_name(spec)?;
     if let Device::Cuda(index) = device {
         if !tch::Cuda::is_available() {
-            return Err(DeviceError::NoCuda(spec.trim().to_string()));
+            // `has_cudart`: libtorch_cuda.so's hooks are registered (a CUDA libtorch, loaded), whatever the driver.
+            let spec = spec.trim().to_string();
+            return Err(if tch::utils::has_cudart() { DeviceError::NoGpu(spec) } else { DeviceError::NoCuda(spec) });
         }
         let count = tch::Cuda::device_count().max(0) as usize;
         if index >= count {
@@ -73,7 +79,12 @@ mod tests {
             assert_eq!(e, DeviceError::NoSuchGpu { spec: format!("cuda:{n}"), count: n });
         } else {
             let e = resolve_device("cuda").unwrap_err();
-            assert_eq!(e, DeviceError::NoCuda("cuda".into()));
+            let want = if tch::utils::has_cudart() {
+                DeviceError::NoGpu("cuda".into())
+            } else {
+                DeviceError::NoCuda("cuda".into())
+            };
+            assert_eq!(e, want);
             assert!(e.to_string().contains("use --device cpu"), "{e}");
         }
     }
