@@ -810,3 +810,49 @@ fn vit_training_options_need_the_vit() {
         assert_eq!(e.field, format!("training.{field}"), "{e}");
     }
 }
+
+/// The replay on the backbone alone, with a loss on every tap and on the final state (the last block is a tap
+/// here, so the last hidden state reaches the loss twice): the same parameter gradients as the plain pass.
+#[test]
+fn vit_replay_sums_both_uses_of_the_last_state() {
+    let _rng = torch_rng_lock();
+    tch::set_num_threads(1);
+    let cfg = test_config().backbone;
+    assert_eq!(cfg.taps.last(), Some(&(cfg.depth - 1)));
+    tch::manual_seed(21);
+    let vs = nn::VarStore::new(tch::Device::Cpu);
+    let vit = DinoV3Vit::new(&vs.root(), &cfg);
+    let images = Tensor::randn([2, 3, 32, 64], (Kind::Float, tch::Device::Cpu));
+    let loss_of = |o: &planner::s2planner::vit::VitOutput| {
+        let taps: Vec<Tensor> =
+            o.taps.iter().enumerate().map(|(i, t)| t.square().sum(Kind::Float) * (i + 1) as f64).collect();
+        Tensor::stack(&taps, 0).sum(Kind::Float) + o.last_hidden_state.pow_tensor_scalar(3).sum(Kind::Float)
+    };
+    let grads = |checkpoint: bool| {
+        for v in vs.trainable_variables() {
+            let mut g = v.grad();
+            if g.defined() {
+                let _ = g.zero_();
+            }
+        }
+        if checkpoint {
+            let (o, replay) = vit.forward_checkpointed(&images, true, Precision::Fp32);
+            loss_of(&o).backward();
+            replay.backward(&vit);
+        } else {
+            loss_of(&vit.forward(&images, true)).backward();
+        }
+        let mut named: Vec<(String, Tensor)> = vs.variables().into_iter().filter(|(_, v)| v.requires_grad()).collect();
+        named.sort_by(|a, b| a.0.cmp(&b.0));
+        named.into_iter().map(|(n, v)| (n, v.grad().copy())).collect::<Vec<_>>()
+    };
+    let (plain, ckpt) = (grads(false), grads(true));
+    for ((name, a), (_, b)) in plain.iter().zip(&ckpt) {
+        assert!(a.defined() && b.defined(), "{name}");
+        assert!(
+            max_abs_diff(a, b) <= 1e-6 * (1.0 + a.abs().max().double_value(&[])),
+            "{name}: max |Δ| {}",
+            max_abs_diff(a, b)
+        );
+    }
+}

@@ -271,12 +271,19 @@ impl BlockReplay {
     /// whose gradient with respect to `out` is exactly `g`), then the patch embedding and the prefix tokens.
     /// Parameter gradients accumulate as one backward pass would leave them.
     pub fn backward(self, vit: &DinoV3Vit) {
-        let grad_of = |j: usize| -> Option<Tensor> {
-            self.leaves.iter().find(|(k, _)| *k == j).map(|(_, l)| l.grad()).filter(|g| g.defined())
-        };
         let add = |a: Option<Tensor>, b: Option<Tensor>| match (a, b) {
             (Some(a), Some(b)) => Some(a + b),
             (a, b) => a.or(b),
+        };
+        // The gradient reaching the hidden state after `j` blocks through its leaves (the last state has two when
+        // the last block is also a tap: its tap and the final state).
+        let grad_of = |j: usize| -> Option<Tensor> {
+            self.leaves
+                .iter()
+                .filter(|(k, _)| *k == j)
+                .map(|(_, l)| l.grad())
+                .filter(|g| g.defined())
+                .fold(None, |acc, g| add(acc, Some(g)))
         };
         let mut g = grad_of(vit.blocks.len());
         for (i, blk) in vit.blocks.iter().enumerate().rev() {
