@@ -17,29 +17,38 @@
 #       symbol of it is referenced), so the crate linking tch must pass -Wl,--no-as-needed,-ltorch_cuda,--as-needed
 #       from its build.rs when $LIBTORCH/lib/libtorch_cuda.so exists.
 set -euo pipefail
-if [ "${1:-}" = "--cuda" ]; then
-  DEST=${2:?usage: setup_libtorch.sh --cuda DEST [CACHE]}
-  CACHE=${3:-$DEST.wheels}
-  TORCH_VER=2.13.0   # must equal torch-sys's TORCH_VERSION (tch 0.26.0 -> 2.13.0)
-  if [ "$(cat "$DEST/build-version" 2>/dev/null)" = "$TORCH_VER" ] && [ -f "$DEST/lib/libtorch_cuda.so" ]; then
-    echo "setup: CUDA libtorch $TORCH_VER already in $DEST"; exit 0
-  fi
+CUDA=0
+if [ "${1:-}" = "--cuda" ]; then CUDA=1; shift; fi
+DEST=${1:?usage: setup_libtorch.sh [--cuda] DEST [CACHE]}
+CACHE=${2:-$DEST.wheels}
+TORCH_VER=2.13.0   # must equal torch-sys's TORCH_VERSION (tch 0.26.0 -> 2.13.0)
+if [ "$(cat "$DEST/build-version" 2>/dev/null)" = "$TORCH_VER" ]; then
+  if [ "$CUDA" = 0 ]; then echo "setup: libtorch $TORCH_VER already in $DEST"; exit 0; fi
+  if [ -f "$DEST/lib/libtorch_cuda.so" ]; then echo "setup: CUDA libtorch $TORCH_VER already in $DEST"; exit 0; fi
+fi
+if [ "$CUDA" = 1 ]; then
   command -v readelf >/dev/null || { echo "setup: libtorch: --cuda needs readelf (binutils) for its check" >&2; exit 1; }
-  mkdir -p "$CACHE"
-  REQ=$(mktemp -d)
-  trap 'rm -rf "$REQ"' EXIT
-  cat > "$REQ/torch.txt" <<REQS
+fi
+mkdir -p "$CACHE"
+REQ=$(mktemp -d)
+trap 'rm -rf "$REQ"' EXIT
+# torch 2.13.0's libtorch_cpu.so has DT_NEEDED on libcudart.so.13 and libcupti.so.13 (versions pinned by
+# torch 2.13.0 -> cuda-toolkit 13.0.3); nothing else from CUDA. They load fine without a GPU or driver.
+cat > "$REQ/torch.txt" <<REQS
 torch==$TORCH_VER --hash=sha256:60fcdcb2f3876e21146cb4524ef06397d727ca9ad5f020818547e25075fe3cb7
 REQS
+cat > "$REQ/cuda.txt" <<REQS
+nvidia-cuda-runtime==13.0.96 --hash=sha256:7f82250d7782aa23b6cfe765ecc7db554bd3c2870c43f3d1821f1d18aebf0548
+nvidia-cuda-cupti==13.0.85 --hash=sha256:4eb01c08e859bf924d222250d2e8f8b8ff6d3db4721288cf35d14252a4d933c8
+REQS
+if [ "$CUDA" = 1 ]; then
   # torch 2.13.0's Requires-Dist for Linux, resolved for x86_64 (`pip install --dry-run --report`): cuda-toolkit
   # [cublas,cudart,cufft,cufile,cupti,curand,cusolver,cusparse,nvjitlink,nvrtc,nvtx]==13.0.3, which pins each of
   # these with ==X.* (nvidia-nvjitlink only with >=13.0.88,<14: pinned here at 13.0.88, the one of CUDA 13.0.3,
   # where pip would take the newest 13.x), plus nvidia-cudnn-cu13, -cusparselt-cu13, -nccl-cu13, -nvshmem-cu13.
   # Left out: nvidia-nvtx (only libnvtx3interop.so.1, which nothing NEEDs or names; torch uses header-only NVTX3),
   # triton, cuda-bindings, cuda-pathfinder and the pure-Python deps.
-  cat > "$REQ/cuda.txt" <<REQS
-nvidia-cuda-runtime==13.0.96 --hash=sha256:7f82250d7782aa23b6cfe765ecc7db554bd3c2870c43f3d1821f1d18aebf0548
-nvidia-cuda-cupti==13.0.85 --hash=sha256:4eb01c08e859bf924d222250d2e8f8b8ff6d3db4721288cf35d14252a4d933c8
+  cat >> "$REQ/cuda.txt" <<REQS
 nvidia-cuda-nvrtc==13.0.88 --hash=sha256:ad9b6d2ead2435f11cbb6868809d2adeeee302e9bb94bcf0539c7a40d80e8575
 nvidia-cublas==13.1.1.3 --hash=sha256:37936a16db8fe4ac1f065c2139360608a543a09275cb1a1af612e08cfa065436
 nvidia-cufft==12.0.0.61 --hash=sha256:6c44f692dce8fd5ffd3e3df134b6cdb9c2f72d99cf40b62c32dde45eea9ddad3
@@ -53,11 +62,15 @@ nvidia-cusparselt-cu13==0.8.1 --hash=sha256:786ce87568c303fadb5afcc7102d454cd304
 nvidia-nccl-cu13==2.29.7 --hash=sha256:edd81538446786ec3b73972543e53bb43bcaf0bfc8ef76cb679fcc390ffe136d
 nvidia-nvshmem-cu13==3.4.5 --hash=sha256:290f0a2ee94c9f3687a02502f3b9299a9f9fe826e6d0287ee18482e78d495b80
 REQS
-  PIP="python3 -m pip download --quiet --no-deps --no-cache-dir --require-hashes --only-binary=:all: -d $CACHE"
-  # The torch wheel is the cp311 one whatever python3 runs pip (as in the CPU mode); the NVIDIA wheels are py3-none.
-  $PIP --python-version 3.11 --implementation cp --abi cp311 --platform manylinux_2_28_x86_64 -r "$REQ/torch.txt"
-  $PIP -r "$REQ/cuda.txt"
-  rm -rf "$DEST.tmp"; mkdir -p "$DEST.tmp/lib" "$DEST.tmp/include"
+fi
+PIP="python3 -m pip download --quiet --no-deps --no-cache-dir --require-hashes --only-binary=:all: -d $CACHE"
+# The cp311 manylinux_2_28 torch wheel (the hash above) whatever python3 runs pip; libtorch_cpu.so itself does
+# not depend on the Python version (the NVIDIA wheels are py3-none). pip skips a wheel already in CACHE when its
+# hash matches.
+$PIP --python-version 3.11 --implementation cp --abi cp311 --platform manylinux_2_28_x86_64 -r "$REQ/torch.txt"
+$PIP -r "$REQ/cuda.txt"
+rm -rf "$DEST.tmp"; mkdir -p "$DEST.tmp/lib" "$DEST.tmp/include"
+if [ "$CUDA" = 1 ]; then
   # Optional plugins left out because they NEED libraries of a cluster stack we do not ship (MPI, PMIx, OpenSHMEM,
   # rdma-core/mlx5, libfabric, UCX); libcufile and libnvshmem_host dlopen() them only when so configured, and
   # single-node NVSHMEM keeps its uid/pmi bootstraps and ibrc transport.
@@ -122,30 +135,6 @@ PY
   echo "setup: CUDA libtorch $TORCH_VER in $DEST ($(du -sh "$DEST" | cut -f1))"
   exit 0
 fi
-DEST=${1:?usage: setup_libtorch.sh DEST [CACHE]}
-CACHE=${2:-$DEST.wheels}
-TORCH_VER=2.13.0   # must equal torch-sys's TORCH_VERSION (tch 0.26.0 -> 2.13.0)
-if [ "$(cat "$DEST/build-version" 2>/dev/null)" = "$TORCH_VER" ]; then
-  echo "setup: libtorch $TORCH_VER already in $DEST"; exit 0
-fi
-mkdir -p "$CACHE"
-REQ=$(mktemp -d)
-trap 'rm -rf "$REQ"' EXIT
-# torch 2.13.0's libtorch_cpu.so has DT_NEEDED on libcudart.so.13 and libcupti.so.13 (versions pinned by
-# torch 2.13.0 -> cuda-toolkit 13.0.3); nothing else from CUDA. They load fine without a GPU or driver.
-cat > "$REQ/torch.txt" <<REQS
-torch==$TORCH_VER --hash=sha256:60fcdcb2f3876e21146cb4524ef06397d727ca9ad5f020818547e25075fe3cb7
-REQS
-cat > "$REQ/cuda.txt" <<REQS
-nvidia-cuda-runtime==13.0.96 --hash=sha256:7f82250d7782aa23b6cfe765ecc7db554bd3c2870c43f3d1821f1d18aebf0548
-nvidia-cuda-cupti==13.0.85 --hash=sha256:4eb01c08e859bf924d222250d2e8f8b8ff6d3db4721288cf35d14252a4d933c8
-REQS
-PIP="python3 -m pip download --quiet --no-deps --no-cache-dir --require-hashes --only-binary=:all: -d $CACHE"
-# The cp311 manylinux_2_28 torch wheel (the hash above) whatever python3 runs pip; libtorch_cpu.so itself does
-# not depend on the Python version. pip skips a wheel already in CACHE when its hash matches.
-$PIP --python-version 3.11 --implementation cp --abi cp311 --platform manylinux_2_28_x86_64 -r "$REQ/torch.txt"
-$PIP -r "$REQ/cuda.txt"
-rm -rf "$DEST.tmp"; mkdir -p "$DEST.tmp/lib" "$DEST.tmp/include"
 python3 - "$CACHE" "$DEST.tmp" "$TORCH_VER" <<'PY'
 import glob, os, shutil, sys, zipfile
 whl, dest, ver = sys.argv[1], sys.argv[2], sys.argv[3]
