@@ -170,17 +170,12 @@ impl SceneSource for Streamed {
 pub fn run_train(args: &TrainArgs) -> anyhow::Result<bool> {
     // An unavailable device fails here, before any scene is read.
     let device = planner::s2planner::resolve_device(&args.device)?;
-    let cfg = resolve_config(&args.config)?;
-    {
-        use planner::s2planner::config::{BackboneKind, Precision};
-        let vit_only = args.checkpoint_vit_blocks || args.precision.is_some_and(|p| p != Precision::Fp32);
-        anyhow::ensure!(
-            !vit_only || cfg.variant().backbone == BackboneKind::Dinov3Vit,
-            "--precision bf16 and --checkpoint-vit-blocks need the DINOv3 backbone; configuration `{}` has `variant.backbone: {}`",
-            cfg.name,
-            serde_json::to_value(cfg.variant().backbone).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default()
-        );
-    }
+    let mut cfg = resolve_config(&args.config)?;
+    // The command line's training switches go into the configuration (and so into the checkpoint's record), whose
+    // validation refuses them for a variant without the ViT, naming the field.
+    cfg.training.precision = args.precision.unwrap_or(cfg.training.precision);
+    cfg.training.checkpoint_vit_blocks |= args.checkpoint_vit_blocks;
+    cfg.validate().context("--precision / --checkpoint-vit-blocks")?;
     let (problems, skipped, data) = read_scenes(args, &cfg)?;
     report_left_out(&problems, &skipped);
     anyhow::ensure!(!data.is_empty(), "no scene with an `expert` candidate (8 poses at 0.5 s) in the given paths");
@@ -210,8 +205,6 @@ pub fn run_train(args: &TrainArgs) -> anyhow::Result<bool> {
     opts.batch_size = args.batch_size.unwrap_or(opts.batch_size);
     opts.learning_rate = args.lr.unwrap_or(opts.learning_rate);
     opts.weight_decay = args.weight_decay.unwrap_or(opts.weight_decay);
-    opts.precision = args.precision.unwrap_or(opts.precision);
-    opts.checkpoint_vit_blocks |= args.checkpoint_vit_blocks;
     create_out_dir(&args.out)?;
     let files = EpochFiles { dir: crate::train::sidecar(&args.out, ".epochs"), resume: args.resume };
     std::fs::create_dir_all(&files.dir).with_context(|| format!("creating {}", files.dir.display()))?;
