@@ -153,14 +153,15 @@ impl DinoV3Vit {
     /// and carries the gradient down to the patch embedding. Same arithmetic as [`Self::forward_in`] (RoPE's
     /// cos/sin, and its random rescale in training, are computed once and reused by the replay).
     pub fn forward_checkpointed(&self, images: &Tensor, train: bool, precision: Precision) -> (VitOutput, BlockReplay) {
-        let e = tch::no_grad(|| self.embed(images, train, precision));
-        let mut inputs = Vec::with_capacity(self.blocks.len() + 1);
-        let mut h = e.tokens.shallow_clone();
-        tch::no_grad(|| {
+        let (e, inputs, h) = tch::no_grad(|| {
+            let e = self.embed(images, train, precision);
+            let mut inputs = Vec::with_capacity(self.blocks.len());
+            let mut h = e.tokens.shallow_clone();
             for blk in &self.blocks {
                 let next = self.block(blk, &h, &e, precision);
                 inputs.push(std::mem::replace(&mut h, next));
             }
+            (e, inputs, h)
         });
         let leaf = |t: &Tensor| t.detach().set_requires_grad(true);
         let mut leaves = Vec::new();
