@@ -11,8 +11,14 @@
 //! outside the grid is outside every polygon). Because every shortcut is at least a micrometre away from any
 //! edge, the answers are the exact test's answers, bit for bit the same decisions.
 //!
-//! The grid pays for its build after a few rollouts of the same scene; [`DrivableMap`] builds it lazily, from
-//! the third rollout on (see [`DrivableMap::grid_for_rollout`]).
+//! Cells are classified lazily, a tile of [`TILE_CELLS`] × [`TILE_CELLS`] cells at a time, on the first query that
+//! lands in the tile: a rollout touches a few dozen tiles of a map several hundred wide, so a scene pays only for
+//! the cells its rollouts visit. A tile's classification depends on the map and the tile alone (a run of
+//! non-boundary cells cut at a tile's side is still wholly inside or outside), so which query builds it, and on
+//! which thread, never changes an answer.
+//!
+//! The grid pays for itself after a few rollouts of the same scene; [`DrivableMap`] makes it from the third
+//! rollout on (see [`DrivableMap::grid_for_rollout`]).
 //!
 //! # Examples
 //!
@@ -37,6 +43,8 @@
 //! assert_eq!(inside, [1]);
 //! ```
 
+use std::sync::OnceLock;
+
 use crate::drivable_map::DrivableMap;
 use crate::geometry::{Aabb, Point};
 
@@ -46,30 +54,48 @@ pub const MARGIN_M: f64 = 1e-6;
 const MIN_CELL_M: f64 = 1.0;
 /// Most cells along either axis.
 const MAX_CELLS_PER_AXIS: usize = 512;
+/// Cells along each side of a tile (a power of two).
+pub const TILE_CELLS: usize = 8;
+const TILE_SHIFT: u32 = TILE_CELLS.trailing_zeros();
 
 /// Most cells under all polygons' bounding boxes together (≈ 16 polygons each covering the whole grid, at most
-/// ~34 MB of build buffers; real maps need ~10⁵); above it the map is served by the exact tests.
+/// ~34 MB of tiles once every tile is built; real maps need ~10⁵); above it the map is served by the exact tests.
 pub const MAX_CELL_VISITS: usize = 1 << 22;
 
 const BOUNDARY_BIT: u32 = 1;
+
+/// One tile's cells: cell `c` (row-major within the tile) lists `items[cell_start[c] .. cell_start[c + 1]]`, each
+/// `entry << 1 | boundary`, in entry order.
+#[derive(Clone, Debug)]
+struct Tile {
+    cell_start: [u32; TILE_CELLS * TILE_CELLS + 1],
+    items: Vec<u32>,
+}
+
+/// Cells `[lo, hi]` (inclusive) of one axis.
+type CellSpan = (usize, usize);
 
 /// The grid of one drivable map.
 #[derive(Clone, Debug, Default)]
 pub struct AreaGrid {
     origin: Point,
+    cell_m: f64,
     inv_cell: f64,
     nx: usize,
     ny: usize,
-    /// Cell `c`'s items are `items[cell_start[c] .. cell_start[c + 1]]`, each `entry << 1 | boundary`, in entry
-    /// order.
-    cell_start: Vec<u32>,
-    items: Vec<u32>,
+    /// Tiles along x.
+    tiles_x: usize,
+    /// Per entry: the cells under its bounding box (x span, y span), margin included.
+    spans: Vec<(CellSpan, CellSpan)>,
+    /// Row-major, built on first use.
+    tiles: Vec<OnceLock<Box<Tile>>>,
 }
 
 impl AreaGrid {
-    /// Builds the grid of `map` (entries are referred to by their index in `map.entries`), or `None` when the map
-    /// is one the grid does not serve (a non-finite extent, more than [`MAX_CELL_VISITS`] cells under the
-    /// polygons' bounding boxes): callers then use the exact tests, so time and memory stay bounded on any map.
+    /// Makes the grid of `map` (entries are referred to by their index in `map.entries`; tiles are classified on
+    /// first use), or `None` when the map is one the grid does not serve (a non-finite extent, more than
+    /// [`MAX_CELL_VISITS`] cells under the polygons' bounding boxes): callers then use the exact tests, so time and
+    /// memory stay bounded on any map.
     pub fn build(map: &DrivableMap) -> Option<AreaGrid> {
         let mut union: Option<Aabb> = None;
         for e in &map.entries {
@@ -92,43 +118,73 @@ impl AreaGrid {
         let inv_cell = 1.0 / cell_m;
         let nx = (((union.max.x - union.min.x) * inv_cell).floor() as usize + 2).min(MAX_CELLS_PER_AXIS);
         let ny = (((union.max.y - union.min.y) * inv_cell).floor() as usize + 2).min(MAX_CELLS_PER_AXIS);
-        let origin = union.min;
-        let margin = MARGIN_M * inv_cell;
-        // (cell, item) pairs, pushed in entry order.
-        let mut pairs: Vec<(u32, u32)> = Vec::new();
-        let to_grid = |p: &Point| ((p.x - origin.x) * inv_cell, (p.y - origin.y) * inv_cell);
-        // Cells [a, b] meeting [lo − margin, hi + margin], clamped to the grid (`as usize` truncates, which is
-        // floor for the non-negative values left after `max(0)`, and avoids a libm call on baseline x86-64).
-        let cell_range = |lo: f64, hi: f64, n: usize| {
-            let a = (lo - margin).max(0.0) as usize;
-            let b = ((hi + margin).max(0.0) as usize).min(n - 1);
-            (a.min(n - 1), b)
+        let tiles_x = nx.div_ceil(TILE_CELLS);
+        let tiles_y = ny.div_ceil(TILE_CELLS);
+        let mut grid = AreaGrid {
+            origin: union.min,
+            cell_m,
+            inv_cell,
+            nx,
+            ny,
+            tiles_x,
+            spans: Vec::with_capacity(map.entries.len()),
+            tiles: Vec::new(),
         };
-        // Cells under each polygon's bounding box: the build's work and the most (cell, polygon) pairs it lists.
-        let cells_of = |e: &crate::drivable_map::DrivableEntry| {
+        // Cells under each polygon's bounding box: the most (cell, polygon) pairs the tiles can list.
+        let mut visits = 0usize;
+        for e in &map.entries {
             let pa = e.polygon.aabb();
-            let ((gx0, gy0), (gx1, gy1)) = (to_grid(&pa.min), to_grid(&pa.max));
-            let ((ix0, ix1), (iy0, iy1)) = (cell_range(gx0, gx1, nx), cell_range(gy0, gy1, ny));
-            (ix1 - ix0 + 1) * (iy1 - iy0 + 1)
-        };
-        if map.entries.iter().map(cells_of).sum::<usize>() > MAX_CELL_VISITS {
+            let ((gx0, gy0), (gx1, gy1)) = (grid.to_grid(&pa.min), grid.to_grid(&pa.max));
+            let span = (grid.cell_range(gx0, gx1, nx), grid.cell_range(gy0, gy1, ny));
+            visits += (span.0 .1 - span.0 .0 + 1) * (span.1 .1 - span.1 .0 + 1);
+            grid.spans.push(span);
+        }
+        if visits > MAX_CELL_VISITS {
             return None;
         }
-        let mut boundary: Vec<bool> = Vec::new();
-        for (ei, e) in map.entries.iter().enumerate() {
-            let pa = e.polygon.aabb();
-            let (gx0, gy0) = to_grid(&pa.min);
-            let (gx1, gy1) = to_grid(&pa.max);
-            let (ix0, ix1) = cell_range(gx0, gx1, nx);
-            let (iy0, iy1) = cell_range(gy0, gy1, ny);
-            let (w, h) = (ix1 - ix0 + 1, iy1 - iy0 + 1);
-            boundary.clear();
-            boundary.resize(w * h, false);
+        grid.tiles = (0..tiles_x * tiles_y).map(|_| OnceLock::new()).collect();
+        Some(grid)
+    }
+
+    fn to_grid(&self, p: &Point) -> (f64, f64) {
+        ((p.x - self.origin.x) * self.inv_cell, (p.y - self.origin.y) * self.inv_cell)
+    }
+
+    /// Cells `[a, b]` meeting `[lo − margin, hi + margin]` (grid units), clamped to `0 .. n` (`as usize` truncates,
+    /// which is floor for the non-negative values left after `max(0)`, and avoids a libm call on baseline x86-64).
+    fn cell_range(&self, lo: f64, hi: f64, n: usize) -> CellSpan {
+        let margin = MARGIN_M * self.inv_cell;
+        let a = (lo - margin).max(0.0) as usize;
+        let b = ((hi + margin).max(0.0) as usize).min(n - 1);
+        (a.min(n - 1), b)
+    }
+
+    /// Classifies the cells of tile (`tx`, `ty`) for every polygon whose bounding box meets it.
+    fn build_tile(&self, map: &DrivableMap, tx: usize, ty: usize) -> Tile {
+        let (cx0, cy0) = (tx * TILE_CELLS, ty * TILE_CELLS);
+        let (cx1, cy1) = ((cx0 + TILE_CELLS).min(self.nx) - 1, (cy0 + TILE_CELLS).min(self.ny) - 1);
+        let margin = MARGIN_M * self.inv_cell;
+        // (cell within the tile, item), pushed in entry order.
+        let mut pairs: Vec<(u8, u32)> = Vec::new();
+        for (ei, (e, &((px0, px1), (py0, py1)))) in map.entries.iter().zip(&self.spans).enumerate() {
+            // The polygon's cells inside this tile.
+            let (ix0, ix1, iy0, iy1) = (px0.max(cx0), px1.min(cx1), py0.max(cy0), py1.min(cy1));
+            if ix0 > ix1 || iy0 > iy1 {
+                continue;
+            }
+            let mut boundary = [false; TILE_CELLS * TILE_CELLS];
             for (a, b) in e.polygon.edges() {
-                let (ax, ay) = to_grid(a);
-                let (bx, by) = to_grid(b);
+                let (ax, ay) = self.to_grid(a);
+                let (bx, by) = self.to_grid(b);
                 let (ylo, yhi) = (ay.min(by), ay.max(by));
-                let (r0, r1) = cell_range(ylo, yhi, ny);
+                let (r0, r1) = self.cell_range(ylo, yhi, self.ny);
+                if r1 < iy0 || r0 > iy1 {
+                    continue;
+                }
+                let (xa, xb) = self.cell_range(ax.min(bx), ax.max(bx), self.nx);
+                if xb < ix0 || xa > ix1 {
+                    continue;
+                }
                 for row in r0.max(iy0)..=r1.min(iy1) {
                     // The segment's x-range within the row's band (inflated by the margin).
                     let band_lo = (row as f64 - margin).max(ylo);
@@ -142,68 +198,71 @@ impl AreaGrid {
                         let (p, q) = (x_at(band_lo), x_at(band_hi));
                         (p.min(q), p.max(q))
                     };
-                    let (c0, c1) = cell_range(xlo - margin, xhi + margin, nx);
+                    let (c0, c1) = self.cell_range(xlo - margin, xhi + margin, self.nx);
                     for col in c0.max(ix0)..=c1.min(ix1) {
-                        boundary[(row - iy0) * w + (col - ix0)] = true;
+                        boundary[(row - cy0) * TILE_CELLS + (col - cx0)] = true;
                     }
                 }
             }
             let item = (ei as u32) << 1;
-            for row in 0..h {
-                let mut col = 0;
-                while col < w {
-                    let cell = ((iy0 + row) * nx + ix0 + col) as u32;
-                    if boundary[row * w + col] {
-                        pairs.push((cell, item | BOUNDARY_BIT));
+            for row in iy0..=iy1 {
+                let local_row = (row - cy0) * TILE_CELLS;
+                let mut col = ix0;
+                while col <= ix1 {
+                    let local = local_row + col - cx0;
+                    if boundary[local] {
+                        pairs.push((local as u8, item | BOUNDARY_BIT));
                         col += 1;
                         continue;
                     }
                     let run_start = col;
-                    while col < w && !boundary[row * w + col] {
+                    while col <= ix1 && !boundary[local_row + col - cx0] {
                         col += 1;
                     }
                     let center = Point::new(
-                        origin.x + ((ix0 + run_start) as f64 + 0.5) * cell_m,
-                        origin.y + ((iy0 + row) as f64 + 0.5) * cell_m,
+                        self.origin.x + (run_start as f64 + 0.5) * self.cell_m,
+                        self.origin.y + (row as f64 + 0.5) * self.cell_m,
                     );
                     if e.polygon.contains_point(&center) {
                         for c in run_start..col {
-                            pairs.push((((iy0 + row) * nx + ix0 + c) as u32, item));
+                            pairs.push(((local_row + c - cx0) as u8, item));
                         }
                     }
                 }
             }
         }
         // Counting sort by cell, stable: each cell's items stay in entry order.
-        let mut cell_start = vec![0u32; nx * ny + 1];
+        let mut cell_start = [0u32; TILE_CELLS * TILE_CELLS + 1];
         for &(c, _) in &pairs {
             cell_start[c as usize + 1] += 1;
         }
-        for i in 0..nx * ny {
+        for i in 0..TILE_CELLS * TILE_CELLS {
             cell_start[i + 1] += cell_start[i];
         }
-        let mut fill = cell_start.clone();
+        let mut fill = cell_start;
         let mut items = vec![0u32; pairs.len()];
         for &(c, it) in &pairs {
             items[fill[c as usize] as usize] = it;
             fill[c as usize] += 1;
         }
-        Some(AreaGrid { origin, inv_cell, nx, ny, cell_start, items })
+        Tile { cell_start, items }
     }
 
     /// Calls `f(entry index)` for every entry of `map` whose polygon strictly contains `p`, in entry order.
     /// `map` must be the map the grid was built from.
     #[inline]
     pub fn for_each_containing(&self, map: &DrivableMap, p: &Point, mut f: impl FnMut(usize)) {
-        let gx = (p.x - self.origin.x) * self.inv_cell;
-        let gy = (p.y - self.origin.y) * self.inv_cell;
+        let (gx, gy) = self.to_grid(p);
         // Outside the grid (or NaN): outside every polygon.
         if !(gx >= 0.0 && gy >= 0.0 && gx < self.nx as f64 && gy < self.ny as f64) {
             return;
         }
-        let cell = gy as usize * self.nx + gx as usize;
-        let (s, t) = (self.cell_start[cell] as usize, self.cell_start[cell + 1] as usize);
-        for &it in &self.items[s..t] {
+        let (cx, cy) = (gx as usize, gy as usize);
+        let (tx, ty) = (cx >> TILE_SHIFT, cy >> TILE_SHIFT);
+        let tile = self.tiles[ty * self.tiles_x + tx].get_or_init(|| Box::new(self.build_tile(map, tx, ty)));
+        let cell = (cy - (ty << TILE_SHIFT)) * TILE_CELLS + (cx - (tx << TILE_SHIFT));
+        let (s, t) = (tile.cell_start[cell] as usize, tile.cell_start[cell + 1] as usize);
+        for &it in &tile.items[s..t] {
             let e = (it >> 1) as usize;
             if it & BOUNDARY_BIT == 0 || map.entries[e].polygon.contains_point(p) {
                 f(e);
@@ -211,9 +270,10 @@ impl AreaGrid {
         }
     }
 
-    /// Cells and listed (cell, polygon) pairs, for benchmarks and tests.
+    /// Cells, and (cell, polygon) pairs listed by the tiles built so far, for benchmarks and tests.
     pub fn size(&self) -> (usize, usize) {
-        (self.nx * self.ny, self.items.len())
+        let items = self.tiles.iter().filter_map(OnceLock::get).map(|t| t.items.len()).sum();
+        (self.nx * self.ny, items)
     }
 }
 
@@ -287,8 +347,8 @@ mod tests {
         for _ in 0..5 {
             let m = map(&mut seed);
             let grid = AreaGrid::build(&m).expect("a small map gets a grid");
-            let (cells, items) = grid.size();
-            assert!(cells > 0 && items > 0);
+            // Nothing is classified before the first query.
+            assert_eq!(grid.size().1, 0);
             let u = m.entries.iter().fold(*m.entries[0].polygon.aabb(), |u, e| {
                 let a = e.polygon.aabb();
                 Aabb {
@@ -315,6 +375,32 @@ mod tests {
             }
             let nan = Point::new(f64::NAN, 0.0);
             assert!(gridded(&grid, &m, &nan).is_empty());
+            let (cells, items) = grid.size();
+            assert!(cells > 0 && items > 0);
+        }
+    }
+
+    #[test]
+    fn only_the_tiles_queried_are_classified_and_in_any_order_they_list_the_same() {
+        let mut seed = 5u64;
+        let m = map(&mut seed);
+        let (a, b) = (AreaGrid::build(&m).unwrap(), AreaGrid::build(&m).unwrap());
+        let c = m.entries[0].polygon.ring()[0];
+        let points: Vec<Point> = (0..200)
+            .map(|i| Point::new(c.x + (i % 20) as f64 * 0.7 - 7.0, c.y + (i / 20) as f64 * 0.7 - 3.5))
+            .collect();
+        for p in &points {
+            gridded(&a, &m, p);
+        }
+        for p in points.iter().rev() {
+            gridded(&b, &m, p);
+        }
+        let built: Vec<usize> = (0..a.tiles.len()).filter(|&i| a.tiles[i].get().is_some()).collect();
+        // A 14 m × 7 m patch meets a handful of 8 m tiles out of the map's many.
+        assert!(!built.is_empty() && built.len() <= 9 && built.len() * 4 < a.tiles.len(), "{built:?}");
+        for &i in &built {
+            let (ta, tb) = (a.tiles[i].get().unwrap(), b.tiles[i].get().expect("the same tiles are built"));
+            assert_eq!((ta.cell_start, &ta.items), (tb.cell_start, &tb.items));
         }
     }
 
