@@ -85,27 +85,30 @@ fn solve(h: &[f64], n: usize, b: &mut [f64]) -> bool {
     l[..n * n].copy_from_slice(&h[..n * n]);
     let l = &mut l[..n * n];
     // Factorisation (column j of L is l[j*n .. j*n + n]). `x · 1` and `1 · y` are exact, so nalgebra's
-    // `a·x·c + b·y` with c = b = 1 is `a·x + y`; element-wise loops over column slices vectorise without changing
-    // any operation.
-    for j in 0..n {
-        let (left, right) = l.split_at_mut(j * n);
-        let col_j = &mut right[j..n];
-        for k in 0..j {
-            let col_k = &left[k * n + j..k * n + n];
-            let factor = -col_k[0];
-            for (y, x) in col_j.iter_mut().zip(col_k) {
-                *y += factor * x;
-            }
-        }
-        let diag = col_j[0];
+    // `a·x·c + b·y` with c = b = 1 is `a·x + y`. nalgebra applies column j's updates (one axpy per earlier column k,
+    // k ascending) just before finishing column j; here each column, once finished, updates every later column at
+    // once (right-looking). Every element still gets `y + (−l[j][k]) · l[i][k]` for k ascending from the same
+    // values, so the same bits, and the next column's square root no longer waits for a chain of j updates.
+    for k in 0..n {
+        let (done, rest) = l.split_at_mut((k + 1) * n);
+        let col_k = &mut done[k * n + k..];
+        let diag = col_k[0];
         // `is_zero` then `try_sqrt` (≥ 0, so NaN fails too).
         if diag == 0.0 || !(diag >= 0.0) {
             return false;
         }
         let denom = diag.sqrt();
-        col_j[0] = denom;
-        for y in &mut col_j[1..] {
+        col_k[0] = denom;
+        for y in &mut col_k[1..] {
             *y /= denom;
+        }
+        let col_k = &col_k[..];
+        for (jj, col_j) in rest.chunks_exact_mut(n).enumerate() {
+            let j = k + 1 + jj;
+            let factor = -col_k[j - k];
+            for (y, x) in col_j[j..].iter_mut().zip(&col_k[j - k..]) {
+                *y += factor * x;
+            }
         }
     }
     let b = &mut b[..n];
