@@ -121,8 +121,28 @@ pub fn savgol_weights(
     Ok(design.iter().map(|row| row.iter().zip(&z).map(|(a, b)| a * b).sum::<f64>() / unit_scale / delta_pow).collect())
 }
 
-/// The weight vectors one `savgol_filter` call applies: per output sample, the window start and its weights.
-type FilterPlan = std::rc::Rc<Vec<(usize, std::rc::Rc<Vec<f64>>)>>;
+/// The weights one `savgol_filter` call applies.
+#[derive(Debug)]
+struct Plan {
+    /// Per output sample: the window start and its weights.
+    rows: Vec<(usize, std::rc::Rc<Vec<f64>>)>,
+    /// Runs of [`LANES`] consecutive outputs whose windows start at the same sample (the edges of `mode="interp"`,
+    /// and every output when the window is the whole series): the output index of the first, the shared start, and
+    /// the weights lane-interleaved (`weights[k * LANES + j]` is output `first + j`'s weight `k`).
+    blocks: Vec<Block>,
+}
+
+#[derive(Debug)]
+struct Block {
+    first: usize,
+    start: usize,
+    weights: Vec<f64>,
+}
+
+/// Outputs summed side by side in one vector register.
+const LANES: usize = 4;
+
+type FilterPlan = std::rc::Rc<Plan>;
 
 thread_local! {
     /// Plans by (series length, window, polyorder, deriv, delta bits): the comfort metric runs the same six filters
@@ -145,7 +165,7 @@ fn filter_plan(
     }
     let half = window_len / 2;
     let offset = (window_len - 1) / 2;
-    let mut plan = Vec::with_capacity(n);
+    let mut rows = Vec::with_capacity(n);
     // Edges: polynomial fitted to the first / last window, evaluated at the edge positions; interior: one weight
     // vector at the window centre.
     let interior =
@@ -153,15 +173,28 @@ fn filter_plan(
     let last_start = n - window_len;
     for i in 0..n {
         if i < half {
-            plan.push((0, std::rc::Rc::new(savgol_weights(window_len, polyorder, deriv, delta, i as f64)?)));
+            rows.push((0, std::rc::Rc::new(savgol_weights(window_len, polyorder, deriv, delta, i as f64)?)));
         } else if i >= n - half {
             let pos = (i - last_start) as f64;
-            plan.push((last_start, std::rc::Rc::new(savgol_weights(window_len, polyorder, deriv, delta, pos)?)));
+            rows.push((last_start, std::rc::Rc::new(savgol_weights(window_len, polyorder, deriv, delta, pos)?)));
         } else {
-            plan.push((i - offset, interior.clone()));
+            rows.push((i - offset, interior.clone()));
         }
     }
-    let plan: FilterPlan = std::rc::Rc::new(plan);
+    let mut blocks = Vec::new();
+    let mut first = 0;
+    while first + LANES <= n {
+        let start = rows[first].0;
+        if rows[first..first + LANES].iter().all(|r| r.0 == start) {
+            let weights =
+                (0..window_len).flat_map(|k| rows[first..first + LANES].iter().map(move |r| r.1[k])).collect();
+            blocks.push(Block { first, start, weights });
+            first += LANES;
+        } else {
+            first += 1;
+        }
+    }
+    let plan: FilterPlan = std::rc::Rc::new(Plan { rows, blocks });
     PLANS.with(|m| m.borrow_mut().insert(key, plan.clone()));
     Ok(plan)
 }
@@ -185,22 +218,48 @@ pub fn savgol_filter(
         return Err(SavgolError::WindowTooLong { window_len, series_len: n });
     }
     let plan = filter_plan(n, window_len, polyorder, deriv, delta)?;
-    // Each output is `Σ_k w[k]·y[start + k]`, summed in order from −0.0 (what `Iterator::sum` does for f64). Four
-    // outputs are summed side by side, each in its own order, so their add latencies overlap and the bits stay
-    // those of one sum at a time.
-    let dot = |i: usize| -> f64 {
-        let (start, w) = &plan[i];
-        w.iter().zip(&y[*start..*start + window_len]).fold(-0.0, |acc, (a, b)| acc + a * b)
+    let mut out = vec![0.0; n];
+    let mut done = vec![false; n];
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx") {
+            // SAFETY: the CPU supports AVX (checked just above), the only requirement of the target feature.
+            unsafe { apply_blocks_avx(&plan, y, window_len, &mut out) };
+            for b in &plan.blocks {
+                done[b.first..b.first + LANES].fill(true);
+            }
+        }
+    }
+    apply_rows(&plan, y, window_len, &done, &mut out);
+    Ok(out)
+}
+
+/// The outputs not yet `done`: each is `Σ_k w[k]·y[start + k]`, summed in order from −0.0 (what `Iterator::sum`
+/// does for f64). Four outputs are summed side by side, each in its own order, so their add latencies overlap and
+/// the bits stay those of one sum at a time.
+fn apply_rows(plan: &Plan, y: &[f64], window_len: usize, done: &[bool], out: &mut [f64]) {
+    let mut todo = [0usize; 64];
+    let mut count = 0;
+    let rows = &plan.rows;
+    let mut heap = Vec::new();
+    let todo: &[usize] = if out.len() <= todo.len() {
+        for i in (0..out.len()).filter(|&i| !done[i]) {
+            todo[count] = i;
+            count += 1;
+        }
+        &todo[..count]
+    } else {
+        heap.extend((0..out.len()).filter(|&i| !done[i]));
+        &heap
     };
-    let mut out = Vec::with_capacity(n);
-    let mut i = 0;
-    while i + 4 <= n {
-        let (w0, w1, w2, w3) = (&plan[i].1, &plan[i + 1].1, &plan[i + 2].1, &plan[i + 3].1);
+    let mut chunks = todo.chunks_exact(4);
+    for c in &mut chunks {
+        let (w0, w1, w2, w3) = (&rows[c[0]].1, &rows[c[1]].1, &rows[c[2]].1, &rows[c[3]].1);
         let (y0, y1, y2, y3) = (
-            &y[plan[i].0..plan[i].0 + window_len],
-            &y[plan[i + 1].0..plan[i + 1].0 + window_len],
-            &y[plan[i + 2].0..plan[i + 2].0 + window_len],
-            &y[plan[i + 3].0..plan[i + 3].0 + window_len],
+            &y[rows[c[0]].0..rows[c[0]].0 + window_len],
+            &y[rows[c[1]].0..rows[c[1]].0 + window_len],
+            &y[rows[c[2]].0..rows[c[2]].0 + window_len],
+            &y[rows[c[3]].0..rows[c[3]].0 + window_len],
         );
         let (mut a0, mut a1, mut a2, mut a3) = (-0.0f64, -0.0f64, -0.0f64, -0.0f64);
         for k in 0..window_len {
@@ -209,11 +268,78 @@ pub fn savgol_filter(
             a2 += w2[k] * y2[k];
             a3 += w3[k] * y3[k];
         }
-        out.extend([a0, a1, a2, a3]);
-        i += 4;
+        out[c[0]] = a0;
+        out[c[1]] = a1;
+        out[c[2]] = a2;
+        out[c[3]] = a3;
     }
-    out.extend((i..n).map(dot));
-    Ok(out)
+    for &i in chunks.remainder() {
+        let (start, w) = &rows[i];
+        out[i] = w.iter().zip(&y[*start..*start + window_len]).fold(-0.0, |acc, (a, b)| acc + a * b);
+    }
+}
+
+/// The plan's blocks, four outputs per AVX register and up to four registers side by side: lane j of a block gets
+/// `acc = acc + w_j[k]·y[start + k]` for k ascending from −0.0, the same multiplies and adds in the same order as
+/// [`apply_rows`] (AVX has no fused multiply–add, and Rust never fuses), so the same bits.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn apply_blocks_avx(plan: &Plan, y: &[f64], window_len: usize, out: &mut [f64]) {
+    use std::arch::x86_64::{_mm256_add_pd, _mm256_loadu_pd, _mm256_mul_pd, _mm256_set1_pd, _mm256_storeu_pd};
+    let mut groups = plan.blocks.chunks_exact(4);
+    for group in &mut groups {
+        let [b0, b1, b2, b3] = group else { continue };
+        let (y0, y1, y2, y3) = (
+            &y[b0.start..b0.start + window_len],
+            &y[b1.start..b1.start + window_len],
+            &y[b2.start..b2.start + window_len],
+            &y[b3.start..b3.start + window_len],
+        );
+        let (w0, w1, w2, w3) = (
+            &b0.weights[..window_len * LANES],
+            &b1.weights[..window_len * LANES],
+            &b2.weights[..window_len * LANES],
+            &b3.weights[..window_len * LANES],
+        );
+        let mut acc = [_mm256_set1_pd(-0.0); 4];
+        for k in 0..window_len {
+            // SAFETY: each weights slice holds window_len · LANES elements (sliced above), so the 4 elements from
+            // k · LANES are in bounds; AVX is enabled here.
+            unsafe {
+                let at = k * LANES;
+                acc[0] =
+                    _mm256_add_pd(acc[0], _mm256_mul_pd(_mm256_loadu_pd(w0.as_ptr().add(at)), _mm256_set1_pd(y0[k])));
+                acc[1] =
+                    _mm256_add_pd(acc[1], _mm256_mul_pd(_mm256_loadu_pd(w1.as_ptr().add(at)), _mm256_set1_pd(y1[k])));
+                acc[2] =
+                    _mm256_add_pd(acc[2], _mm256_mul_pd(_mm256_loadu_pd(w2.as_ptr().add(at)), _mm256_set1_pd(y2[k])));
+                acc[3] =
+                    _mm256_add_pd(acc[3], _mm256_mul_pd(_mm256_loadu_pd(w3.as_ptr().add(at)), _mm256_set1_pd(y3[k])));
+            }
+        }
+        for (b, a) in group.iter().zip(acc) {
+            let dst = &mut out[b.first..b.first + LANES];
+            // SAFETY: `dst` holds exactly 4 elements (bounds-checked slice above); AVX is enabled here.
+            unsafe { _mm256_storeu_pd(dst.as_mut_ptr(), a) };
+        }
+    }
+    for b in groups.remainder() {
+        let ys = &y[b.start..b.start + window_len];
+        let w = &b.weights[..window_len * LANES];
+        let mut acc = _mm256_set1_pd(-0.0);
+        for k in 0..window_len {
+            // SAFETY: as above.
+            unsafe {
+                acc = _mm256_add_pd(
+                    acc,
+                    _mm256_mul_pd(_mm256_loadu_pd(w.as_ptr().add(k * LANES)), _mm256_set1_pd(ys[k])),
+                );
+            }
+        }
+        let dst = &mut out[b.first..b.first + LANES];
+        // SAFETY: as above.
+        unsafe { _mm256_storeu_pd(dst.as_mut_ptr(), acc) };
+    }
 }
 
 /// Solves the small dense system `a · x = b` by Gaussian elimination with partial pivoting.
@@ -335,17 +461,39 @@ mod tests {
     }
 
     #[test]
-    fn interleaved_application_is_bit_identical_to_one_sum_at_a_time() {
-        let y = wiggly(41);
-        for (w, p, d) in [(41, 2, 0), (41, 2, 1), (8, 2, 0), (5, 3, 2), (5, 2, 1)] {
-            let got = savgol_filter(&y, w, p, d, 0.1).unwrap();
-            let plan = filter_plan(y.len(), w, p, d, 0.1).unwrap();
-            let plain: Vec<f64> =
-                plan.iter().map(|(s, wt)| wt.iter().zip(&y[*s..*s + w]).map(|(a, b)| a * b).sum::<f64>()).collect();
-            assert_eq!(
-                got.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
-                plain.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
-            );
+    fn interleaved_and_vectorised_application_is_bit_identical_to_one_sum_at_a_time() {
+        for n in [41usize, 9, 13, 50] {
+            let y = wiggly(n);
+            for (w, p, d) in [(41, 2, 0), (41, 2, 1), (9, 2, 0), (8, 2, 0), (5, 3, 2), (5, 2, 1)] {
+                if w > n {
+                    continue;
+                }
+                let got = savgol_filter(&y, w, p, d, 0.1).unwrap();
+                let plan = filter_plan(y.len(), w, p, d, 0.1).unwrap();
+                // The whole-series window is one block run (every output starts at 0); the others have edge blocks.
+                if w == n {
+                    assert_eq!(plan.blocks.len(), n / LANES);
+                } else if w / 2 >= LANES {
+                    assert!(!plan.blocks.is_empty());
+                }
+                let plain: Vec<f64> = plan
+                    .rows
+                    .iter()
+                    .map(|(s, wt)| wt.iter().zip(&y[*s..*s + w]).map(|(a, b)| a * b).sum::<f64>())
+                    .collect();
+                assert_eq!(
+                    got.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                    plain.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                    "n {n}, window {w}, order {p}, deriv {d}"
+                );
+                // The scalar path alone (CPUs without AVX) gives the same bits.
+                let mut scalar = vec![0.0; n];
+                apply_rows(&plan, &y, w, &vec![false; n], &mut scalar);
+                assert_eq!(
+                    scalar.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                    plain.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+                );
+            }
         }
     }
 
