@@ -880,12 +880,21 @@ impl Polyline {
     pub fn project(&self, p: &Point) -> f64 {
         let mut min_distance = f64::INFINITY;
         let mut measure = -1.0_f64;
-        let mut start_measure = 0.0;
         if self.points.len() == 1 {
             return 0.0;
         }
-        for w in self.points.windows(2) {
+        // `cumulative[i]` is the running sum of segment lengths GEOS keeps as it walks the segments.
+        for (w, &start_measure) in self.points.windows(2).zip(&self.cumulative) {
             let (a, b) = (&w[0], &w[1]);
+            // A segment whose bounding box is farther than the nearest distance so far cannot be strictly nearer
+            // (the margin covers the few ulps either distance is rounded by), so it is skipped unmeasured; a NaN
+            // never compares greater, so NaN inputs take the full path.
+            let bound = min_distance * (1.0 + 1e-9);
+            let dx = (a.x.min(b.x) - p.x).max(p.x - a.x.max(b.x)).max(0.0);
+            let dy = (a.y.min(b.y) - p.y).max(p.y - a.y.max(b.y)).max(0.0);
+            if dx * dx + dy * dy > bound * bound {
+                continue;
+            }
             let seg_distance = point_segment_distance(p, a, b);
             let seg_length = dist(a, b);
             let factor = projection_factor(p, a, b);
@@ -900,7 +909,6 @@ impl Polyline {
                 measure = seg_measure;
                 min_distance = seg_distance;
             }
-            start_measure += seg_length;
         }
         measure.max(0.0)
     }
@@ -1218,5 +1226,73 @@ mod tests {
         assert_eq!(l.project(&Point::new(0.5, 0.2)), 0.5);
         assert_eq!(l.project(&Point::new(2.0, 1.0)), 2.0);
         assert_eq!(l.project(&Point::new(1.0, 5.0)), 3.0);
+    }
+
+    /// GEOS's projection walk over every segment (what [`Polyline::project`] skips segments of).
+    fn project_every_segment(l: &Polyline, p: &Point) -> f64 {
+        let pts = l.points();
+        if pts.len() == 1 {
+            return 0.0;
+        }
+        let (mut min_distance, mut measure, mut start_measure) = (f64::INFINITY, -1.0_f64, 0.0);
+        for w in pts.windows(2) {
+            let (a, b) = (&w[0], &w[1]);
+            let seg_distance = point_segment_distance(p, a, b);
+            let seg_length = dist(a, b);
+            let factor = projection_factor(p, a, b);
+            let seg_measure = if factor <= 0.0 {
+                start_measure
+            } else if factor <= 1.0 {
+                start_measure + factor * seg_length
+            } else {
+                start_measure + seg_length
+            };
+            if seg_distance < min_distance && seg_measure > -1.0 {
+                measure = seg_measure;
+                min_distance = seg_distance;
+            }
+            start_measure += seg_length;
+        }
+        measure.max(0.0)
+    }
+
+    #[test]
+    fn project_skipping_far_segments_is_the_walk_over_every_segment() {
+        let mut seed = 11u64;
+        let mut r = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for case in 0..40 {
+            // Winding lines at UTM-scale offsets, some doubling back (equidistant segments: the first wins).
+            let (ox, oy) = (664_000.0 + r() * 1e3, 3_997_000.0 + r() * 1e3);
+            let n = 2 + (r() * 60.0) as usize;
+            let mut h = r() * 6.3;
+            let mut pts = vec![Point::new(ox, oy)];
+            for _ in 1..n {
+                h += (r() - 0.5) * if case % 4 == 0 { 6.0 } else { 0.6 };
+                let step = if case % 5 == 0 { (r() * 3.0).floor() } else { 0.5 + r() * 4.0 };
+                let last = pts[pts.len() - 1];
+                pts.push(Point::new(last.x + step * h.cos(), last.y + step * h.sin()));
+            }
+            if case % 7 == 0 {
+                let back: Vec<Point> = pts.iter().rev().copied().collect();
+                pts.extend(back);
+            }
+            let l = Polyline::new(pts.clone());
+            let mut probes: Vec<Point> = Vec::new();
+            for w in pts.windows(2) {
+                probes.push(w[0]);
+                probes.push(Point::new((w[0].x + w[1].x) / 2.0, (w[0].y + w[1].y) / 2.0));
+            }
+            for _ in 0..200 {
+                probes.push(Point::new(ox + (r() - 0.5) * 300.0, oy + (r() - 0.5) * 300.0));
+            }
+            probes.push(Point::new(f64::NAN, oy));
+            probes.push(Point::new(ox, f64::NAN));
+            for p in &probes {
+                assert_eq!(l.project(p).to_bits(), project_every_segment(&l, p).to_bits(), "case {case}: {p:?}");
+            }
+        }
     }
 }
