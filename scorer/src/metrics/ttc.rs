@@ -57,6 +57,10 @@ pub fn time_to_collision(
     let query = observation.box_query(&sweep);
     let mut meeting = Vec::new();
     for (t, ego) in boxes.iter().enumerate() {
+        // A standing ego skips every contact of the step (the check below), so its step needs no box test.
+        if ego.speed_mps < STOPPED_SPEED_MPS {
+            continue;
+        }
         let mut in_intersection: Option<bool> = None;
         for (ki, k) in OFFSETS_STEPS.into_iter().enumerate() {
             let Some(frame) = observation.frames.get(t + k) else { continue };
@@ -67,8 +71,7 @@ pub fn time_to_collision(
                     continue;
                 }
                 let track = &observation.tracks[ob.track];
-                if track.token.contains("red_light") || ignored.contains(&ob.track) || ego.speed_mps < STOPPED_SPEED_MPS
-                {
+                if track.token.contains("red_light") || ignored.contains(&ob.track) {
                     continue;
                 }
                 let bad_area = areas[t].multiple_lanes || areas[t].non_drivable_area;
