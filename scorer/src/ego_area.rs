@@ -45,9 +45,15 @@ fn ego_areas_gridded(boxes: &[EgoBox], map: &DrivableMap, grid: &AreaGrid, on_ro
             let mut overflow = false;
             let mut corner_drivable = [false; 4];
             for (k, c) in b.quad.corners.iter().enumerate() {
-                grid.for_each_containing(map, c, |e| {
+                grid.for_each_candidate(map, c, |e, certain| {
                     let layer = map.entries[e].layer;
-                    if layer.is_drivable() {
+                    // Only lanes (counted per corner) and, until the corner is known drivable, drivable polygons
+                    // matter; the exact test runs for those alone.
+                    let wants_drivable = layer.is_drivable() && !corner_drivable[k];
+                    if !(layer.is_lane() || wants_drivable) || !(certain || map.entries[e].polygon.contains_point(c)) {
+                        return;
+                    }
+                    if wants_drivable {
                         corner_drivable[k] = true;
                     }
                     if layer.is_lane() {
@@ -67,8 +73,13 @@ fn ego_areas_gridded(boxes: &[EgoBox], map: &DrivableMap, grid: &AreaGrid, on_ro
                 return ego_areas_exact(std::slice::from_ref(b), map, on_route)[0];
             }
             let mut center_on_route = false;
-            grid.for_each_containing(map, &b.center, |e| {
-                if map.entries[e].layer.is_lane() && on_route[e] {
+            grid.for_each_candidate(map, &b.center, |e, certain| {
+                // Only on-route lanes decide the centre's flag, and one is enough.
+                if !center_on_route
+                    && map.entries[e].layer.is_lane()
+                    && on_route[e]
+                    && (certain || map.entries[e].polygon.contains_point(&b.center))
+                {
                     center_on_route = true;
                 }
             });
@@ -108,17 +119,35 @@ fn ego_areas_exact(boxes: &[EgoBox], map: &DrivableMap, on_route: &[bool]) -> Ve
             let mut corner_drivable = [false; 4];
             let mut center_on_route = false;
             for &i in &near {
+                // Every flag settled (a lane holds the box, each corner is on drivable ground, the centre is on
+                // the route): no later polygon can change one.
+                if some_lane_has_all && center_on_route && corner_drivable == [true; 4] {
+                    break;
+                }
                 let e = &map.entries[i];
                 let is_lane = e.layer.is_lane();
                 let drivable = e.layer.is_drivable();
                 let pa = e.polygon.aabb();
                 let box_overlaps = pa.intersects(&aabb);
-                if is_lane && box_overlaps {
-                    let inside = corners.iter().filter(|c| e.polygon.contains_point(c)).count();
-                    if inside > 0 {
+                // A lane's corners matter while no lane holds all four (then `multiple_lanes` is false whatever
+                // else is touched); its test stops once the lane is known touched-but-not-holding, or not holding
+                // with two lanes already touched (`lanes_touched` only matters up to 2).
+                if is_lane && box_overlaps && !some_lane_has_all {
+                    let (mut any_in, mut any_out) = (false, false);
+                    for c in corners {
+                        if e.polygon.contains_point(c) {
+                            any_in = true;
+                        } else {
+                            any_out = true;
+                        }
+                        if any_out && (any_in || lanes_touched >= 2) {
+                            break;
+                        }
+                    }
+                    if any_in {
                         lanes_touched += 1;
                     }
-                    if inside == 4 {
+                    if !any_out {
                         some_lane_has_all = true;
                     }
                 }
@@ -218,6 +247,81 @@ mod tests {
         // Through the public entry: the first rollouts go exact, later ones through the grid; same flags.
         for _ in 0..4 {
             assert_eq!(ego_areas(&boxes, &map, &on_route), ego_areas_exact(&boxes, &map, &on_route));
+        }
+    }
+
+    /// The flags by their definition: every polygon, every corner and the centre tested.
+    fn by_definition(boxes: &[EgoBox], map: &DrivableMap, on_route: &[bool]) -> Vec<EgoAreaFlags> {
+        boxes
+            .iter()
+            .map(|b| {
+                let inside =
+                    |i: usize| b.quad.corners.iter().filter(|c| map.entries[i].polygon.contains_point(c)).count();
+                let lanes: Vec<usize> =
+                    (0..map.entries.len()).filter(|&i| map.entries[i].layer.is_lane()).map(inside).collect();
+                let drivable =
+                    |c: &Point| map.entries.iter().any(|e| e.layer.is_drivable() && e.polygon.contains_point(c));
+                EgoAreaFlags {
+                    multiple_lanes: lanes.iter().filter(|&&n| n > 0).count() > 1 && !lanes.contains(&4),
+                    non_drivable_area: !b.quad.corners.iter().all(drivable),
+                    oncoming_traffic: !(0..map.entries.len()).any(|i| {
+                        map.entries[i].layer.is_lane()
+                            && on_route[i]
+                            && map.entries[i].polygon.contains_point(&b.center)
+                    }),
+                }
+            })
+            .collect()
+    }
+
+    /// Crossing roads: two roadblocks, an intersection, three parallel lanes per road, connectors overlapping the
+    /// lanes they join, some lanes on the route.
+    fn junction() -> (DrivableMap, Vec<bool>) {
+        let entry = |layer, polygon| DrivableEntry { token: String::new(), layer, polygon, lane: None };
+        let mut entries = vec![
+            entry(MapLayer::Roadblock, rect(-60.0, -5.25, -5.25, 5.25)),
+            entry(MapLayer::Roadblock, rect(-5.25, 5.25, 5.25, 60.0)),
+            entry(MapLayer::Intersection, rect(-5.25, -5.25, 5.25, 5.25)),
+        ];
+        let mut on_route = vec![false; 3];
+        for k in 0..3 {
+            let y0 = -5.25 + 3.5 * k as f64;
+            entries.push(entry(MapLayer::Lane, rect(-60.0, y0, -5.25, y0 + 3.5)));
+            on_route.push(k == 1);
+            entries.push(entry(MapLayer::Lane, rect(y0, 5.25, y0 + 3.5, 60.0)));
+            on_route.push(k != 0);
+            // A connector from each lane into the intersection, overlapping the lane by 4 m.
+            entries.push(entry(MapLayer::LaneConnector, rect(-9.25, y0 + 0.2, 5.25, y0 + 3.3)));
+            on_route.push(k == 1);
+        }
+        (DrivableMap::new(entries), on_route)
+    }
+
+    #[test]
+    fn exact_and_gridded_flags_with_their_shortcuts_equal_the_definition() {
+        let mut seed = 9u64;
+        let mut next = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for (map, on_route) in [road(), junction()] {
+            let grid = AreaGrid::build(&map).expect("a small map gets a grid");
+            let mut boxes: Vec<EgoBox> = (0..3000)
+                .map(|_| ego(-65.0 + next() * 130.0, -10.0 + next() * 75.0, (next() * 8.0).floor() * 0.785398))
+                .collect();
+            // Boxes along lane and connector edges, and at 0.5 m steps across the junction.
+            boxes.extend((0..60).map(|i| ego(-40.0 + i as f64, -1.75 + 0.5 * (i % 8) as f64, 0.0)));
+            boxes.extend((0..400).map(|i| ego(-10.0 + 0.5 * (i % 20) as f64, -5.0 + 0.5 * (i / 20) as f64, 1.5707963)));
+            let want = by_definition(&boxes, &map, &on_route);
+            let some = |f: fn(&EgoAreaFlags) -> bool| want.iter().filter(|w| f(w)).count();
+            // Each flag is both set and clear somewhere, so each shortcut is exercised.
+            assert!(some(|f| f.multiple_lanes) > 10 && some(|f| f.non_drivable_area) > 10, "{map:?}");
+            assert!(some(|f| f.oncoming_traffic) > 10 && some(|f| !f.oncoming_traffic) > 10);
+            for chunk in boxes.chunks(41) {
+                let w = by_definition(chunk, &map, &on_route);
+                assert_eq!(ego_areas_exact(chunk, &map, &on_route), w);
+                assert_eq!(ego_areas_gridded(chunk, &map, &grid, &on_route), w);
+            }
         }
     }
 }

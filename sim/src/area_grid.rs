@@ -252,6 +252,19 @@ impl AreaGrid {
     /// `map` must be the map the grid was built from.
     #[inline]
     pub fn for_each_containing(&self, map: &DrivableMap, p: &Point, mut f: impl FnMut(usize)) {
+        self.for_each_candidate(map, p, |e, certain| {
+            if certain || map.entries[e].polygon.contains_point(p) {
+                f(e);
+            }
+        });
+    }
+
+    /// Calls `f(entry index, certain)` for every entry of `map` whose polygon may strictly contain `p`, in entry
+    /// order: `certain` entries contain it, the others contain it exactly when `Polygon::contains_point` says so
+    /// (the caller tests only those it still cares about); no other entry contains it. `map` must be the map the
+    /// grid was built from.
+    #[inline]
+    pub fn for_each_candidate(&self, map: &DrivableMap, p: &Point, mut f: impl FnMut(usize, bool)) {
         let (gx, gy) = self.to_grid(p);
         // Outside the grid (or NaN): outside every polygon.
         if !(gx >= 0.0 && gy >= 0.0 && gx < self.nx as f64 && gy < self.ny as f64) {
@@ -263,10 +276,7 @@ impl AreaGrid {
         let cell = (cy - (ty << TILE_SHIFT)) * TILE_CELLS + (cx - (tx << TILE_SHIFT));
         let (s, t) = (tile.cell_start[cell] as usize, tile.cell_start[cell + 1] as usize);
         for &it in &tile.items[s..t] {
-            let e = (it >> 1) as usize;
-            if it & BOUNDARY_BIT == 0 || map.entries[e].polygon.contains_point(p) {
-                f(e);
-            }
+            f((it >> 1) as usize, it & BOUNDARY_BIT == 0);
         }
     }
 
