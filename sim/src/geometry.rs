@@ -399,7 +399,16 @@ impl Polygon {
         }
         let mut best = f64::INFINITY;
         for (a, b) in self.edges() {
+            let (ab_lo, ab_hi) = (Point::new(a.x.min(b.x), a.y.min(b.y)), Point::new(a.x.max(b.x), a.y.max(b.y)));
             for (c, d) in other.edges() {
+                // A pair whose bounding boxes are farther apart than the best distance so far cannot lower it (the
+                // margin covers the few ulps either distance is rounded by); NaN never compares greater.
+                let bound = best * (1.0 + 1e-9);
+                let dx = (c.x.min(d.x) - ab_hi.x).max(ab_lo.x - c.x.max(d.x)).max(0.0);
+                let dy = (c.y.min(d.y) - ab_hi.y).max(ab_lo.y - c.y.max(d.y)).max(0.0);
+                if dx * dx + dy * dy > bound * bound {
+                    continue;
+                }
                 best = best.min(segment_segment_distance(a, b, c, d));
             }
         }
@@ -1292,6 +1301,50 @@ mod tests {
             probes.push(Point::new(ox, f64::NAN));
             for p in &probes {
                 assert_eq!(l.project(p).to_bits(), project_every_segment(&l, p).to_bits(), "case {case}: {p:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn polygon_distance_skipping_far_edge_pairs_is_the_minimum_over_every_pair() {
+        let mut seed = 23u64;
+        let mut r = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let every_pair = |p: &Polygon, q: &Polygon| {
+            if p.intersects(q) {
+                return 0.0;
+            }
+            let mut best = f64::INFINITY;
+            for (a, b) in p.edges() {
+                for (c, d) in q.edges() {
+                    best = best.min(segment_segment_distance(a, b, c, d));
+                }
+            }
+            best
+        };
+        let (ox, oy) = (664_000.0, 3_997_000.0);
+        let mut shapes = Vec::new();
+        for i in 0..60 {
+            let c = Point::new(ox + (r() - 0.5) * 40.0, oy + (r() - 0.5) * 40.0);
+            let h = if i % 3 == 0 { 0.0 } else { r() * 6.3 };
+            shapes.push(Polygon::from_quad(&Quad::from_center(&c, h, 1.0 + r() * 5.0, 1.0 + r() * 2.0)));
+            if i % 5 == 0 {
+                // A star, concave, with many edges.
+                let ring: Vec<Point> = (0..16)
+                    .map(|k| {
+                        let a = k as f64 * std::f64::consts::TAU / 16.0;
+                        let rad = if k % 2 == 0 { 4.0 } else { 1.5 };
+                        Point::new(c.x + rad * a.cos(), c.y + rad * a.sin())
+                    })
+                    .collect();
+                shapes.push(Polygon::new(ring).unwrap());
+            }
+        }
+        for p in &shapes {
+            for q in &shapes {
+                assert_eq!(p.distance(q).to_bits(), every_pair(p, q).to_bits());
             }
         }
     }
