@@ -20,6 +20,8 @@ pub struct Corridor {
     /// Square caps (or the single square of a degenerate, point-like line).
     caps: Vec<Polygon>,
     aabb: Aabb,
+    /// [`group_boxes`] of `line`.
+    groups: Vec<Aabb>,
 }
 
 impl Corridor {
@@ -71,7 +73,8 @@ impl Corridor {
         aabb.min.y -= hw;
         aabb.max.x += hw;
         aabb.max.y += hw;
-        Corridor { line, half_width: hw, caps, aabb }
+        let groups = group_boxes(&line);
+        Corridor { line, half_width: hw, caps, aabb, groups }
     }
 
     /// Whether `poly` meets the corridor (touching counts).
@@ -82,7 +85,7 @@ impl Corridor {
         if self.caps.iter().any(|c| c.intersects(poly)) {
             return true;
         }
-        self.line.len() >= 2 && polygon_within_distance(poly, &self.line, self.half_width)
+        self.line.len() >= 2 && within_distance_grouped(poly, &self.line, &self.groups, self.half_width)
     }
 }
 
@@ -102,29 +105,64 @@ fn box_gap(a: &Aabb, b: &Aabb) -> f64 {
 /// whose bounding boxes are more than `distance` (plus a micrometre) apart are skipped, and the first pair within
 /// `distance` ends the search.
 pub fn polygon_within_distance(poly: &Polygon, line: &[Point], distance: f64) -> bool {
+    within_distance_grouped(poly, line, &group_boxes(line), distance)
+}
+
+/// Segments per group of [`group_boxes`].
+const GROUP_SEGMENTS: usize = 8;
+
+/// The bounding box of each run of [`GROUP_SEGMENTS`] segments of `line` (group g: points 8g ..= 8g + 8).
+fn group_boxes(line: &[Point]) -> Vec<Aabb> {
+    let segments = line.len().saturating_sub(1);
+    (0..segments.div_ceil(GROUP_SEGMENTS))
+        .map(|g| {
+            let end = ((g + 1) * GROUP_SEGMENTS).min(segments);
+            Aabb::from_points(line[g * GROUP_SEGMENTS..=end].iter())
+        })
+        .collect()
+}
+
+/// [`polygon_within_distance`] with the line's [`group_boxes`]: a group whose box misses the polygon's box holds no
+/// point the polygon covers, and a group farther than `distance` from it holds no segment the segment loop would
+/// test (each segment's box lies inside its group's, and the gap only shrinks as a box grows), so whole groups are
+/// skipped with the same answer.
+fn within_distance_grouped(poly: &Polygon, line: &[Point], groups: &[Aabb], distance: f64) -> bool {
     let within = |d: f64| d <= distance;
-    if line.iter().any(|p| poly.covers_point(p)) {
-        return within(0.0);
-    }
+    let poly_box = poly.aabb();
     if line.len() == 1 {
+        if poly.covers_point(&line[0]) {
+            return within(0.0);
+        }
         return within(polygon_polyline_distance(poly, line));
     }
+    let points = |g: usize| &line[g * GROUP_SEGMENTS..=((g + 1) * GROUP_SEGMENTS).min(line.len() - 1)];
+    let covered = groups
+        .iter()
+        .enumerate()
+        .any(|(g, b)| b.intersects(poly_box) && points(g).iter().any(|p| poly.covers_point(p)));
+    if covered {
+        return within(0.0);
+    }
     let reach = distance + SKIP_MARGIN_M;
-    let poly_box = poly.aabb();
-    for w in line.windows(2) {
-        let seg_box = Aabb::from_points([&w[0], &w[1]]);
-        if box_gap(&seg_box, poly_box) > reach {
+    for (g, group_box) in groups.iter().enumerate() {
+        if box_gap(group_box, poly_box) > reach {
             continue;
         }
-        for (c, d) in poly.edges() {
-            if box_gap(&seg_box, &Aabb::from_points([c, d])) > reach {
+        for w in points(g).windows(2) {
+            let seg_box = Aabb::from_points([&w[0], &w[1]]);
+            if box_gap(&seg_box, poly_box) > reach {
                 continue;
             }
-            if segments_intersect(&w[0], &w[1], c, d) {
-                return within(0.0);
-            }
-            if within(segment_segment_distance(&w[0], &w[1], c, d)) {
-                return true;
+            for (c, d) in poly.edges() {
+                if box_gap(&seg_box, &Aabb::from_points([c, d])) > reach {
+                    continue;
+                }
+                if segments_intersect(&w[0], &w[1], c, d) {
+                    return within(0.0);
+                }
+                if within(segment_segment_distance(&w[0], &w[1], c, d)) {
+                    return true;
+                }
             }
         }
     }
@@ -171,11 +209,15 @@ mod tests {
             seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
             (seed >> 11) as f64 / (1u64 << 53) as f64
         };
+        // 29 segments (groups of 8, the last short), and a line doubling back over itself in 57.
         let line: Vec<Point> = (0..30).map(|i| Point::new(i as f64 * 2.0, (i as f64 * 0.3).sin() * 4.0)).collect();
-        for _ in 0..5000 {
-            let sq = square_at(next() * 70.0 - 5.0, next() * 16.0 - 8.0, 0.2 + next() * 2.0);
-            for hw in [0.0, 0.5, 1.1485, 3.0] {
-                assert_eq!(polygon_within_distance(&sq, &line, hw), polygon_polyline_distance(&sq, &line) <= hw);
+        let back: Vec<Point> = line.iter().chain(line.iter().rev().skip(1)).map(|p| Point::new(p.x, -p.y)).collect();
+        for line in [line, back] {
+            for _ in 0..5000 {
+                let sq = square_at(next() * 70.0 - 5.0, next() * 16.0 - 8.0, 0.2 + next() * 2.0);
+                for hw in [0.0, 0.5, 1.1485, 3.0] {
+                    assert_eq!(polygon_within_distance(&sq, &line, hw), polygon_polyline_distance(&sq, &line) <= hw);
+                }
             }
         }
     }
