@@ -821,9 +821,12 @@ impl Quad {
     /// Whether two boxes share a point: separating axes for clear cases, else parry's GJK on convex polygons
     /// relative to the first box's first corner; degenerate boxes fall back to the exact edge test.
     pub fn intersects(&self, other: &Quad) -> bool {
-        if !self.aabb().intersects(&other.aabb()) {
-            return false;
-        }
+        self.aabb().intersects(&other.aabb()) && self.intersects_given_meeting_boxes(other)
+    }
+
+    /// [`Quad::intersects`] for two boxes whose bounding boxes are known to meet (a box search has just checked
+    /// them): the same answer without computing both bounding boxes again.
+    pub fn intersects_given_meeting_boxes(&self, other: &Quad) -> bool {
         // Separating axes first: they settle every pair that is not within a micrometre of touching.
         if let Some(overlap) = crate::quad_separation::clear_overlap(self, other) {
             return overlap;

@@ -44,6 +44,7 @@ pub struct ObservedBox {
     pub heading: f64,
     pub velocity: [f64; 2],
     pub quad: Quad,
+    /// `quad.aabb()` (the box searches and the metrics rely on it, skipping the bounding-box test they already did).
     pub aabb: Aabb,
     /// GEOS centroid of the box polygon.
     pub centroid: Point,

@@ -69,7 +69,8 @@ pub fn no_at_fault_collisions(boxes: &[EgoBox], areas: &[EgoAreaFlags], observat
         let Some(frame) = observation.frames.get(t) else { break };
         query.boxes_meeting(t, &ego.quad.aabb(), &mut meeting);
         for ob in meeting.iter().map(|&i| &frame[i]) {
-            if !ego.quad.intersects(&ob.quad) {
+            // `boxes_meeting` has checked the bounding boxes.
+            if !ego.quad.intersects_given_meeting_boxes(&ob.quad) {
                 continue;
             }
             let track = &observation.tracks[ob.track];

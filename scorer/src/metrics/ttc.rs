@@ -9,7 +9,7 @@ use std::collections::HashSet;
 
 use nalgebra::Vector2;
 use sim::drivable_map::{DrivableMap, MapLayer};
-use sim::geometry::Quad;
+use sim::geometry::{Aabb, Quad};
 use sim::observation::Observation;
 
 use crate::ego_area::EgoAreaFlags;
@@ -44,16 +44,21 @@ pub fn time_to_collision(
     let mut score: f64 = 1.0;
     let mut first: Option<usize> = None;
     let mut first_offset = None;
-    // The projected boxes of every step and offset, computed once: the sweep bounds them, the tests use them.
-    let projected: Vec<[Quad; OFFSETS_STEPS.len()]> = boxes
+    // The projected boxes of every step and offset, with their bounding boxes, computed once: the sweep bounds the
+    // boxes of the steps that are tested (a standing ego's are not), the tests use them.
+    let projected: Vec<[(Quad, Aabb); OFFSETS_STEPS.len()]> = boxes
         .iter()
         .map(|ego| {
             let (s, c) = ego.heading_sin_cos;
             let dxy = Vector2::new(c * ego.speed_mps, s * ego.speed_mps);
-            OFFSETS_STEPS.map(|k| ego.quad.translated(&(dxy * (k as f64 * dt_s))))
+            OFFSETS_STEPS.map(|k| {
+                let q = ego.quad.translated(&(dxy * (k as f64 * dt_s)));
+                (q, q.aabb())
+            })
         })
         .collect();
-    let sweep = union_aabb(projected.iter().flatten().map(|q| q.aabb()));
+    let tested = |t: &usize| !(boxes[*t].speed_mps < STOPPED_SPEED_MPS);
+    let sweep = union_aabb((0..boxes.len()).filter(tested).flat_map(|t| projected[t].iter().map(|(_, a)| *a)));
     let query = observation.box_query(&sweep);
     let mut meeting = Vec::new();
     for (t, ego) in boxes.iter().enumerate() {
@@ -64,10 +69,10 @@ pub fn time_to_collision(
         let mut in_intersection: Option<bool> = None;
         for (ki, k) in OFFSETS_STEPS.into_iter().enumerate() {
             let Some(frame) = observation.frames.get(t + k) else { continue };
-            let quad = projected[t][ki];
-            query.boxes_meeting(t + k, &quad.aabb(), &mut meeting);
+            let (quad, quad_aabb) = &projected[t][ki];
+            query.boxes_meeting(t + k, quad_aabb, &mut meeting);
             for ob in meeting.iter().map(|&i| &frame[i]) {
-                if !quad.intersects(&ob.quad) {
+                if !quad.intersects_given_meeting_boxes(&ob.quad) {
                     continue;
                 }
                 let track = &observation.tracks[ob.track];
