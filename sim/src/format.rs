@@ -430,7 +430,8 @@ fn trajectory(field: &str, interval_length: f64, poses: &[[f64; 3]], float32: bo
     Ok(Trajectory { interval_length_s: interval, poses: out })
 }
 
-fn check_box(field: &str, b: &AgentBox) -> Result<()> {
+/// `field` names the box; it is formatted only when the box is bad.
+fn check_box(field: impl Fn() -> String, b: &AgentBox) -> Result<()> {
     let vals = [
         ("x", b.x),
         ("y", b.y),
@@ -442,17 +443,17 @@ fn check_box(field: &str, b: &AgentBox) -> Result<()> {
         ("vy", b.vy),
     ];
     for (name, v) in vals {
-        finite(|| format!("{field}.{name}"), v)?;
+        finite(|| format!("{}.{name}", field()), v)?;
     }
     for (name, v) in [("length", b.length), ("width", b.width)] {
         if !(v > 0.0) {
-            return Err(FormatError::new(format!("{field}.{name}"), format!("must be > 0, got {v}")));
+            return Err(FormatError::new(format!("{}.{name}", field()), format!("must be > 0, got {v}")));
         }
     }
     if b.id.is_empty() {
-        return Err(FormatError::new(format!("{field}.id"), "track id is empty"));
+        return Err(FormatError::new(format!("{}.id", field()), "track id is empty"));
     }
-    short_str(|| format!("{field}.id"), &b.id)?;
+    short_str(|| format!("{}.id", field()), &b.id)?;
     Ok(())
 }
 
@@ -556,12 +557,17 @@ impl RawAgents {
             }
             let mut seen = std::collections::HashSet::new();
             for (j, b) in frame.iter().enumerate() {
-                let field =
-                    if native { format!("agents.frames[{i}].boxes[{j}]") } else { format!("agents.frames[{i}][{j}]") };
-                check_box(&field, b)?;
+                let field = || {
+                    if native {
+                        format!("agents.frames[{i}].boxes[{j}]")
+                    } else {
+                        format!("agents.frames[{i}][{j}]")
+                    }
+                };
+                check_box(field, b)?;
                 if !seen.insert(b.id.as_str()) {
                     return Err(FormatError::new(
-                        format!("{field}.id"),
+                        format!("{}.id", field()),
                         format!("track `{}` appears twice in one frame", b.id),
                     ));
                 }

@@ -282,18 +282,23 @@ impl Polygon {
         if n < 4 {
             return None;
         }
+        // Each edge's box, computed once for its n / 2 pairs.
+        let boxes: Vec<Aabb> = (0..n).map(|i| Aabb::from_points([&self.ring[i], &self.ring[(i + 1) % n]])).collect();
         for i in 0..n {
             let (a, b) = (&self.ring[i], &self.ring[(i + 1) % n]);
             if a == b {
                 continue;
             }
-            let eab = Aabb::from_points([a, b]);
+            let eab = &boxes[i];
             for j in (i + 2)..n {
                 if i == 0 && j == n - 1 {
                     continue; // adjacent through the closing edge
                 }
+                if !eab.intersects(&boxes[j]) {
+                    continue;
+                }
                 let (c, d) = (&self.ring[j], &self.ring[(j + 1) % n]);
-                if c == d || !eab.intersects(&Aabb::from_points([c, d])) {
+                if c == d {
                     continue;
                 }
                 if segments_cross_properly(a, b, c, d) {
