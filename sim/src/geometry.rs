@@ -870,7 +870,12 @@ pub struct Polyline {
     points: Vec<Point>,
     /// Arc length at each vertex; `cumulative[0] = 0`.
     cumulative: Vec<f64>,
+    /// The bounding box of each run of [`CHUNK_SEGMENTS`] segments (chunk c: points 16c ..= 16c + 16).
+    chunks: Vec<Aabb>,
 }
+
+/// Segments per bounding box of [`Polyline::project`]'s chunk skip.
+const CHUNK_SEGMENTS: usize = 16;
 
 impl Polyline {
     pub fn new(points: Vec<Point>) -> Polyline {
@@ -882,7 +887,11 @@ impl Polyline {
             }
             cumulative.push(s);
         }
-        Polyline { points, cumulative }
+        let segments = points.len().saturating_sub(1);
+        let chunks = (0..segments.div_ceil(CHUNK_SEGMENTS))
+            .map(|c| Aabb::from_points(points[c * CHUNK_SEGMENTS..=((c + 1) * CHUNK_SEGMENTS).min(segments)].iter()))
+            .collect();
+        Polyline { points, cumulative, chunks }
     }
 
     pub fn points(&self) -> &[Point] {
@@ -900,13 +909,27 @@ impl Polyline {
         if self.points.len() == 1 {
             return 0.0;
         }
+        let mut skip_until = 0;
         // `cumulative[i]` is the running sum of segment lengths GEOS keeps as it walks the segments.
-        for (w, &start_measure) in self.points.windows(2).zip(&self.cumulative) {
-            let (a, b) = (&w[0], &w[1]);
-            // A segment whose bounding box is farther than the nearest distance so far cannot be strictly nearer
-            // (the margin covers the few ulps either distance is rounded by), so it is skipped unmeasured; a NaN
-            // never compares greater, so NaN inputs take the full path.
+        let segments = self.points.windows(2).zip(&self.cumulative).enumerate();
+        for (i, (w, &start_measure)) in segments {
+            // A segment (or a chunk of them) whose bounding box is farther than the nearest distance so far cannot
+            // be strictly nearer (the margin covers the few ulps either distance is rounded by), so it is skipped
+            // unmeasured; a NaN never compares greater, so NaN inputs take the full path. A chunk's box holds each
+            // of its segments' boxes, so it is never farther than theirs.
             let bound = min_distance * (1.0 + 1e-9);
+            if i % CHUNK_SEGMENTS == 0 {
+                let c = &self.chunks[i / CHUNK_SEGMENTS];
+                let dx = (c.min.x - p.x).max(p.x - c.max.x).max(0.0);
+                let dy = (c.min.y - p.y).max(p.y - c.max.y).max(0.0);
+                if dx * dx + dy * dy > bound * bound {
+                    skip_until = i + CHUNK_SEGMENTS;
+                }
+            }
+            if i < skip_until {
+                continue;
+            }
+            let (a, b) = (&w[0], &w[1]);
             let dx = (a.x.min(b.x) - p.x).max(p.x - a.x.max(b.x)).max(0.0);
             let dy = (a.y.min(b.y) - p.y).max(p.y - a.y.max(b.y)).max(0.0);
             if dx * dx + dy * dy > bound * bound {
@@ -1283,7 +1306,7 @@ mod tests {
         for case in 0..40 {
             // Winding lines at UTM-scale offsets, some doubling back (equidistant segments: the first wins).
             let (ox, oy) = (664_000.0 + r() * 1e3, 3_997_000.0 + r() * 1e3);
-            let n = 2 + (r() * 60.0) as usize;
+            let n = 2 + (r() * 200.0) as usize;
             let mut h = r() * 6.3;
             let mut pts = vec![Point::new(ox, oy)];
             for _ in 1..n {
