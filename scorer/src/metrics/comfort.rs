@@ -142,7 +142,20 @@ pub enum ComfortError {
 /// numpy `np.round(x, 8)`: `rint(x · 1e8) / 1e8` with ties to even.
 fn round_decimals(x: f64) -> f64 {
     const SCALE: f64 = 1e8;
-    (x * SCALE).round_ties_even() / SCALE
+    round_ties_even(x * SCALE) / SCALE
+}
+
+/// `f64::round_ties_even` without libm's `rint` call (baseline x86-64 has no rounding instruction): below 2⁵², adding
+/// and subtracting 2⁵² rounds `|v|` to an integer in the default ties-to-even mode, exactly; the sign is put back
+/// (so −0.3 gives −0, as `rint`); from 2⁵² on every float is an integer, and NaN and ±∞ are returned as they are.
+#[inline]
+fn round_ties_even(v: f64) -> f64 {
+    const TWO_52: f64 = 4_503_599_627_370_496.0;
+    if v.abs() < TWO_52 {
+        ((v.abs() + TWO_52) - TWO_52).copysign(v)
+    } else {
+        v
+    }
 }
 
 fn round_all(v: Vec<f64>) -> Vec<f64> {
@@ -257,6 +270,26 @@ mod tests {
         assert_eq!(round_decimals(-2.5e-8), -2e-8);
         assert_eq!(round_decimals(0.949999996), 0.95);
         assert_eq!(round_decimals(1.23456789123), 1.23456789);
+    }
+
+    #[test]
+    fn round_ties_even_without_libm_is_the_standard_one_bit_for_bit() {
+        let mut seed = 41u64;
+        let mut values = vec![0.0, -0.0, 0.5, -0.5, 1.5, -1.5, 2.5, -2.5, 0.49999999999999994, -0.49999999999999994];
+        values.extend([4503599627370495.5, -4503599627370495.5, 4503599627370496.0, 9007199254740993.0, 1e300]);
+        values.extend([f64::MIN_POSITIVE, -f64::MIN_POSITIVE / 3.0, f64::INFINITY, f64::NEG_INFINITY, f64::MAX]);
+        for _ in 0..200_000 {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            let u = (seed >> 11) as f64 / (1u64 << 53) as f64;
+            // Mostly the scaled comfort signals (|x · 1e8| up to ~1e10), exact halves among them.
+            let v = (u - 0.5) * 10f64.powi((seed % 12) as i32);
+            values.push(v);
+            values.push((v * 2.0).round() / 2.0);
+        }
+        for v in values {
+            assert_eq!(round_ties_even(v).to_bits(), v.round_ties_even().to_bits(), "{v:e}");
+        }
+        assert!(round_ties_even(f64::NAN).is_nan());
     }
 
     #[test]

@@ -144,11 +144,17 @@ const LANES: usize = 4;
 
 type FilterPlan = std::rc::Rc<Plan>;
 
+/// (series length, window, polyorder, deriv, delta bits).
+type PlanKey = (usize, usize, usize, usize, u64);
+
+/// Plans kept per thread.
+const MAX_PLANS: usize = 32;
+
 thread_local! {
-    /// Plans by (series length, window, polyorder, deriv, delta bits): the comfort metric runs the same six filters
-    /// on every rollout, so each is planned once per thread.
-    static PLANS: std::cell::RefCell<std::collections::HashMap<(usize, usize, usize, usize, u64), FilterPlan>> =
-        std::cell::RefCell::new(std::collections::HashMap::new());
+    /// Plans by [`PlanKey`]: the comfort metric runs the same six filters on every rollout, so each is planned once
+    /// per thread. A short list searched in order, emptied when it reaches [`MAX_PLANS`] so that memory stays
+    /// bounded whatever lengths a caller filters.
+    static PLANS: std::cell::RefCell<Vec<(PlanKey, FilterPlan)>> = const { std::cell::RefCell::new(Vec::new()) };
 }
 
 /// The per-sample weights of [`savgol_filter`] for a series of length `n` (a pure function of its arguments).
@@ -160,7 +166,7 @@ fn filter_plan(
     delta: f64,
 ) -> Result<FilterPlan, SavgolError> {
     let key = (n, window_len, polyorder, deriv, delta.to_bits());
-    if let Some(plan) = PLANS.with(|m| m.borrow().get(&key).cloned()) {
+    if let Some(plan) = PLANS.with(|m| m.borrow().iter().find(|(k, _)| *k == key).map(|(_, p)| p.clone())) {
         return Ok(plan);
     }
     let half = window_len / 2;
@@ -195,7 +201,13 @@ fn filter_plan(
         }
     }
     let plan: FilterPlan = std::rc::Rc::new(Plan { rows, blocks });
-    PLANS.with(|m| m.borrow_mut().insert(key, plan.clone()));
+    PLANS.with(|m| {
+        let mut plans = m.borrow_mut();
+        if plans.len() >= MAX_PLANS {
+            plans.clear();
+        }
+        plans.push((key, plan.clone()));
+    });
     Ok(plan)
 }
 
