@@ -307,11 +307,19 @@ mod tests {
         for (map, on_route) in [road(), junction()] {
             let grid = AreaGrid::build(&map).expect("a small map gets a grid");
             let mut boxes: Vec<EgoBox> = (0..3000)
-                .map(|_| ego(-65.0 + next() * 130.0, -10.0 + next() * 75.0, (next() * 8.0).floor() * 0.785398))
+                .map(|_| {
+                    ego(
+                        -65.0 + next() * 130.0,
+                        -10.0 + next() * 75.0,
+                        (next() * 8.0).floor() * std::f64::consts::FRAC_PI_4,
+                    )
+                })
                 .collect();
             // Boxes along lane and connector edges, and at 0.5 m steps across the junction.
             boxes.extend((0..60).map(|i| ego(-40.0 + i as f64, -1.75 + 0.5 * (i % 8) as f64, 0.0)));
-            boxes.extend((0..400).map(|i| ego(-10.0 + 0.5 * (i % 20) as f64, -5.0 + 0.5 * (i / 20) as f64, 1.5707963)));
+            boxes.extend((0..400).map(|i| {
+                ego(-10.0 + 0.5 * (i % 20) as f64, -5.0 + 0.5 * (i / 20) as f64, std::f64::consts::FRAC_PI_2)
+            }));
             let want = by_definition(&boxes, &map, &on_route);
             let some = |f: fn(&EgoAreaFlags) -> bool| want.iter().filter(|w| f(w)).count();
             // Each flag is both set and clear somewhere, so each shortcut is exercised.
