@@ -57,15 +57,13 @@ pub fn time_to_collision(
             })
         })
         .collect();
+    // A standing ego skips every contact of its step, so such a step needs no box test at all.
     let tested = |t: &usize| !(boxes[*t].speed_mps < STOPPED_SPEED_MPS);
     let sweep = union_aabb((0..boxes.len()).filter(tested).flat_map(|t| projected[t].iter().map(|(_, a)| *a)));
     let query = observation.box_query(&sweep);
     let mut meeting = Vec::new();
-    for (t, ego) in boxes.iter().enumerate() {
-        // A standing ego skips every contact of the step (the check below), so its step needs no box test.
-        if ego.speed_mps < STOPPED_SPEED_MPS {
-            continue;
-        }
+    for t in (0..boxes.len()).filter(tested) {
+        let ego = &boxes[t];
         let mut in_intersection: Option<bool> = None;
         for (ki, k) in OFFSETS_STEPS.into_iter().enumerate() {
             let Some(frame) = observation.frames.get(t + k) else { continue };
