@@ -299,11 +299,8 @@ mod tests {
 
     #[test]
     fn exact_and_gridded_flags_with_their_shortcuts_equal_the_definition() {
-        let mut seed = 9u64;
-        let mut next = || {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            (seed >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rng = sim::rng::SplitMix64::new(9);
+        let mut next = || rng.next_f64();
         for (map, on_route) in [road(), junction()] {
             let grid = AreaGrid::build(&map).expect("a small map gets a grid");
             let mut boxes: Vec<EgoBox> = (0..3000)

@@ -1021,11 +1021,8 @@ mod tests {
     /// heights), queried at random points, at every vertex, at edge midpoints and at points level with vertices.
     #[test]
     fn strip_scan_decides_as_the_scan_of_every_edge() {
-        let mut seed = 0x5EED_u64;
-        let mut rnd = || {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            (seed >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rng = crate::rng::SplitMix64::new(0x5EED);
+        let mut rnd = || rng.next_f64();
         let mut polys = Vec::new();
         for k in 0..30 {
             let n = 8 + (rnd() * 200.0) as usize;
@@ -1298,11 +1295,8 @@ mod tests {
 
     #[test]
     fn project_skipping_far_segments_is_the_walk_over_every_segment() {
-        let mut seed = 11u64;
-        let mut r = || {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            (seed >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rng = crate::rng::SplitMix64::new(11);
+        let mut r = || rng.next_f64();
         for case in 0..40 {
             // Winding lines at UTM-scale offsets, some doubling back (equidistant segments: the first wins).
             let (ox, oy) = (664_000.0 + r() * 1e3, 3_997_000.0 + r() * 1e3);
@@ -1338,11 +1332,8 @@ mod tests {
 
     #[test]
     fn polygon_distance_skipping_far_edge_pairs_is_the_minimum_over_every_pair() {
-        let mut seed = 23u64;
-        let mut r = || {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            (seed >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rng = crate::rng::SplitMix64::new(23);
+        let mut r = || rng.next_f64();
         let every_pair = |p: &Polygon, q: &Polygon| {
             if p.intersects(q) {
                 return 0.0;

@@ -274,15 +274,14 @@ mod tests {
 
     #[test]
     fn round_ties_even_without_libm_is_the_standard_one_bit_for_bit() {
-        let mut seed = 41u64;
+        let mut rng = sim::rng::SplitMix64::new(41);
         let mut values = vec![0.0, -0.0, 0.5, -0.5, 1.5, -1.5, 2.5, -2.5, 0.49999999999999994, -0.49999999999999994];
         values.extend([4503599627370495.5, -4503599627370495.5, 4503599627370496.0, 9007199254740993.0, 1e300]);
         values.extend([f64::MIN_POSITIVE, -f64::MIN_POSITIVE / 3.0, f64::INFINITY, f64::NEG_INFINITY, f64::MAX]);
         for _ in 0..200_000 {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            let u = (seed >> 11) as f64 / (1u64 << 53) as f64;
+            let (u, exponent) = (rng.next_f64(), rng.next_u64() % 12);
             // Mostly the scaled comfort signals (|x · 1e8| up to ~1e10), exact halves among them.
-            let v = (u - 0.5) * 10f64.powi((seed % 12) as i32);
+            let v = (u - 0.5) * 10f64.powi(exponent as i32);
             values.push(v);
             values.push((v * 2.0).round() / 2.0);
         }
