@@ -1,6 +1,7 @@
 //! `s2sim bench`: the cost of each stage, measured on real scenario files, single-threaded.
 //!
-//! Stages: *load* (parse + validate JSON), *prepare* (route correction, centerline, drivable map, observation),
+//! Stages: *load* (parse + validate JSON), *load from the prepared-scene cache* (the file's key, the entry decoded
+//! and validated), *prepare* (route correction, centerline, drivable map, observation),
 //! *rollout* (interpolate + LQR + bicycle model + all metrics, per trajectory). Times are medians over iterations.
 
 use std::path::PathBuf;
@@ -13,6 +14,7 @@ use sim::DT_S;
 
 use crate::evaluate::simulate_trajectory;
 use crate::inputs::{collect, Input};
+use crate::scene_cache::{self, CachedScene};
 
 pub struct BenchOptions {
     pub paths: Vec<PathBuf>,
@@ -46,9 +48,21 @@ pub fn run_bench(opts: &BenchOptions) -> anyhow::Result<String> {
         .map(|(f, bytes)| sim::format::parse_scenario(bytes).with_context(|| format!("{}", f.display())))
         .collect::<anyhow::Result<_>>()?;
     let n_traj: usize = scenarios.iter().map(|s| s.candidates.len()).sum();
+    // Each file's prepared-scene cache entry, as `prepare --cache` writes it (in memory: file reads are not timed
+    // in either load stage).
+    let entries: Vec<Vec<u8>> = raw
+        .iter()
+        .zip(&scenarios)
+        .map(|(bytes, s)| {
+            let mut r = sim::format::parse_raw(bytes)?;
+            r.drop_ignored();
+            let scene = CachedScene { raw: r, reference_key: crate::reference_cache::scene_key(s) };
+            scene_cache::encode(&[scene]).map_err(|e| anyhow::anyhow!("{e}"))
+        })
+        .collect::<anyhow::Result<_>>()?;
     let iters = opts.iterations.max(1);
-    let (mut load_us, mut prep_us, mut roll_us, mut sim_us, mut pdm_us) =
-        (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut load_us, mut cached_us, mut prep_us, mut roll_us, mut sim_us, mut pdm_us) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let mut checksum = 0.0;
     for _ in 0..iters {
         let t = Instant::now();
@@ -57,6 +71,14 @@ pub fn run_bench(opts: &BenchOptions) -> anyhow::Result<String> {
             checksum += s.map(|s| s.candidates.len() as f64).unwrap_or(0.0);
         }
         load_us.push(t.elapsed().as_secs_f64() * 1e6 / scenarios.len() as f64);
+
+        let t = Instant::now();
+        for (bytes, entry) in raw.iter().zip(&entries) {
+            checksum += scene_cache::file_key(scene_cache::FileKind::Json, bytes).len() as f64;
+            let s = scene_cache::decode(entry).ok();
+            checksum += s.map(|s| s[0].scenario.candidates.len() as f64).unwrap_or(0.0);
+        }
+        cached_us.push(t.elapsed().as_secs_f64() * 1e6 / scenarios.len() as f64);
 
         let t = Instant::now();
         let prepared: Vec<_> = scenarios.iter().map(|s| prepare(s).ok()).collect();
@@ -102,7 +124,8 @@ pub fn run_bench(opts: &BenchOptions) -> anyhow::Result<String> {
         }
         sim_us.push(t.elapsed().as_secs_f64() * 1e6 / n_traj.max(1) as f64);
     }
-    let (l, p, r, sm, pc) = (median(load_us), median(prep_us), median(roll_us), median(sim_us), median(pdm_us));
+    let (l, lc, p) = (median(load_us), median(cached_us), median(prep_us));
+    let (r, sm, pc) = (median(roll_us), median(sim_us), median(pdm_us));
     let mut out = String::new();
     out.push_str(&format!(
         "s2sim bench: {} scenes, {} trajectories, {} iterations, 1 thread (checksum {checksum:.3})\n\n",
@@ -112,6 +135,7 @@ pub fn run_bench(opts: &BenchOptions) -> anyhow::Result<String> {
     ));
     out.push_str("| stage | µs (median) | per |\n|---|---:|---|\n");
     out.push_str(&format!("| load (parse + validate) | {l:.1} | scene |\n"));
+    out.push_str(&format!("| load from the prepared-scene cache (file key, decode, validate) | {lc:.1} | scene |\n"));
     out.push_str(&format!("| prepare (route, centerline, drivable map, observation) | {p:.1} | scene |\n"));
     out.push_str(&format!("| simulate + score | {r:.1} | trajectory |\n"));
     out.push_str(&format!("| of which simulate (interpolate, LQR, bicycle) | {sm:.1} | trajectory |\n"));

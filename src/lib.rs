@@ -7,7 +7,8 @@
 
 pub use s2sim_eval::EvalError;
 pub use s2sim_eval::{
-    evaluate, inputs, navsim_cache, navsim_csv, plan, progress, reference_cache, report, run, submission, vocabulary,
+    evaluate, inputs, navsim_cache, navsim_csv, plan, progress, reference_cache, report, run, scene_cache, submission,
+    vocabulary,
 };
 
 pub mod bench;

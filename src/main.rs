@@ -62,7 +62,8 @@ enum Command {
         /// Worker threads (0 = one per core). The output does not depend on it.
         #[arg(long, default_value_t = 0)]
         threads: usize,
-        /// Reuse EP references (PDM-Closed) stored in this folder, and store the ones computed (see `prepare`).
+        /// Reuse EP references (PDM-Closed) and parsed scene files stored in this folder, and store the ones
+        /// computed (see `prepare`).
         #[arg(long)]
         cache: Option<PathBuf>,
         #[command(flatten)]
@@ -84,11 +85,13 @@ enum Command {
     /// Exit status: 0 when every row is valid, 1 when some row is invalid, 2 on a run error.
     #[command(after_help = examples::VIEW)]
     View(s2sim::viewer::ViewArgs),
-    /// Compute each scene's EP reference (PDM-Closed) once and store it in a cache folder for later `score --cache`.
+    /// Compute each scene's EP reference (PDM-Closed) once and store it in a cache folder for later `score --cache`,
+    /// with each scene file in binary so that later runs skip parsing it.
     ///
-    /// One JSON file per scene, keyed by a hash of the s2sim version and the scene without its candidates, so
-    /// editing candidates keeps an entry valid and anything else invalidates it. Prints a summary (and every
-    /// scene that failed) on stderr. Exit status as for `score`.
+    /// References: one JSON file per scene, keyed by a hash of the s2sim version and the scene without its
+    /// candidates, so editing candidates keeps an entry valid and anything else invalidates it. Scene files:
+    /// `scenes/<hash of the file's bytes>.msgpack`, so any change to a file reads it afresh. Prints a summary
+    /// (and every scene that failed) on stderr. Exit status as for `score`.
     #[command(after_help = examples::PREPARE)]
     Prepare {
         /// Scenario files or folders.

@@ -198,7 +198,11 @@ fn prepare_prints_a_summary_and_the_keys_only_on_request() {
     assert_eq!(text(&o.stdout), "", "no key list by default");
     assert!(err.contains(&format!("prepare: 2 scenes, 2 references in {}, 0 failed", cache.display())), "{err}");
     assert!(err.contains("--print-keys"), "{err}");
-    assert_eq!(std::fs::read_dir(&cache).unwrap().count(), 2, "both entries stored");
+    let json = |d: &std::path::Path| {
+        std::fs::read_dir(d).unwrap().flatten().filter(|e| e.path().extension().is_some_and(|x| x == "json")).count()
+    };
+    assert_eq!(json(&cache), 2, "both reference entries stored");
+    assert_eq!(std::fs::read_dir(cache.join("scenes")).unwrap().count(), 2, "both scene files stored");
     let o = s2sim(&["prepare", p(&a), p(&b), "--cache", p(&cache), "--print-keys"]);
     let keys = text(&o.stdout);
     let lines: Vec<&str> = keys.lines().collect();

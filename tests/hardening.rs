@@ -413,8 +413,10 @@ fn prepare_the_same_scene_twice_on_two_threads_and_quote_tokens() {
         assert_eq!(&r[0], "comma, \"quote\"\nnewline");
         assert_eq!(&r[3], "");
     }
-    let entries = std::fs::read_dir(&cache).unwrap().flatten().count();
-    assert_eq!(entries, 1, "one entry, no temp files left");
+    let entries = std::fs::read_dir(&cache).unwrap().flatten().filter(|e| e.path() != cache.join("scenes")).count();
+    assert_eq!(entries, 1, "one reference entry, no temp files left");
+    let scenes = std::fs::read_dir(cache.join("scenes")).unwrap().flatten().count();
+    assert_eq!(scenes, 1, "one scene entry (six times the same bytes), no temp files left");
 }
 
 #[test]
@@ -425,7 +427,7 @@ fn a_tampered_cache_entry_is_not_trusted() {
     let plain = s2sim(&[os("score"), scene.as_os_str()]);
     let o = s2sim(&[os("prepare"), os("--cache"), cache.as_os_str(), scene.as_os_str()]);
     assert_eq!(o.status.code(), Some(0));
-    let entry = std::fs::read_dir(&cache).unwrap().flatten().next().unwrap().path();
+    let entry = std::fs::read_dir(&cache).unwrap().flatten().map(|e| e.path()).find(|p| p.is_file()).unwrap();
     let mut v: Value = serde_json::from_slice(&std::fs::read(&entry).unwrap()).unwrap();
     for (field, value) in [("weighted_progress_m", 1e308), ("raw_progress_m", 1e308), ("nc", 0.75)] {
         let mut t = v.clone();

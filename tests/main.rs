@@ -24,6 +24,7 @@ mod reactive_rerun;
 mod real_data;
 mod reference_cache;
 mod report;
+mod scene_cache;
 mod viewer;
 mod viewer_disabled;
 mod vocabulary;

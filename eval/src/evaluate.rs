@@ -163,9 +163,20 @@ pub fn evaluate_scene_cached(
     scenario: &Scenario,
     cache: Option<&ReferenceCache>,
 ) -> Result<SceneEvaluation, EvalError> {
+    evaluate_scene_keyed(scenario, cache, None)
+}
+
+/// [`evaluate_scene_cached`] given the scene's reference key when it is known ([`crate::inputs::LoadedScene`]:
+/// the prepared-scene cache stores it), so that the scene is not hashed again. `key` must be
+/// [`scene_key`]`(scenario)`.
+pub fn evaluate_scene_keyed(
+    scenario: &Scenario,
+    cache: Option<&ReferenceCache>,
+    key: Option<&str>,
+) -> Result<SceneEvaluation, EvalError> {
     let prepared = prepare(scenario).map_err(|e| EvalError::scene(e.to_string()))?;
     let ctx = scene_context(scenario, &prepared)?;
-    let key = cache.map(|_| scene_key(scenario));
+    let key = cache.map(|_| key.map_or_else(|| scene_key(scenario), str::to_owned));
     let cached = cache.zip(key.as_ref()).and_then(|(c, k)| c.get(k));
     let reference = match cached {
         Some(entry) => {
@@ -228,6 +239,16 @@ pub fn scene_rows_observed(
     cache: Option<&ReferenceCache>,
     observer: Option<SceneObserver>,
 ) -> Vec<Row> {
+    scene_rows_keyed(scenario, None, cache, observer)
+}
+
+/// [`scene_rows_observed`] given the scene's reference key when known ([`evaluate_scene_keyed`]).
+pub fn scene_rows_keyed(
+    scenario: &Scenario,
+    key: Option<&str>,
+    cache: Option<&ReferenceCache>,
+    observer: Option<SceneObserver>,
+) -> Vec<Row> {
     if scenario.candidates.is_empty() {
         return vec![Row::invalid(
             &scenario.token,
@@ -235,7 +256,7 @@ pub fn scene_rows_observed(
             EvalError::scene("candidates: the scene has no candidate trajectory"),
         )];
     }
-    match evaluate_scene_cached(scenario, cache) {
+    match evaluate_scene_keyed(scenario, cache, key) {
         Ok(ev) => {
             if let Some(observe) = observer {
                 observe(scenario, &ev);

@@ -261,6 +261,67 @@ pub fn load_all_with(path: &Path, images: Images) -> Result<Vec<Scenario>, EvalE
         .collect()
 }
 
+/// A scene as loaded, with its EP-reference cache key ([`crate::reference_cache::scene_key`]) when loading went
+/// through a cache (the prepared-scene cache stores it, so a cached run hashes no scene).
+#[derive(Clone, Debug)]
+pub struct LoadedScene {
+    pub scenario: Scenario,
+    pub reference_key: Option<String>,
+}
+
+/// [`load_all_with`] through the prepared-scene cache of `cache` ([`crate::scene_cache`]): a file whose bytes
+/// the cache knows is not parsed; any other file is read as without a cache and, when every scene of it is
+/// valid, stored. Scenes, errors and their messages are the same either way (a file that fails is always read
+/// by [`load_all_with`], which names what is wrong); without a cache this is [`load_all_with`].
+pub fn load_all_cached(
+    path: &Path,
+    images: Images,
+    cache: Option<&crate::reference_cache::ReferenceCache>,
+) -> Result<Vec<LoadedScene>, EvalError> {
+    use crate::scene_cache::{file_key, CachedLoad, CachedScene, FileKind};
+    let uncached = || {
+        load_all_with(path, images)
+            .map(|v| v.into_iter().map(|scenario| LoadedScene { scenario, reference_key: None }).collect())
+    };
+    let Some(cache) = cache else { return uncached() };
+    let Ok(bytes) = sim::limits::read_file(path) else { return uncached() };
+    let kind = if is_mcap_file(path) { FileKind::Mcap } else { FileKind::Json };
+    let key = file_key(kind, &bytes);
+    if let Ok(hit) = cache.scenes().get(&key) {
+        let mut out = Vec::with_capacity(hit.len());
+        for CachedLoad { mut scenario, reference_key } in hit {
+            camera_images(&mut scenario, path, images)?;
+            out.push(LoadedScene { scenario, reference_key: Some(reference_key) });
+        }
+        return Ok(out);
+    }
+    let raws: Option<Vec<sim::format::RawScenario>> = match kind {
+        FileKind::Json => sim::format::parse_raw(&bytes).ok().map(|r| vec![r]),
+        FileKind::Mcap => scenarios::mcap_io::read_scenes_from(&bytes)
+            .ok()
+            .and_then(|ms| ms.iter().map(|m| sim::format::parse_raw(&m.json).ok()).collect()),
+    };
+    let Some(raws) = raws else { return uncached() };
+    let mut stored = Vec::with_capacity(raws.len());
+    let mut out = Vec::with_capacity(raws.len());
+    for raw in raws {
+        let mut keep = raw.clone();
+        keep.drop_ignored();
+        let Ok(mut scenario) = raw.into_scenario() else { return uncached() };
+        if camera_images(&mut scenario, path, images).is_err() {
+            return uncached();
+        }
+        let reference_key = crate::reference_cache::scene_key(&scenario);
+        stored.push(CachedScene { raw: keep, reference_key: reference_key.clone() });
+        out.push(LoadedScene { scenario, reference_key: Some(reference_key) });
+    }
+    // A cache that cannot be written only costs time later; the scenes are unaffected.
+    if let Err(e) = cache.scenes().put(&key, &stored) {
+        eprintln!("warning: scene cache not written for {}: {e}", path.display());
+    }
+    Ok(out)
+}
+
 /// The token used for rows of a file that could not be read: its stem.
 pub fn fallback_token(path: &Path) -> String {
     path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| path.display().to_string())

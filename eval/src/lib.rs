@@ -9,6 +9,7 @@
 //! | prepare a scene once, score many trajectories against it | [`evaluate::evaluate_scene`], [`evaluate::scene_rows`]; many proposals: [`vocabulary::plan_scene`] then [`vocabulary::score_planned`] |
 //! | batch over files, in input order, on a rayon pool | [`run::score_inputs`], [`run::score_paths`] |
 //! | the EP reference (PDM-Closed) cached across runs | [`reference_cache::ReferenceCache`] |
+//! | scene files cached in binary across runs (no JSON parsing) | [`scene_cache::SceneCache`] (inside the reference cache's folder) |
 //! | planners and submissions as candidates | [`plan`], [`submission`] |
 //! | NAVSIM's metric caches and its result CSV | [`navsim_cache`], [`navsim_csv`] |
 //! | rows out (CSV, JSON) | [`report::render`] |
@@ -33,6 +34,7 @@ pub mod progress;
 pub mod reference_cache;
 pub mod report;
 pub mod run;
+pub mod scene_cache;
 pub mod submission;
 pub mod vocabulary;
 

@@ -17,8 +17,8 @@ use sim::Scenario;
 use planner::{plan_scenario, Planner};
 
 use crate::error::EvalError;
-use crate::evaluate::{scene_rows_observed, Row, SceneObserver};
-use crate::inputs::{fallback_token, load_all, Input};
+use crate::evaluate::{scene_rows_keyed, Row, SceneObserver};
+use crate::inputs::{fallback_token, load_all_cached, Images, Input, LoadedScene};
 use crate::reference_cache::ReferenceCache;
 use crate::submission::{Submission, SubmittedTrajectory};
 
@@ -51,21 +51,34 @@ pub fn plan_one(planner: &dyn Planner, scenario: &Scenario) -> Result<Trajectory
 
 /// The rows of one scene with its candidates taken from `source`.
 pub fn scene_rows_from(
-    mut scenario: Scenario,
+    scenario: Scenario,
     source: CandidateSource,
     cache: Option<&ReferenceCache>,
     observer: Option<SceneObserver>,
 ) -> Vec<Row> {
+    scene_rows_from_loaded(LoadedScene { scenario, reference_key: None }, source, cache, observer)
+}
+
+/// [`scene_rows_from`] for a loaded scene (its reference key, when known, spares hashing it).
+pub fn scene_rows_from_loaded(
+    loaded: LoadedScene,
+    source: CandidateSource,
+    cache: Option<&ReferenceCache>,
+    observer: Option<SceneObserver>,
+) -> Vec<Row> {
+    let LoadedScene { mut scenario, reference_key } = loaded;
+    let key = reference_key.as_deref();
     let trajectory = match source {
-        CandidateSource::Files => return scene_rows_observed(&scenario, cache, observer),
+        CandidateSource::Files => return scene_rows_keyed(&scenario, key, cache, observer),
         CandidateSource::Planner(p) => plan_one(p, &scenario),
         CandidateSource::Submission(s) => s.trajectory_for(&scenario.token),
     };
     let name = source.candidate_name().expect("planner or submission").to_string();
     match trajectory {
         Ok(trajectory) => {
+            // The reference key leaves the candidates out, so it still holds.
             scenario.candidates = vec![Candidate { name, trajectory }];
-            scene_rows_observed(&scenario, cache, observer)
+            scene_rows_keyed(&scenario, key, cache, observer)
         }
         Err(e) => vec![Row::invalid(&scenario.token, name, e)],
     }
@@ -79,6 +92,17 @@ pub fn map_scenes<T: Send>(
     problem: &(dyn Fn(String, EvalError) -> T + Sync),
     per_scene: &(dyn Fn(Scenario) -> Vec<T> + Sync),
 ) -> Vec<T> {
+    map_loaded_scenes(inputs, None, on_done, problem, &|l| per_scene(l.scenario))
+}
+
+/// [`map_scenes`] loading through `cache`'s prepared-scene cache ([`load_all_cached`], images decoded).
+pub fn map_loaded_scenes<T: Send>(
+    inputs: &[Input],
+    cache: Option<&ReferenceCache>,
+    on_done: &(dyn Fn() + Sync),
+    problem: &(dyn Fn(String, EvalError) -> T + Sync),
+    per_scene: &(dyn Fn(LoadedScene) -> Vec<T> + Sync),
+) -> Vec<T> {
     let per_input: Vec<Vec<T>> = inputs
         .par_iter()
         .map(|input| {
@@ -86,7 +110,7 @@ pub fn map_scenes<T: Send>(
                 Input::Problem { path, error } => {
                     vec![problem(fallback_token(path), EvalError::input(error.clone()).in_file(path))]
                 }
-                Input::File(path) => match load_all(path) {
+                Input::File(path) => match load_all_cached(path, Images::Decode, cache) {
                     Ok(scenes) => scenes.into_par_iter().flat_map_iter(per_scene).collect(),
                     Err(e) => vec![problem(fallback_token(path), e)],
                 },
@@ -111,8 +135,9 @@ pub fn score_inputs_from(
         .par_iter()
         .map(|input| {
             let one = std::slice::from_ref(input);
-            let rows = map_scenes(one, &|| {}, &|token, e| Row::invalid(token, name.clone(), e), &|s| {
-                scene_rows_from(s, source, cache, observer)
+            let problem = |token, e| Row::invalid(token, name.clone(), e);
+            let rows = map_loaded_scenes(one, cache, &|| {}, &problem, &|s| {
+                scene_rows_from_loaded(s, source, cache, observer)
             });
             on_done();
             crate::run::name_the_file(input, rows)

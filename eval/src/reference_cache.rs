@@ -6,13 +6,16 @@
 //! trajectory. The key is the SHA-256 of the s2sim version and of everything in the scene except its candidates
 //! (ego, vehicle, map, traffic lights, agents, reference mode), so a cache entry is invalidated — simply not found —
 //! whenever any of those or the s2sim version changes; adding or changing candidates keeps it valid.
-//! Entries are written atomically; a corrupt entry is ignored and rewritten.
+//! Entries are written atomically; a corrupt entry is ignored and rewritten. The same folder holds the
+//! prepared-scene cache ([`crate::scene_cache`], `DIR/scenes/`), which also stores each scene's key.
 
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use sim::scenario::{Reference, Scenario, Trajectory};
+
+use crate::scene_cache::SceneCache;
 
 /// Schema id of a cache entry.
 pub const CACHE_SCHEMA: &str = "s2sim-reference-cache/1";
@@ -155,17 +158,23 @@ pub fn scene_key(s: &Scenario) -> String {
     h.0.finalize().iter().map(|b| format!("{b:02x}")).collect()
 }
 
-/// A folder of cache entries.
+/// A folder of cache entries, with the prepared-scene cache in its `scenes/` folder.
 #[derive(Clone, Debug)]
 pub struct ReferenceCache {
     dir: PathBuf,
+    scenes: SceneCache,
 }
 
 impl ReferenceCache {
-    /// Opens (creating) the cache folder.
+    /// Opens (creating) the cache folder and its `scenes/` folder.
     pub fn open(dir: &Path) -> std::io::Result<Self> {
         std::fs::create_dir_all(dir)?;
-        Ok(ReferenceCache { dir: dir.to_path_buf() })
+        Ok(ReferenceCache { dir: dir.to_path_buf(), scenes: SceneCache::open(dir)? })
+    }
+
+    /// The prepared-scene cache of this folder (scene files in binary, [`crate::scene_cache`]).
+    pub fn scenes(&self) -> &SceneCache {
+        &self.scenes
     }
 
     fn path(&self, key: &str) -> PathBuf {

@@ -5,8 +5,8 @@ use std::path::PathBuf;
 use rayon::prelude::*;
 
 use crate::error::EvalError;
-use crate::evaluate::{scene_rows_observed, Row, SceneObserver};
-use crate::inputs::{collect, fallback_token, load_all_with, Images, Input};
+use crate::evaluate::{scene_rows_keyed, Row, SceneObserver};
+use crate::inputs::{collect, fallback_token, load_all_cached, Images, Input, LoadedScene};
 use crate::reference_cache::{CachedReference, ReferenceCache};
 
 /// Scores every input on the current rayon pool; `on_done` is called once per input (for progress bars).
@@ -29,11 +29,12 @@ pub fn score_inputs_observed(
                     vec![Row::invalid(fallback_token(path), "*", EvalError::input(error.clone()).in_file(path))]
                 }
                 // Scoring a scene's own candidates never looks at its pixels: image headers are checked only.
-                Input::File(path) => match load_all_with(path, Images::CheckHeaders) {
+                Input::File(path) => match load_all_cached(path, Images::CheckHeaders, cache) {
                     // One file may hold several scenes (MCAP): score them in parallel, rows in file order.
-                    Ok(scenes) => {
-                        scenes.par_iter().flat_map_iter(|s| scene_rows_observed(s, cache, observer)).collect()
-                    }
+                    Ok(scenes) => scenes
+                        .par_iter()
+                        .flat_map_iter(|s| scene_rows_keyed(&s.scenario, s.reference_key.as_deref(), cache, observer))
+                        .collect(),
                     Err(e) => vec![Row::invalid(fallback_token(path), "*", e)],
                 },
             };
@@ -80,7 +81,8 @@ pub fn score_paths(paths: &[PathBuf], threads: usize) -> Result<Vec<Row>, rayon:
     Ok(pool.install(|| score_inputs(&inputs, None, &|| {})))
 }
 
-/// Computes and stores each scene's reference: one `(token, entry or error)` per scene, in input order.
+/// Computes and stores each scene's reference: one `(token, entry or error)` per scene, in input order. Scene
+/// files are stored in the prepared-scene cache on the way ([`load_all_cached`]).
 pub fn prepare_inputs(
     inputs: &[Input],
     cache: &ReferenceCache,
@@ -93,13 +95,13 @@ pub fn prepare_inputs(
                 Input::Problem { path, error } => {
                     vec![(fallback_token(path), Err(EvalError::input(error.clone()).in_file(path)))]
                 }
-                Input::File(path) => match load_all_with(path, Images::CheckHeaders) {
+                Input::File(path) => match load_all_cached(path, Images::CheckHeaders, Some(cache)) {
                     Err(e) => vec![(fallback_token(path), Err(e))],
                     Ok(scenes) => scenes
                         .par_iter()
-                        .map(|scenario| {
-                            let r = evaluate_reference(scenario, cache).map_err(|e| e.in_file(path));
-                            (scenario.token.clone(), r)
+                        .map(|s| {
+                            let r = evaluate_reference(s, cache).map_err(|e| e.in_file(path));
+                            (s.scenario.token.clone(), r)
                         })
                         .collect(),
                 },
@@ -111,8 +113,9 @@ pub fn prepare_inputs(
     per_input.into_iter().flatten().collect()
 }
 
-fn evaluate_reference(scenario: &sim::Scenario, cache: &ReferenceCache) -> Result<CachedReference, EvalError> {
-    let key = crate::reference_cache::scene_key(scenario);
+fn evaluate_reference(loaded: &LoadedScene, cache: &ReferenceCache) -> Result<CachedReference, EvalError> {
+    let scenario = &loaded.scenario;
+    let key = loaded.reference_key.clone().unwrap_or_else(|| crate::reference_cache::scene_key(scenario));
     if let Some(entry) = cache.get(&key) {
         return Ok(entry);
     }

@@ -21,7 +21,7 @@ use sim::Pose2;
 
 use crate::error::EvalError;
 use crate::evaluate::{compute_reference, scene_context, simulate_trajectory};
-use crate::inputs::{load_all_with, Images, Input};
+use crate::inputs::{load_all_cached, Images, Input};
 use crate::reference_cache::{scene_key, ReferenceCache};
 
 /// The vocabulary's proposals.
@@ -201,9 +201,18 @@ pub struct ScenePlan {
 
 /// Prepares `scenario` and computes (or takes from `cache`) its EP reference.
 pub fn plan_scene(scenario: &Scenario, cache: Option<&ReferenceCache>) -> Result<ScenePlan, EvalError> {
+    plan_scene_keyed(scenario, cache, None)
+}
+
+/// [`plan_scene`] given the scene's reference key when known (it must be [`scene_key`]`(scenario)`).
+pub fn plan_scene_keyed(
+    scenario: &Scenario,
+    cache: Option<&ReferenceCache>,
+    key: Option<&str>,
+) -> Result<ScenePlan, EvalError> {
     let prepared = sim::prepare::prepare(scenario).map_err(|e| EvalError::scene(e.to_string()))?;
     let ctx = scene_context(scenario, &prepared)?;
-    let key = cache.map(|_| scene_key(scenario));
+    let key = cache.map(|_| key.map_or_else(|| scene_key(scenario), str::to_owned));
     let reference = match cache.zip(key.as_ref()).and_then(|(c, k)| c.get(k)) {
         Some(entry) => entry.weighted_progress_m,
         None => {
@@ -434,13 +443,15 @@ pub fn score_inputs<'a>(
                     result: Err(EvalError::input(error.clone()).in_file(path)),
                 }]
             }
-            Input::File(path) => match load_all_with(path, Images::CheckHeaders) {
+            Input::File(path) => match load_all_cached(path, Images::CheckHeaders, cache) {
                 Err(e) => vec![SceneScores { token: crate::inputs::fallback_token(path), result: Err(e) }],
                 Ok(scenes) => scenes
                     .iter()
-                    .map(|s| SceneScores {
-                        token: s.token.clone(),
-                        result: score_proposals(s, &vocabulary.proposals, cache).map_err(|e| e.in_file(path)),
+                    .map(|l| {
+                        let s = &l.scenario;
+                        let result = plan_scene_keyed(s, cache, l.reference_key.as_deref())
+                            .and_then(|plan| score_planned(s, &plan, &vocabulary.proposals));
+                        SceneScores { token: s.token.clone(), result: result.map_err(|e| e.in_file(path)) }
                     })
                     .collect(),
             },

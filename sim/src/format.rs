@@ -367,24 +367,36 @@ fn finite(field: impl FnOnce() -> String, v: f64) -> Result<f64> {
     }
 }
 
-fn points(field: &str, pts: &[[f64; 2]]) -> Result<Vec<Point>> {
+/// `field` names the points' field; it is formatted only when a point is bad.
+fn points(field: impl Fn() -> String, pts: &[[f64; 2]]) -> Result<Vec<Point>> {
     pts.iter()
         .enumerate()
         .map(|(i, p)| {
-            finite(|| format!("{field}[{i}][0]"), p[0])?;
-            finite(|| format!("{field}[{i}][1]"), p[1])?;
+            finite(|| format!("{}[{i}][0]", field()), p[0])?;
+            finite(|| format!("{}[{i}][1]", field()), p[1])?;
             Ok(Point::new(p[0], p[1]))
         })
         .collect()
 }
 
-fn polygon(field: &str, pts: &[[f64; 2]]) -> Result<Polygon> {
+/// How much of a polygon's validity [`RawScenario::into_scenario_with`] checks.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RingChecks {
+    /// Every check ([`Polygon::new`]): a file read for the first time.
+    Full,
+    /// Every check but the scan for crossing edges ([`Polygon::new_known_simple`]), for a scene that passed
+    /// [`RingChecks::Full`] with this same s2sim before (the prepared-scene cache stores only such scenes).
+    KnownSimple,
+}
+
+/// `field` names the polygon; it is formatted only when the polygon is bad.
+fn polygon(field: impl Fn() -> String, pts: &[[f64; 2]], checks: RingChecks) -> Result<Polygon> {
     if pts.is_empty() {
-        return Err(FormatError::new(field, "polygon is empty"));
+        return Err(FormatError::new(field(), "polygon is empty"));
     }
     if pts.len() > crate::limits::MAX_POLYGON_VERTICES {
         return Err(FormatError::new(
-            field,
+            field(),
             format!(
                 "polygon has {} vertices, more than the limit of {}",
                 pts.len(),
@@ -392,15 +404,19 @@ fn polygon(field: &str, pts: &[[f64; 2]]) -> Result<Polygon> {
             ),
         ));
     }
-    let ring = points(field, pts)?;
-    Polygon::new(ring).map_err(|e| FormatError::new(field, e.to_string()))
+    let ring = points(&field, pts)?;
+    match checks {
+        RingChecks::Full => Polygon::new(ring),
+        RingChecks::KnownSimple => Polygon::new_known_simple(ring),
+    }
+    .map_err(|e| FormatError::new(field(), e.to_string()))
 }
 
-fn speed_limit(field: &str, v: Option<f64>) -> Result<Option<f64>> {
+fn speed_limit(field: impl FnOnce() -> String, v: Option<f64>) -> Result<Option<f64>> {
     match v {
         None => Ok(None),
         Some(s) if s.is_finite() && s >= 0.0 => Ok(Some(s)),
-        Some(s) => Err(FormatError::new(field, format!("speed limit must be finite and ≥ 0, got {s}"))),
+        Some(s) => Err(FormatError::new(field(), format!("speed limit must be finite and ≥ 0, got {s}"))),
     }
 }
 
@@ -642,7 +658,7 @@ fn map_form(raw: RawMap) -> Result<MapForm> {
     }
 }
 
-fn build_map(raw: RawMap) -> Result<Map> {
+fn build_map(raw: RawMap, checks: RingChecks) -> Result<Map> {
     let map_err = |e: crate::map::MapError| {
         let s = e.to_string();
         match s.split_once(": ") {
@@ -654,22 +670,23 @@ fn build_map(raw: RawMap) -> Result<Map> {
         MapForm::Full(m) => {
             let mut roadblocks = Vec::with_capacity(m.roadblocks.len());
             for (ri, rb) in m.roadblocks.into_iter().enumerate() {
-                let f = format!("map.roadblocks[{ri}]");
+                // Field names are formatted only for an error.
+                let f = || format!("map.roadblocks[{ri}]");
                 let mut lanes = Vec::with_capacity(rb.lanes.len());
-                short_str(|| format!("{f}.id"), &rb.id)?;
+                short_str(|| format!("{}.id", f()), &rb.id)?;
                 for (li, l) in rb.lanes.into_iter().enumerate() {
-                    let lf = format!("{f}.lanes[{li}]");
-                    short_str(|| format!("{lf}.id"), &l.id)?;
+                    let lf = || format!("{}.lanes[{li}]", f());
+                    short_str(|| format!("{}.id", lf()), &l.id)?;
                     lanes.push(LaneInput {
-                        polygon: polygon(&format!("{lf}.polygon"), &l.polygon)?,
-                        centerline: points(&format!("{lf}.centerline"), &l.centerline)?,
-                        speed_limit_mps: speed_limit(&format!("{lf}.speed_limit_mps"), l.speed_limit_mps)?,
+                        polygon: polygon(|| format!("{}.polygon", lf()), &l.polygon, checks)?,
+                        centerline: points(|| format!("{}.centerline", lf()), &l.centerline)?,
+                        speed_limit_mps: speed_limit(|| format!("{}.speed_limit_mps", lf()), l.speed_limit_mps)?,
                         outgoing: l.outgoing,
                         id: l.id,
                     });
                 }
                 roadblocks.push(RoadblockInput {
-                    polygon: polygon(&format!("{f}.polygon"), &rb.polygon)?,
+                    polygon: polygon(|| format!("{}.polygon", f()), &rb.polygon, checks)?,
                     id: rb.id,
                     connector: rb.connector,
                     lanes,
@@ -679,7 +696,8 @@ fn build_map(raw: RawMap) -> Result<Map> {
                 v.into_iter()
                     .enumerate()
                     .map(|(i, a)| {
-                        Ok(Area { polygon: polygon(&format!("map.{name}[{i}].polygon"), &a.polygon)?, id: a.id })
+                        let field = || format!("map.{name}[{i}].polygon");
+                        Ok(Area { polygon: polygon(field, &a.polygon, checks)?, id: a.id })
                     })
                     .collect()
             };
@@ -701,7 +719,7 @@ fn build_map(raw: RawMap) -> Result<Map> {
             let mut intersections = Vec::new();
             let mut carparks = Vec::new();
             for (i, a) in m.drivable_areas.into_iter().enumerate() {
-                let p = polygon(&format!("map.drivable_areas[{i}].polygon"), &a.polygon)?;
+                let p = polygon(|| format!("map.drivable_areas[{i}].polygon"), &a.polygon, checks)?;
                 match a.kind {
                     RawAreaType::Roadblock => {
                         if road.is_some() {
@@ -720,8 +738,8 @@ fn build_map(raw: RawMap) -> Result<Map> {
             let lane = LaneInput {
                 id: "route_lane".into(),
                 polygon: road.clone(),
-                centerline: points("map.route_centerline", &m.route_centerline)?,
-                speed_limit_mps: speed_limit("map.speed_limit_mps", m.speed_limit_mps)?,
+                centerline: points(|| "map.route_centerline".into(), &m.route_centerline)?,
+                speed_limit_mps: speed_limit(|| "map.speed_limit_mps".into(), m.speed_limit_mps)?,
                 outgoing: Vec::new(),
             };
             let rb = RoadblockInput { id: "route_rb".into(), connector: false, polygon: road, lanes: vec![lane] };
@@ -743,8 +761,24 @@ fn history(field: &str, h: &[[f64; 3]]) -> Result<Vec<Pose2>> {
 }
 
 impl RawScenario {
+    /// Drops what [`RawScenario::into_scenario`] never reads (`category`, `description`, `seed`, `source` but its
+    /// ego history), so that a stored copy (the prepared-scene cache) holds only what makes the scene.
+    pub fn drop_ignored(&mut self) {
+        self.category = None;
+        self.description = None;
+        self.seed = None;
+        if let Some(src) = &mut self.source {
+            src.other.clear();
+        }
+    }
+
     /// Validates the raw file into a [`Scenario`].
     pub fn into_scenario(self) -> Result<Scenario> {
+        self.into_scenario_with(RingChecks::Full)
+    }
+
+    /// [`RawScenario::into_scenario`] with a choice of polygon checks (every other value is checked either way).
+    pub fn into_scenario_with(self, checks: RingChecks) -> Result<Scenario> {
         let native = match self.schema.as_str() {
             NATIVE_SCHEMA => true,
             ORACLE_SCHEMA => false,
@@ -780,7 +814,7 @@ impl RawScenario {
         };
         let vehicle = self.vehicle.unwrap_or_default();
         vehicle.validate().map_err(|m| FormatError::new("vehicle", m.to_string()))?;
-        let map = build_map(self.map)?;
+        let map = build_map(self.map, checks)?;
         let agents = self.agents.validate(native)?;
 
         let mut candidates = Vec::new();
@@ -953,5 +987,45 @@ mod tests {
         let e = parse_scenario(with(&cam("cam_f0", 1545.0).replace("\"image\": \"cam_f0.png\", ", "")).as_bytes())
             .unwrap_err();
         assert!(e.field.starts_with("cameras[0]"), "{e}");
+    }
+
+    /// `KnownSimple` leaves out the crossing scan only: a bow-tie road passes it (the cache stores only rings that
+    /// passed `Full`), while every other check of a polygon and of the rest of the scene still applies.
+    #[test]
+    fn known_simple_rings_skip_the_crossing_scan_only() {
+        let bowtie = MINIMAL.replace("[[-50,-5],[100,-5],[100,5],[-50,5]]", "[[-50,-5],[100,9],[100,-5],[-50,5]]");
+        let raw = || parse_raw(bowtie.as_bytes()).unwrap();
+        let e = raw().into_scenario_with(RingChecks::Full).unwrap_err();
+        assert_eq!(e.field, "map.drivable_areas[0].polygon");
+        assert!(e.message.contains("cross"), "{e}");
+        assert!(raw().into_scenario_with(RingChecks::KnownSimple).is_ok());
+        let flat = MINIMAL.replace("[[-50,-5],[100,-5],[100,5],[-50,5]]", "[[-50,0],[100,0],[0,0]]");
+        let e = parse_raw(flat.as_bytes()).unwrap().into_scenario_with(RingChecks::KnownSimple).unwrap_err();
+        assert!(e.message.contains("zero area"), "{e}");
+        let bad_vx = MINIMAL.replace("\"vx\": 1", "\"vx\": 1e300");
+        let e = parse_raw(bad_vx.as_bytes()).unwrap().into_scenario_with(RingChecks::KnownSimple).unwrap_err();
+        assert_eq!(e.field, "ego.vx");
+        let good = parse_raw(MINIMAL.as_bytes()).unwrap();
+        let a = good.clone().into_scenario_with(RingChecks::KnownSimple).unwrap();
+        let b = good.into_scenario().unwrap();
+        assert_eq!(format!("{a:?}"), format!("{b:?}"));
+    }
+
+    #[test]
+    fn dropping_ignored_fields_changes_no_scene() {
+        let rich = MINIMAL.replacen(
+            "\"name\": \"t\",",
+            "\"name\": \"t\", \"category\": \"c\", \"description\": \"d\", \"seed\": [1],
+             \"source\": {\"ego_history_xyh_2hz\": [[-1, 0, 0], [0, 0, 0]], \"log\": \"x\"},",
+            1,
+        );
+        let mut raw = parse_raw(rich.as_bytes()).unwrap();
+        let full = raw.clone().into_scenario().unwrap();
+        raw.drop_ignored();
+        assert!(raw.category.is_none() && raw.description.is_none() && raw.seed.is_none());
+        assert!(raw.source.as_ref().unwrap().other.is_empty());
+        let dropped = raw.into_scenario().unwrap();
+        assert_eq!(dropped.ego_history.len(), 2);
+        assert_eq!(format!("{dropped:?}"), format!("{full:?}"));
     }
 }

@@ -9,6 +9,8 @@
 //! Boxes (ego and agents) are [`Quad`]s; their intersection test runs on parry's convex polygons (GJK) in f64,
 //! because a third of the scenes sit at UTM-scale coordinates.
 
+use std::sync::OnceLock;
+
 use nalgebra::{Point2, Vector2};
 use parry2d_f64::math::{Pose, Vector};
 use parry2d_f64::shape::ConvexPolygon;
@@ -132,15 +134,31 @@ pub fn segment_segment_distance(a: &Point, b: &Point, c: &Point, d: &Point) -> f
 }
 
 /// A simple polygon without holes; the ring is stored without the closing point.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone)]
 pub struct Polygon {
     ring: Vec<Point>,
     aabb: Aabb,
     /// The edges bucketed by horizontal strips of the bounding box: strip k holds every edge whose closed y-range
     /// meets the strip's closed y-range, so a point only visits the edges that can matter to it. Within a strip
     /// the edges are sorted by their larger x, decreasing, so that the crossing count stops at the first edge
-    /// wholly left of the point (every later one is too).
-    strips: Vec<Vec<StripEdge>>,
+    /// wholly left of the point (every later one is too). Built on the first point test: most polygons of a map
+    /// are never tested (they lie outside the drivable map or far from the ego), and the strips are a function of
+    /// the ring alone, so whichever thread builds them builds the same.
+    strips: OnceLock<Vec<Vec<StripEdge>>>,
+}
+
+/// Equal rings (the strips follow from the ring).
+impl PartialEq for Polygon {
+    fn eq(&self, other: &Polygon) -> bool {
+        self.ring == other.ring
+    }
+}
+
+/// The ring and its box (the strips follow from the ring).
+impl std::fmt::Debug for Polygon {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Polygon").field("ring", &self.ring).field("aabb", &self.aabb).finish()
+    }
 }
 
 /// One edge of a strip, its end points copied in (no index arithmetic in the crossing count).
@@ -177,18 +195,29 @@ impl Polygon {
             ring.pop();
         }
         let aabb = Aabb::from_points(ring.iter());
-        let strips = build_strips(&ring, &aabb);
-        Polygon { ring, aabb, strips }
+        Polygon { ring, aabb, strips: OnceLock::new() }
     }
 
-    /// The strip holding height `y` (clamped into range).
+    /// The strips, built on first use.
     #[inline]
-    fn strip_of(&self, y: f64) -> usize {
-        strip_index(y, &self.aabb, self.strips.len())
+    fn strips(&self) -> &[Vec<StripEdge>] {
+        self.strips.get_or_init(|| build_strips(&self.ring, &self.aabb))
     }
 
     /// Builds and validates a polygon: ≥ 3 finite vertices, non-zero area, no two non-adjacent edges crossing.
     pub fn new(ring: Vec<Point>) -> Result<Polygon, PolygonError> {
+        let poly = Polygon::new_known_simple(ring)?;
+        match poly.self_intersection_checked() {
+            Ok(None) => Ok(poly),
+            Ok(Some((i, j))) => Err(PolygonError::SelfIntersecting(i, j)),
+            Err(work) => Err(PolygonError::TooIntricate(poly.ring.len(), work)),
+        }
+    }
+
+    /// [`Polygon::new`] without its scan for crossing edges, for a ring that passed [`Polygon::new`] before (the
+    /// prepared-scene cache stores only rings it accepted): every other check is made (≥ 3 finite vertices,
+    /// non-zero area), so what it returns is as safe to use as any polygon; the scan is the costly part of `new`.
+    pub fn new_known_simple(ring: Vec<Point>) -> Result<Polygon, PolygonError> {
         for (i, p) in ring.iter().enumerate() {
             if !(p.x.is_finite() && p.y.is_finite()) {
                 return Err(PolygonError::NotFinite(i));
@@ -201,11 +230,7 @@ impl Polygon {
         if poly.signed_area() == 0.0 {
             return Err(PolygonError::ZeroArea);
         }
-        match poly.self_intersection_checked() {
-            Ok(None) => Ok(poly),
-            Ok(Some((i, j))) => Err(PolygonError::SelfIntersecting(i, j)),
-            Err(work) => Err(PolygonError::TooIntricate(poly.ring.len(), work)),
-        }
+        Ok(poly)
     }
 
     /// [`Polygon::first_self_intersection`] within a work budget: `Err(budget)` when the grid would have to look at
@@ -326,7 +351,8 @@ impl Polygon {
         // The count is a parity and the early returns depend on one edge each, so the order of the edges does not
         // change the answer.
         let mut crossings = 0usize;
-        for e in &self.strips[self.strip_of(p.y)] {
+        let strips = self.strips();
+        for e in &strips[strip_index(p.y, &self.aabb, strips.len())] {
             if e.max_x < p.x {
                 break;
             }

@@ -149,14 +149,14 @@ impl Map {
         for (ri, rb) in roadblocks.into_iter().enumerate() {
             let mut lanes = Vec::with_capacity(rb.lanes.len());
             for (li, lane) in rb.lanes.into_iter().enumerate() {
-                let field = format!("map.roadblocks[{ri}].lanes[{li}]");
+                let field = || format!("map.roadblocks[{ri}].lanes[{li}]");
                 let mut outgoing = Vec::with_capacity(lane.outgoing.len());
                 for (oi, o) in lane.outgoing.iter().enumerate() {
                     match lane_by_id.get(o) {
                         Some(r) => outgoing.push(*r),
                         None => {
                             return Err(MapError::UnknownLane {
-                                field: format!("{field}.outgoing[{oi}]"),
+                                field: format!("{}.outgoing[{oi}]", field()),
                                 id: o.clone(),
                             })
                         }
@@ -164,7 +164,7 @@ impl Map {
                 }
                 let baseline = Polyline::new(lane.centerline.clone());
                 if lane.centerline.len() < 2 || !(baseline.length() > 0.0) {
-                    return Err(MapError::DegenerateCenterline { field: format!("{field}.centerline") });
+                    return Err(MapError::DegenerateCenterline { field: format!("{}.centerline", field()) });
                 }
                 lanes.push(Lane {
                     id: lane.id,

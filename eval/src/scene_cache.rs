@@ -1,0 +1,274 @@
+//! The prepared-scene cache: a scene file's scenes stored in binary, so that repeated runs skip JSON parsing and
+//! the costly polygon checks.
+//!
+//! With `--cache DIR` (`s2sim prepare`, `s2sim score`), every scene file read successfully is also stored as
+//! `DIR/scenes/<key>.msgpack`; the next run that reads a file with the same bytes takes its scenes from there.
+//!
+//! * **Key**: SHA-256 of the cache schema, the s2sim version, the file's kind (JSON scene or MCAP log) and the
+//!   file's bytes. Any change to the file — a digit, a space — or a new s2sim gives a new key, so an entry is never
+//!   used for a file it was not made from; nothing else (the file's name, time stamp or folder) takes part.
+//! * **Entry**: `MAGIC`, the CRC-32 of the payload and its length (little-endian `u32`, `u64`), then the payload:
+//!   MessagePack (with field names) of the scenes as parsed ([`RawScenario`], fields the reader ignores dropped),
+//!   each with its EP-reference key ([`crate::reference_cache::scene_key`]), so a cached run hashes no scene.
+//! * **Reading** an entry checks everything again except the scan for crossing polygon edges
+//!   ([`RingChecks::KnownSimple`]): only scenes that passed it are stored. Numbers, ids, frames, trajectories and
+//!   the map graph are validated as for a file read afresh, so a damaged or edited entry can give an error or a
+//!   miss, never a panic. An entry that is truncated, fails its CRC, does not decode or does not validate is a
+//!   miss: the file is read afresh and the entry rewritten.
+//! * **Writing** is atomic (temp file, then rename), so a reader sees a whole entry or none.
+//!
+//! Camera images are not in the entry: they are files of their own and are checked (or decoded) on every load,
+//! cached or not.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+use sim::format::{RawScenario, RingChecks};
+use sim::Scenario;
+
+/// Schema id of the entries (part of every key).
+pub const SCENE_CACHE_SCHEMA: &str = "s2sim-scene-cache/1";
+
+/// First bytes of every entry.
+pub const MAGIC: &[u8; 8] = b"s2simSC1";
+
+/// Bytes before the payload: magic, CRC-32, payload length.
+const HEADER_BYTES: usize = 8 + 4 + 8;
+
+/// What kind of file an entry was made from (scenes are read differently from each).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FileKind {
+    /// A scene JSON file (one scene).
+    Json,
+    /// An MCAP log (its scenes in message order).
+    Mcap,
+}
+
+impl FileKind {
+    fn as_str(self) -> &'static str {
+        match self {
+            FileKind::Json => "json",
+            FileKind::Mcap => "mcap",
+        }
+    }
+}
+
+/// One scene of an entry.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CachedScene {
+    /// The scene as parsed (fields the reader ignores dropped).
+    pub raw: RawScenario,
+    /// Its EP-reference cache key.
+    pub reference_key: String,
+}
+
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Payload {
+    schema: String,
+    s2sim_version: String,
+    scenes: Vec<CachedScene>,
+}
+
+/// A scene taken from the cache, validated.
+#[derive(Clone, Debug)]
+pub struct CachedLoad {
+    pub scenario: Scenario,
+    pub reference_key: String,
+}
+
+/// The `scenes/` folder of a cache folder.
+#[derive(Clone, Debug)]
+pub struct SceneCache {
+    dir: PathBuf,
+}
+
+/// The key of a file's entry.
+pub fn file_key(kind: FileKind, bytes: &[u8]) -> String {
+    let mut h = Sha256::new();
+    for part in [SCENE_CACHE_SCHEMA, env!("CARGO_PKG_VERSION"), kind.as_str()] {
+        h.update((part.len() as u64).to_le_bytes());
+        h.update(part.as_bytes());
+    }
+    h.update((bytes.len() as u64).to_le_bytes());
+    h.update(bytes);
+    h.finalize().iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// The entry's bytes for `scenes`.
+pub fn encode(scenes: &[CachedScene]) -> Result<Vec<u8>, rmp_serde::encode::Error> {
+    #[derive(Serialize)]
+    struct PayloadRef<'a> {
+        schema: &'a str,
+        s2sim_version: &'a str,
+        scenes: &'a [CachedScene],
+    }
+    let payload = rmp_serde::to_vec_named(&PayloadRef {
+        schema: SCENE_CACHE_SCHEMA,
+        s2sim_version: env!("CARGO_PKG_VERSION"),
+        scenes,
+    })?;
+    let mut out = Vec::with_capacity(HEADER_BYTES + payload.len());
+    out.extend_from_slice(MAGIC);
+    out.extend_from_slice(&crc32fast::hash(&payload).to_le_bytes());
+    out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+    out.extend_from_slice(&payload);
+    Ok(out)
+}
+
+/// Why an entry was not used (a miss either way; the reason is for tests and diagnostics).
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum EntryError {
+    #[error("not an s2sim scene-cache entry")]
+    Magic,
+    #[error("entry length does not match its header")]
+    Length,
+    #[error("entry fails its CRC-32")]
+    Crc,
+    #[error("entry payload does not decode: {0}")]
+    Decode(String),
+    #[error("entry written by another s2sim or schema")]
+    Version,
+    #[error("entry holds no scene")]
+    Empty,
+    #[error("entry scene {index}: {message}")]
+    Invalid { index: usize, message: String },
+}
+
+/// Decodes and validates an entry's bytes.
+pub fn decode(bytes: &[u8]) -> Result<Vec<CachedLoad>, EntryError> {
+    if bytes.len() < HEADER_BYTES || &bytes[..8] != MAGIC {
+        return Err(EntryError::Magic);
+    }
+    // Both slices have exactly the array's length (the length check above), so the conversions cannot fail.
+    let crc = u32::from_le_bytes(bytes[8..12].try_into().map_err(|_| EntryError::Length)?);
+    let len = u64::from_le_bytes(bytes[12..20].try_into().map_err(|_| EntryError::Length)?);
+    let payload = &bytes[HEADER_BYTES..];
+    if payload.len() as u64 != len {
+        return Err(EntryError::Length);
+    }
+    if crc32fast::hash(payload) != crc {
+        return Err(EntryError::Crc);
+    }
+    let p: Payload =
+        rmp_serde::from_slice(payload).map_err(|e| EntryError::Decode(sim::limits::clip(&e.to_string())))?;
+    if p.schema != SCENE_CACHE_SCHEMA || p.s2sim_version != env!("CARGO_PKG_VERSION") {
+        return Err(EntryError::Version);
+    }
+    if p.scenes.is_empty() {
+        return Err(EntryError::Empty);
+    }
+    p.scenes
+        .into_iter()
+        .enumerate()
+        .map(|(index, c)| {
+            let scenario = c
+                .raw
+                .into_scenario_with(RingChecks::KnownSimple)
+                .map_err(|e| EntryError::Invalid { index, message: e.to_string() })?;
+            Ok(CachedLoad { scenario, reference_key: c.reference_key })
+        })
+        .collect()
+}
+
+impl SceneCache {
+    /// The scene cache inside the cache folder `cache_dir` (its `scenes/` folder, created if missing).
+    pub fn open(cache_dir: &Path) -> std::io::Result<SceneCache> {
+        let dir = cache_dir.join("scenes");
+        std::fs::create_dir_all(&dir)?;
+        Ok(SceneCache { dir })
+    }
+
+    fn path(&self, key: &str) -> PathBuf {
+        self.dir.join(format!("{key}.msgpack"))
+    }
+
+    /// The scenes of the entry `key`, or why there is none usable (missing, unreadable, damaged, stale).
+    pub fn get(&self, key: &str) -> Result<Vec<CachedLoad>, EntryError> {
+        let bytes = sim::limits::read_file(&self.path(key)).map_err(|_| EntryError::Magic)?;
+        decode(&bytes)
+    }
+
+    /// Stores an entry atomically.
+    pub fn put(&self, key: &str, scenes: &[CachedScene]) -> std::io::Result<()> {
+        let bytes = encode(scenes).map_err(std::io::Error::other)?;
+        crate::report::write_atomic(&self.path(key), &bytes)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const SCENE: &str = r#"{"schema": "navsim-v1.1-oracle/1", "name": "t", "category": "c", "seed": {"a": [1, 2]},
+      "source": {"ego_history_xyh_2hz": [[-1, 0, 0], [0, 0, 0]], "anything": {"nested": true}},
+      "ego": {"x": 0, "y": 0, "heading": 0, "vx": 1, "vy": 0, "ax": 0, "ay": 0},
+      "map": {"drivable_areas": [{"id": "road", "type": "roadblock", "polygon": [[-50,-5],[100,-5],[100,5],[-50,5]]}],
+              "route_centerline": [[-50,0],[100,0]], "speed_limit_mps": 10},
+      "agents": {"dt": 0.5, "frames": [[{"id": "a", "type": "vehicle", "x": 10, "y": 0, "heading": 0.1,
+        "length": 4, "width": 2, "height": 1.5, "vx": 1}],[],[],[],[],[],[],[],[],[],[]]},
+      "trajectory": {"interval_length": 0.5, "float32": true,
+        "poses": [[0.5,0,0],[1,0,0],[1.5,0,0],[2,0,0.1],[2.5,0,0],[3,0,0],[3.5,0,0],[4,0,0.3]]},
+      "reference": {"mode": "progress", "raw_progress_m": 4.0}}"#;
+
+    fn cached() -> Vec<CachedScene> {
+        let mut raw = sim::format::parse_raw(SCENE.as_bytes()).unwrap();
+        raw.drop_ignored();
+        vec![CachedScene { raw, reference_key: "k".into() }]
+    }
+
+    #[test]
+    fn an_entry_gives_back_the_scene_read_from_the_file() {
+        let direct = sim::format::parse_scenario(SCENE.as_bytes()).unwrap();
+        let back = decode(&encode(&cached()).unwrap()).unwrap();
+        assert_eq!(back.len(), 1);
+        assert_eq!(back[0].reference_key, "k");
+        let s = &back[0].scenario;
+        assert_eq!(format!("{s:?}"), format!("{direct:?}"));
+    }
+
+    #[test]
+    fn damaged_entries_are_refused_never_trusted() {
+        let good = encode(&cached()).unwrap();
+        assert_eq!(decode(&good[..good.len() - 1]).unwrap_err(), EntryError::Length);
+        assert_eq!(decode(&good[..5]).unwrap_err(), EntryError::Magic);
+        assert_eq!(decode(b"").unwrap_err(), EntryError::Magic);
+        // Every single flipped bit of the payload is caught by the CRC.
+        for i in (HEADER_BYTES..good.len()).step_by(7) {
+            let mut bad = good.clone();
+            bad[i] ^= 0x10;
+            assert_eq!(decode(&bad).unwrap_err(), EntryError::Crc, "byte {i}");
+        }
+        // A payload edited with its CRC mended is validated as a file would be: a non-finite number is refused.
+        let mut raw = cached();
+        raw[0].raw.ego.vx = f64::NAN;
+        let edited = encode(&raw).unwrap();
+        match decode(&edited).unwrap_err() {
+            EntryError::Invalid { index: 0, message } => assert!(message.contains("ego.vx"), "{message}"),
+            e => panic!("{e}"),
+        }
+        // Arbitrary bytes with a valid header decode to an error, not a panic.
+        let mut rng = sim::rng::SplitMix64::new(7);
+        for n in [0usize, 1, 3, 17, 200, 5000] {
+            let junk: Vec<u8> = (0..n).map(|_| rng.next_u64() as u8).collect();
+            let mut e = MAGIC.to_vec();
+            e.extend_from_slice(&crc32fast::hash(&junk).to_le_bytes());
+            e.extend_from_slice(&(junk.len() as u64).to_le_bytes());
+            e.extend_from_slice(&junk);
+            assert!(decode(&e).is_err());
+        }
+    }
+
+    #[test]
+    fn keys_change_with_every_byte_and_with_the_kind() {
+        let a = file_key(FileKind::Json, SCENE.as_bytes());
+        assert_eq!(a.len(), 64);
+        assert_eq!(a, file_key(FileKind::Json, SCENE.as_bytes()));
+        assert_ne!(a, file_key(FileKind::Mcap, SCENE.as_bytes()));
+        let mut b = SCENE.as_bytes().to_vec();
+        b.push(b' ');
+        assert_ne!(a, file_key(FileKind::Json, &b));
+    }
+}

@@ -1,0 +1,137 @@
+//! The prepared-scene cache (`--cache DIR`, `DIR/scenes/`): a cached run gives the same bytes as a fresh one, the
+//! entries are what later runs read, a changed file is read afresh, damaged entries are misses and rewritten, and
+//! files that fail are never stored.
+
+use std::path::{Path, PathBuf};
+
+use s2sim::scene_cache::{file_key, FileKind};
+use serde_json::Value;
+
+use crate::common::{s2sim, TempDir};
+
+fn shipped(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scenarios/scenes").join(format!("{name}.json"))
+}
+
+fn p(path: &Path) -> &str {
+    path.to_str().expect("temp paths are UTF-8")
+}
+
+/// A folder of scenes: five shipped ones, an MCAP log of two scenes, and a file that fails validation.
+fn scene_folder(tmp: &TempDir) -> PathBuf {
+    let dir = tmp.path().join("scenes");
+    std::fs::create_dir_all(&dir).unwrap();
+    for name in
+        ["highway_cut_in", "intersection_left_turn", "suburb_carpark", "highway_slower_lead", "suburb_tight_corner"]
+    {
+        std::fs::copy(shipped(name), dir.join(format!("{name}.json"))).unwrap();
+    }
+    let msgs: Vec<scenarios::mcap_io::SceneMessage> = ["highway_braking_lead", "intersection_straight"]
+        .iter()
+        .enumerate()
+        .map(|(i, n)| scenarios::mcap_io::SceneMessage { time_ns: i as u64, json: std::fs::read(shipped(n)).unwrap() })
+        .collect();
+    scenarios::mcap_io::write_scenes(&dir.join("log.mcap"), &msgs, "test").unwrap();
+    let mut bad: Value = serde_json::from_slice(&std::fs::read(shipped("highway_gentle_curve")).unwrap()).unwrap();
+    bad["ego"]["vx"] = Value::from("fast");
+    std::fs::write(dir.join("zz_bad.json"), serde_json::to_vec(&bad).unwrap()).unwrap();
+    dir
+}
+
+fn score(args: &[&str]) -> Vec<u8> {
+    let o = s2sim(args);
+    assert_eq!(o.status.code(), Some(1), "one invalid file: {}", String::from_utf8_lossy(&o.stderr));
+    o.stdout
+}
+
+fn entries(cache: &Path) -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(cache.join("scenes")).unwrap().flatten().map(|e| e.path()).collect();
+    v.sort();
+    v
+}
+
+fn entry_of(cache: &Path, kind: FileKind, file: &Path) -> PathBuf {
+    cache.join("scenes").join(format!("{}.msgpack", file_key(kind, &std::fs::read(file).unwrap())))
+}
+
+#[test]
+fn a_cached_run_gives_the_bytes_of_a_fresh_one_and_reads_the_entries() {
+    let tmp = TempDir::new("scene-cache");
+    let dir = scene_folder(&tmp);
+    let cache = tmp.path().join("cache");
+    let fresh = score(&["score", p(&dir), "--format", "json", "--threads", "2"]);
+
+    let o = s2sim(&["prepare", p(&dir), "--cache", p(&cache)]);
+    assert_eq!(o.status.code(), Some(1), "{}", String::from_utf8_lossy(&o.stderr));
+    // One entry per file read successfully (the five scenes and the log), none for the bad file, no temp files.
+    let stored = entries(&cache);
+    assert_eq!(stored.len(), 6, "{stored:?}");
+    assert!(stored.iter().all(|e| e.extension().is_some_and(|x| x == "msgpack")), "{stored:?}");
+    assert!(!entry_of(&cache, FileKind::Json, &dir.join("zz_bad.json")).exists());
+    assert!(entry_of(&cache, FileKind::Mcap, &dir.join("log.mcap")).exists());
+    // Each decodes to the scenes of its file.
+    let scenes = s2sim::reference_cache::ReferenceCache::open(&cache).unwrap();
+    let log = scenes.scenes().get(&file_key(FileKind::Mcap, &std::fs::read(dir.join("log.mcap")).unwrap())).unwrap();
+    let tokens: Vec<&str> = log.iter().map(|l| l.scenario.token.as_str()).collect();
+    assert_eq!(tokens, ["highway_braking_lead", "intersection_straight"]);
+    for l in &log {
+        assert_eq!(l.reference_key, s2sim::reference_cache::scene_key(&l.scenario));
+    }
+
+    for threads in ["1", "2"] {
+        let cached = score(&["score", p(&dir), "--format", "json", "--threads", threads, "--cache", p(&cache)]);
+        assert_eq!(String::from_utf8_lossy(&cached), String::from_utf8_lossy(&fresh), "--threads {threads}");
+    }
+    assert_eq!(entries(&cache), stored, "a cached run adds nothing");
+
+    // The entries are what a cached run reads: put one file's entry in another's place and the run scores the
+    // scene of the entry (this is how the test sees the cache at work; the key makes it impossible otherwise).
+    let a = entry_of(&cache, FileKind::Json, &dir.join("highway_cut_in.json"));
+    let b = entry_of(&cache, FileKind::Json, &dir.join("suburb_carpark.json"));
+    std::fs::copy(&b, &a).unwrap();
+    let rows = |out: &[u8], token: &str| String::from_utf8_lossy(out).matches(&format!("\n{token},")).count();
+    let fresh_csv = score(&["score", p(&dir)]);
+    let swapped = score(&["score", p(&dir), "--cache", p(&cache)]);
+    assert!(rows(&fresh_csv, "highway_cut_in") > 0 && rows(&fresh_csv, "suburb_carpark") > 0);
+    assert_eq!(rows(&swapped, "highway_cut_in"), 0, "{}", String::from_utf8_lossy(&swapped));
+    assert_eq!(rows(&swapped, "suburb_carpark"), 2 * rows(&fresh_csv, "suburb_carpark"));
+}
+
+#[test]
+fn a_changed_file_is_read_afresh_and_damaged_entries_are_misses() {
+    let tmp = TempDir::new("scene-cache-change");
+    let dir = scene_folder(&tmp);
+    let cache = tmp.path().join("cache");
+    assert_eq!(s2sim(&["prepare", p(&dir), "--cache", p(&cache)]).status.code(), Some(1));
+    let before = entries(&cache).len();
+
+    // Change one number of a scene: the file's bytes change, so does its key; the cached run equals a fresh one.
+    let f = dir.join("highway_slower_lead.json");
+    let mut v: Value = serde_json::from_slice(&std::fs::read(&f).unwrap()).unwrap();
+    v["ego"]["vx"] = Value::from(v["ego"]["vx"].as_f64().unwrap() + 3.0);
+    std::fs::write(&f, serde_json::to_vec(&v).unwrap()).unwrap();
+    let fresh = score(&["score", p(&dir), "--format", "json"]);
+    let cached = score(&["score", p(&dir), "--format", "json", "--cache", p(&cache)]);
+    assert_eq!(String::from_utf8_lossy(&cached), String::from_utf8_lossy(&fresh));
+    assert_eq!(entries(&cache).len(), before + 1, "the changed file got an entry of its own");
+
+    // Damaged entries: truncated, one flipped bit, junk, another file's kind. Each is a miss: the scores are
+    // those of a fresh run, and the entry is written again (it decodes after the run).
+    let e = entry_of(&cache, FileKind::Json, &dir.join("suburb_tight_corner.json"));
+    let good = std::fs::read(&e).unwrap();
+    let mut flipped = good.clone();
+    let mid = flipped.len() / 2;
+    flipped[mid] ^= 0x04;
+    let damaged: [(&str, Vec<u8>); 4] = [
+        ("truncated", good[..good.len() - 9].to_vec()),
+        ("flipped", flipped),
+        ("junk", b"s2simSC1 not an entry".to_vec()),
+        ("empty", Vec::new()),
+    ];
+    for (what, bytes) in damaged {
+        std::fs::write(&e, &bytes).unwrap();
+        let cached = score(&["score", p(&dir), "--format", "json", "--cache", p(&cache)]);
+        assert_eq!(String::from_utf8_lossy(&cached), String::from_utf8_lossy(&fresh), "{what}");
+        assert_eq!(std::fs::read(&e).unwrap(), good, "{what}: the entry is written again");
+    }
+}
