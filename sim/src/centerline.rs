@@ -67,7 +67,7 @@ pub fn starting_lane(
         if !on_route.contains(&lr) {
             continue;
         }
-        let path = &map.lane(lr).discrete_path;
+        let path = map.lane(lr).discrete_path();
         let (argmin, _) = nearest_vertex(path, pose.x, pose.y);
         let heading_error = normalize_angle(path[argmin].heading - pose.heading).abs();
         if best.is_none_or(|(_, e)| heading_error < e) {
@@ -193,7 +193,7 @@ pub fn centerline_lanes(map: &Map, route: &[RoadblockIdx], route_lanes: &[LaneRe
 pub fn discrete_centerline(map: &Map, route: &[RoadblockIdx], route_lanes: &[LaneRef], start: LaneRef) -> Vec<Pose2> {
     let mut out = Vec::new();
     for lr in centerline_lanes(map, route, route_lanes, start) {
-        out.extend_from_slice(&map.lane(lr).discrete_path);
+        out.extend_from_slice(map.lane(lr).discrete_path());
     }
     out
 }
@@ -487,7 +487,7 @@ mod tests {
         assert_eq!(target_roadblock(&[], LaneRef { roadblock: 7, lane: 0 }), None);
         // The discrete centerline is the whole discrete baselines back to back (endpoints kept on both sides).
         let cl = discrete_centerline(&map, &[l("s").roadblock, l("x").roadblock, l("g").roadblock], &all, l("s"));
-        let want: Vec<Pose2> = ["s", "x", "g"].iter().flat_map(|id| map.lane(l(id)).discrete_path.clone()).collect();
+        let want: Vec<Pose2> = ["s", "x", "g"].iter().flat_map(|id| map.lane(l(id)).discrete_path().to_vec()).collect();
         assert_eq!(cl, want);
         assert_eq!(cl.len(), 6);
     }

@@ -369,14 +369,13 @@ fn finite(field: impl FnOnce() -> String, v: f64) -> Result<f64> {
 
 /// `field` names the points' field; it is formatted only when a point is bad.
 fn points(field: impl Fn() -> String, pts: &[[f64; 2]]) -> Result<Vec<Point>> {
-    pts.iter()
-        .enumerate()
-        .map(|(i, p)| {
-            finite(|| format!("{}[{i}][0]", field()), p[0])?;
-            finite(|| format!("{}[{i}][1]", field()), p[1])?;
-            Ok(Point::new(p[0], p[1]))
-        })
-        .collect()
+    // `!(|v| <= MAX)` is "too large or NaN": [`finite`] names the first bad coordinate.
+    if let Some(i) = pts.iter().position(|p| !(p[0].abs() <= MAX_ABS_VALUE && p[1].abs() <= MAX_ABS_VALUE)) {
+        let p = pts[i];
+        finite(|| format!("{}[{i}][0]", field()), p[0])?;
+        finite(|| format!("{}[{i}][1]", field()), p[1])?;
+    }
+    Ok(pts.iter().map(|p| Point::new(p[0], p[1])).collect())
 }
 
 /// How much of a polygon's validity [`RawScenario::into_scenario_with`] checks.
@@ -571,19 +570,29 @@ impl RawAgents {
                     ),
                 ));
             }
-            let mut seen = std::collections::HashSet::new();
+            let field = |j: usize| {
+                if native {
+                    format!("agents.frames[{i}].boxes[{j}]")
+                } else {
+                    format!("agents.frames[{i}][{j}]")
+                }
+            };
+            // Ids unique in the frame: sorted, a repeat sits next to its twin; only then is the first repeat in
+            // frame order looked for. Errors come in frame order as one pass would give them: box j's values, then
+            // whether box j repeats an earlier id.
+            let mut ids: Vec<&str> = frame.iter().map(|b| b.id.as_str()).collect();
+            ids.sort_unstable();
+            let first_repeat = if ids.windows(2).any(|w| w[0] == w[1]) {
+                let mut seen = std::collections::HashSet::new();
+                frame.iter().position(|b| !seen.insert(b.id.as_str()))
+            } else {
+                None
+            };
             for (j, b) in frame.iter().enumerate() {
-                let field = || {
-                    if native {
-                        format!("agents.frames[{i}].boxes[{j}]")
-                    } else {
-                        format!("agents.frames[{i}][{j}]")
-                    }
-                };
-                check_box(field, b)?;
-                if !seen.insert(b.id.as_str()) {
+                check_box(|| field(j), b)?;
+                if first_repeat == Some(j) {
                     return Err(FormatError::new(
-                        format!("{}.id", field()),
+                        format!("{}.id", field(j)),
                         format!("track `{}` appears twice in one frame", b.id),
                     ));
                 }
@@ -1027,5 +1036,28 @@ mod tests {
         let dropped = raw.into_scenario().unwrap();
         assert_eq!(dropped.ego_history.len(), 2);
         assert_eq!(format!("{dropped:?}"), format!("{full:?}"));
+    }
+
+    /// A repeated track id in a frame names its second box; errors come in frame order (a bad value before the
+    /// repeat is named first, one after it is not).
+    #[test]
+    fn a_repeated_track_id_names_the_repeat_in_frame_order() {
+        let b = |id: &str, vx: &str| {
+            format!(
+                r#"{{"id": "{id}", "type": "vehicle", "x": 10, "y": 0, "heading": 0, "length": 4, "width": 2, "height": 1.5, "vx": {vx}}}"#
+            )
+        };
+        let with = |frame: Vec<String>| MINIMAL.replacen("[[],", &format!("[[{}],", frame.join(",")), 1);
+        let e = parse_scenario(with(vec![b("a", "1"), b("b", "1"), b("a", "1"), b("b", "1")]).as_bytes()).unwrap_err();
+        assert_eq!(
+            (e.field.as_str(), e.message.as_str()),
+            ("agents.frames[0][2].id", "track `a` appears twice in one frame")
+        );
+        let e = parse_scenario(with(vec![b("a", "1"), b("c", "1e300"), b("a", "1")]).as_bytes()).unwrap_err();
+        assert_eq!(e.field, "agents.frames[0][1].vx");
+        let e = parse_scenario(with(vec![b("a", "1"), b("a", "1"), b("c", "1e300")]).as_bytes()).unwrap_err();
+        assert_eq!(e.field, "agents.frames[0][1].id");
+        let ok = with((0..40).map(|k| b(&format!("t{k}"), "1")).collect());
+        assert_eq!(parse_scenario(ok.as_bytes()).unwrap().agents.frames[0].len(), 40);
     }
 }

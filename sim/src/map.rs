@@ -5,6 +5,7 @@
 //! derived from lane `outgoing` lists: roadblock A → B when some lane of A has an outgoing lane in B.
 
 use std::collections::HashMap;
+use std::sync::OnceLock;
 
 use crate::geometry::{Point, Polygon, Polyline};
 use crate::state::Pose2;
@@ -20,17 +21,40 @@ pub struct LaneRef {
 }
 
 /// A lane (in a roadblock) or a lane connector (in a roadblock connector).
-#[derive(Clone, Debug)]
+#[derive(Clone)]
 pub struct Lane {
     pub id: String,
     pub polygon: Polygon,
     /// Baseline in the driving direction.
     pub baseline: Polyline,
-    /// Baseline vertices with nuPlan's headings: each towards its successor, the last repeats the previous.
-    pub discrete_path: Vec<Pose2>,
+    /// [`Lane::discrete_path`], computed on first use: only the lanes near the ego and on the route need it, and
+    /// it follows from the baseline alone.
+    discrete_path: OnceLock<Vec<Pose2>>,
     pub speed_limit_mps: Option<f64>,
     pub outgoing: Vec<LaneRef>,
     pub incoming: Vec<LaneRef>,
+}
+
+impl Lane {
+    /// Baseline vertices with nuPlan's headings: each towards its successor, the last repeats the previous
+    /// ([`discrete_path_of`]).
+    pub fn discrete_path(&self) -> &[Pose2] {
+        self.discrete_path.get_or_init(|| discrete_path_of(self.baseline.points()))
+    }
+}
+
+/// Every field but the discrete path's cache (it follows from the baseline).
+impl std::fmt::Debug for Lane {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Lane")
+            .field("id", &self.id)
+            .field("polygon", &self.polygon)
+            .field("baseline", &self.baseline)
+            .field("speed_limit_mps", &self.speed_limit_mps)
+            .field("outgoing", &self.outgoing)
+            .field("incoming", &self.incoming)
+            .finish()
+    }
 }
 
 /// A nuPlan ROADBLOCK (`connector == false`) or ROADBLOCK_CONNECTOR.
@@ -162,14 +186,15 @@ impl Map {
                         }
                     }
                 }
-                let baseline = Polyline::new(lane.centerline.clone());
-                if lane.centerline.len() < 2 || !(baseline.length() > 0.0) {
+                let points = lane.centerline.len();
+                let baseline = Polyline::new(lane.centerline);
+                if points < 2 || !(baseline.length() > 0.0) {
                     return Err(MapError::DegenerateCenterline { field: format!("{}.centerline", field()) });
                 }
                 lanes.push(Lane {
                     id: lane.id,
                     polygon: lane.polygon,
-                    discrete_path: discrete_path_of(&lane.centerline),
+                    discrete_path: OnceLock::new(),
                     baseline,
                     speed_limit_mps: lane.speed_limit_mps,
                     outgoing,
@@ -213,9 +238,15 @@ impl Map {
             }
             built[ri].outgoing = out;
         }
-        for ri in 0..n {
-            let inc: Vec<RoadblockIdx> = (0..n).filter(|&src| built[src].outgoing.contains(&ri)).collect();
-            built[ri].incoming = inc;
+        // Incoming: the sources in increasing order (each source's outgoing list holds a roadblock at most once).
+        let mut incoming: Vec<Vec<RoadblockIdx>> = vec![Vec::new(); n];
+        for (src, rb) in built.iter().enumerate() {
+            for &to in &rb.outgoing {
+                incoming[to].push(src);
+            }
+        }
+        for (rb, inc) in built.iter_mut().zip(incoming) {
+            rb.incoming = inc;
         }
         Ok(Map { roadblocks: built, intersections, carparks, route_roadblock_ids, roadblock_by_id, lane_by_id })
     }
@@ -237,5 +268,91 @@ impl Map {
         self.roadblocks.iter().enumerate().flat_map(|(ri, rb)| {
             rb.lanes.iter().enumerate().map(move |(li, l)| (LaneRef { roadblock: ri, lane: li }, l))
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn square(x: f64) -> Polygon {
+        Polygon::new(vec![Point::new(x, 0.0), Point::new(x + 10.0, 0.0), Point::new(x + 10.0, 4.0), Point::new(x, 4.0)])
+            .unwrap()
+    }
+
+    /// Roadblock `r{i}` holds lanes `r{i}l0`, `r{i}l1`; `edges` lists lane successors by id.
+    fn map(n: usize, edges: &[(&str, &str)]) -> Result<Map, MapError> {
+        let roadblocks = (0..n)
+            .map(|i| RoadblockInput {
+                id: format!("r{i}"),
+                connector: false,
+                polygon: square(10.0 * i as f64),
+                lanes: (0..2)
+                    .map(|l| LaneInput {
+                        id: format!("r{i}l{l}"),
+                        polygon: square(10.0 * i as f64),
+                        centerline: vec![Point::new(10.0 * i as f64, 1.0), Point::new(10.0 * i as f64 + 10.0, 1.0)],
+                        speed_limit_mps: None,
+                        outgoing: edges
+                            .iter()
+                            .filter(|(from, _)| *from == format!("r{i}l{l}"))
+                            .map(|(_, to)| to.to_string())
+                            .collect(),
+                    })
+                    .collect(),
+            })
+            .collect();
+        Map::build(roadblocks, Vec::new(), Vec::new(), vec!["r0".into()])
+    }
+
+    #[test]
+    fn edges_follow_the_lane_successors_in_input_order() {
+        let mut rng = crate::rng::SplitMix64::new(3);
+        let n = 12;
+        let mut edges = Vec::new();
+        for _ in 0..40 {
+            let (a, b) = (rng.next_u64() as usize % n, rng.next_u64() as usize % n);
+            let (la, lb) = (rng.next_u64() % 2, rng.next_u64() % 2);
+            edges.push((format!("r{a}l{la}"), format!("r{b}l{lb}")));
+        }
+        edges.sort();
+        edges.dedup();
+        let refs: Vec<(&str, &str)> = edges.iter().map(|(a, b)| (a.as_str(), b.as_str())).collect();
+        let m = map(n, &refs).unwrap();
+        for (ri, rb) in m.roadblocks.iter().enumerate() {
+            // The definitions: outgoing roadblocks in order of first appearance among the lanes' successors;
+            // incoming ones in increasing index.
+            let mut out = Vec::new();
+            for l in &rb.lanes {
+                for o in &l.outgoing {
+                    if !out.contains(&o.roadblock) {
+                        out.push(o.roadblock);
+                    }
+                }
+            }
+            assert_eq!(rb.outgoing, out, "r{ri}");
+            let inc: Vec<usize> = (0..n).filter(|&s| m.roadblocks[s].outgoing.contains(&ri)).collect();
+            assert_eq!(rb.incoming, inc, "r{ri}");
+            for (li, lane) in rb.lanes.iter().enumerate() {
+                let me = LaneRef { roadblock: ri, lane: li };
+                let want: Vec<LaneRef> = m.lanes().filter(|(_, l)| l.outgoing.contains(&me)).map(|(r, _)| r).collect();
+                assert_eq!(lane.incoming, want, "r{ri}l{li}");
+                assert_eq!(lane.discrete_path(), discrete_path_of(lane.baseline.points()));
+            }
+        }
+        assert_eq!(m.lane_ref("r3l1"), Some(LaneRef { roadblock: 3, lane: 1 }));
+        assert_eq!(m.roadblock_index("r5"), Some(5));
+        assert_eq!(m.roadblock_index("r99"), None);
+    }
+
+    #[test]
+    fn duplicate_and_unknown_ids_are_errors_naming_the_field() {
+        let e = map(2, &[("r0l0", "nope")]).unwrap_err();
+        assert_eq!(e.to_string(), "map.roadblocks[0].lanes[0].outgoing[0]: unknown lane id `nope`");
+        let mut rbs =
+            vec![RoadblockInput { id: "a".into(), connector: false, polygon: square(0.0), lanes: Vec::new() }];
+        rbs.push(RoadblockInput { id: "a".into(), connector: true, polygon: square(10.0), lanes: Vec::new() });
+        let e = Map::build(rbs, Vec::new(), Vec::new(), Vec::new()).unwrap_err();
+        assert_eq!(e.to_string(), "map.roadblocks[1].id: duplicate id `a`");
     }
 }

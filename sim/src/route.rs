@@ -145,8 +145,9 @@ pub fn current_roadblock_candidates(
     for &ri in &roadblock_candidates {
         let mut lane_displacement_error = f64::INFINITY;
         for lane in &map.roadblocks[ri].lanes {
-            let (argmin, displacement_error) = nearest_vertex(&lane.discrete_path, pose.x, pose.y);
-            let heading_error = normalize_angle(lane.discrete_path[argmin].heading - pose.heading).abs();
+            let path = lane.discrete_path();
+            let (argmin, displacement_error) = nearest_vertex(path, pose.x, pose.y);
+            let heading_error = normalize_angle(path[argmin].heading - pose.heading).abs();
             if displacement_error < lane_displacement_error {
                 lane_displacement_error = displacement_error;
             }
