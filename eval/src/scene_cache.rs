@@ -8,8 +8,9 @@
 //!   file's bytes. Any change to the file — a digit, a space — or a new s2sim gives a new key, so an entry is never
 //!   used for a file it was not made from; nothing else (the file's name, time stamp or folder) takes part.
 //! * **Entry**: `MAGIC`, the CRC-32 of the payload and its length (little-endian `u32`, `u64`), then the payload:
-//!   MessagePack (with field names) of the scenes as parsed ([`RawScenario`], fields the reader ignores dropped),
-//!   each with its EP-reference key ([`crate::reference_cache::scene_key`]), so a cached run hashes no scene.
+//!   MessagePack (with field names) of the scenes as parsed ([`RawScenario`], fields the reader ignores dropped;
+//!   point lists and agent frames in their binary forms, [`sim::binary_points`] and [`sim::binary_frames`]), each
+//!   with its EP-reference key ([`crate::reference_cache::scene_key`]), so a cached run hashes no scene.
 //! * **Reading** an entry checks everything again except the scan for crossing polygon edges
 //!   ([`RingChecks::KnownSimple`]): only scenes that passed it are stored. Numbers, ids, frames, trajectories and
 //!   the map graph are validated as for a file read afresh, so a damaged or edited entry can give an error or a
@@ -27,8 +28,8 @@ use sha2::{Digest, Sha256};
 use sim::format::{RawScenario, RingChecks};
 use sim::Scenario;
 
-/// Schema id of the entries (part of every key).
-pub const SCENE_CACHE_SCHEMA: &str = "s2sim-scene-cache/1";
+/// Schema id of the entries (part of every key): raised whenever the entry layout or the checks it leaves out change.
+pub const SCENE_CACHE_SCHEMA: &str = "s2sim-scene-cache/2";
 
 /// First bytes of every entry.
 pub const MAGIC: &[u8; 8] = b"s2simSC1";

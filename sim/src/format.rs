@@ -76,7 +76,9 @@ pub struct RawEgo {
 #[serde(deny_unknown_fields)]
 pub struct RawLane {
     pub id: String,
+    #[serde(with = "crate::binary_points")]
     pub polygon: Vec<[f64; 2]>,
+    #[serde(with = "crate::binary_points")]
     pub centerline: Vec<[f64; 2]>,
     #[serde(default)]
     pub speed_limit_mps: Option<f64>,
@@ -90,6 +92,7 @@ pub struct RawRoadblock {
     pub id: String,
     #[serde(default)]
     pub connector: bool,
+    #[serde(with = "crate::binary_points")]
     pub polygon: Vec<[f64; 2]>,
     pub lanes: Vec<RawLane>,
 }
@@ -98,6 +101,7 @@ pub struct RawRoadblock {
 #[serde(deny_unknown_fields)]
 pub struct RawArea {
     pub id: String,
+    #[serde(with = "crate::binary_points")]
     pub polygon: Vec<[f64; 2]>,
 }
 
@@ -115,6 +119,7 @@ pub struct RawTypedArea {
     pub id: String,
     #[serde(rename = "type")]
     pub kind: RawAreaType,
+    #[serde(with = "crate::binary_points")]
     pub polygon: Vec<[f64; 2]>,
 }
 
@@ -134,7 +139,7 @@ pub struct RawMap {
     pub route_roadblock_ids: Option<Vec<String>>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub drivable_areas: Option<Vec<RawTypedArea>>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(default, skip_serializing_if = "Option::is_none", with = "crate::binary_points::option")]
     pub route_centerline: Option<Vec<[f64; 2]>>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub speed_limit_mps: Option<f64>,
@@ -181,6 +186,7 @@ impl<'de> Deserialize<'de> for RawFrame {
 pub struct RawAgents {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub dt: Option<f64>,
+    #[serde(with = "crate::binary_frames")]
     pub frames: Vec<RawFrame>,
 }
 

@@ -17,6 +17,8 @@
 pub mod angle;
 pub mod area_grid;
 pub mod bicycle;
+pub mod binary_frames;
+pub mod binary_points;
 pub mod built_after;
 pub mod centerline;
 pub mod cholesky;
