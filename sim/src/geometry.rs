@@ -240,6 +240,11 @@ impl Polygon {
         if n < 4 {
             return Ok(None);
         }
+        if let Some(found) =
+            first_crossing_pruned(&self.ring, &self.aabb, PRUNED_WORK_PER_VERTEX * n + PRUNED_WORK_BASE)
+        {
+            return Ok(found);
+        }
         if n <= GRID_MIN_VERTICES {
             return Ok(self.first_self_intersection_quadratic());
         }
@@ -465,8 +470,65 @@ impl Polygon {
     }
 }
 
-/// Rings up to this many vertices are checked by the quadratic scan (cheaper than a grid).
+/// Rings up to this many vertices are checked by the quadratic scan (cheaper than a grid) when the sort and sweep
+/// gives up.
 const GRID_MIN_VERTICES: usize = 64;
+/// Work budget of the sort and sweep ([`first_crossing_pruned`]): pairs of overlapping extents, per vertex and in
+/// all. A lane's ring overlaps each edge with a few others along its length; past this, the grid or the scan.
+const PRUNED_WORK_PER_VERTEX: usize = 16;
+const PRUNED_WORK_BASE: usize = 1024;
+
+/// The quadratic scan's answer ([`Polygon::first_self_intersection_quadratic`]) by sort and sweep: the edges'
+/// boxes sorted by their start along the ring box's longer side, each compared with the following ones until they
+/// start past its end, so only pairs whose extents overlap on that axis are looked at; of those whose boxes meet,
+/// non-adjacent, non-degenerate and crossing properly, the lexicographically first. Every pair of meeting boxes
+/// overlaps on the axis and is looked at once, so the answer is the scan's. `None` (give up) when more than
+/// `budget` pairs overlap on the axis or a box is not finite.
+fn first_crossing_pruned(ring: &[Point], aabb: &Aabb, budget: usize) -> Option<Option<(usize, usize)>> {
+    let n = ring.len();
+    let swap = aabb.max.y - aabb.min.y > aabb.max.x - aabb.min.x;
+    // Per non-degenerate edge: (start, end) on the sweep axis, (start, end) on the other one, the edge's index.
+    let mut spans: Vec<([f64; 4], usize)> = Vec::with_capacity(n);
+    for i in 0..n {
+        let (a, b) = (&ring[i], &ring[(i + 1) % n]);
+        if a == b {
+            continue;
+        }
+        let e = Aabb::from_points([a, b]);
+        let v = if swap { [e.min.y, e.max.y, e.min.x, e.max.x] } else { [e.min.x, e.max.x, e.min.y, e.max.y] };
+        if !v.iter().all(|x| x.is_finite()) {
+            return None;
+        }
+        spans.push((v, i));
+    }
+    spans.sort_unstable_by(|p, q| p.0[0].total_cmp(&q.0[0]).then(p.1.cmp(&q.1)));
+    let mut best: Option<(usize, usize)> = None;
+    let mut work = 0usize;
+    for (k, (p, ip)) in spans.iter().enumerate() {
+        for (q, iq) in &spans[k + 1..] {
+            // Sorted by start (finite values: the total order is the numeric one but for ±0, which compare equal
+            // here and so never end the loop early): every later span starts at or after this one.
+            if q[0] > p[1] {
+                break;
+            }
+            work += 1;
+            if work > budget {
+                return None;
+            }
+            if !(p[2] <= q[3] && q[2] <= p[3]) {
+                continue;
+            }
+            let (i, j) = ((*ip).min(*iq), (*ip).max(*iq));
+            if j < i + 2 || (i == 0 && j == n - 1) || best.is_some_and(|b| (i, j) >= b) {
+                continue;
+            }
+            if segments_cross_properly(&ring[i], &ring[(i + 1) % n], &ring[j], &ring[(j + 1) % n]) {
+                best = Some((i, j));
+            }
+        }
+    }
+    Some(best)
+}
 /// An edge whose box meets more grid cells than this is tested against every edge instead.
 const LONG_EDGE_CELLS: usize = 64;
 /// Work budget of the grid test: (edge, cell) entries plus candidate pairs, per vertex and in all.
@@ -1193,6 +1255,11 @@ mod tests {
             let quadratic = poly.first_self_intersection_quadratic();
             crossing += quadratic.is_some() as usize;
             assert_eq!(poly.first_self_intersection(), quadratic, "case {case} (kind {kind}, {n} vertices)");
+            assert_eq!(
+                first_crossing_pruned(poly.ring(), poly.aabb(), usize::MAX),
+                Some(quadratic),
+                "case {case}: sort and sweep itself"
+            );
             let budget = GRID_WORK_PER_VERTEX * n + GRID_WORK_BASE;
             assert_eq!(
                 first_crossing_grid(poly.ring(), poly.aabb(), budget),
@@ -1395,5 +1462,27 @@ mod tests {
                 assert_eq!(p.distance(q).to_bits(), every_pair(p, q).to_bits());
             }
         }
+    }
+
+    /// The sort and sweep gives up past its budget (a ring whose edges all overlap on both axes) and on a box that
+    /// is not finite, and the polygon check still answers through the grid or the scan.
+    #[test]
+    fn sort_and_sweep_gives_up_past_its_budget() {
+        let n = 200;
+        // A star: every edge passes near the centre, so all extents overlap.
+        let ring: Vec<Point> = (0..n)
+            .map(|k| {
+                let t = k as f64 / n as f64 * std::f64::consts::TAU * 0.5 * (n as f64 - 1.0);
+                Point::new(t.cos(), t.sin())
+            })
+            .collect();
+        let poly = Polygon::new_unchecked(ring);
+        assert_eq!(first_crossing_pruned(poly.ring(), poly.aabb(), 100), None);
+        let full = first_crossing_pruned(poly.ring(), poly.aabb(), usize::MAX);
+        assert_eq!(full, Some(poly.first_self_intersection_quadratic()));
+        assert_eq!(poly.first_self_intersection(), poly.first_self_intersection_quadratic());
+        let inf =
+            Polygon::new_unchecked(vec![Point::new(0.0, 0.0), Point::new(f64::INFINITY, 0.0), Point::new(0.0, 1.0)]);
+        assert_eq!(first_crossing_pruned(inf.ring(), inf.aabb(), usize::MAX), None);
     }
 }
