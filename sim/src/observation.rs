@@ -245,6 +245,9 @@ impl Observation {
         }
 
         let mut tracks: Vec<Option<Track>> = vec![None; order.len()];
+        // Per track, the last box built and the bits of its inputs: a standing object's next box has the same
+        // inputs, and `observed` is a function of them, so the copy is the box it would build.
+        let mut last: Vec<Option<([u64; 5], ObservedBox)>> = vec![None; order.len()];
         let mut out = Vec::with_capacity(NUM_OBSERVATION_FRAMES);
         for i in 0..NUM_OBSERVATION_FRAMES {
             let t = i as f64 * 0.1;
@@ -253,15 +256,24 @@ impl Observation {
                 let first = s.first;
                 let start = s.rows[0][0];
                 let end = s.rows[s.rows.len() - 1][0];
-                let ob = if start == end {
-                    observed(ti, first.x, first.y, first.heading, first.length, first.width, velocity_of(first))
+                let (x, y, heading, v) = if start == end {
+                    (first.x, first.y, first.heading, velocity_of(first))
                 } else if start <= t && t <= end {
                     let st = interp_rows(&s.rows, t);
                     let heading = normalize_angle(st[2]);
                     let v = if first.kind.is_agent() { [st[3], st[4]] } else { [0.0, 0.0] };
-                    observed(ti, st[0], st[1], heading, first.length, first.width, v)
+                    (st[0], st[1], heading, v)
                 } else {
                     continue;
+                };
+                let key = [x.to_bits(), y.to_bits(), heading.to_bits(), v[0].to_bits(), v[1].to_bits()];
+                let ob = match &last[ti] {
+                    Some((k, ob)) if *k == key => ob.clone(),
+                    _ => {
+                        let ob = observed(ti, x, y, heading, first.length, first.width, v);
+                        last[ti] = Some((key, ob.clone()));
+                        ob
+                    }
                 };
                 if tracks[ti].is_none() {
                     tracks[ti] = Some(Track {
