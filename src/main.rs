@@ -1,5 +1,9 @@
 //! The `s2sim` command line.
 
+/// mimalloc for the whole process (Cargo.toml says why); numbers do not depend on the allocator.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
