@@ -83,6 +83,10 @@ fn a_cached_run_gives_the_bytes_of_a_fresh_one_and_reads_the_entries() {
         assert_eq!(String::from_utf8_lossy(&cached), String::from_utf8_lossy(&fresh), "--threads {threads}");
     }
     assert_eq!(entries(&cache), stored, "a cached run adds nothing");
+    // A planner's rows too (scenes decoded from the entries, the planner run on them).
+    let planned = score(&["score", p(&dir), "--planner", "constant-velocity", "--format", "json"]);
+    let cached = score(&["score", p(&dir), "--planner", "constant-velocity", "--format", "json", "--cache", p(&cache)]);
+    assert_eq!(String::from_utf8_lossy(&cached), String::from_utf8_lossy(&planned));
 
     // The entries are what a cached run reads: put one file's entry in another's place and the run scores the
     // scene of the entry (this is how the test sees the cache at work; the key makes it impossible otherwise).

@@ -315,9 +315,16 @@ pub fn load_all_cached(
         stored.push(CachedScene { raw: keep, reference_key: reference_key.clone() });
         out.push(LoadedScene { scenario, reference_key: Some(reference_key) });
     }
-    // A cache that cannot be written only costs time later; the scenes are unaffected.
+    // A cache that cannot be written only costs time later; the scenes are unaffected. Said once per run: a
+    // read-only or full cache folder would otherwise repeat it for every file.
     if let Err(e) = cache.scenes().put(&key, &stored) {
-        eprintln!("warning: scene cache not written for {}: {e}", path.display());
+        static SAID: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+        if !SAID.swap(true, std::sync::atomic::Ordering::Relaxed) {
+            eprintln!(
+                "warning: scene cache not written for {}: {e} (later scene-cache write failures of this run are not reported)",
+                path.display()
+            );
+        }
     }
     Ok(out)
 }

@@ -16,7 +16,9 @@
 //!   the map graph are validated as for a file read afresh, so a damaged or edited entry can give an error or a
 //!   miss, never a panic. An entry that is truncated, fails its CRC, does not decode or does not validate is a
 //!   miss: the file is read afresh and the entry rewritten.
-//! * **Writing** is atomic (temp file, then rename), so a reader sees a whole entry or none.
+//! * **Writing** is atomic (temp file, then rename), so a reader sees a whole entry or none; it is not synced to
+//!   disk, so storing thousands of entries does not wait on the disk each time (an entry cut short by a crash is a
+//!   miss).
 //!
 //! Camera images are not in the entry: they are files of their own and are checked (or decoded) on every load,
 //! cached or not.
@@ -192,10 +194,11 @@ impl SceneCache {
         decode(&bytes)
     }
 
-    /// Stores an entry atomically.
+    /// Stores an entry atomically (not synced to disk: an entry cut short by a crash fails its checks and is a
+    /// miss, [`sim::output::write_atomic_unsynced`]).
     pub fn put(&self, key: &str, scenes: &[CachedScene]) -> std::io::Result<()> {
         let bytes = encode(scenes).map_err(std::io::Error::other)?;
-        crate::report::write_atomic(&self.path(key), &bytes)
+        sim::output::write_atomic_unsynced(&self.path(key), &bytes)
     }
 }
 

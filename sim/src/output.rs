@@ -67,6 +67,22 @@ pub fn write_atomic_with(
     path: &Path,
     write: impl FnOnce(&mut std::io::BufWriter<std::fs::File>) -> std::io::Result<()>,
 ) -> std::io::Result<()> {
+    write_atomic_impl(path, write, true)
+}
+
+/// [`write_atomic`] without flushing the file to disk before the rename (no `fsync`): for cache entries, which
+/// are checked when read (after a crash an entry may be empty or cut short, and is then a miss), so that storing
+/// thousands of them does not wait on the disk thousands of times. Readers still see the old file or the whole
+/// new one.
+pub fn write_atomic_unsynced(path: &Path, contents: &[u8]) -> std::io::Result<()> {
+    write_atomic_impl(path, |w| w.write_all(contents), false)
+}
+
+fn write_atomic_impl(
+    path: &Path,
+    write: impl FnOnce(&mut std::io::BufWriter<std::fs::File>) -> std::io::Result<()>,
+    sync: bool,
+) -> std::io::Result<()> {
     check_replaceable(path)?;
     let tmp = temp_path(path);
     let file = std::fs::OpenOptions::new().write(true).create_new(true).open(&tmp)?;
@@ -74,7 +90,9 @@ pub fn write_atomic_with(
         let mut w = std::io::BufWriter::new(file);
         write(&mut w)?;
         let file = w.into_inner().map_err(|e| e.into_error())?;
-        file.sync_all()?;
+        if sync {
+            file.sync_all()?;
+        }
         // Checked again just before the rename: the target may have been replaced meanwhile.
         check_replaceable(path)?;
         std::fs::rename(&tmp, path)
@@ -217,6 +235,13 @@ mod tests {
         write_atomic(&f, b"one").unwrap();
         write_atomic(&f, b"two").unwrap();
         assert_eq!(std::fs::read(&f).unwrap(), b"two");
+        // Unsynced: the same replacement and the same refusals (checked below for the synced writer).
+        let g = d.join("g.bin");
+        write_atomic_unsynced(&g, b"one").unwrap();
+        write_atomic_unsynced(&g, b"three").unwrap();
+        assert_eq!(std::fs::read(&g).unwrap(), b"three");
+        assert!(write_atomic_unsynced(Path::new("/dev/null"), b"x").is_err());
+        std::fs::remove_file(&g).unwrap();
         std::os::unix::fs::symlink(&f, d.join("link.csv")).unwrap();
         let e = write_atomic(&d.join("link.csv"), b"x").unwrap_err();
         assert!(e.to_string().contains("a symbolic link"), "{e}");
