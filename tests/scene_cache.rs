@@ -71,7 +71,11 @@ fn a_cached_run_gives_the_bytes_of_a_fresh_one_and_reads_the_entries() {
     assert!(entry_of(&cache, FileKind::Mcap, &dir.join("log.mcap")).exists());
     // Each decodes to the scenes of its file.
     let scenes = s2sim::reference_cache::ReferenceCache::open(&cache).unwrap();
-    let log = scenes.scenes().get(&file_key(FileKind::Mcap, &std::fs::read(dir.join("log.mcap")).unwrap())).unwrap();
+    let log = scenes
+        .scenes()
+        .expect("scenes/ opened")
+        .get(&file_key(FileKind::Mcap, &std::fs::read(dir.join("log.mcap")).unwrap()))
+        .unwrap();
     let tokens: Vec<&str> = log.iter().map(|l| l.scenario.token.as_str()).collect();
     assert_eq!(tokens, ["highway_braking_lead", "intersection_straight"]);
     for l in &log {
@@ -99,6 +103,25 @@ fn a_cached_run_gives_the_bytes_of_a_fresh_one_and_reads_the_entries() {
     assert!(rows(&fresh_csv, "highway_cut_in") > 0 && rows(&fresh_csv, "suburb_carpark") > 0);
     assert_eq!(rows(&swapped, "highway_cut_in"), 0, "{}", String::from_utf8_lossy(&swapped));
     assert_eq!(rows(&swapped, "suburb_carpark"), 2 * rows(&fresh_csv, "suburb_carpark"));
+}
+
+/// A `scenes` file where the folder would be: references are cached, scene files are not, rows are the same.
+#[test]
+fn a_blocked_scene_folder_leaves_the_reference_cache_working() {
+    let tmp = TempDir::new("scene-cache-blocked");
+    let dir = scene_folder(&tmp);
+    let cache = tmp.path().join("cache");
+    std::fs::create_dir_all(&cache).unwrap();
+    std::fs::write(cache.join("scenes"), b"not a folder").unwrap();
+    let fresh = score(&["score", p(&dir), "--format", "json"]);
+    let o = s2sim(&["score", p(&dir), "--format", "json", "--cache", p(&cache)]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert_eq!(String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&fresh));
+    assert!(err.contains("no prepared-scene cache"), "{err}");
+    let refs =
+        std::fs::read_dir(&cache).unwrap().flatten().filter(|e| e.path().extension().is_some_and(|x| x == "json"));
+    assert!(refs.count() >= 5, "references cached");
 }
 
 #[test]

@@ -283,11 +283,11 @@ pub fn load_all_cached(
         load_all_with(path, images)
             .map(|v| v.into_iter().map(|scenario| LoadedScene { scenario, reference_key: None }).collect())
     };
-    let Some(cache) = cache else { return uncached() };
+    let Some(cache) = cache.and_then(|c| c.scenes()) else { return uncached() };
     let Ok(bytes) = sim::limits::read_file(path) else { return uncached() };
     let kind = if is_mcap_file(path) { FileKind::Mcap } else { FileKind::Json };
     let key = file_key(kind, &bytes);
-    if let Ok(hit) = cache.scenes().get(&key) {
+    if let Ok(hit) = cache.get(&key) {
         let mut out = Vec::with_capacity(hit.len());
         for CachedLoad { mut scenario, reference_key } in hit {
             camera_images(&mut scenario, path, images)?;
@@ -317,7 +317,7 @@ pub fn load_all_cached(
     }
     // A cache that cannot be written only costs time later; the scenes are unaffected. Said once per run: a
     // read-only or full cache folder would otherwise repeat it for every file.
-    if let Err(e) = cache.scenes().put(&key, &stored) {
+    if let Err(e) = cache.put(&key, &stored) {
         static SAID: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
         if !SAID.swap(true, std::sync::atomic::Ordering::Relaxed) {
             eprintln!(

@@ -162,19 +162,28 @@ pub fn scene_key(s: &Scenario) -> String {
 #[derive(Clone, Debug)]
 pub struct ReferenceCache {
     dir: PathBuf,
-    scenes: SceneCache,
+    scenes: Option<SceneCache>,
 }
 
 impl ReferenceCache {
-    /// Opens (creating) the cache folder and its `scenes/` folder.
+    /// Opens (creating) the cache folder and its `scenes/` folder. When `scenes/` cannot be made (a file of that
+    /// name, no permission), the references are cached still and the scene files are not (said on stderr).
     pub fn open(dir: &Path) -> std::io::Result<Self> {
         std::fs::create_dir_all(dir)?;
-        Ok(ReferenceCache { dir: dir.to_path_buf(), scenes: SceneCache::open(dir)? })
+        let scenes = match SceneCache::open(dir) {
+            Ok(s) => Some(s),
+            Err(e) => {
+                eprintln!("warning: {}: no prepared-scene cache ({e}); references are still cached", dir.display());
+                None
+            }
+        };
+        Ok(ReferenceCache { dir: dir.to_path_buf(), scenes })
     }
 
-    /// The prepared-scene cache of this folder (scene files in binary, [`crate::scene_cache`]).
-    pub fn scenes(&self) -> &SceneCache {
-        &self.scenes
+    /// The prepared-scene cache of this folder (scene files in binary, [`crate::scene_cache`]), if it could be
+    /// opened.
+    pub fn scenes(&self) -> Option<&SceneCache> {
+        self.scenes.as_ref()
     }
 
     fn path(&self, key: &str) -> PathBuf {

@@ -36,6 +36,9 @@ pub const SCENE_CACHE_SCHEMA: &str = "s2sim-scene-cache/2";
 /// First bytes of every entry.
 pub const MAGIC: &[u8; 8] = b"s2simSC1";
 
+/// Deepest nesting an entry's decoder follows.
+const MAX_DEPTH: usize = 64;
+
 /// Bytes before the payload: magic, CRC-32, payload length.
 const HEADER_BYTES: usize = 8 + 4 + 8;
 
@@ -155,8 +158,11 @@ pub fn decode(bytes: &[u8]) -> Result<Vec<CachedLoad>, EntryError> {
     if crc32fast::hash(payload) != crc {
         return Err(EntryError::Crc);
     }
-    let p: Payload =
-        rmp_serde::from_slice(payload).map_err(|e| EntryError::Decode(sim::limits::clip(&e.to_string())))?;
+    // Nesting is bounded (the entry's own structure is about ten levels deep; JSON reading stops at 128), so that
+    // a forged entry cannot recurse the decoder off the stack.
+    let mut de = rmp_serde::Deserializer::from_read_ref(payload);
+    de.set_max_depth(MAX_DEPTH);
+    let p = Payload::deserialize(&mut de).map_err(|e| EntryError::Decode(sim::limits::clip(&e.to_string())))?;
     if p.schema != SCENE_CACHE_SCHEMA || p.s2sim_version != env!("CARGO_PKG_VERSION") {
         return Err(EntryError::Version);
     }
@@ -262,6 +268,29 @@ mod tests {
             e.extend_from_slice(&(junk.len() as u64).to_le_bytes());
             e.extend_from_slice(&junk);
             assert!(decode(&e).is_err());
+        }
+    }
+
+    /// A forged entry nesting deeper than any scene (its CRC mended) is refused by the decoder, not followed down
+    /// the stack.
+    #[test]
+    fn deep_nesting_is_refused() {
+        let mut raw = cached();
+        let mut v = serde_json::Value::Null;
+        for _ in 0..5000 {
+            v = serde_json::Value::Array(vec![v]);
+        }
+        raw[0].raw.seed = Some(v);
+        // Encoding (and dropping the value) goes as deep as the value: done on a thread with room for it.
+        let bytes = std::thread::Builder::new()
+            .stack_size(256 << 20)
+            .spawn(move || encode(&raw).unwrap())
+            .unwrap()
+            .join()
+            .unwrap();
+        match decode(&bytes).unwrap_err() {
+            EntryError::Decode(m) => assert!(m.contains("depth"), "{m}"),
+            e => panic!("{e}"),
         }
     }
 
