@@ -153,6 +153,35 @@ pub fn compute_reference(
     }
 }
 
+/// The scene's EP reference: taken from `cache` when it holds the scene (under `key`, which must be
+/// [`scene_key`]`(scenario)`, or the key computed here), else computed and, with a cache, stored.
+pub fn cached_reference(
+    scenario: &Scenario,
+    prepared: &PreparedScene,
+    ctx: &SceneContext,
+    cache: Option<&ReferenceCache>,
+    key: Option<&str>,
+) -> Result<SceneReference, EvalError> {
+    let key = cache.map(|_| key.map_or_else(|| scene_key(scenario), str::to_owned));
+    if let Some(entry) = cache.zip(key.as_ref()).and_then(|(c, k)| c.get(k)) {
+        return Ok(SceneReference {
+            weighted_progress_m: entry.weighted_progress_m,
+            rollout: None,
+            pdm_closed: None,
+            entry,
+        });
+    }
+    let mut r = compute_reference(scenario, prepared, ctx)?;
+    if let (Some(c), Some(k)) = (cache, key) {
+        r.entry.key = k;
+        // A cache that cannot be written only costs time later; the scores are unaffected.
+        if let Err(e) = c.put(&r.entry) {
+            eprintln!("warning: reference cache not written for {}: {e}", scenario.token);
+        }
+    }
+    Ok(r)
+}
+
 /// Evaluates every candidate of a scene. Errors are scene-level (every candidate's row is invalid with it).
 pub fn evaluate_scene(scenario: &Scenario) -> Result<SceneEvaluation, EvalError> {
     evaluate_scene_cached(scenario, None)
@@ -176,24 +205,7 @@ pub fn evaluate_scene_keyed(
 ) -> Result<SceneEvaluation, EvalError> {
     let prepared = prepare(scenario).map_err(|e| EvalError::scene(e.to_string()))?;
     let ctx = scene_context(scenario, &prepared)?;
-    let key = cache.map(|_| key.map_or_else(|| scene_key(scenario), str::to_owned));
-    let cached = cache.zip(key.as_ref()).and_then(|(c, k)| c.get(k));
-    let reference = match cached {
-        Some(entry) => {
-            SceneReference { weighted_progress_m: entry.weighted_progress_m, rollout: None, pdm_closed: None, entry }
-        }
-        None => {
-            let mut r = compute_reference(scenario, &prepared, &ctx)?;
-            if let (Some(c), Some(k)) = (cache, key) {
-                r.entry.key = k;
-                // A cache that cannot be written only costs time later; the scores are unaffected.
-                if let Err(e) = c.put(&r.entry) {
-                    eprintln!("warning: reference cache not written for {}: {e}", scenario.token);
-                }
-            }
-            r
-        }
-    };
+    let reference = cached_reference(scenario, &prepared, &ctx, cache, key)?;
     let candidates = scenario
         .candidates
         .iter()

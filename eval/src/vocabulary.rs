@@ -20,9 +20,9 @@ use sim::scenario::{Scenario, Trajectory};
 use sim::Pose2;
 
 use crate::error::EvalError;
-use crate::evaluate::{compute_reference, scene_context, simulate_trajectory};
+use crate::evaluate::{cached_reference, scene_context, simulate_trajectory};
 use crate::inputs::{load_all_cached, Images, Input};
-use crate::reference_cache::{scene_key, ReferenceCache};
+use crate::reference_cache::ReferenceCache;
 
 /// The vocabulary's proposals.
 #[derive(Clone, Debug, PartialEq)]
@@ -204,7 +204,8 @@ pub fn plan_scene(scenario: &Scenario, cache: Option<&ReferenceCache>) -> Result
     plan_scene_keyed(scenario, cache, None)
 }
 
-/// [`plan_scene`] given the scene's reference key when known (it must be [`scene_key`]`(scenario)`).
+/// [`plan_scene`] given the scene's reference key when known (it must be
+/// [`crate::reference_cache::scene_key`]`(scenario)`).
 pub fn plan_scene_keyed(
     scenario: &Scenario,
     cache: Option<&ReferenceCache>,
@@ -212,18 +213,7 @@ pub fn plan_scene_keyed(
 ) -> Result<ScenePlan, EvalError> {
     let prepared = sim::prepare::prepare(scenario).map_err(|e| EvalError::scene(e.to_string()))?;
     let ctx = scene_context(scenario, &prepared)?;
-    let key = cache.map(|_| key.map_or_else(|| scene_key(scenario), str::to_owned));
-    let reference = match cache.zip(key.as_ref()).and_then(|(c, k)| c.get(k)) {
-        Some(entry) => entry.weighted_progress_m,
-        None => {
-            let mut r = compute_reference(scenario, &prepared, &ctx)?;
-            if let (Some(c), Some(k)) = (cache, key) {
-                r.entry.key = k;
-                let _ = c.put(&r.entry);
-            }
-            r.weighted_progress_m
-        }
-    };
+    let reference = cached_reference(scenario, &prepared, &ctx, cache, key)?.weighted_progress_m;
     Ok(ScenePlan { prepared, reference_weighted_progress_m: reference })
 }
 
