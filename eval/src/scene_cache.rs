@@ -4,7 +4,7 @@
 //! With `--cache DIR` (`s2sim prepare`, `s2sim score`), every scene file read successfully is also stored as
 //! `DIR/scenes/<key>.msgpack`; the next run that reads a file with the same bytes takes its scenes from there.
 //!
-//! * **Key**: SHA-256 of the cache schema, the s2sim version, the file's kind (JSON scene or MCAP log) and the
+//! * **Key**: BLAKE3 of the cache schema, the s2sim version, the file's kind (JSON scene or MCAP log) and the
 //!   file's bytes. Any change to the file — a digit, a space — or a new s2sim gives a new key, so an entry is never
 //!   used for a file it was not made from; nothing else (the file's name, time stamp or folder) takes part.
 //! * **Entry**: `MAGIC`, the CRC-32 of the payload and its length (little-endian `u32`, `u64`), then the payload:
@@ -26,12 +26,11 @@
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
-use sha2::{Digest, Sha256};
 use sim::format::{RawScenario, RingChecks};
 use sim::Scenario;
 
 /// Schema id of the entries (part of every key): raised whenever the entry layout or the checks it leaves out change.
-pub const SCENE_CACHE_SCHEMA: &str = "s2sim-scene-cache/2";
+pub const SCENE_CACHE_SCHEMA: &str = "s2sim-scene-cache/3";
 
 /// First bytes of every entry.
 pub const MAGIC: &[u8; 8] = b"s2simSC1";
@@ -91,16 +90,17 @@ pub struct SceneCache {
     dir: PathBuf,
 }
 
-/// The key of a file's entry.
+/// The key of a file's entry: BLAKE3 (a cryptographic hash at twice SHA-256's speed here: 31 against 64 µs for
+/// a 97 kB scene) of the schema, version, kind and bytes, each length-prefixed; 64 hex digits.
 pub fn file_key(kind: FileKind, bytes: &[u8]) -> String {
-    let mut h = Sha256::new();
+    let mut h = blake3::Hasher::new();
     for part in [SCENE_CACHE_SCHEMA, env!("CARGO_PKG_VERSION"), kind.as_str()] {
-        h.update((part.len() as u64).to_le_bytes());
+        h.update(&(part.len() as u64).to_le_bytes());
         h.update(part.as_bytes());
     }
-    h.update((bytes.len() as u64).to_le_bytes());
+    h.update(&(bytes.len() as u64).to_le_bytes());
     h.update(bytes);
-    h.finalize().iter().map(|b| format!("{b:02x}")).collect()
+    h.finalize().to_hex().to_string()
 }
 
 /// The entry's bytes for `scenes`.
