@@ -54,9 +54,7 @@ pub fn run_bench(opts: &BenchOptions) -> anyhow::Result<String> {
         .iter()
         .zip(&scenarios)
         .map(|(bytes, s)| {
-            let mut r = sim::format::parse_raw(bytes)?;
-            r.drop_ignored();
-            let scene = CachedScene { raw: r, reference_key: crate::reference_cache::scene_key(s) };
+            let scene = CachedScene::new(sim::format::parse_raw(bytes)?, crate::reference_cache::scene_key(s));
             scene_cache::encode(&[scene]).map_err(|e| anyhow::anyhow!("{e}"))
         })
         .collect::<anyhow::Result<_>>()?;

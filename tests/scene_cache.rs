@@ -79,7 +79,7 @@ fn a_cached_run_gives_the_bytes_of_a_fresh_one_and_reads_the_entries() {
     let tokens: Vec<&str> = log.iter().map(|l| l.scenario.token.as_str()).collect();
     assert_eq!(tokens, ["highway_braking_lead", "intersection_straight"]);
     for l in &log {
-        assert_eq!(l.reference_key, s2sim::reference_cache::scene_key(&l.scenario));
+        assert_eq!(l.reference_key, Some(s2sim::reference_cache::scene_key(&l.scenario)));
     }
 
     for threads in ["1", "2"] {

@@ -278,7 +278,7 @@ pub fn load_all_cached(
     images: Images,
     cache: Option<&crate::reference_cache::ReferenceCache>,
 ) -> Result<Vec<LoadedScene>, EvalError> {
-    use crate::scene_cache::{file_key, CachedLoad, CachedScene, FileKind};
+    use crate::scene_cache::{file_key, CachedScene, FileKind};
     let uncached = || {
         load_all_with(path, images)
             .map(|v| v.into_iter().map(|scenario| LoadedScene { scenario, reference_key: None }).collect())
@@ -287,13 +287,11 @@ pub fn load_all_cached(
     let Ok(bytes) = sim::limits::read_file(path) else { return uncached() };
     let kind = if is_mcap_file(path) { FileKind::Mcap } else { FileKind::Json };
     let key = file_key(kind, &bytes);
-    if let Ok(hit) = cache.get(&key) {
-        let mut out = Vec::with_capacity(hit.len());
-        for CachedLoad { mut scenario, reference_key } in hit {
-            camera_images(&mut scenario, path, images)?;
-            out.push(LoadedScene { scenario, reference_key: Some(reference_key) });
+    if let Ok(mut hit) = cache.get(&key) {
+        for l in &mut hit {
+            camera_images(&mut l.scenario, path, images)?;
         }
-        return Ok(out);
+        return Ok(hit);
     }
     let raws: Option<Vec<sim::format::RawScenario>> = match kind {
         FileKind::Json => sim::format::parse_raw(&bytes).ok().map(|r| vec![r]),
@@ -305,14 +303,13 @@ pub fn load_all_cached(
     let mut stored = Vec::with_capacity(raws.len());
     let mut out = Vec::with_capacity(raws.len());
     for raw in raws {
-        let mut keep = raw.clone();
-        keep.drop_ignored();
+        let keep = raw.clone();
         let Ok(mut scenario) = raw.into_scenario() else { return uncached() };
         if camera_images(&mut scenario, path, images).is_err() {
             return uncached();
         }
         let reference_key = crate::reference_cache::scene_key(&scenario);
-        stored.push(CachedScene { raw: keep, reference_key: reference_key.clone() });
+        stored.push(CachedScene::new(keep, reference_key.clone()));
         out.push(LoadedScene { scenario, reference_key: Some(reference_key) });
     }
     // A cache that cannot be written only costs time later; the scenes are unaffected. Said once per run: a

@@ -23,11 +23,13 @@
 //! Camera images are not in the entry: they are files of their own and are checked (or decoded) on every load,
 //! cached or not.
 
+use std::borrow::Cow;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 use sim::format::{RawScenario, RingChecks};
-use sim::Scenario;
+
+use crate::inputs::LoadedScene;
 
 /// Schema id of the entries (part of every key): raised whenever the entry layout or the checks it leaves out change.
 pub const SCENE_CACHE_SCHEMA: &str = "s2sim-scene-cache/3";
@@ -69,19 +71,21 @@ pub struct CachedScene {
     pub reference_key: String,
 }
 
-#[derive(Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct Payload {
-    schema: String,
-    s2sim_version: String,
-    scenes: Vec<CachedScene>,
+impl CachedScene {
+    /// The entry scene for `raw`, the fields the reader ignores dropped ([`RawScenario::drop_ignored`]).
+    pub fn new(mut raw: RawScenario, reference_key: String) -> CachedScene {
+        raw.drop_ignored();
+        CachedScene { raw, reference_key }
+    }
 }
 
-/// A scene taken from the cache, validated.
-#[derive(Clone, Debug)]
-pub struct CachedLoad {
-    pub scenario: Scenario,
-    pub reference_key: String,
+/// The payload: written from borrowed scenes, read into owned ones.
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Payload<'a> {
+    schema: Cow<'a, str>,
+    s2sim_version: Cow<'a, str>,
+    scenes: Cow<'a, [CachedScene]>,
 }
 
 /// The `scenes/` folder of a cache folder.
@@ -105,16 +109,10 @@ pub fn file_key(kind: FileKind, bytes: &[u8]) -> String {
 
 /// The entry's bytes for `scenes`.
 pub fn encode(scenes: &[CachedScene]) -> Result<Vec<u8>, rmp_serde::encode::Error> {
-    #[derive(Serialize)]
-    struct PayloadRef<'a> {
-        schema: &'a str,
-        s2sim_version: &'a str,
-        scenes: &'a [CachedScene],
-    }
-    let payload = rmp_serde::to_vec_named(&PayloadRef {
-        schema: SCENE_CACHE_SCHEMA,
-        s2sim_version: env!("CARGO_PKG_VERSION"),
-        scenes,
+    let payload = rmp_serde::to_vec_named(&Payload {
+        schema: SCENE_CACHE_SCHEMA.into(),
+        s2sim_version: env!("CARGO_PKG_VERSION").into(),
+        scenes: scenes.into(),
     })?;
     let mut out = Vec::with_capacity(HEADER_BYTES + payload.len());
     out.extend_from_slice(MAGIC);
@@ -143,8 +141,8 @@ pub enum EntryError {
     Invalid { index: usize, message: String },
 }
 
-/// Decodes and validates an entry's bytes.
-pub fn decode(bytes: &[u8]) -> Result<Vec<CachedLoad>, EntryError> {
+/// Decodes and validates an entry's bytes: its scenes, each with its reference key.
+pub fn decode(bytes: &[u8]) -> Result<Vec<LoadedScene>, EntryError> {
     if bytes.len() < HEADER_BYTES || &bytes[..8] != MAGIC {
         return Err(EntryError::Magic);
     }
@@ -170,6 +168,7 @@ pub fn decode(bytes: &[u8]) -> Result<Vec<CachedLoad>, EntryError> {
         return Err(EntryError::Empty);
     }
     p.scenes
+        .into_owned()
         .into_iter()
         .enumerate()
         .map(|(index, c)| {
@@ -177,7 +176,7 @@ pub fn decode(bytes: &[u8]) -> Result<Vec<CachedLoad>, EntryError> {
                 .raw
                 .into_scenario_with(RingChecks::KnownSimple)
                 .map_err(|e| EntryError::Invalid { index, message: e.to_string() })?;
-            Ok(CachedLoad { scenario, reference_key: c.reference_key })
+            Ok(LoadedScene { scenario, reference_key: Some(c.reference_key) })
         })
         .collect()
 }
@@ -195,7 +194,7 @@ impl SceneCache {
     }
 
     /// The scenes of the entry `key`, or why there is none usable (missing, unreadable, damaged, stale).
-    pub fn get(&self, key: &str) -> Result<Vec<CachedLoad>, EntryError> {
+    pub fn get(&self, key: &str) -> Result<Vec<LoadedScene>, EntryError> {
         let bytes = sim::limits::read_file(&self.path(key)).map_err(|_| EntryError::Magic)?;
         decode(&bytes)
     }
@@ -224,9 +223,7 @@ mod tests {
       "reference": {"mode": "progress", "raw_progress_m": 4.0}}"#;
 
     fn cached() -> Vec<CachedScene> {
-        let mut raw = sim::format::parse_raw(SCENE.as_bytes()).unwrap();
-        raw.drop_ignored();
-        vec![CachedScene { raw, reference_key: "k".into() }]
+        vec![CachedScene::new(sim::format::parse_raw(SCENE.as_bytes()).unwrap(), "k".into())]
     }
 
     #[test]
@@ -234,7 +231,7 @@ mod tests {
         let direct = sim::format::parse_scenario(SCENE.as_bytes()).unwrap();
         let back = decode(&encode(&cached()).unwrap()).unwrap();
         assert_eq!(back.len(), 1);
-        assert_eq!(back[0].reference_key, "k");
+        assert_eq!(back[0].reference_key.as_deref(), Some("k"));
         let s = &back[0].scenario;
         assert_eq!(format!("{s:?}"), format!("{direct:?}"));
     }

@@ -75,8 +75,8 @@ fn frame<E: Error>(c: Columns) -> Result<RawFrame, E> {
     let mut boxes = Vec::with_capacity(n);
     for ((id, &k), row) in c.ids.into_iter().zip(&c.kinds).zip(c.values.chunks_exact(VALUES * 8)) {
         let kind = *KINDS.get(k as usize).ok_or_else(|| E::custom(format!("unknown agent kind byte {k}")))?;
-        // `row` has exactly 64 bytes (chunks_exact), so every index stays in range.
-        let v = |i: usize| f64::from_le_bytes(std::array::from_fn(|j| row[8 * i + j]));
+        // `row` has exactly 64 bytes (chunks_exact): the eight numbers.
+        let v = |i: usize| crate::binary_points::f64_at(row, i);
         boxes.push(AgentBox {
             id,
             kind,

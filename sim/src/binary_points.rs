@@ -74,6 +74,12 @@ pub mod option {
     }
 }
 
+/// The `i`-th little-endian `f64` of `bytes`, which holds at least `8 · (i + 1)` bytes (callers pass chunks of a
+/// known length).
+pub(crate) fn f64_at(bytes: &[u8], i: usize) -> f64 {
+    f64::from_le_bytes(std::array::from_fn(|j| bytes[8 * i + j]))
+}
+
 struct PointsVisitor;
 
 impl<'de> Visitor<'de> for PointsVisitor {
@@ -88,12 +94,8 @@ impl<'de> Visitor<'de> for PointsVisitor {
             return Err(E::custom(format!("{} bytes of points, not a multiple of 16", b.len())));
         }
         Ok(b.chunks_exact(16)
-            .map(|c| {
-                // `c` has exactly 16 bytes (chunks_exact), so both indices stay in range.
-                let x: [u8; 8] = std::array::from_fn(|i| c[i]);
-                let y: [u8; 8] = std::array::from_fn(|i| c[8 + i]);
-                [f64::from_le_bytes(x), f64::from_le_bytes(y)]
-            })
+            // `c` has exactly 16 bytes (chunks_exact): two f64s.
+            .map(|c| [f64_at(c, 0), f64_at(c, 1)])
             .collect())
     }
 
