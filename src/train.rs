@@ -78,6 +78,7 @@ pub struct TrainArgs {
     pub prefetch: usize,
     /// `s2planner` with the DINOv3 backbone: the ViT's matrix products in `fp32` or `bf16` (mixed precision; the
     /// weights stay float32), in training and validation (default: the configuration's `training.precision`).
+    #[cfg(feature = "torch")]
     #[arg(long, value_name = "fp32|bf16", value_parser = parse_precision)]
     pub precision: Option<planner::s2planner::config::Precision>,
     /// `s2planner` with the DINOv3 backbone: gradient checkpointing of the ViT blocks (each block recomputed in
@@ -87,6 +88,7 @@ pub struct TrainArgs {
     pub checkpoint_vit_blocks: bool,
 }
 
+#[cfg(feature = "torch")]
 fn parse_precision(s: &str) -> Result<planner::s2planner::config::Precision, String> {
     use planner::s2planner::config::Precision;
     match s {
