@@ -127,7 +127,9 @@ impl<'a> Generator<'a> {
             return;
         }
         let forecast = self.forecast;
-        let corridor = self.corridor(lateral, batch[0]).clone();
+        self.corridor(lateral, batch[0]);
+        // Borrowed field by field (built just above), so the loop below can write `leading` without a clone.
+        let corridor = self.corridors[lateral].as_ref().expect("built by `corridor` above");
         let path = &self.paths[lateral];
         let map = forecast.map_at(t);
         // Objects in the corridor, not collided, with the progress of their centroid.

@@ -41,9 +41,6 @@ pub fn time_to_collision(
     dt_s: f64,
 ) -> TtcResult {
     let mut ignored: HashSet<usize> = HashSet::new();
-    let mut score: f64 = 1.0;
-    let mut first: Option<usize> = None;
-    let mut first_offset = None;
     // The projected boxes of every step and offset, with their bounding boxes, computed once: the sweep bounds the
     // boxes of the steps that are tested (a standing ego's are not), the tests use them.
     let projected: Vec<[(Quad, Aabb); OFFSETS_STEPS.len()]> = boxes
@@ -61,14 +58,38 @@ pub fn time_to_collision(
     let tested = |t: &usize| !(boxes[*t].speed_mps < STOPPED_SPEED_MPS);
     let sweep = union_aabb((0..boxes.len()).filter(tested).flat_map(|t| projected[t].iter().map(|(_, a)| *a)));
     let query = observation.box_query(&sweep);
+    // Each frame f is compared with up to four projected boxes (t + k = f); the frame's boxes meeting the union of
+    // their bounding boxes are found once, and each (t, k) filters that short list. The same boxes in the same
+    // (ascending) order as a search per (t, k): a box meeting a query box meets the union holding it.
+    let mut frame_union: Vec<Option<Aabb>> = vec![None; observation.frames.len()];
+    for t in (0..boxes.len()).filter(tested) {
+        for (ki, k) in OFFSETS_STEPS.into_iter().enumerate() {
+            if let Some(u) = frame_union.get_mut(t + k) {
+                let a = projected[t][ki].1;
+                *u = Some(u.map_or(a, |b| union_aabb([a, b].into_iter())));
+            }
+        }
+    }
+    // Frame f's list is `near[near_start[f]..near_start[f + 1]]`.
+    let (mut near, mut near_start) = (Vec::new(), Vec::with_capacity(frame_union.len() + 1));
     let mut meeting = Vec::new();
+    for (f, u) in frame_union.iter().enumerate() {
+        near_start.push(near.len());
+        if let Some(u) = u {
+            query.boxes_meeting(f, u, &mut meeting);
+            near.extend_from_slice(&meeting);
+        }
+    }
+    near_start.push(near.len());
     for t in (0..boxes.len()).filter(tested) {
         let ego = &boxes[t];
         let mut in_intersection: Option<bool> = None;
         for (ki, k) in OFFSETS_STEPS.into_iter().enumerate() {
             let Some(frame) = observation.frames.get(t + k) else { continue };
             let (quad, quad_aabb) = &projected[t][ki];
-            query.boxes_meeting(t + k, quad_aabb, &mut meeting);
+            meeting.clear();
+            let near_f = &near[near_start[t + k]..near_start[t + k + 1]];
+            meeting.extend(near_f.iter().copied().filter(|&i| frame[i].aabb.intersects(quad_aabb)));
             for ob in meeting.iter().map(|&i| &frame[i]) {
                 if !quad.intersects_given_meeting_boxes(&ob.quad) {
                     continue;
@@ -86,18 +107,16 @@ pub fn time_to_collision(
                     special && !is_agent_behind(&ego.rear_axle, ego.heading, &ob.centroid)
                 };
                 if violation {
-                    score = 0.0;
-                    if first.is_none() {
-                        first = Some(t);
-                        first_offset = Some(k);
-                    }
+                    // The first violation settles all three fields: later ones change none of them (nor does the
+                    // ignore set, which only ever skips contacts).
+                    return TtcResult { score: 0.0, first_violation_step: Some(t), first_violation_offset: Some(k) };
                 } else {
                     ignored.insert(ob.track);
                 }
             }
         }
     }
-    TtcResult { score, first_violation_step: first, first_violation_offset: first_offset }
+    TtcResult { score: 1.0, first_violation_step: None, first_violation_offset: None }
 }
 
 impl MetricResult for TtcResult {
