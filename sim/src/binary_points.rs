@@ -76,8 +76,12 @@ pub mod option {
 
 /// The `i`-th little-endian `f64` of `bytes`, which holds at least `8 · (i + 1)` bytes (callers pass chunks of a
 /// known length).
+#[inline]
 pub(crate) fn f64_at(bytes: &[u8], i: usize) -> f64 {
-    f64::from_le_bytes(std::array::from_fn(|j| bytes[8 * i + j]))
+    // One range check and an 8-byte load (a byte-by-byte `from_fn` checked each byte and was not inlined).
+    let mut le = [0u8; 8];
+    le.copy_from_slice(&bytes[8 * i..8 * i + 8]);
+    f64::from_le_bytes(le)
 }
 
 struct PointsVisitor;
