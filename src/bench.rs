@@ -2,7 +2,9 @@
 //!
 //! Stages: *load* (parse + validate JSON), *load from the prepared-scene cache* (the file's key, the entry decoded
 //! and validated), *prepare* (route correction, centerline, drivable map, observation),
-//! *rollout* (interpolate + LQR + bicycle model + all metrics, per trajectory). Times are medians over iterations.
+//! *rollout* (interpolate + LQR + bicycle model + all metrics, per trajectory), *PDM-Closed reference*. Each
+//! stage's time is the median over iterations of its mean over the scenes; the rollout and PDM-Closed are also
+//! timed scene by scene (each scene's fastest iteration), reported as the median and the worst over the scenes.
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -58,7 +60,19 @@ pub fn run_bench(opts: &BenchOptions) -> anyhow::Result<String> {
             scene_cache::encode(&[scene]).map_err(|e| anyhow::anyhow!("{e}"))
         })
         .collect::<anyhow::Result<_>>()?;
+    // The scenes with PDM-Closed as their reference, made once (cloning a scene is not PDM-Closed's cost).
+    let pdm_scenarios: Vec<_> = scenarios
+        .iter()
+        .map(|s| {
+            let mut s = s.clone();
+            s.reference = sim::scenario::Reference::PdmClosed;
+            s
+        })
+        .collect();
     let iters = opts.iterations.max(1);
+    // Per scene, its fastest iteration: µs per trajectory of its candidates, µs of its PDM-Closed reference.
+    let mut roll_scene_us = vec![f64::INFINITY; scenarios.len()];
+    let mut pdm_scene_us = vec![f64::INFINITY; scenarios.len()];
     let (mut load_us, mut cached_us, mut prep_us, mut roll_us, mut sim_us, mut pdm_us) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let mut checksum = 0.0;
@@ -83,9 +97,10 @@ pub fn run_bench(opts: &BenchOptions) -> anyhow::Result<String> {
         prep_us.push(t.elapsed().as_secs_f64() * 1e6 / scenarios.len() as f64);
 
         let t = Instant::now();
-        for (s, p) in scenarios.iter().zip(&prepared) {
+        for (i, (s, p)) in scenarios.iter().zip(&prepared).enumerate() {
             let Some(p) = p else { continue };
             let Some(cl) = &p.centerline else { continue };
+            let t_scene = Instant::now();
             let ctx = SceneContext {
                 drivable_map: &p.drivable_map,
                 on_route: &p.on_route,
@@ -98,17 +113,21 @@ pub fn run_bench(opts: &BenchOptions) -> anyhow::Result<String> {
                 let (_, states) = simulate_trajectory(s, &c.trajectory);
                 checksum += score_rollout(&ctx, &states).raw_progress_m;
             }
+            if !s.candidates.is_empty() {
+                let us = t_scene.elapsed().as_secs_f64() * 1e6 / s.candidates.len() as f64;
+                roll_scene_us[i] = roll_scene_us[i].min(us);
+            }
         }
         roll_us.push(t.elapsed().as_secs_f64() * 1e6 / n_traj.max(1) as f64);
 
         let t = Instant::now();
-        for (s, p) in scenarios.iter().zip(&prepared) {
+        for (i, (s, p)) in pdm_scenarios.iter().zip(&prepared).enumerate() {
             let Some(p) = p else { continue };
+            let t_scene = Instant::now();
             if let Ok(ctx) = crate::evaluate::scene_context(s, p) {
-                let mut s = s.clone();
-                s.reference = sim::scenario::Reference::PdmClosed;
-                if let Ok(r) = crate::evaluate::compute_reference(&s, p, &ctx) {
+                if let Ok(r) = crate::evaluate::compute_reference(s, p, &ctx) {
                     checksum += r.weighted_progress_m;
+                    pdm_scene_us[i] = pdm_scene_us[i].min(t_scene.elapsed().as_secs_f64() * 1e6);
                 }
             }
         }
@@ -139,6 +158,20 @@ pub fn run_bench(opts: &BenchOptions) -> anyhow::Result<String> {
     out.push_str(&format!("| of which simulate (interpolate, LQR, bicycle) | {sm:.1} | trajectory |\n"));
     out.push_str(&format!(
         "| PDM-Closed reference (15 proposals: IDM, simulate, score; then its own rollout) | {pc:.1} | scene |\n"
+    ));
+    // Over the scenes (each at its fastest iteration): the median and the worst.
+    let spread = |v: &[f64]| {
+        let v: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+        let worst = v.iter().copied().fold(f64::NAN, f64::max);
+        (v.len(), median(v), worst)
+    };
+    let (nr, rm, rw) = spread(&roll_scene_us);
+    let (np, pm, pw) = spread(&pdm_scene_us);
+    out.push_str(&format!(
+        "\nPer scene (each scene's fastest iteration), median and worst over the scenes:\n\n\
+         | | scenes | median µs | worst µs |\n|---|---:|---:|---:|\n\
+         | simulate + score, per trajectory | {nr} | {rm:.1} | {rw:.1} |\n\
+         | PDM-Closed reference | {np} | {pm:.1} | {pw:.1} |\n"
     ));
     out.push_str(&format!(
         "\nMetric-cache equivalent (prepare + PDM-Closed): {:.1} µs per scene; the original spends 140–310 ms ({:.0}× at 140 ms).\n",

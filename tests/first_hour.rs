@@ -395,3 +395,28 @@ fn gpu_check_script_reports_step_time_images_per_second_and_memory() {
     assert_eq!(o.status.code(), Some(1), "{err}");
     assert!(err.contains("training failed") && err.contains("cuda"), "{err}");
 }
+
+#[test]
+fn bench_on_the_shipped_scenes_reports_every_stage_and_the_per_scene_spread() {
+    let o = s2sim(&["bench", p(&scenes()), "--iterations", "1"]);
+    let out = text(&o.stdout);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let n_scenes = std::fs::read_dir(scenes()).unwrap().count();
+    assert!(out.starts_with(&format!("s2sim bench: {n_scenes} scenes")), "{out}");
+    // A table cell's number: finite and positive.
+    let cell = |row: &str, col: usize| -> f64 {
+        let line = out.lines().find(|l| l.starts_with(row)).unwrap_or_else(|| panic!("no row {row:?}: {out}"));
+        let v: f64 = line.split('|').nth(col).unwrap().trim().parse().unwrap_or_else(|e| panic!("{line}: {e}"));
+        assert!(v.is_finite() && v > 0.0, "{line}");
+        v
+    };
+    for row in ["| load (parse", "| load from the prepared-scene cache", "| prepare", "| simulate + score |"] {
+        cell(row, 2);
+    }
+    cell("| PDM-Closed reference (15", 2);
+    // Every shipped scene has candidates and a route, so each is in both per-scene rows; the worst is ≥ the median.
+    for row in ["| simulate + score, per trajectory |", "| PDM-Closed reference |"] {
+        assert_eq!(cell(row, 2), n_scenes as f64, "{row}");
+        assert!(cell(row, 4) >= cell(row, 3), "{row}");
+    }
+}
