@@ -60,15 +60,12 @@ pub fn run_bench(opts: &BenchOptions) -> anyhow::Result<String> {
             scene_cache::encode(&[scene]).map_err(|e| anyhow::anyhow!("{e}"))
         })
         .collect::<anyhow::Result<_>>()?;
-    // The scenes with PDM-Closed as their reference, made once (cloning a scene is not PDM-Closed's cost).
-    let pdm_scenarios: Vec<_> = scenarios
-        .iter()
-        .map(|s| {
-            let mut s = s.clone();
-            s.reference = sim::scenario::Reference::PdmClosed;
-            s
-        })
-        .collect();
+    // PDM-Closed as every scene's reference, set once (the cache entries above are made; preparing, simulating and
+    // scoring a candidate do not read the reference mode).
+    let mut scenarios = scenarios;
+    for s in &mut scenarios {
+        s.reference = sim::scenario::Reference::PdmClosed;
+    }
     let iters = opts.iterations.max(1);
     // Per scene, its fastest iteration: µs per trajectory of its candidates, µs of its PDM-Closed reference.
     let mut roll_scene_us = vec![f64::INFINITY; scenarios.len()];
@@ -121,7 +118,7 @@ pub fn run_bench(opts: &BenchOptions) -> anyhow::Result<String> {
         roll_us.push(t.elapsed().as_secs_f64() * 1e6 / n_traj.max(1) as f64);
 
         let t = Instant::now();
-        for (i, (s, p)) in pdm_scenarios.iter().zip(&prepared).enumerate() {
+        for (i, (s, p)) in scenarios.iter().zip(&prepared).enumerate() {
             let Some(p) = p else { continue };
             let t_scene = Instant::now();
             if let Ok(ctx) = crate::evaluate::scene_context(s, p) {
