@@ -11,7 +11,7 @@ use sim::observation::Observation;
 use crate::ego_area::EgoAreaFlags;
 use crate::ego_box::EgoBox;
 use crate::metrics::MetricResult;
-use crate::util::relative_angle::is_agent_behind;
+use crate::util::relative_angle::{is_agent_behind, PoseSource};
 
 /// Ego speed at or below which a collision is the ego's `STOPPED_EGO` (m/s).
 pub const STOPPED_EGO_SPEED_MPS: f64 = 0.05;
@@ -81,7 +81,7 @@ pub fn no_at_fault_collisions(boxes: &[EgoBox], areas: &[EgoAreaFlags], observat
                 CollisionType::StoppedEgo
             } else if track.is_stopped() {
                 CollisionType::StoppedTrack
-            } else if is_agent_behind(&ego.rear_axle, ego.heading, &ob.centroid) {
+            } else if is_agent_behind(&ego.rear_axle, ego.heading, &ob.centroid, PoseSource::at_step(t)) {
                 CollisionType::ActiveRear
             } else if ob.quad.intersects_segment(&ego.quad.corners[0], &ego.quad.corners[3]) {
                 CollisionType::ActiveFront

@@ -16,7 +16,7 @@ use crate::ego_area::EgoAreaFlags;
 use crate::ego_box::EgoBox;
 use crate::metrics::nc::union_aabb;
 use crate::metrics::MetricResult;
-use crate::util::relative_angle::{is_agent_ahead, is_agent_behind};
+use crate::util::relative_angle::{is_agent_ahead, is_agent_behind, PoseSource};
 
 /// Projection offsets in steps: `np.arange(0, 10, 3)`.
 pub const OFFSETS_STEPS: [usize; 4] = [0, 3, 6, 9];
@@ -99,12 +99,14 @@ pub fn time_to_collision(
                     continue;
                 }
                 let bad_area = areas[t].multiple_lanes || areas[t].non_drivable_area;
-                let ahead = is_agent_ahead(&ego.rear_axle, ego.heading, &ob.centroid);
+                // One reading of the pose for both tests, the same as NC's at this step.
+                let source = PoseSource::at_step(t);
+                let ahead = is_agent_ahead(&ego.rear_axle, ego.heading, &ob.centroid, source);
                 let violation = ahead || {
                     let special = bad_area
                         || *in_intersection
                             .get_or_insert_with(|| map.is_in_layer(&ego.rear_axle, MapLayer::Intersection));
-                    special && !is_agent_behind(&ego.rear_axle, ego.heading, &ob.centroid)
+                    special && !is_agent_behind(&ego.rear_axle, ego.heading, &ob.centroid, source)
                 };
                 if violation {
                     // The first violation settles all three fields: later ones change none of them (nor does the
@@ -154,6 +156,67 @@ mod tests {
         assert_eq!(r.score, 0.0);
         assert_eq!((r.first_violation_step, r.first_violation_offset), (Some(9), Some(9)));
         assert_eq!(r.first_event_step(), Some(9));
+    }
+
+    /// 41 states of an ego along heading `heading_rad` from the origin at `speed_mps`, and one vehicle in the
+    /// ego's line, `start_m` along it at step 0, moving along it at `object_speed_mps`.
+    fn line_scene(heading_rad: f64, speed_mps: f64, start_m: f64, object_speed_mps: f64) -> (Vec<EgoBox>, Observation) {
+        let (s, c) = heading_rad.sin_cos();
+        let states: Vec<_> = (0..41)
+            .map(|i| {
+                let mut st = [0.0; sim::state::idx::SIZE];
+                let d = speed_mps * 0.1 * i as f64;
+                st[sim::state::idx::X] = d * c;
+                st[sim::state::idx::Y] = d * s;
+                st[sim::state::idx::HEADING] = heading_rad;
+                st[sim::state::idx::VELOCITY_X] = speed_mps;
+                st
+            })
+            .collect();
+        let frames = (0..51)
+            .map(|f| {
+                let d = start_m + object_speed_mps * 0.1 * f as f64;
+                vec![sim::scenario::AgentBox {
+                    id: "line".into(),
+                    kind: AgentKind::Vehicle,
+                    x: d * c,
+                    y: d * s,
+                    heading: heading_rad,
+                    length: 4.0,
+                    width: 2.0,
+                    height: 1.5,
+                    vx: object_speed_mps * c,
+                    vy: object_speed_mps * s,
+                }]
+            })
+            .collect();
+        let obs = Observation::build(&sim::scenario::AgentFrames { dt_s: 0.1, frames });
+        (ego_boxes(&states, &VehicleParameters::PACIFICA), obs)
+    }
+
+    /// An object dead ahead or dead behind: the dot product of the angle test is ±1 up to its last bit, and
+    /// rounded past ±1 it would read "neither ahead nor behind". On simulated steps it is read geometrically, so
+    /// the decisions do not turn with the scene's orientation, and NC and TTC agree (spec §1.2.1 in
+    /// `util::relative_angle`).
+    #[test]
+    fn dead_ahead_and_dead_behind_decide_the_same_at_every_orientation() {
+        let headings = (0..400).map(|i| -std::f64::consts::PI + i as f64 * 0.0157);
+        for h in headings {
+            // Driving into a slower vehicle dead ahead: at fault, and TTC sees it ahead before contact.
+            let (boxes, obs) = line_scene(h, 10.0, 25.0, 2.0);
+            let areas = vec![EgoAreaFlags::default(); boxes.len()];
+            let nc = crate::metrics::nc::no_at_fault_collisions(&boxes, &areas, &obs);
+            let ttc = time_to_collision(&boxes, &areas, &DrivableMap::default(), &obs, 0.1);
+            assert_eq!((nc.score, ttc.score), (0.0, 0.0), "heading {h}: front collision");
+            // Rear-ended in a bad area (multiple lanes) by a faster vehicle dead behind: behind for NC (not at
+            // fault) and for TTC (no violation), whatever the rounding.
+            let (boxes, obs) = line_scene(h, 2.0, -12.0, 9.0);
+            let areas = vec![EgoAreaFlags { multiple_lanes: true, ..Default::default() }; boxes.len()];
+            let nc = crate::metrics::nc::no_at_fault_collisions(&boxes, &areas, &obs);
+            let ttc = time_to_collision(&boxes, &areas, &DrivableMap::default(), &obs, 0.1);
+            assert!(!nc.events.is_empty(), "heading {h}: the rear vehicle reaches the ego");
+            assert_eq!((nc.score, ttc.score), (1.0, 1.0), "heading {h}: rear-ended, events {:?}", nc.events);
+        }
     }
 
     #[test]
