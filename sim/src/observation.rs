@@ -167,9 +167,33 @@ impl Observation {
     }
 }
 
-fn observed(track: usize, x: f64, y: f64, heading: f64, length: f64, width: f64, velocity: [f64; 2]) -> ObservedBox {
+/// A track's last heading (its bits) with `heading.sin_cos()` and `(heading + π/2).sin_cos()`: most tracks keep
+/// their heading from one frame to the next (standing objects, vehicles on a straight), and the corners of a box
+/// are a function of these two pairs ([`Quad::from_center_turned`]), so reusing them gives the same bits.
+type HeadingTrig = Option<(u64, (f64, f64), (f64, f64))>;
+
+#[allow(clippy::too_many_arguments)]
+fn observed(
+    track: usize,
+    x: f64,
+    y: f64,
+    heading: f64,
+    length: f64,
+    width: f64,
+    velocity: [f64; 2],
+    trig: &mut HeadingTrig,
+) -> ObservedBox {
+    let (sc, turned) = match *trig {
+        Some((bits, sc, turned)) if bits == heading.to_bits() => (sc, turned),
+        _ => {
+            let sc = heading.sin_cos();
+            let turned = (heading + std::f64::consts::FRAC_PI_2).sin_cos();
+            *trig = Some((heading.to_bits(), sc, turned));
+            (sc, turned)
+        }
+    };
     let center = Point::new(x, y);
-    let quad = Quad::from_center(&center, heading, length, width);
+    let quad = Quad::from_center_turned(&center, sc, turned, length, width);
     ObservedBox { track, center, heading, velocity, aabb: quad.aabb(), centroid: quad.centroid(), quad }
 }
 
@@ -193,22 +217,33 @@ impl Observation {
 
     fn direct(frames: &[Vec<AgentBox>]) -> Observation {
         let mut index: HashMap<&str, usize> = HashMap::new();
-        let mut tracks = Vec::new();
+        let mut tracks: Vec<Track> = Vec::new();
+        let mut trig: Vec<HeadingTrig> = Vec::new();
         let mut out = Vec::with_capacity(frames.len());
+        // Frames usually list the same tracks in the same order: the track at the same place in the previous
+        // frame is tried first (a string comparison), the hash map only when it is another one.
+        let mut previous: Vec<usize> = Vec::new();
         for frame in frames {
             let mut boxes = Vec::with_capacity(frame.len());
-            for b in frame {
-                let ti = *index.entry(b.id.as_str()).or_insert_with(|| {
-                    tracks.push(Track {
-                        token: b.id.clone(),
-                        kind: b.kind,
-                        first_velocity: velocity_of(b),
-                        first_heading: b.heading,
-                    });
-                    tracks.len() - 1
+            let mut current = Vec::with_capacity(frame.len());
+            for (j, b) in frame.iter().enumerate() {
+                let same_place = previous.get(j).copied().filter(|&ti| tracks[ti].token == b.id);
+                let ti = same_place.unwrap_or_else(|| {
+                    *index.entry(b.id.as_str()).or_insert_with(|| {
+                        tracks.push(Track {
+                            token: b.id.clone(),
+                            kind: b.kind,
+                            first_velocity: velocity_of(b),
+                            first_heading: b.heading,
+                        });
+                        trig.push(None);
+                        tracks.len() - 1
+                    })
                 });
-                boxes.push(observed(ti, b.x, b.y, b.heading, b.length, b.width, velocity_of(b)));
+                current.push(ti);
+                boxes.push(observed(ti, b.x, b.y, b.heading, b.length, b.width, velocity_of(b), &mut trig[ti]));
             }
+            previous = current;
             out.push(boxes);
         }
         Observation::new(tracks, out)
@@ -248,6 +283,9 @@ impl Observation {
         // Per track, the last box built and the bits of its inputs: a standing object's next box has the same
         // inputs, and `observed` is a function of them, so the copy is the box it would build.
         let mut last: Vec<Option<([u64; 5], ObservedBox)>> = vec![None; order.len()];
+        let mut trig: Vec<HeadingTrig> = vec![None; order.len()];
+        // Per track, the last interpolated heading (bits) and its normalised value: a function of it.
+        let mut normalized: Vec<Option<(u64, f64)>> = vec![None; order.len()];
         let mut out = Vec::with_capacity(NUM_OBSERVATION_FRAMES);
         for i in 0..NUM_OBSERVATION_FRAMES {
             let t = i as f64 * 0.1;
@@ -260,7 +298,14 @@ impl Observation {
                     (first.x, first.y, first.heading, velocity_of(first))
                 } else if start <= t && t <= end {
                     let st = interp_rows(&s.rows, t);
-                    let heading = normalize_angle(st[2]);
+                    let heading = match normalized[ti] {
+                        Some((bits, h)) if bits == st[2].to_bits() => h,
+                        _ => {
+                            let h = normalize_angle(st[2]);
+                            normalized[ti] = Some((st[2].to_bits(), h));
+                            h
+                        }
+                    };
                     let v = if first.kind.is_agent() { [st[3], st[4]] } else { [0.0, 0.0] };
                     (st[0], st[1], heading, v)
                 } else {
@@ -270,7 +315,7 @@ impl Observation {
                 let ob = match &last[ti] {
                     Some((k, ob)) if *k == key => ob.clone(),
                     _ => {
-                        let ob = observed(ti, x, y, heading, first.length, first.width, v);
+                        let ob = observed(ti, x, y, heading, first.length, first.width, v, &mut trig[ti]);
                         last[ti] = Some((key, ob.clone()));
                         ob
                     }
@@ -324,6 +369,21 @@ fn interp_rows(rows: &[[f64; 6]], t: f64) -> [f64; 5] {
 mod tests {
     use super::*;
 
+    /// A box built with a track's remembered heading trigonometry is the box built from scratch, bit for bit.
+    #[test]
+    fn remembered_heading_trigonometry_gives_the_same_boxes() {
+        let mut trig = None;
+        for (k, heading) in [0.3, 0.3, -2.9, -2.9, 0.3, 1e-17, 1e-17].into_iter().enumerate() {
+            let (x, y) = (664_000.5 + k as f64, 3_997_000.25 - k as f64);
+            let remembered = observed(0, x, y, heading, 4.7, 1.9, [1.0, 0.0], &mut trig);
+            let fresh = observed(0, x, y, heading, 4.7, 1.9, [1.0, 0.0], &mut None);
+            assert_eq!(remembered.quad.corners, fresh.quad.corners);
+            assert_eq!(remembered.centroid, fresh.centroid);
+            let direct = Quad::from_center(&Point::new(x, y), heading, 4.7, 1.9);
+            assert_eq!(remembered.quad.corners, direct.corners);
+        }
+    }
+
     #[test]
     fn the_ordered_search_finds_what_a_full_scan_finds() {
         let mut seed = 41u64;
@@ -336,7 +396,7 @@ mod tests {
                 (0..(f % 40))
                     .map(|i| {
                         let (x, y) = (5e5 + next() * 200.0, 4e6 + next() * 200.0);
-                        observed(i, x, y, next() * 6.3, 0.5 + next() * 15.0, 0.5 + next() * 3.0, [0.0, 0.0])
+                        observed(i, x, y, next() * 6.3, 0.5 + next() * 15.0, 0.5 + next() * 3.0, [0.0, 0.0], &mut None)
                     })
                     .collect()
             })
