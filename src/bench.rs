@@ -69,6 +69,8 @@ pub fn run_bench(opts: &BenchOptions) -> anyhow::Result<String> {
     let iters = opts.iterations.max(1);
     // Per scene, its fastest iteration: µs per trajectory of its candidates, µs of its PDM-Closed reference.
     let mut roll_scene_us = vec![f64::INFINITY; scenarios.len()];
+    let mut warm_scene_us = vec![f64::INFINITY; scenarios.len()];
+    let mut warm_us = Vec::new();
     let mut pdm_scene_us = vec![f64::INFINITY; scenarios.len()];
     let (mut load_us, mut cached_us, mut prep_us, mut roll_us, mut sim_us, mut pdm_us) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
@@ -93,28 +95,9 @@ pub fn run_bench(opts: &BenchOptions) -> anyhow::Result<String> {
         let prepared: Vec<_> = scenarios.iter().map(|s| prepare(s).ok()).collect();
         prep_us.push(t.elapsed().as_secs_f64() * 1e6 / scenarios.len() as f64);
 
+        // The candidates on the freshly prepared scenes: each scene's first rollouts (no shared structure built).
         let t = Instant::now();
-        for (i, (s, p)) in scenarios.iter().zip(&prepared).enumerate() {
-            let Some(p) = p else { continue };
-            let Some(cl) = &p.centerline else { continue };
-            let t_scene = Instant::now();
-            let ctx = SceneContext {
-                drivable_map: &p.drivable_map,
-                on_route: &p.on_route,
-                observation: &p.observation,
-                centerline: &cl.line,
-                vehicle: s.scoring_vehicle(),
-                dt_s: DT_S,
-            };
-            for c in &s.candidates {
-                let (_, states) = simulate_trajectory(s, &c.trajectory);
-                checksum += score_rollout(&ctx, &states).raw_progress_m;
-            }
-            if !s.candidates.is_empty() {
-                let us = t_scene.elapsed().as_secs_f64() * 1e6 / s.candidates.len() as f64;
-                roll_scene_us[i] = roll_scene_us[i].min(us);
-            }
-        }
+        checksum += time_candidates(&scenarios, &prepared, &mut roll_scene_us);
         roll_us.push(t.elapsed().as_secs_f64() * 1e6 / n_traj.max(1) as f64);
 
         let t = Instant::now();
@@ -130,6 +113,12 @@ pub fn run_bench(opts: &BenchOptions) -> anyhow::Result<String> {
         }
         pdm_us.push(t.elapsed().as_secs_f64() * 1e6 / scenarios.len() as f64);
 
+        // The candidates again, now that each scene's reference has rolled out its 16 trajectories: the scene's
+        // shared structures (drivable-area grid, observation index) are built, as when `score` reaches them.
+        let t = Instant::now();
+        checksum += time_candidates(&scenarios, &prepared, &mut warm_scene_us);
+        warm_us.push(t.elapsed().as_secs_f64() * 1e6 / n_traj.max(1) as f64);
+
         let t = Instant::now();
         for s in &scenarios {
             for c in &s.candidates {
@@ -139,7 +128,7 @@ pub fn run_bench(opts: &BenchOptions) -> anyhow::Result<String> {
         sim_us.push(t.elapsed().as_secs_f64() * 1e6 / n_traj.max(1) as f64);
     }
     let (l, lc, p) = (median(load_us), median(cached_us), median(prep_us));
-    let (r, sm, pc) = (median(roll_us), median(sim_us), median(pdm_us));
+    let (r, sm, pc, rw_mean) = (median(roll_us), median(sim_us), median(pdm_us), median(warm_us));
     let mut out = String::new();
     out.push_str(&format!(
         "s2sim bench: {} scenes, {} trajectories, {} iterations, 1 thread (checksum {checksum:.3})\n\n",
@@ -154,6 +143,10 @@ pub fn run_bench(opts: &BenchOptions) -> anyhow::Result<String> {
     out.push_str(&format!("| simulate + score | {r:.1} | trajectory |\n"));
     out.push_str(&format!("| of which simulate (interpolate, LQR, bicycle) | {sm:.1} | trajectory |\n"));
     out.push_str(&format!(
+        "| simulate + score, the scene's shared structures built (after its reference, as in `score`) | \
+         {rw_mean:.1} | trajectory |\n"
+    ));
+    out.push_str(&format!(
         "| PDM-Closed reference (15 proposals: IDM, simulate, score; then its own rollout) | {pc:.1} | scene |\n"
     ));
     // Over the scenes (each at its fastest iteration): the median and the worst.
@@ -163,11 +156,13 @@ pub fn run_bench(opts: &BenchOptions) -> anyhow::Result<String> {
         (v.len(), median(v), worst)
     };
     let (nr, rm, rw) = spread(&roll_scene_us);
+    let (nw, wm, ww) = spread(&warm_scene_us);
     let (np, pm, pw) = spread(&pdm_scene_us);
     out.push_str(&format!(
         "\nPer scene (each scene's fastest iteration), median and worst over the scenes:\n\n\
          | | scenes | median µs | worst µs |\n|---|---:|---:|---:|\n\
          | simulate + score, per trajectory | {nr} | {rm:.1} | {rw:.1} |\n\
+         | simulate + score, per trajectory, shared structures built | {nw} | {wm:.1} | {ww:.1} |\n\
          | PDM-Closed reference | {np} | {pm:.1} | {pw:.1} |\n"
     ));
     out.push_str(&format!(
@@ -183,4 +178,36 @@ pub fn run_bench(opts: &BenchOptions) -> anyhow::Result<String> {
         100_000.0 / p
     ));
     Ok(out)
+}
+
+/// Simulates and scores every scene's candidates on its prepared scene; per scene, keeps the fastest µs per
+/// trajectory in `per_scene_us`. Returns a checksum of the results.
+fn time_candidates(
+    scenarios: &[sim::scenario::Scenario],
+    prepared: &[Option<sim::prepare::PreparedScene>],
+    per_scene_us: &mut [f64],
+) -> f64 {
+    let mut checksum = 0.0;
+    for (i, (s, p)) in scenarios.iter().zip(prepared).enumerate() {
+        let Some(p) = p else { continue };
+        let Some(cl) = &p.centerline else { continue };
+        let t_scene = Instant::now();
+        let ctx = SceneContext {
+            drivable_map: &p.drivable_map,
+            on_route: &p.on_route,
+            observation: &p.observation,
+            centerline: &cl.line,
+            vehicle: s.scoring_vehicle(),
+            dt_s: DT_S,
+        };
+        for c in &s.candidates {
+            let (_, states) = simulate_trajectory(s, &c.trajectory);
+            checksum += score_rollout(&ctx, &states).raw_progress_m;
+        }
+        if !s.candidates.is_empty() {
+            let us = t_scene.elapsed().as_secs_f64() * 1e6 / s.candidates.len() as f64;
+            per_scene_us[i] = per_scene_us[i].min(us);
+        }
+    }
+    checksum
 }

@@ -45,12 +45,13 @@ fn ego_areas_gridded(boxes: &[EgoBox], map: &DrivableMap, grid: &AreaGrid, on_ro
             let mut overflow = false;
             let mut corner_drivable = [false; 4];
             for (k, c) in b.quad.corners.iter().enumerate() {
-                grid.for_each_candidate(map, c, |e, certain| {
+                grid.for_each_candidate(map, c, |cand| {
+                    let e = cand.entry;
                     let layer = map.entries[e].layer;
                     // Only lanes (counted per corner) and, until the corner is known drivable, drivable polygons
                     // matter; the exact test runs for those alone.
                     let wants_drivable = layer.is_drivable() && !corner_drivable[k];
-                    if !(layer.is_lane() || wants_drivable) || !(certain || map.entries[e].polygon.contains_point(c)) {
+                    if !(layer.is_lane() || wants_drivable) || !cand.contains(map, c) {
                         return;
                     }
                     if wants_drivable {
@@ -73,13 +74,10 @@ fn ego_areas_gridded(boxes: &[EgoBox], map: &DrivableMap, grid: &AreaGrid, on_ro
                 return ego_areas_exact(std::slice::from_ref(b), map, on_route)[0];
             }
             let mut center_on_route = false;
-            grid.for_each_candidate(map, &b.center, |e, certain| {
+            grid.for_each_candidate(map, &b.center, |cand| {
                 // Only on-route lanes decide the centre's flag, and one is enough.
-                if !center_on_route
-                    && map.entries[e].layer.is_lane()
-                    && on_route[e]
-                    && (certain || map.entries[e].polygon.contains_point(&b.center))
-                {
+                let e = cand.entry;
+                if !center_on_route && map.entries[e].layer.is_lane() && on_route[e] && cand.contains(map, &b.center) {
                     center_on_route = true;
                 }
             });

@@ -6,10 +6,14 @@
 //! polygon; in each row of the polygon's bounding box, a run of consecutive non-boundary cells is wholly inside
 //! or wholly outside the polygon (no edge comes near it), and the exact test of one cell centre, far from every
 //! edge, says which. A cell then lists the polygons it is inside of, and the polygons it is a boundary cell of.
-//! A query point maps to its cell: listed *inside* polygons contain it, listed *boundary* polygons get the exact
-//! [`Polygon::contains_point`](crate::geometry::Polygon::contains_point) test, no other polygon contains it (a point
-//! outside the grid is outside every polygon). Because every shortcut is at least a micrometre away from any
-//! edge, the answers are the exact test's answers, bit for bit the same decisions.
+//! A query point maps to its cell: listed *inside* polygons contain it, listed *boundary* polygons get the cell's
+//! local test, no other polygon contains it (a point outside the grid is outside every polygon). The local test
+//! ([`Candidate`]) looks only at the few edges that come near the cell: a reference point of the cell, far from
+//! them, has its answer from the exact test, and the query point's answer differs from it by the parity of the
+//! edges the segment between them crosses; a point within two micrometres of a near edge's line gets the exact
+//! [`Polygon::contains_point`](crate::geometry::Polygon::contains_point) test instead. Because every shortcut is at
+//! least a micrometre away from any edge, the answers are the exact test's answers, bit for bit the same
+//! decisions.
 //!
 //! Cells are classified lazily, a tile of [`TILE_CELLS`] × [`TILE_CELLS`] cells at a time, on the first query that
 //! lands in the tile: a rollout touches a few dozen tiles of a map several hundred wide, so a scene pays only for
@@ -46,7 +50,7 @@
 use std::sync::OnceLock;
 
 use crate::drivable_map::DrivableMap;
-use crate::geometry::{Aabb, Point};
+use crate::geometry::{orient, Aabb, Point};
 
 /// How close an edge may come to a cell before the cell needs the exact test, metres.
 pub const MARGIN_M: f64 = 1e-6;
@@ -65,11 +69,86 @@ pub const MAX_CELL_VISITS: usize = 1 << 22;
 const BOUNDARY_BIT: u32 = 1;
 
 /// One tile's cells: cell `c` (row-major within the tile) lists `items[cell_start[c] .. cell_start[c + 1]]`, each
-/// `entry << 1 | boundary`, in entry order.
+/// `entry << 1 | boundary`, in entry order. A boundary item `i` carries its cell's local test `tests[i]`.
 #[derive(Clone, Debug)]
 struct Tile {
     cell_start: [u32; TILE_CELLS * TILE_CELLS + 1],
     items: Vec<u32>,
+    /// Per item (meaningful for boundary items).
+    tests: Vec<LocalTest>,
+    /// The near edges of every boundary item, item after item.
+    edges: Vec<NearEdge>,
+}
+
+/// The test of one polygon in one of its boundary cells: the edges that come near the cell
+/// (`edges[start..end]` of the tile) and a reference point of the cell far from all of them, with its answer.
+#[derive(Clone, Copy, Debug, Default)]
+struct LocalTest {
+    start: u32,
+    end: u32,
+    reference: Point,
+    reference_inside: bool,
+    /// No point of the cell was found far enough from the edges to serve as the reference: the exact test.
+    exact: bool,
+}
+
+/// An edge a → b near a boundary cell, with the tolerance below which a point is too close to its line for the
+/// local test (`2 · MARGIN_M · |b − a|`, in the units of [`orient`]) and the side of the cell's reference point.
+#[derive(Clone, Copy, Debug)]
+struct NearEdge {
+    a: Point,
+    b: Point,
+    tol: f64,
+    reference_left: bool,
+}
+
+/// A polygon that may contain a query point, as [`AreaGrid::for_each_candidate`] hands it out.
+///
+/// In a boundary cell the answer comes from the cell's reference point r, whose answer was computed by the exact
+/// test when the tile was built: p is inside exactly when r is and the segment r → p crosses the polygon's edges an
+/// even number of times. Only edges near the cell can cross it (no other edge comes within [`MARGIN_M`] of the
+/// cell). The test is used when p lies at least 2 · `MARGIN_M` from every near edge's line (r does by
+/// construction); then every decision it makes is clear of rounding, and it gives the exact test's answer, bit for
+/// bit the same decision. A point closer than that, or outside the polygon's bounding box, gets the exact test
+/// itself ([`Polygon::contains_point`](crate::geometry::Polygon::contains_point)).
+#[derive(Clone, Copy, Debug)]
+pub struct Candidate<'a> {
+    /// Index of the entry in the map.
+    pub entry: usize,
+    /// `None` when the polygon certainly contains the point.
+    local: Option<(&'a LocalTest, &'a [NearEdge])>,
+}
+
+impl Candidate<'_> {
+    /// The polygon certainly contains the point (no test needed).
+    pub fn is_certain(&self) -> bool {
+        self.local.is_none()
+    }
+
+    /// Whether the polygon strictly contains `p`, the point this candidate was found for.
+    #[inline]
+    pub fn contains(&self, map: &DrivableMap, p: &Point) -> bool {
+        let Some((test, edges)) = self.local else { return true };
+        let polygon = &map.entries[self.entry].polygon;
+        if test.exact || !polygon.aabb().contains_point(p) {
+            return polygon.contains_point(p);
+        }
+        let r = &test.reference;
+        let mut inside = test.reference_inside;
+        for e in edges {
+            let side = orient(&e.a, &e.b, p);
+            // Too close to the edge's line (or not finite): the exact test decides.
+            if !(side.abs() >= e.tol) {
+                return polygon.contains_point(p);
+            }
+            // r and p on opposite sides of the edge's line, and the edge's ends on opposite sides of the line r p
+            // (an end on that line counted on its left, the same for both edges that share it): a crossing.
+            if (side > 0.0) != e.reference_left && (orient(r, p, &e.a) >= 0.0) != (orient(r, p, &e.b) >= 0.0) {
+                inside = !inside;
+            }
+        }
+        inside
+    }
 }
 
 /// Cells `[lo, hi]` (inclusive) of one axis.
@@ -164,8 +243,11 @@ impl AreaGrid {
         let (cx0, cy0) = (tx * TILE_CELLS, ty * TILE_CELLS);
         let (cx1, cy1) = ((cx0 + TILE_CELLS).min(self.nx) - 1, (cy0 + TILE_CELLS).min(self.ny) - 1);
         let margin = MARGIN_M * self.inv_cell;
-        // (cell within the tile, item), pushed in entry order.
-        let mut pairs: Vec<(u8, u32)> = Vec::new();
+        // (cell within the tile, item, local test), pushed in entry order.
+        let mut pairs: Vec<(u8, u32, LocalTest)> = Vec::new();
+        let mut edges: Vec<NearEdge> = Vec::new();
+        // Per polygon: (cell within the tile, edge index) for every edge that comes near the cell.
+        let mut near: Vec<(u8, u32)> = Vec::new();
         for (ei, (e, &((px0, px1), (py0, py1)))) in map.entries.iter().zip(&self.spans).enumerate() {
             // The polygon's cells inside this tile.
             let (ix0, ix1, iy0, iy1) = (px0.max(cx0), px1.min(cx1), py0.max(cy0), py1.min(cy1));
@@ -173,7 +255,8 @@ impl AreaGrid {
                 continue;
             }
             let mut boundary = [false; TILE_CELLS * TILE_CELLS];
-            for (a, b) in e.polygon.edges() {
+            near.clear();
+            for (k, (a, b)) in e.polygon.edges().enumerate() {
                 let (ax, ay) = self.to_grid(a);
                 let (bx, by) = self.to_grid(b);
                 let (ylo, yhi) = (ay.min(by), ay.max(by));
@@ -200,18 +283,36 @@ impl AreaGrid {
                     };
                     let (c0, c1) = self.cell_range(xlo - margin, xhi + margin, self.nx);
                     for col in c0.max(ix0)..=c1.min(ix1) {
-                        boundary[(row - cy0) * TILE_CELLS + (col - cx0)] = true;
+                        let local = (row - cy0) * TILE_CELLS + (col - cx0);
+                        boundary[local] = true;
+                        near.push((local as u8, k as u32));
                     }
                 }
             }
+            // Each cell's near edges together, in ring order.
+            near.sort_unstable();
+            let ring = e.polygon.ring();
             let item = (ei as u32) << 1;
+            let mut next_near = 0;
             for row in iy0..=iy1 {
                 let local_row = (row - cy0) * TILE_CELLS;
                 let mut col = ix0;
                 while col <= ix1 {
                     let local = local_row + col - cx0;
                     if boundary[local] {
-                        pairs.push((local as u8, item | BOUNDARY_BIT));
+                        while near[next_near].0 < local as u8 {
+                            next_near += 1;
+                        }
+                        let first = next_near;
+                        while next_near < near.len() && near[next_near].0 == local as u8 {
+                            next_near += 1;
+                        }
+                        let cell_edges = near[first..next_near].iter().map(|&(_, k)| {
+                            let k = k as usize;
+                            (ring[k], ring[(k + 1) % ring.len()])
+                        });
+                        let test = self.local_test(e, row, col, cell_edges, &mut edges);
+                        pairs.push((local as u8, item | BOUNDARY_BIT, test));
                         col += 1;
                         continue;
                     }
@@ -225,7 +326,7 @@ impl AreaGrid {
                     );
                     if e.polygon.contains_point(&center) {
                         for c in run_start..col {
-                            pairs.push(((local_row + c - cx0) as u8, item));
+                            pairs.push(((local_row + c - cx0) as u8, item, LocalTest::default()));
                         }
                     }
                 }
@@ -233,7 +334,7 @@ impl AreaGrid {
         }
         // Counting sort by cell, stable: each cell's items stay in entry order.
         let mut cell_start = [0u32; TILE_CELLS * TILE_CELLS + 1];
-        for &(c, _) in &pairs {
+        for &(c, _, _) in &pairs {
             cell_start[c as usize + 1] += 1;
         }
         for i in 0..TILE_CELLS * TILE_CELLS {
@@ -241,30 +342,75 @@ impl AreaGrid {
         }
         let mut fill = cell_start;
         let mut items = vec![0u32; pairs.len()];
-        for &(c, it) in &pairs {
+        let mut tests = vec![LocalTest::default(); pairs.len()];
+        for &(c, it, test) in &pairs {
             items[fill[c as usize] as usize] = it;
+            tests[fill[c as usize] as usize] = test;
             fill[c as usize] += 1;
         }
-        Tile { cell_start, items }
+        Tile { cell_start, items, tests, edges }
+    }
+
+    /// The local test of polygon `entry` in cell (`row`, `col`), whose near edges are `cell_edges`; they are
+    /// appended to `edges`. The reference is the first of a few points of the cell at least 2 · `MARGIN_M` from
+    /// every near edge's line; with none, the cell keeps the exact test.
+    fn local_test(
+        &self,
+        entry: &crate::drivable_map::DrivableEntry,
+        row: usize,
+        col: usize,
+        cell_edges: impl Iterator<Item = (Point, Point)> + Clone,
+        edges: &mut Vec<NearEdge>,
+    ) -> LocalTest {
+        let tol = |a: &Point, b: &Point| 2.0 * MARGIN_M * (b - a).norm();
+        let clear = |r: &Point| cell_edges.clone().all(|(a, b)| orient(&a, &b, r).abs() >= tol(&a, &b));
+        let at = |fx: f64, fy: f64| {
+            Point::new(self.origin.x + (col as f64 + fx) * self.cell_m, self.origin.y + (row as f64 + fy) * self.cell_m)
+        };
+        const SPOTS: [(f64, f64); 9] = [
+            (0.5, 0.5),
+            (0.25, 0.25),
+            (0.75, 0.75),
+            (0.25, 0.75),
+            (0.75, 0.25),
+            (0.5, 0.2),
+            (0.5, 0.8),
+            (0.2, 0.5),
+            (0.8, 0.5),
+        ];
+        let start = edges.len() as u32;
+        let Some(reference) = SPOTS.iter().map(|&(fx, fy)| at(fx, fy)).find(|r| clear(r)) else {
+            return LocalTest { start, end: start, exact: true, ..LocalTest::default() };
+        };
+        for (a, b) in cell_edges {
+            edges.push(NearEdge { a, b, tol: tol(&a, &b), reference_left: orient(&a, &b, &reference) > 0.0 });
+        }
+        LocalTest {
+            start,
+            end: edges.len() as u32,
+            reference,
+            reference_inside: entry.polygon.contains_point(&reference),
+            exact: false,
+        }
     }
 
     /// Calls `f(entry index)` for every entry of `map` whose polygon strictly contains `p`, in entry order.
     /// `map` must be the map the grid was built from.
     #[inline]
     pub fn for_each_containing(&self, map: &DrivableMap, p: &Point, mut f: impl FnMut(usize)) {
-        self.for_each_candidate(map, p, |e, certain| {
-            if certain || map.entries[e].polygon.contains_point(p) {
-                f(e);
+        self.for_each_candidate(map, p, |c| {
+            if c.contains(map, p) {
+                f(c.entry);
             }
         });
     }
 
-    /// Calls `f(entry index, certain)` for every entry of `map` whose polygon may strictly contain `p`, in entry
-    /// order: `certain` entries contain it, the others contain it exactly when `Polygon::contains_point` says so
-    /// (the caller tests only those it still cares about); no other entry contains it. `map` must be the map the
-    /// grid was built from.
+    /// Calls `f(candidate)` for every entry of `map` whose polygon may strictly contain `p`, in entry order: a
+    /// candidate contains `p` exactly when [`Candidate::contains`] says so (certain ones without a test; the caller
+    /// tests only those it still cares about, each as `Polygon::contains_point` would decide); no other entry
+    /// contains it. `map` must be the map the grid was built from.
     #[inline]
-    pub fn for_each_candidate(&self, map: &DrivableMap, p: &Point, mut f: impl FnMut(usize, bool)) {
+    pub fn for_each_candidate<'a>(&'a self, map: &DrivableMap, p: &Point, mut f: impl FnMut(Candidate<'a>)) {
         let (gx, gy) = self.to_grid(p);
         // Outside the grid (or NaN): outside every polygon.
         if !(gx >= 0.0 && gy >= 0.0 && gx < self.nx as f64 && gy < self.ny as f64) {
@@ -275,8 +421,9 @@ impl AreaGrid {
         let tile = self.tiles[ty * self.tiles_x + tx].get_or_init(|| Box::new(self.build_tile(map, tx, ty)));
         let cell = (cy - (ty << TILE_SHIFT)) * TILE_CELLS + (cx - (tx << TILE_SHIFT));
         let (s, t) = (tile.cell_start[cell] as usize, tile.cell_start[cell + 1] as usize);
-        for &it in &tile.items[s..t] {
-            f((it >> 1) as usize, it & BOUNDARY_BIT == 0);
+        for (&it, test) in tile.items[s..t].iter().zip(&tile.tests[s..t]) {
+            let local = (it & BOUNDARY_BIT != 0).then(|| (test, &tile.edges[test.start as usize..test.end as usize]));
+            f(Candidate { entry: (it >> 1) as usize, local });
         }
     }
 
@@ -374,13 +521,37 @@ mod tests {
                 );
                 assert_eq!(gridded(&grid, &m, &p), exact(&m, &p), "{p:?}");
             }
-            // Vertices, edge midpoints and points a hair off the edges.
+            // Vertices, points along the edges and a hair off them on every side, at and beside the vertices'
+            // heights (where the ray of a boundary cell's local test meets an edge's end).
             for e in &m.entries {
                 for (a, b) in e.polygon.edges() {
-                    let mid = Point::new((a.x + b.x) / 2.0, (a.y + b.y) / 2.0);
-                    for p in [*a, mid, Point::new(mid.x + 1e-9, mid.y), Point::new(mid.x, mid.y - 1e-7)] {
+                    for t in [0.0, 0.13, 0.5, 0.91] {
+                        let q = Point::new(a.x + t * (b.x - a.x), a.y + t * (b.y - a.y));
+                        for (dx, dy) in
+                            [(0.0, 0.0), (1e-9, 0.0), (-1e-9, 0.0), (0.0, 1e-7), (0.0, -1e-7), (3e-7, -2e-7)]
+                        {
+                            let p = Point::new(q.x + dx, q.y + dy);
+                            assert_eq!(gridded(&grid, &m, &p), exact(&m, &p), "{p:?}");
+                        }
+                    }
+                    // Left of a vertex at its height, across several cells.
+                    for dx in [0.3, 1.0, 2.7, 6.1] {
+                        let p = Point::new(a.x - dx, a.y);
                         assert_eq!(gridded(&grid, &m, &p), exact(&m, &p), "{p:?}");
                     }
+                }
+            }
+            // Points on the grid's cell lines (where a point's cell is decided by the rounding of its grid
+            // coordinates).
+            for _ in 0..5_000 {
+                let i = (lcg(&mut seed) * grid.nx as f64).floor();
+                let j = (lcg(&mut seed) * grid.ny as f64).floor();
+                let on_x =
+                    Point::new(grid.origin.x + i * grid.cell_m, grid.origin.y + (j + lcg(&mut seed)) * grid.cell_m);
+                let on_y =
+                    Point::new(grid.origin.x + (i + lcg(&mut seed)) * grid.cell_m, grid.origin.y + j * grid.cell_m);
+                for p in [on_x, on_y] {
+                    assert_eq!(gridded(&grid, &m, &p), exact(&m, &p), "{p:?}");
                 }
             }
             let nan = Point::new(f64::NAN, 0.0);
