@@ -12,7 +12,11 @@
 //!   of the column below the diagonal with the solved tail (eight accumulators, summed in pairs 0+4, 1+5, 2+6,
 //!   3+7, then the remainder in order).
 //!
-//! Matrices are column-major with leading dimension `n`, as nalgebra stores them.
+//! Matrices are column-major with leading dimension `n`, as nalgebra stores them. The factor is kept with a padded
+//! leading dimension so that each column's rows are updated four at a time, all its rows in one pass over the
+//! earlier columns: independent chains the CPU overlaps, each element still getting its terms in nalgebra's order
+//! (a right-looking order, each finished column updating every later one, does the same arithmetic too but waits
+//! on one short axpy after another).
 //!
 //! # Examples
 //!
@@ -79,51 +83,88 @@ unsafe fn solve_avx2(h: &[f64], n: usize, b: &mut [f64]) -> bool {
     solve(h, n, b)
 }
 
+/// Leading dimension of the factor's stack buffer: [`MAX_DIM`] rows and padding, so that every column's rows can
+/// be taken four at a time (the last block of a column may reach three rows past `n`).
+const LD: usize = MAX_DIM + 4;
+
+/// Column `j`'s rows `j .. j + 4·NB` (those of the matrix and, in the last block, padding rows), each given its
+/// terms `+ (−l[j][k]) · l[i][k]` for k = 0, 1, …, j − 1 in that order: nalgebra's sequence of axpys for the
+/// column, the rows in 4 × NB independent chains side by side.
+#[inline(always)]
+fn column_update<const NB: usize>(previous: &[f64], column: &mut [f64], j: usize) {
+    let mut acc = [[0.0f64; 4]; NB];
+    let rows = &column[j..j + 4 * NB];
+    for (b, block) in acc.iter_mut().enumerate() {
+        block.copy_from_slice(&rows[4 * b..4 * b + 4]);
+    }
+    for k in 0..j {
+        let col_k = &previous[k * LD..k * LD + LD];
+        let factor = -col_k[j];
+        let x = &col_k[j..j + 4 * NB];
+        for (b, block) in acc.iter_mut().enumerate() {
+            for (r, y) in block.iter_mut().enumerate() {
+                *y += factor * x[4 * b + r];
+            }
+        }
+    }
+    let rows = &mut column[j..j + 4 * NB];
+    for (b, block) in acc.iter().enumerate() {
+        rows[4 * b..4 * b + 4].copy_from_slice(block);
+    }
+}
+
 #[inline(always)]
 fn solve(h: &[f64], n: usize, b: &mut [f64]) -> bool {
-    let mut l = [0.0f64; MAX_DIM * MAX_DIM];
-    l[..n * n].copy_from_slice(&h[..n * n]);
-    let l = &mut l[..n * n];
-    // Factorisation (column j of L is l[j*n .. j*n + n]). `x · 1` and `1 · y` are exact, so nalgebra's
-    // `a·x·c + b·y` with c = b = 1 is `a·x + y`. nalgebra applies column j's updates (one axpy per earlier column k,
-    // k ascending) just before finishing column j; here each column, once finished, updates every later column at
-    // once (right-looking). Every element still gets `y + (−l[j][k]) · l[i][k]` for k ascending from the same
-    // values, so the same bits, and the next column's square root no longer waits for a chain of j updates.
-    for k in 0..n {
-        let (done, rest) = l.split_at_mut((k + 1) * n);
-        let col_k = &mut done[k * n + k..];
-        let diag = col_k[0];
+    // Column j of L is l[j·LD .. j·LD + LD]: the lower triangle of h, then padding rows (n ..) that only ever meet
+    // themselves (each row's chain reads its own row of earlier columns) and are never read back.
+    let mut l = [0.0f64; LD * MAX_DIM];
+    for j in 0..n {
+        l[j * LD + j..j * LD + n].copy_from_slice(&h[j * n + j..j * n + n]);
+    }
+    // Factorisation, left-looking as nalgebra (`Cholesky::new`): column j gets its updates from columns k < j in
+    // ascending k (`x · 1` and `1 · y` are exact, so nalgebra's `a·x·c + b·y` with c = b = 1 is `a·x + y`), then
+    // its square root and the division below it. Every element gets the same operations in the same order as
+    // there, so the same bits; the rows run as independent chains instead of one axpy after another.
+    for j in 0..n {
+        let (previous, rest) = l.split_at_mut(j * LD);
+        let column = &mut rest[..LD];
+        match (n - j).div_ceil(4) {
+            1 => column_update::<1>(previous, column, j),
+            2 => column_update::<2>(previous, column, j),
+            3 => column_update::<3>(previous, column, j),
+            4 => column_update::<4>(previous, column, j),
+            5 => column_update::<5>(previous, column, j),
+            6 => column_update::<6>(previous, column, j),
+            7 => column_update::<7>(previous, column, j),
+            8 => column_update::<8>(previous, column, j),
+            9 => column_update::<9>(previous, column, j),
+            // n ≤ MAX_DIM = 40 rows from j: at most ten blocks.
+            _ => column_update::<10>(previous, column, j),
+        }
+        let diag = column[j];
         // `is_zero` then `try_sqrt` (≥ 0, so NaN fails too).
         if diag == 0.0 || !(diag >= 0.0) {
             return false;
         }
         let denom = diag.sqrt();
-        col_k[0] = denom;
-        for y in &mut col_k[1..] {
+        column[j] = denom;
+        for y in &mut column[j + 1..n] {
             *y /= denom;
-        }
-        let col_k = &col_k[..];
-        for (jj, col_j) in rest.chunks_exact_mut(n).enumerate() {
-            let j = k + 1 + jj;
-            let factor = -col_k[j - k];
-            for (y, x) in col_j[j..].iter_mut().zip(&col_k[j - k..]) {
-                *y += factor * x;
-            }
         }
     }
     let b = &mut b[..n];
     // L y = b.
     for i in 0..n {
-        let coeff = b[i] / l[i + i * n];
+        let coeff = b[i] / l[i + i * LD];
         b[i] = coeff;
-        for (y, x) in b[i + 1..].iter_mut().zip(&l[i * n + i + 1..i * n + n]) {
+        for (y, x) in b[i + 1..].iter_mut().zip(&l[i * LD + i + 1..i * LD + n]) {
             *y += -coeff * x;
         }
     }
     // Lᵀ x = y.
     for i in (0..n).rev() {
-        let dot = nalgebra_dot(&l[i * n + i + 1..i * n + n], &b[i + 1..n]);
-        b[i] = (b[i] - dot) / l[i + i * n];
+        let dot = nalgebra_dot(&l[i * LD + i + 1..i * LD + n], &b[i + 1..n]);
+        b[i] = (b[i] - dot) / l[i + i * LD];
     }
     true
 }
@@ -141,7 +182,7 @@ mod tests {
     #[test]
     fn bit_identical_to_nalgebra_on_random_spd_systems() {
         let mut seed = 7u64;
-        for n in [1usize, 2, 3, 7, 8, 9, 16, 17, 39, 40] {
+        for n in 1usize..=MAX_DIM {
             for _ in 0..20 {
                 let a = DMatrix::from_fn(n, n, |_, _| lcg(&mut seed));
                 let h = a.transpose() * &a + DMatrix::identity(n, n) * 1e-3;
