@@ -112,6 +112,12 @@ pub struct ReferenceProfiles {
 
 /// `get_velocity_curvature_profiles_with_derivatives_from_poses`.
 pub fn fit_profiles(poses: &[[f64; 3]], p: &LqrParams) -> ReferenceProfiles {
+    let heading_sin_cos: Vec<(f64, f64)> = poses.iter().map(|q| q[2].sin_cos()).collect();
+    fit_profiles_given(poses, &heading_sin_cos, p)
+}
+
+/// [`fit_profiles`] given `heading.sin_cos()` of every pose.
+fn fit_profiles_given(poses: &[[f64; 3]], heading_sin_cos: &[(f64, f64)], p: &LqrParams) -> ReferenceProfiles {
     let m = poses.len().saturating_sub(1);
     if m == 0 {
         return ReferenceProfiles { velocity_mps: Vec::new(), curvature_per_m: Vec::new() };
@@ -139,7 +145,7 @@ pub fn fit_profiles(poses: &[[f64; 3]], p: &LqrParams) -> ReferenceProfiles {
     // same fused multiply-adds as a dense `AᵀA` (rows ascending, one accumulator per entry) and the plain
     // multiply-then-add `Aᵀy` of a column-by-column gemv, so the result does not depend on the CPU's GEMM kernel.
     for k in 0..m {
-        let (s, c) = poses[k][2].sin_cos();
+        let (s, c) = heading_sin_cos[k];
         rows[2 * k] = [c * dt, c * dt2];
         rows[2 * k + 1] = [s * dt, s * dt2];
         y[2 * k] = poses[k + 1][0] - poses[k][0];
@@ -328,14 +334,18 @@ fn normal_equations_body(m: usize, rows: &[[f64; 2]], y: &[f64], rows_per_step: 
 pub struct LqrTracker {
     params: LqrParams,
     reference: Vec<[f64; 3]>,
+    /// `heading.sin_cos()` of each reference pose, for the velocity fit and each step's lateral error (glibc's
+    /// `sincos` gives the bits of `sin` and `cos`).
+    heading_sin_cos: Vec<(f64, f64)>,
     profiles: ReferenceProfiles,
 }
 
 impl LqrTracker {
     /// Fits the profiles of `reference_poses` ([x, y, heading] at 0.1 s, ≥ 2 poses).
     pub fn new(reference_poses: Vec<[f64; 3]>, params: LqrParams) -> Self {
-        let profiles = fit_profiles(&reference_poses, &params);
-        LqrTracker { params, reference: reference_poses, profiles }
+        let heading_sin_cos: Vec<(f64, f64)> = reference_poses.iter().map(|q| q[2].sin_cos()).collect();
+        let profiles = fit_profiles_given(&reference_poses, &heading_sin_cos, &params);
+        LqrTracker { params, reference: reference_poses, heading_sin_cos, profiles }
     }
 
     pub fn profiles(&self) -> &ReferenceProfiles {
@@ -350,7 +360,8 @@ impl LqrTracker {
         let r = self.reference[i];
         let x_err = state[idx::X] - r[0];
         let y_err = state[idx::Y] - r[1];
-        let lateral_error = -x_err * r[2].sin() + y_err * r[2].cos();
+        let (sin_h, cos_h) = self.heading_sin_cos[i];
+        let lateral_error = -x_err * sin_h + y_err * cos_h;
         let heading_error = normalize_angle(state[idx::HEADING] - r[2]);
         let v0 = state[idx::VELOCITY_X];
         let steering = state[idx::STEERING_ANGLE];

@@ -41,16 +41,23 @@ pub fn time_to_collision(
     dt_s: f64,
 ) -> TtcResult {
     let mut ignored: HashSet<usize> = HashSet::new();
-    // The projected boxes of every step and offset, with their bounding boxes, computed once: the sweep bounds the
-    // boxes of the steps that are tested (a standing ego's are not), the tests use them.
-    let projected: Vec<[(Quad, Aabb); OFFSETS_STEPS.len()]> = boxes
+    // The shift of every step and offset and the bounding box of the shifted ego box, computed once: the sweep
+    // bounds the boxes of the steps that are tested (a standing ego's are not), the searches use them. The shifted
+    // box's bounding box is the ego box's shifted (rounding is monotone, so the smallest corner coordinate stays the
+    // smallest: the same bits); the shifted box itself is made only where some object box is near it.
+    let projected: Vec<[(Vector2<f64>, Aabb); OFFSETS_STEPS.len()]> = boxes
         .iter()
         .map(|ego| {
             let (s, c) = ego.heading_sin_cos;
             let dxy = Vector2::new(c * ego.speed_mps, s * ego.speed_mps);
+            let a = ego.quad.aabb();
             OFFSETS_STEPS.map(|k| {
-                let q = ego.quad.translated(&(dxy * (k as f64 * dt_s)));
-                (q, q.aabb())
+                let d = dxy * (k as f64 * dt_s);
+                let shifted = Aabb {
+                    min: sim::geometry::Point::new(a.min.x + d.x, a.min.y + d.y),
+                    max: sim::geometry::Point::new(a.max.x + d.x, a.max.y + d.y),
+                };
+                (d, shifted)
             })
         })
         .collect();
@@ -86,10 +93,14 @@ pub fn time_to_collision(
         let mut in_intersection: Option<bool> = None;
         for (ki, k) in OFFSETS_STEPS.into_iter().enumerate() {
             let Some(frame) = observation.frames.get(t + k) else { continue };
-            let (quad, quad_aabb) = &projected[t][ki];
+            let (shift, quad_aabb) = &projected[t][ki];
             meeting.clear();
             let near_f = &near[near_start[t + k]..near_start[t + k + 1]];
             meeting.extend(near_f.iter().copied().filter(|&i| frame[i].aabb.intersects(quad_aabb)));
+            if meeting.is_empty() {
+                continue;
+            }
+            let quad: Quad = ego.quad.translated(shift);
             for ob in meeting.iter().map(|&i| &frame[i]) {
                 if !quad.intersects_given_meeting_boxes(&ob.quad) {
                     continue;
