@@ -7,9 +7,19 @@
 
 use std::f64::consts::PI;
 
-/// `atan2(sin a, cos a)`, in (−π, π]. NAVSIM's `normalize_angle`.
+/// Below this magnitude `atan2(sin a, cos a)` is `a` itself, bit for bit: sin a = a − a³/6 rounds to a, cos a =
+/// 1 − a²/2 rounds to 1 and atan2(a, 1) = a − a³/3 rounds to a (each relative correction is below 2⁻⁵⁷); ±0 and
+/// subnormals included. 2⁻²⁸, a factor of four inside where the first difference shows (≈ 2⁻²⁵·⁷).
+const NORMALIZE_IDENTITY_BELOW: f64 = 1.0 / (1u64 << 28) as f64;
+
+/// `atan2(sin a, cos a)`, in (−π, π]. NAVSIM's `normalize_angle`. A tiny angle (the heading error of a rollout on a
+/// straight road, the turn between two poses of a straight reference) is returned as it is, which is what the
+/// three libm calls give ([`NORMALIZE_IDENTITY_BELOW`]).
 #[inline]
 pub fn normalize_angle(angle_rad: f64) -> f64 {
+    if angle_rad.abs() < NORMALIZE_IDENTITY_BELOW {
+        return angle_rad;
+    }
     angle_rad.sin().atan2(angle_rad.cos())
 }
 
@@ -97,6 +107,30 @@ mod tests {
         assert_eq!(principal_value(PI), -PI);
         assert!((principal_value(3.0 * PI / 2.0) + PI / 2.0).abs() < 1e-15);
         assert_eq!(normalize_angle(PI), PI);
+    }
+
+    /// The shortcut for tiny angles gives the libm calls' bits: log-uniform magnitudes from the smallest
+    /// subnormal up to 2⁻²⁰ (past the threshold, where the calls run), both signs, and the zeros.
+    #[test]
+    fn tiny_angles_normalise_to_themselves_as_libm_does() {
+        let by_libm = |a: f64| std::hint::black_box(a).sin().atan2(std::hint::black_box(a).cos());
+        let mut seed = 99u64;
+        let mut next = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for _ in 0..200_000 {
+            let e = -1074.0 + next() * (1074.0 - 20.0);
+            let a = (1.0 + next()) * 2f64.powf(e) * if next() < 0.5 { -1.0 } else { 1.0 };
+            assert_eq!(normalize_angle(a).to_bits(), by_libm(a).to_bits(), "{a:e}");
+        }
+        for a in [0.0, -0.0, 5e-324, -5e-324, f64::MIN_POSITIVE, NORMALIZE_IDENTITY_BELOW, -NORMALIZE_IDENTITY_BELOW] {
+            assert_eq!(normalize_angle(a).to_bits(), by_libm(a).to_bits(), "{a:e}");
+        }
+        let below = f64::from_bits(NORMALIZE_IDENTITY_BELOW.to_bits() - 1);
+        assert_eq!(normalize_angle(below).to_bits(), below.to_bits());
+        assert_eq!(by_libm(below).to_bits(), below.to_bits());
+        assert!(normalize_angle(f64::NAN).is_nan());
     }
 
     #[test]

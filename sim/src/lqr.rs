@@ -449,8 +449,8 @@ impl LqrTracker {
             }
             xe[ii] = acc + g[ii];
         }
-        xe[1] = xe[1].sin().atan2(xe[1].cos());
-        xe[2] = xe[2].sin().atan2(xe[2].cos());
+        xe[1] = normalize_angle(xe[1]);
+        xe[2] = normalize_angle(xe[2]);
         let btq = [bm[0] * p.q_lateral[0], bm[1] * p.q_lateral[1], bm[2] * p.q_lateral[2]];
         let btqb = btq[0] * bm[0] + btq[1] * bm[1] + btq[2] * bm[2];
         let inv = -1.0 / (btqb + p.r_lateral);
