@@ -63,18 +63,27 @@ pub const TILE_CELLS: usize = 8;
 const TILE_SHIFT: u32 = TILE_CELLS.trailing_zeros();
 
 /// Most cells under all polygons' bounding boxes together (≈ 16 polygons each covering the whole grid, at most
-/// ~34 MB of tiles once every tile is built; real maps need ~10⁵); above it the map is served by the exact tests.
+/// ~34 MB of items once every tile is built, plus 32 bytes a boundary item and each tile's near edges; real maps
+/// need ~10⁵); above it the map is served by the exact tests.
 pub const MAX_CELL_VISITS: usize = 1 << 22;
 
 const BOUNDARY_BIT: u32 = 1;
 
+/// Most near edges a boundary cell keeps for its local test (a cell usually has one to three); a cell that more
+/// edges come near keeps the exact test.
+const MAX_NEAR_EDGES_PER_CELL: usize = 8;
+/// Most near edges a tile keeps in all (≈ 200 kB); past them its further boundary cells keep the exact test, so a
+/// tile's size stays that of its items plus this, whatever the polygons.
+const MAX_NEAR_EDGES_PER_TILE: usize = 4096;
+
 /// One tile's cells: cell `c` (row-major within the tile) lists `items[cell_start[c] .. cell_start[c + 1]]`, each
-/// `entry << 1 | boundary`, in entry order. A boundary item `i` carries its cell's local test `tests[i]`.
+/// `entry << 1 | boundary`, in entry order; its boundary items' local tests are, in the same order,
+/// `tests[test_start[c] ..]`.
 #[derive(Clone, Debug)]
 struct Tile {
     cell_start: [u32; TILE_CELLS * TILE_CELLS + 1],
     items: Vec<u32>,
-    /// Per item (meaningful for boundary items).
+    test_start: [u32; TILE_CELLS * TILE_CELLS + 1],
     tests: Vec<LocalTest>,
     /// The near edges of every boundary item, item after item.
     edges: Vec<NearEdge>,
@@ -120,11 +129,6 @@ pub struct Candidate<'a> {
 }
 
 impl Candidate<'_> {
-    /// The polygon certainly contains the point (no test needed).
-    pub fn is_certain(&self) -> bool {
-        self.local.is_none()
-    }
-
     /// Whether the polygon strictly contains `p`, the point this candidate was found for.
     #[inline]
     pub fn contains(&self, map: &DrivableMap, p: &Point) -> bool {
@@ -243,8 +247,8 @@ impl AreaGrid {
         let (cx0, cy0) = (tx * TILE_CELLS, ty * TILE_CELLS);
         let (cx1, cy1) = ((cx0 + TILE_CELLS).min(self.nx) - 1, (cy0 + TILE_CELLS).min(self.ny) - 1);
         let margin = MARGIN_M * self.inv_cell;
-        // (cell within the tile, item, local test), pushed in entry order.
-        let mut pairs: Vec<(u8, u32, LocalTest)> = Vec::new();
+        // (cell within the tile, item, local test of a boundary item), pushed in entry order.
+        let mut pairs: Vec<(u8, u32, Option<LocalTest>)> = Vec::new();
         let mut edges: Vec<NearEdge> = Vec::new();
         // Per polygon: (cell within the tile, edge index) for every edge that comes near the cell.
         let mut near: Vec<(u8, u32)> = Vec::new();
@@ -311,8 +315,8 @@ impl AreaGrid {
                             let k = k as usize;
                             (ring[k], ring[(k + 1) % ring.len()])
                         });
-                        let test = self.local_test(e, row, col, cell_edges, &mut edges);
-                        pairs.push((local as u8, item | BOUNDARY_BIT, test));
+                        let test = self.local_test(&e.polygon, row, col, cell_edges, &mut edges);
+                        pairs.push((local as u8, item | BOUNDARY_BIT, Some(test)));
                         col += 1;
                         continue;
                     }
@@ -326,7 +330,7 @@ impl AreaGrid {
                     );
                     if e.polygon.contains_point(&center) {
                         for c in run_start..col {
-                            pairs.push(((local_row + c - cx0) as u8, item, LocalTest::default()));
+                            pairs.push(((local_row + c - cx0) as u8, item, None));
                         }
                     }
                 }
@@ -334,32 +338,38 @@ impl AreaGrid {
         }
         // Counting sort by cell, stable: each cell's items stay in entry order.
         let mut cell_start = [0u32; TILE_CELLS * TILE_CELLS + 1];
-        for &(c, _, _) in &pairs {
+        let mut test_start = [0u32; TILE_CELLS * TILE_CELLS + 1];
+        for &(c, _, test) in &pairs {
             cell_start[c as usize + 1] += 1;
+            test_start[c as usize + 1] += u32::from(test.is_some());
         }
         for i in 0..TILE_CELLS * TILE_CELLS {
             cell_start[i + 1] += cell_start[i];
+            test_start[i + 1] += test_start[i];
         }
-        let mut fill = cell_start;
+        let (mut fill, mut fill_test) = (cell_start, test_start);
         let mut items = vec![0u32; pairs.len()];
-        let mut tests = vec![LocalTest::default(); pairs.len()];
+        let mut tests = vec![LocalTest::default(); test_start[TILE_CELLS * TILE_CELLS] as usize];
         for &(c, it, test) in &pairs {
             items[fill[c as usize] as usize] = it;
-            tests[fill[c as usize] as usize] = test;
             fill[c as usize] += 1;
+            if let Some(test) = test {
+                tests[fill_test[c as usize] as usize] = test;
+                fill_test[c as usize] += 1;
+            }
         }
-        Tile { cell_start, items, tests, edges }
+        Tile { cell_start, items, test_start, tests, edges }
     }
 
-    /// The local test of polygon `entry` in cell (`row`, `col`), whose near edges are `cell_edges`; they are
-    /// appended to `edges`. The reference is the first of a few points of the cell at least 2 · `MARGIN_M` from
-    /// every near edge's line; with none, the cell keeps the exact test.
+    /// The local test of `polygon` in cell (`row`, `col`), whose near edges are `cell_edges`; they are appended
+    /// to `edges`. The reference is the first of a few points of the cell at least 2 · `MARGIN_M` from every near
+    /// edge's line; with none, or more near edges than the cell or the tile keeps, the cell keeps the exact test.
     fn local_test(
         &self,
-        entry: &crate::drivable_map::DrivableEntry,
+        polygon: &crate::geometry::Polygon,
         row: usize,
         col: usize,
-        cell_edges: impl Iterator<Item = (Point, Point)> + Clone,
+        cell_edges: impl ExactSizeIterator<Item = (Point, Point)> + Clone,
         edges: &mut Vec<NearEdge>,
     ) -> LocalTest {
         let tol = |a: &Point, b: &Point| 2.0 * MARGIN_M * (b - a).norm();
@@ -379,9 +389,11 @@ impl AreaGrid {
             (0.8, 0.5),
         ];
         let start = edges.len() as u32;
-        let Some(reference) = SPOTS.iter().map(|&(fx, fy)| at(fx, fy)).find(|r| clear(r)) else {
-            return LocalTest { start, end: start, exact: true, ..LocalTest::default() };
-        };
+        let exact = LocalTest { start, end: start, exact: true, ..LocalTest::default() };
+        if cell_edges.len() > MAX_NEAR_EDGES_PER_CELL || edges.len() + cell_edges.len() > MAX_NEAR_EDGES_PER_TILE {
+            return exact;
+        }
+        let Some(reference) = SPOTS.iter().map(|&(fx, fy)| at(fx, fy)).find(|r| clear(r)) else { return exact };
         for (a, b) in cell_edges {
             edges.push(NearEdge { a, b, tol: tol(&a, &b), reference_left: orient(&a, &b, &reference) > 0.0 });
         }
@@ -389,7 +401,7 @@ impl AreaGrid {
             start,
             end: edges.len() as u32,
             reference,
-            reference_inside: entry.polygon.contains_point(&reference),
+            reference_inside: polygon.contains_point(&reference),
             exact: false,
         }
     }
@@ -421,8 +433,13 @@ impl AreaGrid {
         let tile = self.tiles[ty * self.tiles_x + tx].get_or_init(|| Box::new(self.build_tile(map, tx, ty)));
         let cell = (cy - (ty << TILE_SHIFT)) * TILE_CELLS + (cx - (tx << TILE_SHIFT));
         let (s, t) = (tile.cell_start[cell] as usize, tile.cell_start[cell + 1] as usize);
-        for (&it, test) in tile.items[s..t].iter().zip(&tile.tests[s..t]) {
-            let local = (it & BOUNDARY_BIT != 0).then(|| (test, &tile.edges[test.start as usize..test.end as usize]));
+        let mut next_test = tile.test_start[cell] as usize;
+        for &it in &tile.items[s..t] {
+            let local = (it & BOUNDARY_BIT != 0).then(|| {
+                let test = &tile.tests[next_test];
+                next_test += 1;
+                (test, &tile.edges[test.start as usize..test.end as usize])
+            });
             f(Candidate { entry: (it >> 1) as usize, local });
         }
     }
@@ -610,6 +627,46 @@ mod tests {
         for _ in 0..5 {
             assert!(m.grid_for_rollout().is_none());
         }
+    }
+
+    /// Cells that more edges come near than a local test keeps (a fan of spikes meeting near one point), and a tile
+    /// that more near edges than it keeps meet (hundreds of small squares): those cells keep the exact test, the
+    /// tile's near edges stay within their bound, and every answer is still the exact test's.
+    #[test]
+    fn crowded_cells_and_tiles_keep_the_exact_test_and_their_bound() {
+        let mut seed = 23u64;
+        let entry = |token: String, ring: Vec<Point>| DrivableEntry {
+            token,
+            layer: MapLayer::Lane,
+            polygon: Polygon::new(ring).unwrap(),
+            lane: None,
+        };
+        let (ox, oy) = (664_010.0, 3_997_010.0);
+        let fan: Vec<Point> = (0..120)
+            .map(|i| {
+                let a = i as f64 * std::f64::consts::TAU / 120.0;
+                let r = if i % 2 == 0 { 6.0 } else { 0.2 };
+                Point::new(ox + r * a.cos(), oy + r * a.sin())
+            })
+            .collect();
+        let mut entries = vec![entry("fan".into(), fan)];
+        for k in 0..700 {
+            let (x, y) = (ox - 20.0 + lcg(&mut seed) * 7.0, oy - 20.0 + lcg(&mut seed) * 7.0);
+            let ring =
+                vec![Point::new(x, y), Point::new(x + 0.9, y), Point::new(x + 0.9, y + 0.9), Point::new(x, y + 0.9)];
+            entries.push(entry(format!("sq{k}"), ring));
+        }
+        let m = DrivableMap::new(entries);
+        let grid = AreaGrid::build(&m).expect("a small map gets a grid");
+        for (cx, cy) in [(ox, oy), (ox - 16.5, oy - 16.5)] {
+            for _ in 0..20_000 {
+                let p = Point::new(cx - 4.0 + lcg(&mut seed) * 8.0, cy - 4.0 + lcg(&mut seed) * 8.0);
+                assert_eq!(gridded(&grid, &m, &p), exact(&m, &p), "{p:?}");
+            }
+        }
+        let tiles: Vec<&Tile> = grid.tiles.iter().filter_map(|t| t.get().map(|b| &**b)).collect();
+        assert!(tiles.iter().all(|t| t.edges.len() <= MAX_NEAR_EDGES_PER_TILE));
+        assert!(tiles.iter().any(|t| t.tests.iter().any(|x| x.exact)), "some crowded cell kept the exact test");
     }
 
     #[test]
