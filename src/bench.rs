@@ -10,9 +10,8 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{bail, Context};
-use scorer::{score_rollout, SceneContext};
+use scorer::score_rollout;
 use sim::prepare::prepare;
-use sim::DT_S;
 
 use crate::evaluate::simulate_trajectory;
 use crate::inputs::{collect, Input};
@@ -190,16 +189,8 @@ fn time_candidates(
     let mut checksum = 0.0;
     for (i, (s, p)) in scenarios.iter().zip(prepared).enumerate() {
         let Some(p) = p else { continue };
-        let Some(cl) = &p.centerline else { continue };
+        let Ok(ctx) = crate::evaluate::scene_context(s, p) else { continue };
         let t_scene = Instant::now();
-        let ctx = SceneContext {
-            drivable_map: &p.drivable_map,
-            on_route: &p.on_route,
-            observation: &p.observation,
-            centerline: &cl.line,
-            vehicle: s.scoring_vehicle(),
-            dt_s: DT_S,
-        };
         for c in &s.candidates {
             let (_, states) = simulate_trajectory(s, &c.trajectory);
             checksum += score_rollout(&ctx, &states).raw_progress_m;

@@ -112,8 +112,12 @@ pub struct ReferenceProfiles {
 
 /// `get_velocity_curvature_profiles_with_derivatives_from_poses`.
 pub fn fit_profiles(poses: &[[f64; 3]], p: &LqrParams) -> ReferenceProfiles {
-    let heading_sin_cos: Vec<(f64, f64)> = poses.iter().map(|q| q[2].sin_cos()).collect();
-    fit_profiles_given(poses, &heading_sin_cos, p)
+    fit_profiles_given(poses, &heading_sin_cos(poses), p)
+}
+
+/// `heading.sin_cos()` of every pose (glibc's `sincos` gives the bits of `sin` and `cos`).
+fn heading_sin_cos(poses: &[[f64; 3]]) -> Vec<(f64, f64)> {
+    poses.iter().map(|q| q[2].sin_cos()).collect()
 }
 
 /// [`fit_profiles`] given `heading.sin_cos()` of every pose.
@@ -334,8 +338,7 @@ fn normal_equations_body(m: usize, rows: &[[f64; 2]], y: &[f64], rows_per_step: 
 pub struct LqrTracker {
     params: LqrParams,
     reference: Vec<[f64; 3]>,
-    /// `heading.sin_cos()` of each reference pose, for the velocity fit and each step's lateral error (glibc's
-    /// `sincos` gives the bits of `sin` and `cos`).
+    /// `heading.sin_cos()` of each reference pose, for the velocity fit and each step's lateral error.
     heading_sin_cos: Vec<(f64, f64)>,
     profiles: ReferenceProfiles,
 }
@@ -343,7 +346,7 @@ pub struct LqrTracker {
 impl LqrTracker {
     /// Fits the profiles of `reference_poses` ([x, y, heading] at 0.1 s, ≥ 2 poses).
     pub fn new(reference_poses: Vec<[f64; 3]>, params: LqrParams) -> Self {
-        let heading_sin_cos: Vec<(f64, f64)> = reference_poses.iter().map(|q| q[2].sin_cos()).collect();
+        let heading_sin_cos = heading_sin_cos(&reference_poses);
         let profiles = fit_profiles_given(&reference_poses, &heading_sin_cos, &params);
         LqrTracker { params, reference: reference_poses, heading_sin_cos, profiles }
     }
