@@ -409,40 +409,7 @@ impl LqrTracker {
         }
 
         // Lateral: accumulate A, B, g over the horizon.
-        let mut am = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
-        let mut bm = [0.0; 3];
-        let mut g = [0.0; 3];
-        for k in 0..n {
-            let mut mk = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
-            mk[0][1] = vel[k] * dt;
-            mk[1][2] = vel[k] * dt / p.wheel_base_m;
-            let affine = [0.0, -vel[k] * curvature[k] * dt, 0.0];
-            let mut na = [[0.0; 3]; 3];
-            for ii in 0..3 {
-                for kk in 0..3 {
-                    let mut acc = 0.0;
-                    for jj in 0..3 {
-                        acc += mk[ii][jj] * am[jj][kk];
-                    }
-                    na[ii][kk] = acc;
-                }
-            }
-            am = na;
-            let mut nb = [0.0; 3];
-            let mut ng = [0.0; 3];
-            for ii in 0..3 {
-                let mut accb = 0.0;
-                let mut accg = 0.0;
-                for jj in 0..3 {
-                    accb += mk[ii][jj] * bm[jj];
-                    accg += mk[ii][jj] * g[jj];
-                }
-                nb[ii] = accb + if ii == 2 { dt } else { 0.0 };
-                ng[ii] = accg + affine[ii];
-            }
-            bm = nb;
-            g = ng;
-        }
+        let (am, bm, g) = lateral_horizon(&vel[..n], &curvature[..n], dt, p.wheel_base_m);
         let x0 = [lateral_error, heading_error, steering];
         let mut xe = [0.0; 3];
         for ii in 0..3 {
@@ -460,6 +427,90 @@ impl LqrTracker {
         let tail = btq[0] * xe[0] + btq[1] * xe[1] + btq[2] * xe[2];
         Command { accel_mps2: accel, steering_rate_radps: inv * tail }
     }
+}
+
+/// The lateral model over the horizon: `A = M_{n−1} ⋯ M_0`, `B` and the affine `g`, where step k's
+/// `M_k = [[1, v dt, 0], [0, 1, v dt / L], [0, 0, 1]]`, `B ← M_k B + [0, 0, dt]` and `g ← M_k g + [0, −v κ dt, 0]`
+/// (v, κ: the horizon's k-th velocity and curvature).
+///
+/// The original multiplies the full 3 × 3 matrices ([`lateral_horizon_dense`], each entry a sum over `jj` from
+/// 0.0). Here only the products that are not by a structural 0 or 1 are formed, which gives the same bits while
+/// every value is finite: the running matrices stay upper unitriangular with +0 below the diagonal, `B`'s and `g`'s
+/// zeros stay +0; a product by 1 is exact; a product by 0 is ±0, and adding ±0 leaves a sum unchanged unless the
+/// sum is −0 — which none is, since each starts from +0 and a round-to-nearest sum is −0 only when both terms are.
+/// A non-finite value would break the argument (0 · ∞ is NaN) and cannot turn finite again through + and ·, so a
+/// non-finite result is recomputed the dense way.
+#[inline]
+fn lateral_horizon(vel: &[f64], curvature: &[f64], dt: f64, wheel_base_m: f64) -> ([[f64; 3]; 3], [f64; 3], [f64; 3]) {
+    // A = [[1, a01, a02], [0, 1, a12], [0, 0, 1]], B = [b0, b1, b2], g = [g0, g1, +0].
+    let (mut a01, mut a02, mut a12) = (0.0f64, 0.0f64, 0.0f64);
+    let (mut b0, mut b1, mut b2) = (0.0f64, 0.0f64, 0.0f64);
+    let (mut g0, mut g1) = (0.0f64, 0.0f64);
+    for (&v, &kappa) in vel.iter().zip(curvature) {
+        let m01 = v * dt;
+        let m12 = v * dt / wheel_base_m;
+        let affine = -v * kappa * dt;
+        // Row 0 of M·X is x0 + m01·x1 (+ 0·x2), row 1 is x1 + m12·x2, row 2 is x2; all from the old values.
+        a02 += m01 * a12;
+        a01 += m01;
+        a12 += m12;
+        b0 += m01 * b1;
+        b1 += m12 * b2;
+        b2 += dt;
+        g0 += m01 * g1;
+        g1 += affine;
+    }
+    let am = [[1.0, a01, a02], [0.0, 1.0, a12], [0.0, 0.0, 1.0]];
+    let (bm, g) = ([b0, b1, b2], [g0, g1, 0.0]);
+    if am.iter().flatten().chain(&bm).chain(&g).all(|x| x.is_finite()) {
+        (am, bm, g)
+    } else {
+        lateral_horizon_dense(vel, curvature, dt, wheel_base_m)
+    }
+}
+
+/// [`lateral_horizon`] with the original's full 3 × 3 products.
+fn lateral_horizon_dense(
+    vel: &[f64],
+    curvature: &[f64],
+    dt: f64,
+    wheel_base_m: f64,
+) -> ([[f64; 3]; 3], [f64; 3], [f64; 3]) {
+    let mut am = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+    let mut bm = [0.0; 3];
+    let mut g = [0.0; 3];
+    for (&v, &kappa) in vel.iter().zip(curvature) {
+        let mut mk = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+        mk[0][1] = v * dt;
+        mk[1][2] = v * dt / wheel_base_m;
+        let affine = [0.0, -v * kappa * dt, 0.0];
+        let mut na = [[0.0; 3]; 3];
+        for ii in 0..3 {
+            for kk in 0..3 {
+                let mut acc = 0.0;
+                for jj in 0..3 {
+                    acc += mk[ii][jj] * am[jj][kk];
+                }
+                na[ii][kk] = acc;
+            }
+        }
+        am = na;
+        let mut nb = [0.0; 3];
+        let mut ng = [0.0; 3];
+        for ii in 0..3 {
+            let mut accb = 0.0;
+            let mut accg = 0.0;
+            for jj in 0..3 {
+                accb += mk[ii][jj] * bm[jj];
+                accg += mk[ii][jj] * g[jj];
+            }
+            nb[ii] = accb + if ii == 2 { dt } else { 0.0 };
+            ng[ii] = accg + affine[ii];
+        }
+        bm = nb;
+        g = ng;
+    }
+    (am, bm, g)
 }
 
 #[cfg(test)]
@@ -550,6 +601,40 @@ mod tests {
             rhs[i] = acc;
         }
         (h, rhs)
+    }
+
+    #[test]
+    fn structured_lateral_horizon_is_bit_identical_to_the_full_products() {
+        let mut seed = 991u64;
+        let mut next = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let bits = |(a, b, g): ([[f64; 3]; 3], [f64; 3], [f64; 3])| {
+            a.iter().flatten().chain(&b).chain(&g).map(|x| x.to_bits()).collect::<Vec<_>>()
+        };
+        let specials = [0.0, -0.0, 1e-300, -1e-300, 5e-324, 1e300, -1e300, f64::INFINITY, f64::NAN];
+        for case in 0..20_000 {
+            let n = 1 + case % 12;
+            let mut vel = Vec::new();
+            let mut curvature = Vec::new();
+            for _ in 0..n {
+                let pick = next();
+                let v = if pick < 0.1 {
+                    specials[(next() * specials.len() as f64) as usize % specials.len()]
+                } else if pick < 0.2 {
+                    0.0
+                } else {
+                    (next() - 0.3) * 40.0
+                };
+                vel.push(v);
+                curvature.push(if next() < 0.2 { [0.0, -0.0][case % 2] } else { (next() - 0.5) * 0.4 });
+            }
+            let wheel_base_m = 2.5 + next() * 1.5;
+            let fast = lateral_horizon(&vel, &curvature, 0.1, wheel_base_m);
+            let dense = lateral_horizon_dense(&vel, &curvature, 0.1, wheel_base_m);
+            assert_eq!(bits(fast), bits(dense), "case {case}: v {vel:?} κ {curvature:?}");
+        }
     }
 
     #[test]
