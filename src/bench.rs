@@ -99,24 +99,24 @@ pub fn run_bench(opts: &BenchOptions) -> anyhow::Result<String> {
         checksum += time_candidates(&scenarios, &prepared, &mut roll_scene_us);
         roll_us.push(t.elapsed().as_secs_f64() * 1e6 / n_traj.max(1) as f64);
 
-        let t = Instant::now();
+        // Each scene's reference, then at once its candidates, as `score` runs them: the scene's shared structures
+        // (drivable-area grid, observation index) are built by the reference's 16 rollouts and still in the caches.
+        let (mut pdm_total_us, mut warm_total_us) = (0.0, 0.0);
         for (i, (s, p)) in scenarios.iter().zip(&prepared).enumerate() {
             let Some(p) = p else { continue };
             let t_scene = Instant::now();
-            if let Ok(ctx) = crate::evaluate::scene_context(s, p) {
-                if let Ok(r) = crate::evaluate::compute_reference(s, p, &ctx) {
-                    checksum += r.weighted_progress_m;
-                    pdm_scene_us[i] = pdm_scene_us[i].min(t_scene.elapsed().as_secs_f64() * 1e6);
-                }
-            }
+            let Ok(ctx) = crate::evaluate::scene_context(s, p) else { continue };
+            let Ok(r) = crate::evaluate::compute_reference(s, p, &ctx) else { continue };
+            checksum += r.weighted_progress_m;
+            let us = t_scene.elapsed().as_secs_f64() * 1e6;
+            pdm_scene_us[i] = pdm_scene_us[i].min(us);
+            pdm_total_us += us;
+            let (us, sum) = time_scene_candidates(s, &ctx, &mut warm_scene_us[i]);
+            warm_total_us += us;
+            checksum += sum;
         }
-        pdm_us.push(t.elapsed().as_secs_f64() * 1e6 / scenarios.len() as f64);
-
-        // The candidates again, now that each scene's reference has rolled out its 16 trajectories: the scene's
-        // shared structures (drivable-area grid, observation index) are built, as when `score` reaches them.
-        let t = Instant::now();
-        checksum += time_candidates(&scenarios, &prepared, &mut warm_scene_us);
-        warm_us.push(t.elapsed().as_secs_f64() * 1e6 / n_traj.max(1) as f64);
+        pdm_us.push(pdm_total_us / scenarios.len() as f64);
+        warm_us.push(warm_total_us / n_traj.max(1) as f64);
 
         let t = Instant::now();
         for s in &scenarios {
@@ -190,15 +190,23 @@ fn time_candidates(
     for (i, (s, p)) in scenarios.iter().zip(prepared).enumerate() {
         let Some(p) = p else { continue };
         let Ok(ctx) = crate::evaluate::scene_context(s, p) else { continue };
-        let t_scene = Instant::now();
-        for c in &s.candidates {
-            let (_, states) = simulate_trajectory(s, &c.trajectory);
-            checksum += score_rollout(&ctx, &states).raw_progress_m;
-        }
-        if !s.candidates.is_empty() {
-            let us = t_scene.elapsed().as_secs_f64() * 1e6 / s.candidates.len() as f64;
-            per_scene_us[i] = per_scene_us[i].min(us);
-        }
+        checksum += time_scene_candidates(s, &ctx, &mut per_scene_us[i]).1;
     }
     checksum
+}
+
+/// Simulates and scores one scene's candidates; keeps the fastest µs per trajectory in `fastest_us`. Returns the
+/// µs they took together and a checksum of the results.
+fn time_scene_candidates(s: &sim::scenario::Scenario, ctx: &scorer::SceneContext, fastest_us: &mut f64) -> (f64, f64) {
+    let mut checksum = 0.0;
+    let t_scene = Instant::now();
+    for c in &s.candidates {
+        let (_, states) = simulate_trajectory(s, &c.trajectory);
+        checksum += score_rollout(ctx, &states).raw_progress_m;
+    }
+    let us = t_scene.elapsed().as_secs_f64() * 1e6;
+    if !s.candidates.is_empty() {
+        *fastest_us = fastest_us.min(us / s.candidates.len() as f64);
+    }
+    (us, checksum)
 }
