@@ -201,6 +201,11 @@ fn fit_profiles_given(poses: &[[f64; 3]], heading_sin_cos: &[(f64, f64)], p: &Lq
 fn normal_equations(m: usize, rows: &[[f64; 2]], y: &[f64], rows_per_step: usize, h: &mut [f64], rhs: &mut [f64]) {
     #[cfg(target_arch = "x86_64")]
     {
+        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            // SAFETY: the CPU supports AVX2 and FMA (checked just above), the target features' only requirement.
+            unsafe { normal_equations_avx2(m, rows, y, rows_per_step, h, rhs) };
+            return;
+        }
         if std::is_x86_feature_detected!("fma") {
             // SAFETY: the CPU supports FMA (checked just above), the only requirement of the target feature.
             unsafe { normal_equations_fma(m, rows, y, rows_per_step, h, rhs) };
@@ -208,6 +213,91 @@ fn normal_equations(m: usize, rows: &[[f64; 2]], y: &[f64], rows_per_step: usize
         }
     }
     normal_equations_body(m, rows, y, rows_per_step, h, rhs);
+}
+
+/// [`normal_equations_body`] with eight unknowns' sums side by side in two AVX registers: lane j of a group
+/// accumulates unknown q + j's sums (`AᵀA` entries with `fma`, `Aᵀy` with a multiply then an add) over the rows
+/// from its own first row on, in ascending order, so each lane is the same serial chain as the scalar code's; a
+/// row only some lanes have reached is added under a mask (the others keep their +0).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn normal_equations_avx2(
+    m: usize,
+    rows: &[[f64; 2]],
+    y: &[f64],
+    rows_per_step: usize,
+    h: &mut [f64],
+    rhs: &mut [f64],
+) {
+    use std::arch::x86_64::*;
+    const LANES: usize = 8;
+    let len = rows.len().min(y.len());
+    let (rows, y) = (&rows[..len], &y[..len]);
+    let mut s00 = 0.0f64;
+    let mut acc0 = 0.0f64;
+    for (&[e0, _], &yr) in rows.iter().zip(y) {
+        s00 = e0.mul_add(e0, s00);
+        acc0 = e0 * yr + acc0;
+    }
+    if m == 0 {
+        return;
+    }
+    h[0] = s00;
+    rhs[0] = acc0;
+    let mut q0 = 1;
+    while q0 < m {
+        let lanes = (m - q0).min(LANES);
+        // Each lane's first row (as f64, compared with the row number); lanes past `m` never start.
+        let mut start = [f64::INFINITY; LANES];
+        for (j, st) in start.iter_mut().enumerate().take(lanes) {
+            *st = ((q0 + j) * rows_per_step) as f64;
+        }
+        let first = (q0 * rows_per_step).min(len);
+        let all_started = ((q0 + lanes - 1) * rows_per_step).min(len);
+        let (start_lo, start_hi) = (_mm256_loadu_pd(start.as_ptr()), _mm256_loadu_pd(start.as_ptr().add(4)));
+        let zero = _mm256_setzero_pd();
+        let (mut a_lo, mut a_hi, mut b_lo, mut b_hi, mut c_lo, mut c_hi) = (zero, zero, zero, zero, zero, zero);
+        for r in first..all_started {
+            let rv = _mm256_set1_pd(r as f64);
+            let (on_lo, on_hi) = (_mm256_cmp_pd::<_CMP_GE_OQ>(rv, start_lo), _mm256_cmp_pd::<_CMP_GE_OQ>(rv, start_hi));
+            let [e0, e1] = rows[r];
+            let (v0, v1, vp) = (_mm256_set1_pd(e0), _mm256_set1_pd(e1), _mm256_set1_pd(e1 * y[r]));
+            a_lo = _mm256_blendv_pd(a_lo, _mm256_fmadd_pd(v0, v1, a_lo), on_lo);
+            a_hi = _mm256_blendv_pd(a_hi, _mm256_fmadd_pd(v0, v1, a_hi), on_hi);
+            b_lo = _mm256_blendv_pd(b_lo, _mm256_fmadd_pd(v1, v1, b_lo), on_lo);
+            b_hi = _mm256_blendv_pd(b_hi, _mm256_fmadd_pd(v1, v1, b_hi), on_hi);
+            c_lo = _mm256_blendv_pd(c_lo, _mm256_add_pd(vp, c_lo), on_lo);
+            c_hi = _mm256_blendv_pd(c_hi, _mm256_add_pd(vp, c_hi), on_hi);
+        }
+        for r in all_started..len {
+            let [e0, e1] = rows[r];
+            let (v0, v1, vp) = (_mm256_set1_pd(e0), _mm256_set1_pd(e1), _mm256_set1_pd(e1 * y[r]));
+            a_lo = _mm256_fmadd_pd(v0, v1, a_lo);
+            a_hi = _mm256_fmadd_pd(v0, v1, a_hi);
+            b_lo = _mm256_fmadd_pd(v1, v1, b_lo);
+            b_hi = _mm256_fmadd_pd(v1, v1, b_hi);
+            c_lo = _mm256_add_pd(vp, c_lo);
+            c_hi = _mm256_add_pd(vp, c_hi);
+        }
+        let (mut a, mut b, mut c) = ([0.0f64; LANES], [0.0f64; LANES], [0.0f64; LANES]);
+        _mm256_storeu_pd(a.as_mut_ptr(), a_lo);
+        _mm256_storeu_pd(a.as_mut_ptr().add(4), a_hi);
+        _mm256_storeu_pd(b.as_mut_ptr(), b_lo);
+        _mm256_storeu_pd(b.as_mut_ptr().add(4), b_hi);
+        _mm256_storeu_pd(c.as_mut_ptr(), c_lo);
+        _mm256_storeu_pd(c.as_mut_ptr().add(4), c_hi);
+        for j in 0..lanes {
+            let q = q0 + j;
+            h[q * m] = a[j];
+            h[q] = a[j];
+            for i in 1..=q {
+                h[i + q * m] = b[j];
+                h[q + i * m] = b[j];
+            }
+            rhs[q] = c[j];
+        }
+        q0 += LANES;
+    }
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -644,16 +734,20 @@ mod tests {
             seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
             (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
         };
-        for m in [1usize, 2, 3, 4, 5, 7, 9, 40] {
+        for m in [1usize, 2, 3, 4, 5, 7, 8, 9, 10, 16, 17, 23, 39, 40] {
             for rps in [1usize, 2] {
                 let rows: Vec<[f64; 2]> = (0..m * rps).map(|_| [next() * 3.0, next() * 0.3]).collect();
                 let y: Vec<f64> = (0..m * rps).map(|_| next() * 10.0).collect();
                 let (he, re) = normal_equations_serial(m, &rows, &y, rps);
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
                 let (mut h, mut r) = (vec![0.0; m * m], vec![0.0; m]);
                 normal_equations(m, &rows, &y, rps, &mut h, &mut r);
-                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
                 assert_eq!(bits(&h), bits(&he), "m = {m}, rows per step = {rps}");
                 assert_eq!(bits(&r), bits(&re), "m = {m}, rows per step = {rps}");
+                let (mut h, mut r) = (vec![0.0; m * m], vec![0.0; m]);
+                normal_equations_body(m, &rows, &y, rps, &mut h, &mut r);
+                assert_eq!(bits(&h), bits(&he), "scalar, m = {m}, rows per step = {rps}");
+                assert_eq!(bits(&r), bits(&re), "scalar, m = {m}, rows per step = {rps}");
             }
         }
     }
