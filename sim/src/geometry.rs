@@ -998,6 +998,24 @@ impl Polyline {
             return 0.0;
         }
         let mut skip_until = 0;
+        // A first bound: the distance to the nearest segment of the chunk whose box is nearest (an upper bound of
+        // the nearest distance d*, measured as the walk measures it). Every segment at most that far is still
+        // measured, in order, so the first one at d* is still the one kept; the segments farther than it are
+        // skipped from the start instead of once the walk has come near. NaN gives no bound.
+        let box_distance_sq = |a: &Aabb| {
+            let dx = (a.min.x - p.x).max(p.x - a.max.x).max(0.0);
+            let dy = (a.min.y - p.y).max(p.y - a.max.y).max(0.0);
+            dx * dx + dy * dy
+        };
+        let nearest_chunk = (0..self.chunks.len())
+            .min_by(|&a, &b| box_distance_sq(&self.chunks[a]).total_cmp(&box_distance_sq(&self.chunks[b])));
+        let mut first_bound = f64::INFINITY;
+        if let Some(c) = nearest_chunk {
+            let last = (c * CHUNK_SEGMENTS + CHUNK_SEGMENTS).min(self.points.len() - 1);
+            for i in c * CHUNK_SEGMENTS..last {
+                first_bound = first_bound.min(point_segment_distance(p, &self.points[i], &self.points[i + 1]));
+            }
+        }
         // `cumulative[i]` is the running sum of segment lengths GEOS keeps as it walks the segments.
         let segments = self.points.windows(2).zip(&self.cumulative).enumerate();
         for (i, (w, &start_measure)) in segments {
@@ -1005,12 +1023,9 @@ impl Polyline {
             // be strictly nearer (the margin covers the few ulps either distance is rounded by), so it is skipped
             // unmeasured; a NaN never compares greater, so NaN inputs take the full path. A chunk's box holds each
             // of its segments' boxes, so it is never farther than theirs.
-            let bound = min_distance * (1.0 + 1e-9);
+            let bound = min_distance.min(first_bound) * (1.0 + 1e-9);
             if i % CHUNK_SEGMENTS == 0 {
-                let c = &self.chunks[i / CHUNK_SEGMENTS];
-                let dx = (c.min.x - p.x).max(p.x - c.max.x).max(0.0);
-                let dy = (c.min.y - p.y).max(p.y - c.max.y).max(0.0);
-                if dx * dx + dy * dy > bound * bound {
+                if box_distance_sq(&self.chunks[i / CHUNK_SEGMENTS]) > bound * bound {
                     skip_until = i + CHUNK_SEGMENTS;
                 }
             }
