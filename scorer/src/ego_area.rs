@@ -47,17 +47,16 @@ fn ego_areas_gridded(boxes: &[EgoBox], map: &DrivableMap, grid: &AreaGrid, on_ro
             for (k, c) in b.quad.corners.iter().enumerate() {
                 grid.for_each_candidate(map, c, |cand| {
                     let e = cand.entry;
-                    let layer = map.entries[e].layer;
                     // Only lanes (counted per corner) and, until the corner is known drivable, drivable polygons
                     // matter; the exact test runs for those alone.
-                    let wants_drivable = layer.is_drivable() && !corner_drivable[k];
-                    if !(layer.is_lane() || wants_drivable) || !cand.contains(map, c) {
+                    let wants_drivable = cand.is_drivable && !corner_drivable[k];
+                    if !(cand.is_lane || wants_drivable) || !cand.contains(map, c) {
                         return;
                     }
                     if wants_drivable {
                         corner_drivable[k] = true;
                     }
-                    if layer.is_lane() {
+                    if cand.is_lane {
                         match lane_corners[..lanes_seen].iter_mut().find(|(i, _)| *i == e) {
                             Some(slot) => slot.1 += 1,
                             None if lanes_seen < MAX_LANES_PER_BOX => {
@@ -77,7 +76,7 @@ fn ego_areas_gridded(boxes: &[EgoBox], map: &DrivableMap, grid: &AreaGrid, on_ro
             grid.for_each_candidate(map, &b.center, |cand| {
                 // Only on-route lanes decide the centre's flag, and one is enough.
                 let e = cand.entry;
-                if !center_on_route && map.entries[e].layer.is_lane() && on_route[e] && cand.contains(map, &b.center) {
+                if !center_on_route && cand.is_lane && on_route[e] && cand.contains(map, &b.center) {
                     center_on_route = true;
                 }
             });

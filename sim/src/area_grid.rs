@@ -67,7 +67,12 @@ const TILE_SHIFT: u32 = TILE_CELLS.trailing_zeros();
 /// need ~10⁵); above it the map is served by the exact tests.
 pub const MAX_CELL_VISITS: usize = 1 << 22;
 
+/// An item is `entry << ITEM_SHIFT | flags`: the boundary flag and the entry's layer group, so that a query reads
+/// neither the map entry nor its polygon for the items it does not test.
 const BOUNDARY_BIT: u32 = 1;
+const LANE_BIT: u32 = 2;
+const DRIVABLE_BIT: u32 = 4;
+const ITEM_SHIFT: u32 = 3;
 
 /// Most near edges a boundary cell keeps for its local test (a cell usually has one to three); a cell that more
 /// edges come near keeps the exact test.
@@ -99,6 +104,9 @@ struct LocalTest {
     reference_inside: bool,
     /// No point of the cell was found far enough from the edges to serve as the reference: the exact test.
     exact: bool,
+    /// Every point the cell serves lies inside the polygon's bounding box (the cell, grown by a margin above the
+    /// rounding of the cell look-up, lies within it), so the query skips that check.
+    within_aabb: bool,
 }
 
 /// An edge a → b near a boundary cell, with the tolerance below which a point is too close to its line for the
@@ -124,6 +132,10 @@ struct NearEdge {
 pub struct Candidate<'a> {
     /// Index of the entry in the map.
     pub entry: usize,
+    /// The entry's layer is a lane group one ([`MapLayer::is_lane`](crate::drivable_map::MapLayer::is_lane)).
+    pub is_lane: bool,
+    /// The entry's layer is a drivable one ([`MapLayer::is_drivable`](crate::drivable_map::MapLayer::is_drivable)).
+    pub is_drivable: bool,
     /// `None` when the polygon certainly contains the point.
     local: Option<(&'a LocalTest, &'a [NearEdge])>,
 }
@@ -133,9 +145,8 @@ impl Candidate<'_> {
     #[inline]
     pub fn contains(&self, map: &DrivableMap, p: &Point) -> bool {
         let Some((test, edges)) = self.local else { return true };
-        let polygon = &map.entries[self.entry].polygon;
-        if test.exact || !polygon.aabb().contains_point(p) {
-            return polygon.contains_point(p);
+        if test.exact || !(test.within_aabb || map.entries[self.entry].polygon.aabb().contains_point(p)) {
+            return map.entries[self.entry].polygon.contains_point(p);
         }
         let r = &test.reference;
         let mut inside = test.reference_inside;
@@ -143,7 +154,7 @@ impl Candidate<'_> {
             let side = orient(&e.a, &e.b, p);
             // Too close to the edge's line (or not finite): the exact test decides.
             if !(side.abs() >= e.tol) {
-                return polygon.contains_point(p);
+                return map.entries[self.entry].polygon.contains_point(p);
             }
             // r and p on opposite sides of the edge's line, and the edge's ends on opposite sides of the line r p
             // (an end on that line counted on its left, the same for both edges that share it): a crossing.
@@ -194,7 +205,7 @@ impl AreaGrid {
         // No polygons: the empty grid is exact (no point is inside anything).
         let Some(union) = union else { return Some(AreaGrid::default()) };
         let extent = (union.max.x - union.min.x).max(union.max.y - union.min.y);
-        if !extent.is_finite() || map.entries.len() >= (u32::MAX >> 1) as usize {
+        if !extent.is_finite() || map.entries.len() >= (u32::MAX >> ITEM_SHIFT) as usize {
             return None;
         }
         let cell_m = MIN_CELL_M.max(extent / (MAX_CELLS_PER_AXIS - 2) as f64);
@@ -296,7 +307,9 @@ impl AreaGrid {
             // Each cell's near edges together, in ring order.
             near.sort_unstable();
             let ring = e.polygon.ring();
-            let item = (ei as u32) << 1;
+            let layer_bits =
+                if e.layer.is_lane() { LANE_BIT } else { 0 } | if e.layer.is_drivable() { DRIVABLE_BIT } else { 0 };
+            let item = (ei as u32) << ITEM_SHIFT | layer_bits;
             let mut next_near = 0;
             for row in iy0..=iy1 {
                 let local_row = (row - cy0) * TILE_CELLS;
@@ -397,12 +410,20 @@ impl AreaGrid {
         for (a, b) in cell_edges {
             edges.push(NearEdge { a, b, tol: tol(&a, &b), reference_left: orient(&a, &b, &reference) > 0.0 });
         }
+        // The cell's points, as the look-up maps them (its rounding is far below the slack), inside the box.
+        let (x0, y0) = (self.origin.x + col as f64 * self.cell_m, self.origin.y + row as f64 * self.cell_m);
+        let (x1, y1) = (x0 + self.cell_m, y0 + self.cell_m);
+        let slack = MARGIN_M + 1e-12 * (x0.abs() + y0.abs() + self.cell_m * MAX_CELLS_PER_AXIS as f64);
+        let pa = polygon.aabb();
+        let within_aabb =
+            x0 - slack >= pa.min.x && x1 + slack <= pa.max.x && y0 - slack >= pa.min.y && y1 + slack <= pa.max.y;
         LocalTest {
             start,
             end: edges.len() as u32,
             reference,
             reference_inside: polygon.contains_point(&reference),
             exact: false,
+            within_aabb,
         }
     }
 
@@ -440,7 +461,12 @@ impl AreaGrid {
                 next_test += 1;
                 (test, &tile.edges[test.start as usize..test.end as usize])
             });
-            f(Candidate { entry: (it >> 1) as usize, local });
+            f(Candidate {
+                entry: (it >> ITEM_SHIFT) as usize,
+                is_lane: it & LANE_BIT != 0,
+                is_drivable: it & DRIVABLE_BIT != 0,
+                local,
+            });
         }
     }
 
@@ -481,7 +507,7 @@ mod tests {
                 let t = len * i as f64 / 20.0;
                 ring.push(Point::new(x0 + t * c + width / 2.0 * s, y0 + t * s - width / 2.0 * c));
             }
-            let layer = if k % 3 == 0 { MapLayer::Roadblock } else { MapLayer::Lane };
+            let layer = [MapLayer::Roadblock, MapLayer::Lane, MapLayer::LaneConnector, MapLayer::CarparkArea][k % 4];
             entries.push(DrivableEntry {
                 token: format!("e{k}"),
                 layer,
@@ -509,9 +535,19 @@ mod tests {
         (0..map.entries.len()).filter(|&i| map.entries[i].polygon.contains_point(p)).collect()
     }
 
+    /// The entries containing `p` through the grid; every candidate's layer flags checked against its entry.
     fn gridded(grid: &AreaGrid, map: &DrivableMap, p: &Point) -> Vec<usize> {
         let mut v = Vec::new();
-        grid.for_each_containing(map, p, |e| v.push(e));
+        grid.for_each_candidate(map, p, |c| {
+            let layer = map.entries[c.entry].layer;
+            assert_eq!((c.is_lane, c.is_drivable), (layer.is_lane(), layer.is_drivable()), "entry {}", c.entry);
+            if c.contains(map, p) {
+                v.push(c.entry);
+            }
+        });
+        let mut through_containing = Vec::new();
+        grid.for_each_containing(map, p, |e| through_containing.push(e));
+        assert_eq!(v, through_containing);
         v
     }
 
