@@ -15,6 +15,11 @@
 //! least a micrometre away from any edge, the answers are the exact test's answers, bit for bit the same
 //! decisions.
 //!
+//! Building a tile takes the exact test once per polygon and tile where it can: the answers at the run centres and
+//! the reference points follow from one another by the same parity rule, each from the previous point of its row
+//! (or, for a row's first, from the previous row's first) over the near edges of the cells between them; the exact
+//! test decides a point the rule cannot (one too close to such an edge's line).
+//!
 //! Cells are classified lazily, a tile of [`TILE_CELLS`] × [`TILE_CELLS`] cells at a time, on the first query that
 //! lands in the tile: a rollout touches a few dozen tiles of a map several hundred wide, so a scene pays only for
 //! the cells its rollouts visit. A tile's classification depends on the map and the tile alone (a run of
@@ -58,6 +63,8 @@ pub const MARGIN_M: f64 = 1e-6;
 const MIN_CELL_M: f64 = 1.0;
 /// Most cells along either axis.
 const MAX_CELLS_PER_AXIS: usize = 512;
+// Cell indices are stored as u16 ([`EdgeCells`]).
+const _: () = assert!(MAX_CELLS_PER_AXIS <= u16::MAX as usize);
 /// Cells along each side of a tile (a power of two).
 pub const TILE_CELLS: usize = 8;
 const TILE_SHIFT: u32 = TILE_CELLS.trailing_zeros();
@@ -166,6 +173,65 @@ impl Candidate<'_> {
     }
 }
 
+/// A point of a tile whose answer for one polygon is known, and its cell.
+#[derive(Clone, Copy, Debug)]
+struct Sample {
+    point: Point,
+    inside: bool,
+    row: usize,
+    col: usize,
+}
+
+/// Most distinct edges [`chained_answer`] looks at (more: the exact test).
+const MAX_CHAIN_EDGES: usize = 32;
+
+/// The polygon's answer at `p` from the known answer at `from`, or `None` when it cannot be decided this way.
+///
+/// Both points lie in the rectangle of the tile's cells `(row0, row1, col0, col1)` (tile-local, inclusive), and so
+/// does the segment between them: only the edges near those cells can cross it (`near`, `near_start`: the
+/// polygon's near edges of each cell of the tile, as edge indices into `ring`). The answer flips at each edge the
+/// segment crosses, decided as [`Candidate::contains`] decides it: both points must lie at least 2 · `MARGIN_M`
+/// from each such edge's line (else `None`), and an edge's end on the segment's line counts on its left, the same
+/// for both edges that share it.
+fn chained_answer(
+    from: &Sample,
+    p: &Point,
+    ring: &[Point],
+    near: &[(u8, u32)],
+    near_start: &[u32; TILE_CELLS * TILE_CELLS + 1],
+    (row0, row1, col0, col1): (usize, usize, usize, usize),
+) -> Option<bool> {
+    let mut ids = [0u32; MAX_CHAIN_EDGES];
+    let mut count = 0;
+    for row in row0..=row1 {
+        let (first, last) = (row * TILE_CELLS + col0, row * TILE_CELLS + col1);
+        for &(_, k) in &near[near_start[first] as usize..near_start[last + 1] as usize] {
+            if !ids[..count].contains(&k) {
+                if count == MAX_CHAIN_EDGES {
+                    return None;
+                }
+                ids[count] = k;
+                count += 1;
+            }
+        }
+    }
+    let r = &from.point;
+    let mut inside = from.inside;
+    for &k in &ids[..count] {
+        let k = k as usize;
+        let (a, b) = (&ring[k], &ring[if k + 1 == ring.len() { 0 } else { k + 1 }]);
+        let tol = 2.0 * MARGIN_M * (b - a).norm();
+        let (side_p, side_r) = (orient(a, b, p), orient(a, b, r));
+        if !(side_p.abs() >= tol && side_r.abs() >= tol) {
+            return None;
+        }
+        if (side_p > 0.0) != (side_r > 0.0) && (orient(r, p, a) >= 0.0) != (orient(r, p, b) >= 0.0) {
+            inside = !inside;
+        }
+    }
+    Some(inside)
+}
+
 /// Cells `[lo, hi]` (inclusive) of one axis.
 type CellSpan = (usize, usize);
 
@@ -183,6 +249,19 @@ pub struct AreaGrid {
     spans: Vec<(CellSpan, CellSpan)>,
     /// Row-major, built on first use.
     tiles: Vec<OnceLock<Box<Tile>>>,
+    /// Per entry, made by the first tile that meets its bounding box: the cells under each edge's bounding box
+    /// (margin included), so a tile passes over the edges that miss it with integer compares.
+    edge_cells: Vec<OnceLock<Box<[EdgeCells]>>>,
+}
+
+/// The cells under one edge's bounding box (margin included): rows `r0 ..= r1`, columns `c0 ..= c1` (both below
+/// [`MAX_CELLS_PER_AXIS`]).
+#[derive(Clone, Copy, Debug)]
+struct EdgeCells {
+    r0: u16,
+    r1: u16,
+    c0: u16,
+    c1: u16,
 }
 
 impl AreaGrid {
@@ -223,6 +302,7 @@ impl AreaGrid {
             tiles_x,
             spans: Vec::with_capacity(map.entries.len()),
             tiles: Vec::new(),
+            edge_cells: Vec::new(),
         };
         // Cells under each polygon's bounding box: the most (cell, polygon) pairs the tiles can list.
         let mut visits = 0usize;
@@ -237,6 +317,7 @@ impl AreaGrid {
             return None;
         }
         grid.tiles = (0..tiles_x * tiles_y).map(|_| OnceLock::new()).collect();
+        grid.edge_cells = (0..map.entries.len()).map(|_| OnceLock::new()).collect();
         Some(grid)
     }
 
@@ -271,18 +352,17 @@ impl AreaGrid {
             }
             let mut boundary = [false; TILE_CELLS * TILE_CELLS];
             near.clear();
-            for (k, (a, b)) in e.polygon.edges().enumerate() {
+            let ring = e.polygon.ring();
+            let cells = self.edge_cells[ei].get_or_init(|| self.edge_cells_of(ring));
+            for (k, c) in cells.iter().enumerate() {
+                let (r0, r1) = (c.r0 as usize, c.r1 as usize);
+                if r1 < iy0 || r0 > iy1 || (c.c1 as usize) < ix0 || c.c0 as usize > ix1 {
+                    continue;
+                }
+                let (a, b) = (&ring[k], &ring[if k + 1 == ring.len() { 0 } else { k + 1 }]);
                 let (ax, ay) = self.to_grid(a);
                 let (bx, by) = self.to_grid(b);
                 let (ylo, yhi) = (ay.min(by), ay.max(by));
-                let (r0, r1) = self.cell_range(ylo, yhi, self.ny);
-                if r1 < iy0 || r0 > iy1 {
-                    continue;
-                }
-                let (xa, xb) = self.cell_range(ax.min(bx), ax.max(bx), self.nx);
-                if xb < ix0 || xa > ix1 {
-                    continue;
-                }
                 for row in r0.max(iy0)..=r1.min(iy1) {
                     // The segment's x-range within the row's band (inflated by the margin).
                     let band_lo = (row as f64 - margin).max(ylo);
@@ -304,9 +384,36 @@ impl AreaGrid {
                     }
                 }
             }
-            // Each cell's near edges together, in ring order.
+            // Each cell's near edges together, in ring order; cell c's are near[near_start[c] .. near_start[c + 1]].
             near.sort_unstable();
-            let ring = e.polygon.ring();
+            let mut near_start = [0u32; TILE_CELLS * TILE_CELLS + 1];
+            for &(c, _) in &near {
+                near_start[c as usize + 1] += 1;
+            }
+            for i in 0..TILE_CELLS * TILE_CELLS {
+                near_start[i + 1] += near_start[i];
+            }
+            // The polygon's answer at each sample point (a run's centre, a boundary cell's reference), in row-major
+            // order: from the previous sample of the row, or for a row's first from the previous row's first, by
+            // the parity of the edges crossed between them ([`AreaGrid::chained_answer`]); the exact test where
+            // that cannot decide.
+            let (mut previous, mut row_first): (Option<Sample>, Option<Sample>) = (None, None);
+            let mut answer = |p: Point, row: usize, col: usize| {
+                let anchor = previous.filter(|q| q.row == row).or(row_first.filter(|a| a.row + 1 == row));
+                let inside = anchor
+                    .and_then(|a| {
+                        let cells =
+                            (a.row.min(row) - cy0, a.row.max(row) - cy0, a.col.min(col) - cx0, a.col.max(col) - cx0);
+                        chained_answer(&a, &p, ring, &near, &near_start, cells)
+                    })
+                    .unwrap_or_else(|| e.polygon.contains_point(&p));
+                let sample = Sample { point: p, inside, row, col };
+                if previous.is_none_or(|q| q.row != row) {
+                    row_first = Some(sample);
+                }
+                previous = Some(sample);
+                inside
+            };
             let layer_bits =
                 if e.layer.is_lane() { LANE_BIT } else { 0 } | if e.layer.is_drivable() { DRIVABLE_BIT } else { 0 };
             let item = (ei as u32) << ITEM_SHIFT | layer_bits;
@@ -328,7 +435,8 @@ impl AreaGrid {
                             let k = k as usize;
                             (ring[k], ring[(k + 1) % ring.len()])
                         });
-                        let test = self.local_test(&e.polygon, row, col, cell_edges, &mut edges);
+                        let test =
+                            self.local_test(&e.polygon, row, col, cell_edges, &mut edges, |r| answer(*r, row, col));
                         pairs.push((local as u8, item | BOUNDARY_BIT, Some(test)));
                         col += 1;
                         continue;
@@ -341,7 +449,7 @@ impl AreaGrid {
                         self.origin.x + (run_start as f64 + 0.5) * self.cell_m,
                         self.origin.y + (row as f64 + 0.5) * self.cell_m,
                     );
-                    if e.polygon.contains_point(&center) {
+                    if answer(center, row, run_start) {
                         for c in run_start..col {
                             pairs.push(((local_row + c - cx0) as u8, item, None));
                         }
@@ -374,6 +482,21 @@ impl AreaGrid {
         Tile { cell_start, items, test_start, tests, edges }
     }
 
+    /// The cells under each edge's bounding box of the ring `ring` (edge k from vertex k to the next).
+    fn edge_cells_of(&self, ring: &[Point]) -> Box<[EdgeCells]> {
+        let n = ring.len();
+        (0..n)
+            .map(|k| {
+                let (ax, ay) = self.to_grid(&ring[k]);
+                let (bx, by) = self.to_grid(&ring[(k + 1) % n]);
+                let (r0, r1) = self.cell_range(ay.min(by), ay.max(by), self.ny);
+                let (c0, c1) = self.cell_range(ax.min(bx), ax.max(bx), self.nx);
+                // Below MAX_CELLS_PER_AXIS = 512 (cell_range clamps to the grid): a u16 holds them.
+                EdgeCells { r0: r0 as u16, r1: r1 as u16, c0: c0 as u16, c1: c1 as u16 }
+            })
+            .collect()
+    }
+
     /// The local test of `polygon` in cell (`row`, `col`), whose near edges are `cell_edges`; they are appended
     /// to `edges`. The reference is the first of a few points of the cell at least 2 · `MARGIN_M` from every near
     /// edge's line; with none, or more near edges than the cell or the tile keeps, the cell keeps the exact test.
@@ -384,6 +507,7 @@ impl AreaGrid {
         col: usize,
         cell_edges: impl ExactSizeIterator<Item = (Point, Point)> + Clone,
         edges: &mut Vec<NearEdge>,
+        answer: impl FnOnce(&Point) -> bool,
     ) -> LocalTest {
         let tol = |a: &Point, b: &Point| 2.0 * MARGIN_M * (b - a).norm();
         let clear = |r: &Point| cell_edges.clone().all(|(a, b)| orient(&a, &b, r).abs() >= tol(&a, &b));
@@ -421,7 +545,7 @@ impl AreaGrid {
             start,
             end: edges.len() as u32,
             reference,
-            reference_inside: polygon.contains_point(&reference),
+            reference_inside: answer(&reference),
             exact: false,
             within_aabb,
         }
@@ -611,6 +735,60 @@ mod tests {
             assert!(gridded(&grid, &m, &nan).is_empty());
             let (cells, items) = grid.size();
             assert!(cells > 0 && items > 0);
+        }
+    }
+
+    /// Queries at every cell's centre and at each of the local test's reference spots, against the exact test:
+    /// a run's or a reference point's stored answer that differs from the exact test's shows at one of them.
+    fn assert_every_cell_answers_exactly(grid: &AreaGrid, m: &DrivableMap) {
+        const SPOTS: [(f64, f64); 9] = [
+            (0.5, 0.5),
+            (0.25, 0.25),
+            (0.75, 0.75),
+            (0.25, 0.75),
+            (0.75, 0.25),
+            (0.5, 0.2),
+            (0.5, 0.8),
+            (0.2, 0.5),
+            (0.8, 0.5),
+        ];
+        for row in 0..grid.ny {
+            for col in 0..grid.nx {
+                for (fx, fy) in SPOTS {
+                    let p = Point::new(
+                        grid.origin.x + (col as f64 + fx) * grid.cell_m,
+                        grid.origin.y + (row as f64 + fy) * grid.cell_m,
+                    );
+                    assert_eq!(gridded(grid, m, &p), exact(m, &p), "cell ({row}, {col}) at {p:?}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn stored_answers_of_runs_and_reference_points_are_the_exact_tests() {
+        // A V whose bottom vertex lies on the line between two cells' centres (y = 5.5, both cells boundary ones
+        // with their reference at the centre): the answer chained from one to the other passes through the vertex.
+        let entry = |layer, ring: Vec<(f64, f64)>| DrivableEntry {
+            token: String::new(),
+            layer,
+            polygon: Polygon::new(ring.into_iter().map(|(x, y)| Point::new(x, y)).collect()).unwrap(),
+            lane: None,
+        };
+        let v_map = DrivableMap::new(vec![
+            entry(MapLayer::Roadblock, vec![(0.0, 0.0), (40.0, 0.0), (40.0, 40.0), (0.0, 40.0)]),
+            entry(MapLayer::Lane, vec![(10.8, 5.5), (13.8, 9.5), (7.8, 10.5)]),
+            entry(MapLayer::Lane, vec![(20.8, 5.5), (17.8, 10.5), (23.8, 9.5)]),
+            entry(MapLayer::Lane, vec![(30.3, 20.5), (36.3, 20.5), (33.3, 30.5)]),
+        ]);
+        let grid = AreaGrid::build(&v_map).unwrap();
+        assert_eq!(grid.cell_m, 1.0);
+        assert_every_cell_answers_exactly(&grid, &v_map);
+        let mut seed = 5u64;
+        for _ in 0..2 {
+            let m = map(&mut seed);
+            let grid = AreaGrid::build(&m).unwrap();
+            assert_every_cell_answers_exactly(&grid, &m);
         }
     }
 
