@@ -55,7 +55,7 @@
 use std::sync::OnceLock;
 
 use crate::drivable_map::DrivableMap;
-use crate::geometry::{orient, Aabb, Point};
+use crate::geometry::{next_index, orient, Aabb, Point};
 
 /// How close an edge may come to a cell before the cell needs the exact test, metres.
 pub const MARGIN_M: f64 = 1e-6;
@@ -219,7 +219,7 @@ fn chained_answer(
     let mut inside = from.inside;
     for &k in &ids[..count] {
         let k = k as usize;
-        let (a, b) = (&ring[k], &ring[if k + 1 == ring.len() { 0 } else { k + 1 }]);
+        let (a, b) = (&ring[k], &ring[next_index(k, ring.len())]);
         let tol = 2.0 * MARGIN_M * (b - a).norm();
         let (side_p, side_r) = (orient(a, b, p), orient(a, b, r));
         if !(side_p.abs() >= tol && side_r.abs() >= tol) {
@@ -359,7 +359,7 @@ impl AreaGrid {
                 if r1 < iy0 || r0 > iy1 || (c.c1 as usize) < ix0 || c.c0 as usize > ix1 {
                     continue;
                 }
-                let (a, b) = (&ring[k], &ring[if k + 1 == ring.len() { 0 } else { k + 1 }]);
+                let (a, b) = (&ring[k], &ring[next_index(k, ring.len())]);
                 let (ax, ay) = self.to_grid(a);
                 let (bx, by) = self.to_grid(b);
                 let (ylo, yhi) = (ay.min(by), ay.max(by));
@@ -433,7 +433,7 @@ impl AreaGrid {
                         }
                         let cell_edges = near[first..next_near].iter().map(|&(_, k)| {
                             let k = k as usize;
-                            (ring[k], ring[(k + 1) % ring.len()])
+                            (ring[k], ring[next_index(k, ring.len())])
                         });
                         let test =
                             self.local_test(&e.polygon, row, col, cell_edges, &mut edges, |r| answer(*r, row, col));
@@ -488,7 +488,7 @@ impl AreaGrid {
         (0..n)
             .map(|k| {
                 let (ax, ay) = self.to_grid(&ring[k]);
-                let (bx, by) = self.to_grid(&ring[(k + 1) % n]);
+                let (bx, by) = self.to_grid(&ring[next_index(k, n)]);
                 let (r0, r1) = self.cell_range(ay.min(by), ay.max(by), self.ny);
                 let (c0, c1) = self.cell_range(ax.min(bx), ax.max(bx), self.nx);
                 // Below MAX_CELLS_PER_AXIS = 512 (cell_range clamps to the grid): a u16 holds them.

@@ -62,6 +62,24 @@ impl Aabb {
     }
 }
 
+/// The index after `i` in a ring of `n` vertices (`(i + 1) % n` for `i < n`, without the integer division: the
+/// ring walks of the polygon tests, the centroid and the area grid do this once an edge).
+///
+/// # Examples
+///
+/// ```
+/// assert_eq!(sim::geometry::next_index(2, 4), 3);
+/// assert_eq!(sim::geometry::next_index(3, 4), 0);
+/// ```
+#[inline]
+pub fn next_index(i: usize, n: usize) -> usize {
+    if i + 1 == n {
+        0
+    } else {
+        i + 1
+    }
+}
+
 /// Twice the signed area of the triangle (a, b, c): > 0 when counter-clockwise.
 #[inline]
 pub fn orient(a: &Point, b: &Point, c: &Point) -> f64 {
@@ -276,7 +294,7 @@ impl Polygon {
     /// The edges `(ring[i], ring[i+1])`, closing back to the first vertex.
     pub fn edges(&self) -> impl Iterator<Item = (&Point, &Point)> + '_ {
         let n = self.ring.len();
-        (0..n).map(move |i| (&self.ring[i], &self.ring[(i + 1) % n]))
+        (0..n).map(move |i| (&self.ring[i], &self.ring[next_index(i, n)]))
     }
 
     /// Shoelace signed area (> 0 counter-clockwise).
@@ -313,9 +331,10 @@ impl Polygon {
             return None;
         }
         // Each edge's box, computed once for its n / 2 pairs.
-        let boxes: Vec<Aabb> = (0..n).map(|i| Aabb::from_points([&self.ring[i], &self.ring[(i + 1) % n]])).collect();
+        let boxes: Vec<Aabb> =
+            (0..n).map(|i| Aabb::from_points([&self.ring[i], &self.ring[next_index(i, n)]])).collect();
         for i in 0..n {
-            let (a, b) = (&self.ring[i], &self.ring[(i + 1) % n]);
+            let (a, b) = (&self.ring[i], &self.ring[next_index(i, n)]);
             if a == b {
                 continue;
             }
@@ -327,7 +346,7 @@ impl Polygon {
                 if !eab.intersects(&boxes[j]) {
                     continue;
                 }
-                let (c, d) = (&self.ring[j], &self.ring[(j + 1) % n]);
+                let (c, d) = (&self.ring[j], &self.ring[next_index(j, n)]);
                 if c == d {
                     continue;
                 }
@@ -490,7 +509,7 @@ fn first_crossing_pruned(ring: &[Point], aabb: &Aabb, budget: usize) -> Option<O
     // Per non-degenerate edge: (start, end) on the sweep axis, (start, end) on the other one, the edge's index.
     let mut spans: Vec<([f64; 4], usize)> = Vec::with_capacity(n);
     for i in 0..n {
-        let (a, b) = (&ring[i], &ring[(i + 1) % n]);
+        let (a, b) = (&ring[i], &ring[next_index(i, n)]);
         if a == b {
             continue;
         }
@@ -522,7 +541,7 @@ fn first_crossing_pruned(ring: &[Point], aabb: &Aabb, budget: usize) -> Option<O
             if j < i + 2 || (i == 0 && j == n - 1) || best.is_some_and(|b| (i, j) >= b) {
                 continue;
             }
-            if segments_cross_properly(&ring[i], &ring[(i + 1) % n], &ring[j], &ring[(j + 1) % n]) {
+            if segments_cross_properly(&ring[i], &ring[next_index(i, n)], &ring[j], &ring[next_index(j, n)]) {
                 best = Some((i, j));
             }
         }
@@ -545,7 +564,7 @@ const QUADRATIC_MAX_VERTICES: usize = 20_000;
 /// of its overlap's minimum corner. `None` when more than `budget` entries and candidate pairs would be needed.
 fn first_crossing_grid(ring: &[Point], aabb: &Aabb, budget: usize) -> Option<Option<(usize, usize)>> {
     let n = ring.len();
-    let edge = |i: usize| (&ring[i], &ring[(i + 1) % n]);
+    let edge = |i: usize| (&ring[i], &ring[next_index(i, n)]);
     // Per edge: its box, None for a zero-length edge (which the scan skips).
     let boxes: Vec<Option<Aabb>> = (0..n)
         .map(|i| {
@@ -726,7 +745,7 @@ fn crossing_sweep(ring: &[Point]) -> Option<Option<(usize, usize)>> {
     use std::collections::BTreeSet;
     use std::ops::Bound::{Excluded, Unbounded};
     let n = ring.len();
-    let edge = |i: usize| (&ring[i], &ring[(i + 1) % n]);
+    let edge = |i: usize| (&ring[i], &ring[next_index(i, n)]);
     let mut ids = Vec::with_capacity(n);
     let mut segs = Vec::with_capacity(n);
     let mut events: Vec<(Point, bool, u32)> = Vec::with_capacity(2 * n);
@@ -802,7 +821,7 @@ fn build_strips(ring: &[Point], aabb: &Aabb) -> Vec<Vec<StripEdge>> {
     let count = (n / 4).clamp(1, 64);
     let mut strips = vec![Vec::new(); count];
     for i in 0..n {
-        let (a, b) = (ring[i], ring[(i + 1) % n]);
+        let (a, b) = (ring[i], ring[next_index(i, n)]);
         // strip_index is monotone in y (correctly rounded arithmetic is monotone), so every y in the edge's range
         // maps to a strip between these two.
         let lo = strip_index(a.y.min(b.y), aabb, count);
@@ -833,7 +852,7 @@ pub fn centroid_of_ring(ring: &[Point]) -> Point {
     let (mut cx, mut cy, mut area2_sum) = (0.0, 0.0, 0.0);
     for i in 0..n {
         let p1 = ring[i];
-        let p2 = ring[(i + 1) % n];
+        let p2 = ring[next_index(i, n)];
         let tx = base.x + p1.x + p2.x;
         let ty = base.y + p1.y + p2.y;
         let area2 = (p1.x - base.x) * (p2.y - base.y) - (p2.x - base.x) * (p1.y - base.y);
@@ -857,7 +876,7 @@ fn ring_is_ccw(ring: &[Point]) -> bool {
     let n = ring.len();
     for i in 0..n {
         let p = ring[i];
-        let q = ring[(i + 1) % n];
+        let q = ring[next_index(i, n)];
         a += (p.x - o.x) * (q.y - o.y) - (q.x - o.x) * (p.y - o.y);
     }
     a > 0.0

@@ -21,7 +21,7 @@
 use std::collections::{HashMap, HashSet};
 
 use crate::angle::normalize_angle;
-use crate::geometry::{Aabb, Point, Polygon};
+use crate::geometry::{next_index, Aabb, Point, Polygon};
 use crate::map::{LaneRef, Map, RoadblockIdx};
 use crate::state::EgoState;
 
@@ -397,7 +397,7 @@ fn boundary_integral(ring: &[Point], other: &[Point], other_poly: &Polygon, eps:
     let mut sum = 0.0;
     for i in 0..n {
         let p = ring[i];
-        let q = ring[(i + 1) % n];
+        let q = ring[next_index(i, n)];
         let d = q - p;
         let len2 = d.norm_squared();
         if len2 == 0.0 {
@@ -407,7 +407,7 @@ fn boundary_integral(ring: &[Point], other: &[Point], other_poly: &Polygon, eps:
         let mut ts = vec![0.0, 1.0];
         for j in 0..m {
             let c = other[j];
-            let e = other[(j + 1) % m];
+            let e = other[next_index(j, m)];
             // Vertices of the other ring on this edge.
             let t = (c - p).dot(&d) / len2;
             if t > 0.0 && t < 1.0 && ((c - p).perp(&d) / len).abs() <= eps {
@@ -434,11 +434,11 @@ fn boundary_integral(ring: &[Point], other: &[Point], other_poly: &Polygon, eps:
             let mid = p + d * (0.5 * (w[0] + w[1]));
             let shared = (0..m).find(|&j| {
                 let c = other[j];
-                let e = other[(j + 1) % m];
+                let e = other[next_index(j, m)];
                 crate::geometry::point_segment_distance(&mid, &c, &e) <= eps
             });
             let inside = match shared {
-                Some(j) => keep_shared && (other[(j + 1) % m] - other[j]).dot(&d) > 0.0,
+                Some(j) => keep_shared && (other[next_index(j, m)] - other[j]).dot(&d) > 0.0,
                 None => other_poly.contains_point(&mid),
             };
             if inside {
