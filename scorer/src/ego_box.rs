@@ -34,7 +34,7 @@ impl EgoBox {
             rear_axle: Point::new(state[idx::X], state[idx::Y]),
             heading: h,
             heading_sin_cos: (s, c),
-            speed_mps: state[idx::VELOCITY_X].hypot(state[idx::VELOCITY_Y]),
+            speed_mps: sim::hypot::hypot(state[idx::VELOCITY_X], state[idx::VELOCITY_Y]),
         }
     }
 }

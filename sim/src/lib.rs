@@ -26,6 +26,7 @@ pub mod drivable_map;
 pub mod format;
 pub mod frame;
 pub mod geometry;
+pub mod hypot;
 pub mod interpolation;
 pub mod limits;
 pub mod lqr;

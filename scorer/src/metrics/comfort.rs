@@ -209,7 +209,7 @@ pub fn try_comfort_signals(heading: &[f64], ax: &[f64], ay: &[f64], dt_s: f64) -
         let smoothed = round_all(savgol_filter(accel, smooth_window, POLYORDER, 0, 1.0)?);
         Ok(round_all(savgol_filter(&smoothed, n, POLYORDER, 1, delta_s)?))
     };
-    let accel_magnitude: Vec<f64> = ax.iter().zip(ay).map(|(x, y)| x.hypot(*y)).collect();
+    let accel_magnitude: Vec<f64> = ax.iter().zip(ay).map(|(&x, &y)| sim::hypot::hypot(x, y)).collect();
     let jerk_metric = jerk_of(&accel_magnitude)?;
     let lon_jerk = jerk_of(ax)?;
 
