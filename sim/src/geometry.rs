@@ -1043,10 +1043,8 @@ impl Polyline {
             // unmeasured; a NaN never compares greater, so NaN inputs take the full path. A chunk's box holds each
             // of its segments' boxes, so it is never farther than theirs.
             let bound = min_distance.min(first_bound) * (1.0 + 1e-9);
-            if i % CHUNK_SEGMENTS == 0 {
-                if box_distance_sq(&self.chunks[i / CHUNK_SEGMENTS]) > bound * bound {
-                    skip_until = i + CHUNK_SEGMENTS;
-                }
+            if i % CHUNK_SEGMENTS == 0 && box_distance_sq(&self.chunks[i / CHUNK_SEGMENTS]) > bound * bound {
+                skip_until = i + CHUNK_SEGMENTS;
             }
             if i < skip_until {
                 continue;
