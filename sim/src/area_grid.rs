@@ -88,6 +88,19 @@ const MAX_NEAR_EDGES_PER_CELL: usize = 8;
 /// tile's size stays that of its items plus this, whatever the polygons.
 const MAX_NEAR_EDGES_PER_TILE: usize = 4096;
 
+/// Where a boundary cell's reference point may lie, in cell units from its lower-left corner, in the order tried.
+const REFERENCE_SPOTS: [(f64, f64); 9] = [
+    (0.5, 0.5),
+    (0.25, 0.25),
+    (0.75, 0.75),
+    (0.25, 0.75),
+    (0.75, 0.25),
+    (0.5, 0.2),
+    (0.5, 0.8),
+    (0.2, 0.5),
+    (0.8, 0.5),
+];
+
 /// One tile's cells: cell `c` (row-major within the tile) lists `items[cell_start[c] .. cell_start[c + 1]]`, each
 /// `entry << 1 | boundary`, in entry order; its boundary items' local tests are, in the same order,
 /// `tests[test_start[c] ..]`.
@@ -514,23 +527,14 @@ impl AreaGrid {
         let at = |fx: f64, fy: f64| {
             Point::new(self.origin.x + (col as f64 + fx) * self.cell_m, self.origin.y + (row as f64 + fy) * self.cell_m)
         };
-        const SPOTS: [(f64, f64); 9] = [
-            (0.5, 0.5),
-            (0.25, 0.25),
-            (0.75, 0.75),
-            (0.25, 0.75),
-            (0.75, 0.25),
-            (0.5, 0.2),
-            (0.5, 0.8),
-            (0.2, 0.5),
-            (0.8, 0.5),
-        ];
         let start = edges.len() as u32;
         let exact = LocalTest { start, end: start, exact: true, ..LocalTest::default() };
         if cell_edges.len() > MAX_NEAR_EDGES_PER_CELL || edges.len() + cell_edges.len() > MAX_NEAR_EDGES_PER_TILE {
             return exact;
         }
-        let Some(reference) = SPOTS.iter().map(|&(fx, fy)| at(fx, fy)).find(|r| clear(r)) else { return exact };
+        let Some(reference) = REFERENCE_SPOTS.iter().map(|&(fx, fy)| at(fx, fy)).find(|r| clear(r)) else {
+            return exact;
+        };
         for (a, b) in cell_edges {
             edges.push(NearEdge { a, b, tol: tol(&a, &b), reference_left: orient(&a, &b, &reference) > 0.0 });
         }
@@ -741,20 +745,9 @@ mod tests {
     /// Queries at every cell's centre and at each of the local test's reference spots, against the exact test:
     /// a run's or a reference point's stored answer that differs from the exact test's shows at one of them.
     fn assert_every_cell_answers_exactly(grid: &AreaGrid, m: &DrivableMap) {
-        const SPOTS: [(f64, f64); 9] = [
-            (0.5, 0.5),
-            (0.25, 0.25),
-            (0.75, 0.75),
-            (0.25, 0.75),
-            (0.75, 0.25),
-            (0.5, 0.2),
-            (0.5, 0.8),
-            (0.2, 0.5),
-            (0.8, 0.5),
-        ];
         for row in 0..grid.ny {
             for col in 0..grid.nx {
-                for (fx, fy) in SPOTS {
+                for (fx, fy) in REFERENCE_SPOTS {
                     let p = Point::new(
                         grid.origin.x + (col as f64 + fx) * grid.cell_m,
                         grid.origin.y + (row as f64 + fy) * grid.cell_m,

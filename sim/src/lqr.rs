@@ -215,6 +215,18 @@ fn normal_equations(m: usize, rows: &[[f64; 2]], y: &[f64], rows_per_step: usize
     normal_equations_body(m, rows, y, rows_per_step, h, rhs);
 }
 
+/// Writes unknown q's sums into `AᵀA` (column-major `m × m`, q ≥ 1): `s01` in row and column 0, `s11` in rows and
+/// columns 1 ..= q of column and row q (the entries whose rows start at q's).
+#[inline(always)]
+fn put_sums(h: &mut [f64], m: usize, q: usize, s01: f64, s11: f64) {
+    h[q * m] = s01;
+    h[q] = s01;
+    for i in 1..=q {
+        h[i + q * m] = s11;
+        h[q + i * m] = s11;
+    }
+}
+
 /// [`normal_equations_body`] with eight unknowns' sums side by side in two AVX registers: lane j of a group
 /// accumulates unknown q + j's sums (`AᵀA` entries with `fma`, `Aᵀy` with a multiply then an add) over the rows
 /// from its own first row on, in ascending order, so each lane is the same serial chain as the scalar code's; a
@@ -287,14 +299,8 @@ unsafe fn normal_equations_avx2(
         _mm256_storeu_pd(c.as_mut_ptr(), c_lo);
         _mm256_storeu_pd(c.as_mut_ptr().add(4), c_hi);
         for j in 0..lanes {
-            let q = q0 + j;
-            h[q * m] = a[j];
-            h[q] = a[j];
-            for i in 1..=q {
-                h[i + q * m] = b[j];
-                h[q + i * m] = b[j];
-            }
-            rhs[q] = c[j];
+            put_sums(h, m, q0 + j, a[j], b[j]);
+            rhs[q0 + j] = c[j];
         }
         q0 += LANES;
     }
@@ -324,14 +330,7 @@ fn normal_equations_body(m: usize, rows: &[[f64; 2]], y: &[f64], rows_per_step: 
         s00 = e0.mul_add(e0, s00);
     }
     h[0] = s00;
-    let mut put = |q: usize, s01: f64, s11: f64| {
-        h[q * m] = s01;
-        h[q] = s01;
-        for i in 1..=q {
-            h[i + q * m] = s11;
-            h[q + i * m] = s11;
-        }
-    };
+    let mut put = |q: usize, s01: f64, s11: f64| put_sums(h, m, q, s01, s11);
     let mut q = 1;
     while q + 4 <= m {
         let st = [q * rows_per_step, (q + 1) * rows_per_step, (q + 2) * rows_per_step, (q + 3) * rows_per_step];
