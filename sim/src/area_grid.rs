@@ -102,7 +102,7 @@ const REFERENCE_SPOTS: [(f64, f64); 9] = [
 ];
 
 /// One tile's cells: cell `c` (row-major within the tile) lists `items[cell_start[c] .. cell_start[c + 1]]`, each
-/// `entry << 1 | boundary`, in entry order; its boundary items' local tests are, in the same order,
+/// `entry << ITEM_SHIFT | flags` (boundary, lane, drivable), in entry order; its boundary items' local tests are, in the same order,
 /// `tests[test_start[c] ..]`.
 #[derive(Clone, Debug)]
 struct Tile {
@@ -408,7 +408,7 @@ impl AreaGrid {
             }
             // The polygon's answer at each sample point (a run's centre, a boundary cell's reference), in row-major
             // order: from the previous sample of the row, or for a row's first from the previous row's first, by
-            // the parity of the edges crossed between them ([`AreaGrid::chained_answer`]); the exact test where
+            // the parity of the edges crossed between them (`chained_answer`); the exact test where
             // that cannot decide.
             let (mut previous, mut row_first): (Option<Sample>, Option<Sample>) = (None, None);
             let mut answer = |p: Point, row: usize, col: usize| {

@@ -266,6 +266,8 @@ unsafe fn normal_equations_avx2(
         }
         let first = (q0 * rows_per_step).min(len);
         let all_started = ((q0 + lanes - 1) * rows_per_step).min(len);
+        // SAFETY (this load and the stores below): `start`, `a`, `b` and `c` hold LANES = 8 f64, so the unaligned
+        // 4-lane accesses at offsets 0 and 4 stay inside them.
         let (start_lo, start_hi) = (_mm256_loadu_pd(start.as_ptr()), _mm256_loadu_pd(start.as_ptr().add(4)));
         let zero = _mm256_setzero_pd();
         let (mut a_lo, mut a_hi, mut b_lo, mut b_hi, mut c_lo, mut c_hi) = (zero, zero, zero, zero, zero, zero);
