@@ -56,6 +56,15 @@ impl Aabb {
         p.x >= self.min.x && p.x <= self.max.x && p.y >= self.min.y && p.y <= self.max.y
     }
 
+    /// Squared distance from `p` to the box (0 inside or on it). A NaN coordinate gives 0 on its axis (`max`
+    /// drops NaN), so a NaN point is never found far.
+    #[inline]
+    pub fn distance_sq_to_point(&self, p: &Point) -> f64 {
+        let dx = (self.min.x - p.x).max(p.x - self.max.x).max(0.0);
+        let dy = (self.min.y - p.y).max(p.y - self.max.y).max(0.0);
+        dx * dx + dy * dy
+    }
+
     /// The four corners, counter-clockwise from the minimum.
     pub fn corners(&self) -> [Point; 4] {
         [self.min, Point::new(self.max.x, self.min.y), self.max, Point::new(self.min.x, self.max.y)]
@@ -1021,13 +1030,8 @@ impl Polyline {
         // the nearest distance d*, measured as the walk measures it). Every segment at most that far is still
         // measured, in order, so the first one at d* is still the one kept; the segments farther than it are
         // skipped from the start instead of once the walk has come near. NaN gives no bound.
-        let box_distance_sq = |a: &Aabb| {
-            let dx = (a.min.x - p.x).max(p.x - a.max.x).max(0.0);
-            let dy = (a.min.y - p.y).max(p.y - a.max.y).max(0.0);
-            dx * dx + dy * dy
-        };
         let nearest_chunk = (0..self.chunks.len())
-            .min_by(|&a, &b| box_distance_sq(&self.chunks[a]).total_cmp(&box_distance_sq(&self.chunks[b])));
+            .min_by(|&a, &b| self.chunks[a].distance_sq_to_point(p).total_cmp(&self.chunks[b].distance_sq_to_point(p)));
         let mut first_bound = f64::INFINITY;
         if let Some(c) = nearest_chunk {
             let last = (c * CHUNK_SEGMENTS + CHUNK_SEGMENTS).min(self.points.len() - 1);
@@ -1043,16 +1047,16 @@ impl Polyline {
             // unmeasured; a NaN never compares greater, so NaN inputs take the full path. A chunk's box holds each
             // of its segments' boxes, so it is never farther than theirs.
             let bound = min_distance.min(first_bound) * (1.0 + 1e-9);
-            if i % CHUNK_SEGMENTS == 0 && box_distance_sq(&self.chunks[i / CHUNK_SEGMENTS]) > bound * bound {
+            if i % CHUNK_SEGMENTS == 0 && self.chunks[i / CHUNK_SEGMENTS].distance_sq_to_point(p) > bound * bound {
                 skip_until = i + CHUNK_SEGMENTS;
             }
             if i < skip_until {
                 continue;
             }
             let (a, b) = (&w[0], &w[1]);
-            let dx = (a.x.min(b.x) - p.x).max(p.x - a.x.max(b.x)).max(0.0);
-            let dy = (a.y.min(b.y) - p.y).max(p.y - a.y.max(b.y)).max(0.0);
-            if dx * dx + dy * dy > bound * bound {
+            let segment_box =
+                Aabb { min: Point::new(a.x.min(b.x), a.y.min(b.y)), max: Point::new(a.x.max(b.x), a.y.max(b.y)) };
+            if segment_box.distance_sq_to_point(p) > bound * bound {
                 continue;
             }
             let seg_distance = point_segment_distance(p, a, b);
