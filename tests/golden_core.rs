@@ -95,13 +95,15 @@ fn golden_cases_progress_mode() {
                 fail(format!("{label} state off by {:.3e} at step {} column {}", worst.0, worst.1, worst.2));
             }
         }
-        // Ego areas.
+        // Ego areas; `multiple_lanes` is computed on demand (NC and TTC read it at contacts), here at every step.
         let areas = dump["ego_areas"][1].as_array().unwrap();
+        let multiple_lanes = scorer::ego_area::MultipleLanes::new(&ev.prepared.drivable_map, None);
         for (t, (a, e)) in cand.metrics.ego_areas.iter().zip(areas).enumerate() {
             let e: Vec<bool> =
                 e.as_array().unwrap().iter().map(|v| v.as_f64() == Some(1.0) || v.as_bool() == Some(true)).collect();
-            if [a.multiple_lanes, a.non_drivable_area, a.oncoming_traffic] != [e[0], e[1], e[2]] {
-                fail(format!("ego areas differ at step {t}: ours {a:?}, expected {e:?}"));
+            let lanes = multiple_lanes.at(&cand.metrics.boxes[t]);
+            if [lanes, a.non_drivable_area, a.oncoming_traffic] != [e[0], e[1], e[2]] {
+                fail(format!("ego areas differ at step {t}: ours {a:?}, multiple lanes {lanes}, expected {e:?}"));
                 break;
             }
         }

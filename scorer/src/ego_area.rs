@@ -1,18 +1,22 @@
 //! Ego-area flags per step (NAVSIM `_calculate_ego_area`, spec §1.1), shared by NC, DAC, DDC and TTC.
 //!
-//! Contract: rollout boxes + drivable map → per step `[multiple_lanes, non_drivable_area, oncoming_traffic]`.
-//! Point tests are strict (`shapely.vectorized.contains`): a corner on a boundary is outside.
+//! Contract: rollout boxes + drivable map → per step `[non_drivable_area, oncoming_traffic]`, and
+//! `multiple_lanes` on demand ([`MultipleLanes`]). Point tests are strict (`shapely.vectorized.contains`): a corner
+//! on a boundary is outside.
+//!
+//! NAVSIM computes its three flags for every step; DAC and DDC read two of them at every step, but
+//! `MULTIPLE_LANES` is read only by NC and TTC, and only at a contact with an object (is the contact at fault, is it
+//! a violation). It is the costliest flag (every lane polygon under each corner), so it is computed for the steps
+//! that are asked, by the same definition: the values read are the original's.
 
 use sim::area_grid::AreaGrid;
 use sim::drivable_map::DrivableMap;
 
 use crate::ego_box::EgoBox;
 
-/// Flags of one step.
+/// The flags of one step that DAC and DDC read at every step.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct EgoAreaFlags {
-    /// Corners in more than one lane polygon and no single lane holding all four.
-    pub multiple_lanes: bool,
     /// Fewer than four corners inside some drivable polygon (roadblock, intersection, car park).
     pub non_drivable_area: bool,
     /// The centre in no on-route lane polygon.
@@ -21,73 +25,114 @@ pub struct EgoAreaFlags {
 
 /// Computes the flags for every step of a rollout; `on_route[i]` tells whether drivable entry i is an on-route lane.
 ///
-/// From the map's third rollout on, the point tests go through its [`AreaGrid`] (one cell lookup for most
-/// points); the flags are the same either way.
-pub fn ego_areas(boxes: &[EgoBox], map: &DrivableMap, on_route: &[bool]) -> Vec<EgoAreaFlags> {
-    match map.grid_for_rollout() {
-        Some(grid) => ego_areas_gridded(boxes, map, grid, on_route),
+/// With the map's [`AreaGrid`] (`grid`: [`DrivableMap::grid_for_rollout`], taken once per rollout) the point tests
+/// go through it (one cell lookup for most points); the flags are the same either way.
+pub fn ego_areas(boxes: &[EgoBox], map: &DrivableMap, grid: Option<&AreaGrid>, on_route: &[bool]) -> Vec<EgoAreaFlags> {
+    match grid {
+        Some(grid) => boxes.iter().map(|b| flags_gridded(b, map, grid, on_route)).collect(),
         None => ego_areas_exact(boxes, map, on_route),
     }
+}
+
+/// NAVSIM's `MULTIPLE_LANES` flag of a step, computed when asked: the box's corners lie in more than one lane
+/// polygon and no single lane polygon holds all four.
+#[derive(Clone, Copy, Debug)]
+pub struct MultipleLanes<'a> {
+    map: &'a DrivableMap,
+    grid: Option<&'a AreaGrid>,
 }
 
 /// Lane polygons one box's corners are tracked in on the grid path (more: the exact path).
 const MAX_LANES_PER_BOX: usize = 16;
 
-/// [`ego_areas`] through the grid: per point, the polygons that contain it, then the same rules.
-fn ego_areas_gridded(boxes: &[EgoBox], map: &DrivableMap, grid: &AreaGrid, on_route: &[bool]) -> Vec<EgoAreaFlags> {
-    boxes
-        .iter()
-        .map(|b| {
-            // Lane entries holding each corner (a lane holding a corner meets the box's bounding box, as the
-            // exact path requires); a box's corners rarely lie in more than a handful of polygons.
-            let mut lane_corners = [(usize::MAX, 0u8); MAX_LANES_PER_BOX];
-            let mut lanes_seen = 0usize;
-            let mut overflow = false;
-            let mut corner_drivable = [false; 4];
-            for (k, c) in b.quad.corners.iter().enumerate() {
-                grid.for_each_candidate(map, c, |cand| {
-                    let e = cand.entry;
-                    // Only lanes (counted per corner) and, until the corner is known drivable, drivable polygons
-                    // matter; the exact test runs for those alone.
-                    let wants_drivable = cand.is_drivable && !corner_drivable[k];
-                    if !(cand.is_lane || wants_drivable) || !cand.contains(map, c) {
-                        return;
-                    }
-                    if wants_drivable {
-                        corner_drivable[k] = true;
-                    }
-                    if cand.is_lane {
-                        match lane_corners[..lanes_seen].iter_mut().find(|(i, _)| *i == e) {
-                            Some(slot) => slot.1 += 1,
-                            None if lanes_seen < MAX_LANES_PER_BOX => {
-                                lane_corners[lanes_seen] = (e, 1);
-                                lanes_seen += 1;
-                            }
-                            None => overflow = true,
-                        }
-                    }
-                });
-            }
-            if overflow {
-                // More than 16 lanes under one box: the exact path (never seen on real maps).
-                return ego_areas_exact(std::slice::from_ref(b), map, on_route)[0];
-            }
-            let mut center_on_route = false;
-            grid.for_each_candidate(map, &b.center, |cand| {
-                // Only on-route lanes decide the centre's flag, and one is enough.
+impl<'a> MultipleLanes<'a> {
+    /// The flag over `map`, through `grid` when the rollout has one (the same answers either way).
+    pub fn new(map: &'a DrivableMap, grid: Option<&'a AreaGrid>) -> Self {
+        MultipleLanes { map, grid }
+    }
+
+    /// The flag of the step whose ego box is `b`.
+    pub fn at(&self, b: &EgoBox) -> bool {
+        match self.grid {
+            Some(grid) => self.gridded(b, grid).unwrap_or_else(|| self.exact(b)),
+            None => self.exact(b),
+        }
+    }
+
+    /// Through the grid: the lane entries holding each corner, counted; `None` when more than
+    /// [`MAX_LANES_PER_BOX`] lanes hold corners (never seen on real maps).
+    fn gridded(&self, b: &EgoBox, grid: &AreaGrid) -> Option<bool> {
+        let mut lane_corners = [(usize::MAX, 0u8); MAX_LANES_PER_BOX];
+        let mut lanes_seen = 0usize;
+        let mut overflow = false;
+        for c in &b.quad.corners {
+            grid.for_each_candidate(self.map, c, |cand| {
+                if !cand.is_lane || !cand.contains(self.map, c) {
+                    return;
+                }
                 let e = cand.entry;
-                if !center_on_route && cand.is_lane && on_route[e] && cand.contains(map, &b.center) {
-                    center_on_route = true;
+                match lane_corners[..lanes_seen].iter_mut().find(|(i, _)| *i == e) {
+                    Some(slot) => slot.1 += 1,
+                    None if lanes_seen < MAX_LANES_PER_BOX => {
+                        lane_corners[lanes_seen] = (e, 1);
+                        lanes_seen += 1;
+                    }
+                    None => overflow = true,
                 }
             });
-            let lanes = &lane_corners[..lanes_seen];
-            EgoAreaFlags {
-                multiple_lanes: lanes.len() > 1 && !lanes.iter().any(|&(_, n)| n == 4),
-                non_drivable_area: corner_drivable.iter().filter(|&&x| x).count() < 4,
-                oncoming_traffic: !center_on_route,
+        }
+        let lanes = &lane_corners[..lanes_seen];
+        (!overflow).then(|| lanes.len() > 1 && !lanes.iter().any(|&(_, n)| n == 4))
+    }
+
+    /// By exact point-in-polygon tests of the lanes whose bounding boxes meet the box's (a lane holding a corner
+    /// does). A lane's test stops once it is known touched-but-not-holding, or not holding with two lanes already
+    /// touched (the count only matters up to 2); a lane holding all four corners settles the flag (false).
+    fn exact(&self, b: &EgoBox) -> bool {
+        let aabb = b.quad.aabb();
+        let mut lanes_touched = 0usize;
+        for e in self.map.entries.iter().filter(|e| e.layer.is_lane() && e.polygon.aabb().intersects(&aabb)) {
+            let (mut any_in, mut any_out) = (false, false);
+            for c in &b.quad.corners {
+                if e.polygon.contains_point(c) {
+                    any_in = true;
+                } else {
+                    any_out = true;
+                }
+                if any_out && (any_in || lanes_touched >= 2) {
+                    break;
+                }
             }
-        })
-        .collect()
+            if !any_out {
+                return false;
+            }
+            if any_in {
+                lanes_touched += 1;
+            }
+        }
+        lanes_touched > 1
+    }
+}
+
+/// One box's flags through the grid: per point, the polygons that contain it, then the same rules.
+fn flags_gridded(b: &EgoBox, map: &DrivableMap, grid: &AreaGrid, on_route: &[bool]) -> EgoAreaFlags {
+    let mut corner_drivable = [false; 4];
+    for (k, c) in b.quad.corners.iter().enumerate() {
+        grid.for_each_candidate(map, c, |cand| {
+            // Until the corner is known drivable, the drivable polygons get the exact test.
+            if cand.is_drivable && !corner_drivable[k] && cand.contains(map, c) {
+                corner_drivable[k] = true;
+            }
+        });
+    }
+    let mut center_on_route = false;
+    grid.for_each_candidate(map, &b.center, |cand| {
+        // Only on-route lanes decide the centre's flag, and one is enough.
+        if !center_on_route && cand.is_lane && on_route[cand.entry] && cand.contains(map, &b.center) {
+            center_on_route = true;
+        }
+    });
+    EgoAreaFlags { non_drivable_area: corner_drivable.contains(&false), oncoming_traffic: !center_on_route }
 }
 
 /// [`ego_areas`] by exact point-in-polygon tests against the polygons near the rollout.
@@ -104,66 +149,33 @@ fn ego_areas_exact(boxes: &[EgoBox], map: &DrivableMap, on_route: &[bool]) -> Ve
         rollout.max.x = rollout.max.x.max(a.max.x);
         rollout.max.y = rollout.max.y.max(a.max.y);
     }
-    let near: Vec<usize> =
-        (0..map.entries.len()).filter(|&i| map.entries[i].polygon.aabb().intersects(&rollout)).collect();
+    let near = |keep: &dyn Fn(usize) -> bool| -> Vec<usize> {
+        (0..map.entries.len()).filter(|&i| keep(i) && map.entries[i].polygon.aabb().intersects(&rollout)).collect()
+    };
+    let drivable = near(&|i| map.entries[i].layer.is_drivable());
+    let route_lanes = near(&|i| map.entries[i].layer.is_lane() && on_route[i]);
     boxes
         .iter()
         .map(|b| {
-            let corners = &b.quad.corners;
             let aabb = b.quad.aabb();
-            let mut lanes_touched = 0usize;
-            let mut some_lane_has_all = false;
             let mut corner_drivable = [false; 4];
-            let mut center_on_route = false;
-            for &i in &near {
-                // Every flag settled (a lane holds the box, each corner is on drivable ground, the centre is on
-                // the route): no later polygon can change one.
-                if some_lane_has_all && center_on_route && corner_drivable == [true; 4] {
+            for &i in &drivable {
+                let polygon = &map.entries[i].polygon;
+                if !polygon.aabb().intersects(&aabb) {
+                    continue;
+                }
+                for (k, c) in b.quad.corners.iter().enumerate() {
+                    if !corner_drivable[k] && polygon.contains_point(c) {
+                        corner_drivable[k] = true;
+                    }
+                }
+                // Each corner on drivable ground: no later polygon changes the flag.
+                if corner_drivable == [true; 4] {
                     break;
                 }
-                let e = &map.entries[i];
-                let is_lane = e.layer.is_lane();
-                let drivable = e.layer.is_drivable();
-                let pa = e.polygon.aabb();
-                let box_overlaps = pa.intersects(&aabb);
-                // A lane's corners matter while no lane holds all four (then `multiple_lanes` is false whatever
-                // else is touched); its test stops once the lane is known touched-but-not-holding, or not holding
-                // with two lanes already touched (`lanes_touched` only matters up to 2).
-                if is_lane && box_overlaps && !some_lane_has_all {
-                    let (mut any_in, mut any_out) = (false, false);
-                    for c in corners {
-                        if e.polygon.contains_point(c) {
-                            any_in = true;
-                        } else {
-                            any_out = true;
-                        }
-                        if any_out && (any_in || lanes_touched >= 2) {
-                            break;
-                        }
-                    }
-                    if any_in {
-                        lanes_touched += 1;
-                    }
-                    if !any_out {
-                        some_lane_has_all = true;
-                    }
-                }
-                if drivable && box_overlaps {
-                    for (k, c) in corners.iter().enumerate() {
-                        if !corner_drivable[k] && e.polygon.contains_point(c) {
-                            corner_drivable[k] = true;
-                        }
-                    }
-                }
-                if is_lane && on_route[i] && !center_on_route && e.polygon.contains_point(&b.center) {
-                    center_on_route = true;
-                }
             }
-            EgoAreaFlags {
-                multiple_lanes: lanes_touched > 1 && !some_lane_has_all,
-                non_drivable_area: corner_drivable.iter().filter(|&&x| x).count() < 4,
-                oncoming_traffic: !center_on_route,
-            }
+            let center_on_route = route_lanes.iter().any(|&i| map.entries[i].polygon.contains_point(&b.center));
+            EgoAreaFlags { non_drivable_area: corner_drivable.contains(&false), oncoming_traffic: !center_on_route }
         })
         .collect()
 }
@@ -201,26 +213,27 @@ mod tests {
         }
     }
 
-    fn flags(b: EgoBox) -> EgoAreaFlags {
+    /// The flags of one box on the road, and its `multiple_lanes`.
+    fn flags(b: EgoBox) -> (EgoAreaFlags, bool) {
         let (map, on_route) = road();
-        ego_areas_exact(&[b], &map, &on_route)[0]
+        (ego_areas_exact(&[b], &map, &on_route)[0], MultipleLanes::new(&map, None).at(&b))
     }
 
     #[test]
     fn the_three_flags_on_a_two_lane_road() {
         // Inside the on-route lane.
-        assert_eq!(flags(ego(50.0, 1.75, 0.0)), EgoAreaFlags::default());
+        assert_eq!(flags(ego(50.0, 1.75, 0.0)), (EgoAreaFlags::default(), false));
         // Straddling the two lanes, centre on the route lane's side.
-        let f = flags(ego(50.0, 0.5, 0.0));
-        assert!(f.multiple_lanes && !f.non_drivable_area && !f.oncoming_traffic, "{f:?}");
+        let (f, lanes) = flags(ego(50.0, 0.5, 0.0));
+        assert!(lanes && !f.non_drivable_area && !f.oncoming_traffic, "{f:?}");
         // In the other lane: oncoming.
-        let f = flags(ego(50.0, -1.75, 0.0));
-        assert!(!f.multiple_lanes && !f.non_drivable_area && f.oncoming_traffic, "{f:?}");
+        let (f, lanes) = flags(ego(50.0, -1.75, 0.0));
+        assert!(!lanes && !f.non_drivable_area && f.oncoming_traffic, "{f:?}");
         // Half off the road.
-        let f = flags(ego(50.0, 3.5, 0.0));
-        assert!(f.non_drivable_area && !f.multiple_lanes, "{f:?}");
+        let (f, lanes) = flags(ego(50.0, 3.5, 0.0));
+        assert!(f.non_drivable_area && !lanes, "{f:?}");
         // A corner exactly on the road's edge is outside (strict test).
-        let f = flags(ego(50.0, 2.5, 0.0));
+        let (f, _) = flags(ego(50.0, 2.5, 0.0));
         assert!(f.non_drivable_area, "{f:?}");
     }
 
@@ -238,17 +251,22 @@ mod tests {
         // Boxes on lane edges exactly.
         let edges: Vec<EgoBox> =
             (0..50).map(|i| ego(10.0 + i as f64, if i % 2 == 0 { 1.0 } else { 2.5 }, 0.0)).collect();
+        let (exact_lanes, gridded_lanes) = (MultipleLanes::new(&map, None), MultipleLanes::new(&map, Some(&grid)));
         for set in [&boxes, &edges] {
-            assert_eq!(ego_areas_gridded(set, &map, &grid, &on_route), ego_areas_exact(set, &map, &on_route));
+            assert_eq!(ego_areas(set, &map, Some(&grid), &on_route), ego_areas_exact(set, &map, &on_route));
+            for b in set.iter() {
+                assert_eq!(gridded_lanes.at(b), exact_lanes.at(b), "{b:?}");
+            }
         }
-        // Through the public entry: the first rollouts go exact, later ones through the grid; same flags.
+        // Through the map's grid: the first rollouts have none (exact tests), later ones do; same flags.
         for _ in 0..4 {
-            assert_eq!(ego_areas(&boxes, &map, &on_route), ego_areas_exact(&boxes, &map, &on_route));
+            let grid = map.grid_for_rollout();
+            assert_eq!(ego_areas(&boxes, &map, grid, &on_route), ego_areas_exact(&boxes, &map, &on_route));
         }
     }
 
-    /// The flags by their definition: every polygon, every corner and the centre tested.
-    fn by_definition(boxes: &[EgoBox], map: &DrivableMap, on_route: &[bool]) -> Vec<EgoAreaFlags> {
+    /// The flags and `multiple_lanes` by their definition: every polygon, every corner and the centre tested.
+    fn by_definition(boxes: &[EgoBox], map: &DrivableMap, on_route: &[bool]) -> Vec<(EgoAreaFlags, bool)> {
         boxes
             .iter()
             .map(|b| {
@@ -258,15 +276,15 @@ mod tests {
                     (0..map.entries.len()).filter(|&i| map.entries[i].layer.is_lane()).map(inside).collect();
                 let drivable =
                     |c: &Point| map.entries.iter().any(|e| e.layer.is_drivable() && e.polygon.contains_point(c));
-                EgoAreaFlags {
-                    multiple_lanes: lanes.iter().filter(|&&n| n > 0).count() > 1 && !lanes.contains(&4),
+                let flags = EgoAreaFlags {
                     non_drivable_area: !b.quad.corners.iter().all(drivable),
                     oncoming_traffic: !(0..map.entries.len()).any(|i| {
                         map.entries[i].layer.is_lane()
                             && on_route[i]
                             && map.entries[i].polygon.contains_point(&b.center)
                     }),
-                }
+                };
+                (flags, lanes.iter().filter(|&&n| n > 0).count() > 1 && !lanes.contains(&4))
             })
             .collect()
     }
@@ -315,14 +333,18 @@ mod tests {
                 ego(-10.0 + 0.5 * (i % 20) as f64, -5.0 + 0.5 * (i / 20) as f64, std::f64::consts::FRAC_PI_2)
             }));
             let want = by_definition(&boxes, &map, &on_route);
-            let some = |f: fn(&EgoAreaFlags) -> bool| want.iter().filter(|w| f(w)).count();
+            let some = |f: fn(&(EgoAreaFlags, bool)) -> bool| want.iter().filter(|w| f(w)).count();
             // Each flag is both set and clear somewhere, so each shortcut is exercised.
-            assert!(some(|f| f.multiple_lanes) > 10 && some(|f| f.non_drivable_area) > 10, "{map:?}");
-            assert!(some(|f| f.oncoming_traffic) > 10 && some(|f| !f.oncoming_traffic) > 10);
+            assert!(some(|f| f.1) > 10 && some(|f| !f.1) > 10 && some(|f| f.0.non_drivable_area) > 10, "{map:?}");
+            assert!(some(|f| f.0.oncoming_traffic) > 10 && some(|f| !f.0.oncoming_traffic) > 10);
+            let (exact_lanes, gridded_lanes) = (MultipleLanes::new(&map, None), MultipleLanes::new(&map, Some(&grid)));
             for chunk in boxes.chunks(41) {
-                let w = by_definition(chunk, &map, &on_route);
+                let w: Vec<EgoAreaFlags> = by_definition(chunk, &map, &on_route).iter().map(|w| w.0).collect();
                 assert_eq!(ego_areas_exact(chunk, &map, &on_route), w);
-                assert_eq!(ego_areas_gridded(chunk, &map, &grid, &on_route), w);
+                assert_eq!(ego_areas(chunk, &map, Some(&grid), &on_route), w);
+            }
+            for (b, w) in boxes.iter().zip(&want) {
+                assert_eq!((exact_lanes.at(b), gridded_lanes.at(b)), (w.1, w.1), "{b:?}");
             }
         }
     }

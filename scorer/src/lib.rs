@@ -113,12 +113,15 @@ pub struct PdmScore {
 /// Scores one simulated rollout (41 states).
 pub fn score_rollout(ctx: &SceneContext, states: &[StateRow]) -> RolloutMetrics {
     let boxes = ego_box::ego_boxes(states, &ctx.vehicle);
-    let ego_areas = ego_area::ego_areas(&boxes, ctx.drivable_map, ctx.on_route);
-    let collision = nc::no_at_fault_collisions(&boxes, &ego_areas, ctx.observation);
+    let grid = ctx.drivable_map.grid_for_rollout();
+    let ego_areas = ego_area::ego_areas(&boxes, ctx.drivable_map, grid, ctx.on_route);
+    let multiple_lanes = ego_area::MultipleLanes::new(ctx.drivable_map, grid);
+    let collision = nc::no_at_fault_collisions(&boxes, &ego_areas, &multiple_lanes, ctx.observation);
     let dac_detail = dac::drivable_area_compliance(&ego_areas);
     let ddc_detail = ddc::driving_direction_compliance(&boxes, &ego_areas, ctx.dt_s);
     let raw_progress_m = ep::raw_progress_m(&boxes, ctx.centerline);
-    let ttc_detail = ttc::time_to_collision(&boxes, &ego_areas, ctx.drivable_map, ctx.observation, ctx.dt_s);
+    let ttc_detail =
+        ttc::time_to_collision(&boxes, &ego_areas, &multiple_lanes, ctx.drivable_map, ctx.observation, ctx.dt_s);
     let heading: Vec<f64> = states.iter().map(|s| s[idx::HEADING]).collect();
     let ax: Vec<f64> = states.iter().map(|s| s[idx::ACCELERATION_X]).collect();
     let ay: Vec<f64> = states.iter().map(|s| s[idx::ACCELERATION_Y]).collect();

@@ -51,9 +51,7 @@ mod tests {
         assert_eq!(off.value, 0.0);
         assert_eq!(off.event_steps(), vec![0, 7]);
         // Other flags do not matter.
-        let lanes: Vec<EgoAreaFlags> = (0..41)
-            .map(|_| EgoAreaFlags { multiple_lanes: true, oncoming_traffic: true, ..Default::default() })
-            .collect();
-        assert_eq!(drivable_area_compliance(&lanes).value, 1.0);
+        let oncoming = vec![EgoAreaFlags { oncoming_traffic: true, ..Default::default() }; 41];
+        assert_eq!(drivable_area_compliance(&oncoming).value, 1.0);
     }
 }

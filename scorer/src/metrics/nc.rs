@@ -1,6 +1,7 @@
 //! No at-fault collisions (NC, multiplicative, {0, 0.5, 1}; NAVSIM `_calculate_no_at_fault_collision`, spec §1.2).
 //!
-//! Contract: rollout boxes + ego-area flags + observation → per-step at-fault events and the score. A track that
+//! Contract: rollout boxes + ego-area flags (`multiple_lanes` read at lateral contacts) + observation → per-step
+//! at-fault events and the score. A track that
 //! touches the ego without fault is ignored from then on ("counts only once per track").
 
 use std::collections::HashSet;
@@ -8,7 +9,7 @@ use std::collections::HashSet;
 use sim::geometry::{Aabb, Point};
 use sim::observation::Observation;
 
-use crate::ego_area::EgoAreaFlags;
+use crate::ego_area::{EgoAreaFlags, MultipleLanes};
 use crate::ego_box::EgoBox;
 use crate::metrics::MetricResult;
 use crate::util::relative_angle::{is_agent_behind, PoseSource};
@@ -57,7 +58,12 @@ pub(crate) fn union_aabb(boxes: impl Iterator<Item = Aabb>) -> Aabb {
 }
 
 /// Computes NC.
-pub fn no_at_fault_collisions(boxes: &[EgoBox], areas: &[EgoAreaFlags], observation: &Observation) -> CollisionResult {
+pub fn no_at_fault_collisions(
+    boxes: &[EgoBox],
+    areas: &[EgoAreaFlags],
+    multiple_lanes: &MultipleLanes,
+    observation: &Observation,
+) -> CollisionResult {
     let mut ignored: HashSet<usize> = HashSet::new();
     let mut score: f64 = 1.0;
     let mut first = None;
@@ -88,9 +94,9 @@ pub fn no_at_fault_collisions(boxes: &[EgoBox], areas: &[EgoAreaFlags], observat
             } else {
                 CollisionType::ActiveLateral
             };
-            let bad_area = areas[t].multiple_lanes || areas[t].non_drivable_area;
+            // A lateral contact is at fault in a bad area: several lanes under the ego, or off the drivable area.
             let at_fault = matches!(kind, CollisionType::ActiveFront | CollisionType::StoppedTrack)
-                || (bad_area && kind == CollisionType::ActiveLateral);
+                || (kind == CollisionType::ActiveLateral && (areas[t].non_drivable_area || multiple_lanes.at(ego)));
             if at_fault {
                 let penalty = if track.kind.is_agent() { 0.0 } else { 0.5 };
                 score = score.min(penalty);
@@ -123,6 +129,8 @@ impl MetricResult for CollisionResult {
 pub(crate) mod tests {
     use super::*;
     use crate::ego_box::ego_boxes;
+    use sim::drivable_map::{DrivableEntry, DrivableMap, MapLayer};
+    use sim::geometry::Polygon;
     use sim::scenario::{AgentBox, AgentFrames, AgentKind};
     use sim::state::{idx, StateRow};
     use sim::VehicleParameters;
@@ -146,9 +154,28 @@ pub(crate) mod tests {
         Observation::build(&AgentFrames { dt_s: 0.1, frames: vec![vec![b]; 51] })
     }
 
-    fn nc(speed_mps: f64, obs: &Observation, areas: EgoAreaFlags) -> CollisionResult {
+    /// Two lanes along the line through the origin at `heading_rad`, 3.5 m wide on either side of it, 100 m each
+    /// way: an ego driving along that line straddles them (two corners in each), so it is in multiple lanes.
+    pub(crate) fn two_lanes_along(heading_rad: f64) -> DrivableMap {
+        let (s, c) = heading_rad.sin_cos();
+        let at = |along: f64, across: f64| Point::new(along * c - across * s, along * s + across * c);
+        let lane = |w0: f64, w1: f64| DrivableEntry {
+            token: String::new(),
+            layer: MapLayer::Lane,
+            polygon: Polygon::new(vec![at(-100.0, w0), at(100.0, w0), at(100.0, w1), at(-100.0, w1)])
+                .expect("a rectangle"),
+            lane: None,
+        };
+        DrivableMap::new(vec![lane(-3.5, 0.0), lane(0.0, 3.5)])
+    }
+
+    fn nc_on(speed_mps: f64, obs: &Observation, areas: EgoAreaFlags, map: &DrivableMap) -> CollisionResult {
         let boxes = ego_boxes(&straight_states(speed_mps), &VehicleParameters::PACIFICA);
-        no_at_fault_collisions(&boxes, &vec![areas; boxes.len()], obs)
+        no_at_fault_collisions(&boxes, &vec![areas; boxes.len()], &MultipleLanes::new(map, None), obs)
+    }
+
+    fn nc(speed_mps: f64, obs: &Observation, areas: EgoAreaFlags) -> CollisionResult {
+        nc_on(speed_mps, obs, areas, &DrivableMap::default())
     }
 
     #[test]
@@ -187,7 +214,10 @@ pub(crate) mod tests {
         let obs = one_object(AgentKind::Vehicle, 1.5, 1.9, 8.0);
         let ok = nc(8.0, &obs, EgoAreaFlags::default());
         assert_eq!((ok.score, ok.events[0].kind), (1.0, CollisionType::ActiveLateral));
-        let bad = nc(8.0, &obs, EgoAreaFlags { multiple_lanes: true, ..Default::default() });
+        // In multiple lanes (the ego straddles two), or off the drivable area.
+        let bad = nc_on(8.0, &obs, EgoAreaFlags::default(), &two_lanes_along(0.0));
+        assert_eq!(bad.score, 0.0);
+        let bad = nc(8.0, &obs, EgoAreaFlags { non_drivable_area: true, ..Default::default() });
         assert_eq!(bad.score, 0.0);
     }
 }

@@ -12,7 +12,7 @@ use sim::drivable_map::{DrivableMap, MapLayer};
 use sim::geometry::{Aabb, Quad};
 use sim::observation::Observation;
 
-use crate::ego_area::EgoAreaFlags;
+use crate::ego_area::{EgoAreaFlags, MultipleLanes};
 use crate::ego_box::EgoBox;
 use crate::metrics::nc::union_aabb;
 use crate::metrics::MetricResult;
@@ -36,6 +36,7 @@ pub struct TtcResult {
 pub fn time_to_collision(
     boxes: &[EgoBox],
     areas: &[EgoAreaFlags],
+    multiple_lanes: &MultipleLanes,
     map: &DrivableMap,
     observation: &Observation,
     dt_s: f64,
@@ -109,12 +110,12 @@ pub fn time_to_collision(
                 if track.token.contains("red_light") || ignored.contains(&ob.track) {
                     continue;
                 }
-                let bad_area = areas[t].multiple_lanes || areas[t].non_drivable_area;
                 // One reading of the pose for both tests, the same as NC's at this step.
                 let source = PoseSource::at_step(t);
                 let ahead = is_agent_ahead(&ego.rear_axle, ego.heading, &ob.centroid, source);
                 let violation = ahead || {
-                    let special = bad_area
+                    let special = areas[t].non_drivable_area
+                        || multiple_lanes.at(ego)
                         || *in_intersection
                             .get_or_insert_with(|| map.is_in_layer(&ego.rear_axle, MapLayer::Intersection));
                     special && !is_agent_behind(&ego.rear_axle, ego.heading, &ob.centroid, source)
@@ -149,14 +150,15 @@ impl MetricResult for TtcResult {
 mod tests {
     use super::*;
     use crate::ego_box::ego_boxes;
-    use crate::metrics::nc::tests::{one_object, straight_states};
+    use crate::metrics::nc::tests::{one_object, straight_states, two_lanes_along};
     use sim::scenario::AgentKind;
     use sim::VehicleParameters;
 
     fn ttc(speed_mps: f64, obs: &Observation) -> TtcResult {
         let boxes = ego_boxes(&straight_states(speed_mps), &VehicleParameters::PACIFICA);
         let areas = vec![EgoAreaFlags::default(); boxes.len()];
-        time_to_collision(&boxes, &areas, &DrivableMap::default(), obs, 0.1)
+        let map = DrivableMap::default();
+        time_to_collision(&boxes, &areas, &MultipleLanes::new(&map, None), &map, obs, 0.1)
     }
 
     #[test]
@@ -216,15 +218,19 @@ mod tests {
             // Driving into a slower vehicle dead ahead: at fault, and TTC sees it ahead before contact.
             let (boxes, obs) = line_scene(h, 10.0, 25.0, 2.0);
             let areas = vec![EgoAreaFlags::default(); boxes.len()];
-            let nc = crate::metrics::nc::no_at_fault_collisions(&boxes, &areas, &obs);
-            let ttc = time_to_collision(&boxes, &areas, &DrivableMap::default(), &obs, 0.1);
+            let map = DrivableMap::default();
+            let lanes = MultipleLanes::new(&map, None);
+            let nc = crate::metrics::nc::no_at_fault_collisions(&boxes, &areas, &lanes, &obs);
+            let ttc = time_to_collision(&boxes, &areas, &lanes, &map, &obs, 0.1);
             assert_eq!((nc.score, ttc.score), (0.0, 0.0), "heading {h}: front collision");
             // Rear-ended in a bad area (multiple lanes) by a faster vehicle dead behind: behind for NC (not at
             // fault) and for TTC (no violation), whatever the rounding.
             let (boxes, obs) = line_scene(h, 2.0, -12.0, 9.0);
-            let areas = vec![EgoAreaFlags { multiple_lanes: true, ..Default::default() }; boxes.len()];
-            let nc = crate::metrics::nc::no_at_fault_collisions(&boxes, &areas, &obs);
-            let ttc = time_to_collision(&boxes, &areas, &DrivableMap::default(), &obs, 0.1);
+            let map = two_lanes_along(h);
+            let lanes = MultipleLanes::new(&map, None);
+            assert!(boxes.iter().all(|b| lanes.at(b)), "heading {h}: the ego straddles the two lanes");
+            let nc = crate::metrics::nc::no_at_fault_collisions(&boxes, &areas, &lanes, &obs);
+            let ttc = time_to_collision(&boxes, &areas, &lanes, &map, &obs, 0.1);
             assert!(!nc.events.is_empty(), "heading {h}: the rear vehicle reaches the ego");
             assert_eq!((nc.score, ttc.score), (1.0, 1.0), "heading {h}: rear-ended, events {:?}", nc.events);
         }
