@@ -46,6 +46,15 @@ impl Aabb {
         }
     }
 
+    /// The smallest box holding both (a NaN coordinate of one gives way to the other's, as `f64::min` does).
+    #[inline]
+    pub fn union(&self, other: &Aabb) -> Aabb {
+        Aabb {
+            min: Point::new(self.min.x.min(other.min.x), self.min.y.min(other.min.y)),
+            max: Point::new(self.max.x.max(other.max.x), self.max.y.max(other.max.y)),
+        }
+    }
+
     #[inline]
     pub fn intersects(&self, other: &Aabb) -> bool {
         self.min.x <= other.max.x && other.min.x <= self.max.x && self.min.y <= other.max.y && other.min.y <= self.max.y

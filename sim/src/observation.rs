@@ -67,10 +67,17 @@ const MAX_INDEX_SLOTS: usize = 1 << 22;
 /// Most candidate tracks a query keeps as a list; more, and every frame is scanned in full.
 const MAX_CANDIDATE_TRACKS: usize = 64;
 
-/// Per track: the bounding box of all its boxes; per frame and track: the index of the track's box, if any.
+/// Frames per chunk of [`TrackIndex::chunk_aabb`].
+const CHUNK_FRAMES: usize = 8;
+
+/// Per track: the bounding box of all its boxes, and of its boxes in each chunk of [`CHUNK_FRAMES`] frames; per
+/// frame and track: the index of the track's box, if any.
 #[derive(Clone, Debug, Default)]
 pub struct TrackIndex {
     track_aabb: Vec<Aabb>,
+    /// `chunk_aabb[chunk * tracks + track]`: the bounding box of the track's boxes in frames
+    /// `chunk * CHUNK_FRAMES ..` (inverted, meeting nothing, when it has none there).
+    chunk_aabb: Vec<Aabb>,
     /// `box_of[frame * tracks + track]`, `u32::MAX` when the track has no box in the frame (or several).
     box_of: Vec<u32>,
     /// Frames where some track has several boxes: scanned in full.
@@ -80,13 +87,12 @@ pub struct TrackIndex {
 impl TrackIndex {
     fn build(obs: &Observation) -> TrackIndex {
         let t = obs.tracks.len();
-        let mut track_aabb = vec![
-            Aabb {
-                min: Point::new(f64::INFINITY, f64::INFINITY),
-                max: Point::new(f64::NEG_INFINITY, f64::NEG_INFINITY)
-            };
-            t
-        ];
+        let empty = Aabb {
+            min: Point::new(f64::INFINITY, f64::INFINITY),
+            max: Point::new(f64::NEG_INFINITY, f64::NEG_INFINITY),
+        };
+        let mut track_aabb = vec![empty; t];
+        let mut chunk_aabb = vec![empty; obs.frames.len().div_ceil(CHUNK_FRAMES) * t];
         let mut box_of = vec![u32::MAX; obs.frames.len() * t];
         let mut irregular_frame = vec![false; obs.frames.len()];
         for (f, frame) in obs.frames.iter().enumerate() {
@@ -95,11 +101,12 @@ impl TrackIndex {
                     irregular_frame[f] = true;
                     continue;
                 }
-                let u = &mut track_aabb[b.track];
-                u.min.x = u.min.x.min(b.aabb.min.x);
-                u.min.y = u.min.y.min(b.aabb.min.y);
-                u.max.x = u.max.x.max(b.aabb.max.x);
-                u.max.y = u.max.y.max(b.aabb.max.y);
+                for u in [&mut track_aabb[b.track], &mut chunk_aabb[f / CHUNK_FRAMES * t + b.track]] {
+                    u.min.x = u.min.x.min(b.aabb.min.x);
+                    u.min.y = u.min.y.min(b.aabb.min.y);
+                    u.max.x = u.max.x.max(b.aabb.max.x);
+                    u.max.y = u.max.y.max(b.aabb.max.y);
+                }
                 let slot = &mut box_of[f * t + b.track];
                 if *slot != u32::MAX {
                     irregular_frame[f] = true;
@@ -107,7 +114,7 @@ impl TrackIndex {
                 *slot = i as u32;
             }
         }
-        TrackIndex { track_aabb, box_of, irregular_frame }
+        TrackIndex { track_aabb, chunk_aabb, box_of, irregular_frame }
     }
 }
 
@@ -120,25 +127,59 @@ pub struct BoxQuery<'a> {
 }
 
 impl BoxQuery<'_> {
-    /// Indices (ascending, so in frame order) of the boxes of `frame` whose bounding box meets `aabb`, into `out`
-    /// (cleared first): the same set as testing every box's `aabb.intersects(aabb)`, provided `aabb` lies within
-    /// the sweep the query was made for.
-    pub fn boxes_meeting(&self, frame: usize, aabb: &Aabb, out: &mut Vec<usize>) {
-        out.clear();
-        let Some(boxes) = self.observation.frames.get(frame) else { return };
-        match &self.candidates {
-            Some((index, tracks)) if !index.irregular_frame[frame] => {
-                let t = index.track_aabb.len();
-                for &c in tracks {
-                    let i = index.box_of[frame * t + c as usize];
-                    if i != u32::MAX && boxes[i as usize].aabb.intersects(aabb) {
-                        out.push(i as usize);
+    /// For each frame f with a query box `queries[f]`, the indices (ascending, so in frame order) of the boxes of
+    /// frame f whose bounding box meets it: frame f's are `near[start[f]..start[f + 1]]` (both cleared first;
+    /// `start` gets `queries.len() + 1` entries, an empty range for a frame without a query or past the last
+    /// frame). The same sets as testing every box's `aabb.intersects(query)`, provided every query lies within the
+    /// sweep the query was made for.
+    ///
+    /// With the index, the frames go a chunk of [`CHUNK_FRAMES`] at a time: of the sweep's tracks, only those whose
+    /// boxes in the chunk's frames meet the union of the chunk's queries are visited (a box meeting a query lies
+    /// in its track's chunk box, the query in the union).
+    pub fn boxes_meeting_each(&self, queries: &[Option<Aabb>], near: &mut Vec<usize>, start: &mut Vec<usize>) {
+        near.clear();
+        start.clear();
+        // Room for a few boxes a frame, so that the usual search grows `near` once at most.
+        near.reserve(4 * queries.len());
+        start.reserve(queries.len() + 1);
+        let frames = &self.observation.frames;
+        // The chunk's tracks are `chunk_tracks[..kept]` (a query keeps at most MAX_CANDIDATE_TRACKS tracks).
+        let mut chunk_tracks = [0u32; MAX_CANDIDATE_TRACKS];
+        for (c, chunk) in queries.chunks(CHUNK_FRAMES).enumerate() {
+            let mut kept = 0;
+            if let Some((index, tracks)) = &self.candidates {
+                if let Some(u) = chunk.iter().flatten().copied().reduce(|a, b| a.union(&b)) {
+                    let t = index.track_aabb.len();
+                    let chunk_aabb = &index.chunk_aabb[c * t..];
+                    for &k in tracks {
+                        if chunk_aabb[k as usize].intersects(&u) {
+                            chunk_tracks[kept] = k;
+                            kept += 1;
+                        }
                     }
                 }
-                out.sort_unstable();
             }
-            _ => out.extend((0..boxes.len()).filter(|&i| boxes[i].aabb.intersects(aabb))),
+            for (j, query) in chunk.iter().enumerate() {
+                let f = c * CHUNK_FRAMES + j;
+                start.push(near.len());
+                let (Some(query), Some(boxes)) = (query, frames.get(f)) else { continue };
+                match &self.candidates {
+                    Some((index, _)) if !index.irregular_frame[f] => {
+                        let t = index.track_aabb.len();
+                        let first = near.len();
+                        for &k in &chunk_tracks[..kept] {
+                            let i = index.box_of[f * t + k as usize];
+                            if i != u32::MAX && boxes[i as usize].aabb.intersects(query) {
+                                near.push(i as usize);
+                            }
+                        }
+                        near[first..].sort_unstable();
+                    }
+                    _ => near.extend((0..boxes.len()).filter(|&i| boxes[i].aabb.intersects(query))),
+                }
+            }
         }
+        start.push(near.len());
     }
 }
 
@@ -149,7 +190,7 @@ impl Observation {
     }
 
     /// The box search of one metric of one rollout whose every query box lies inside `sweep` (see
-    /// [`BoxQuery::boxes_meeting`]). Once the observation has answered [`INDEX_AFTER_QUERIES`] such requests, it
+    /// [`BoxQuery::boxes_meeting_each`]). Once the observation has answered [`INDEX_AFTER_QUERIES`] such requests, it
     /// keeps only the tracks whose boxes ever meet `sweep`, and a query visits those tracks' boxes alone.
     pub fn box_query(&self, sweep: &Aabb) -> BoxQuery<'_> {
         // An observation too large for the index (frames × tracks above MAX_INDEX_SLOTS) is always scanned.
@@ -410,33 +451,46 @@ mod tests {
             })
             .collect();
         let obs = Observation::new(tracks, frames);
-        let mut out = Vec::new();
+        let scan = |f: usize, aabb: &Aabb| -> Vec<usize> {
+            obs.frames
+                .get(f)
+                .map(|b| (0..b.len()).filter(|&i| b[i].aabb.intersects(aabb)).collect())
+                .unwrap_or_default()
+        };
+        let (mut near, mut start) = (Vec::new(), Vec::new());
         let sweep = Aabb { min: Point::new(5e5 - 20.0, 4e6 - 20.0), max: Point::new(5e5 + 230.0, 4e6 + 230.0) };
         for q in 0..200 {
             let query = obs.box_query(&sweep);
             assert_eq!(query.candidates.is_some(), q >= INDEX_AFTER_QUERIES);
-            for f in 0..52 {
-                let (x, y) = (5e5 + next() * 220.0 - 10.0, 4e6 + next() * 220.0 - 10.0);
-                let aabb = Aabb { min: Point::new(x, y), max: Point::new(x + next() * 8.0, y + next() * 8.0) };
-                query.boxes_meeting(f, &aabb, &mut out);
-                let scan: Vec<usize> = obs
-                    .frames
-                    .get(f)
-                    .map(|b| (0..b.len()).filter(|&i| b[i].aabb.intersects(&aabb)).collect())
-                    .unwrap_or_default();
-                assert_eq!(out, scan);
+            // 52 frames (one past the last), some without a query.
+            let queries: Vec<Option<Aabb>> = (0..52)
+                .map(|_| {
+                    let (x, y) = (5e5 + next() * 220.0 - 10.0, 4e6 + next() * 220.0 - 10.0);
+                    let aabb = Aabb { min: Point::new(x, y), max: Point::new(x + next() * 8.0, y + next() * 8.0) };
+                    (next() < 0.8).then_some(aabb)
+                })
+                .collect();
+            query.boxes_meeting_each(&queries, &mut near, &mut start);
+            assert_eq!(start.len(), queries.len() + 1);
+            for (f, aabb) in queries.iter().enumerate() {
+                let want = aabb.map(|a| scan(f, &a)).unwrap_or_default();
+                assert_eq!(near[start[f]..start[f + 1]], want[..], "query {q}, frame {f}");
             }
         }
-        // A narrow sweep: few candidate tracks, queries inside it.
+        // A narrow sweep: few candidate tracks, queries inside it, moving across it (each chunk of frames meets
+        // only some of them).
         let sweep = Aabb { min: Point::new(5e5 + 50.0, 4e6 + 50.0), max: Point::new(5e5 + 70.0, 4e6 + 70.0) };
         let query = obs.box_query(&sweep);
         assert!(query.candidates.as_ref().is_some_and(|(_, c)| c.len() < 40));
-        for f in 0..51 {
-            let (x, y) = (5e5 + 50.0 + next() * 12.0, 4e6 + 50.0 + next() * 12.0);
-            let aabb = Aabb { min: Point::new(x, y), max: Point::new(x + next() * 8.0, y + next() * 8.0) };
-            query.boxes_meeting(f, &aabb, &mut out);
-            let b = &obs.frames[f];
-            assert_eq!(out, (0..b.len()).filter(|&i| b[i].aabb.intersects(&aabb)).collect::<Vec<_>>());
+        let queries: Vec<Option<Aabb>> = (0..51)
+            .map(|f| {
+                let (x, y) = (5e5 + 50.0 + 0.24 * f as f64, 4e6 + 50.0 + next() * 12.0);
+                Some(Aabb { min: Point::new(x, y), max: Point::new(x + next() * 8.0, y + next() * 8.0) })
+            })
+            .collect();
+        query.boxes_meeting_each(&queries, &mut near, &mut start);
+        for (f, aabb) in queries.iter().enumerate() {
+            assert_eq!(near[start[f]..start[f + 1]], scan(f, &aabb.expect("every frame"))[..], "frame {f}");
         }
     }
 }

@@ -70,12 +70,15 @@ pub fn no_at_fault_collisions(
     let mut events = Vec::new();
     let sweep = union_aabb(boxes.iter().map(|b| b.quad.aabb()));
     let query = observation.box_query(&sweep);
-    let mut meeting = Vec::new();
-    for (t, ego) in boxes.iter().enumerate() {
-        let Some(frame) = observation.frames.get(t) else { break };
-        query.boxes_meeting(t, &ego.quad.aabb(), &mut meeting);
-        for ob in meeting.iter().map(|&i| &frame[i]) {
-            // `boxes_meeting` has checked the bounding boxes.
+    // Each step's ego box against its frame (steps past the last frame have none).
+    let steps = boxes.len().min(observation.frames.len());
+    let queries: Vec<Option<Aabb>> = boxes[..steps].iter().map(|b| Some(b.quad.aabb())).collect();
+    let (mut near, mut near_start) = (Vec::new(), Vec::new());
+    query.boxes_meeting_each(&queries, &mut near, &mut near_start);
+    for (t, ego) in boxes[..steps].iter().enumerate() {
+        let frame = &observation.frames[t];
+        for ob in near[near_start[t]..near_start[t + 1]].iter().map(|&i| &frame[i]) {
+            // `boxes_meeting_each` has checked the bounding boxes.
             if !ego.quad.intersects_given_meeting_boxes(&ob.quad) {
                 continue;
             }

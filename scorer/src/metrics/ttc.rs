@@ -79,16 +79,9 @@ pub fn time_to_collision(
         }
     }
     // Frame f's list is `near[near_start[f]..near_start[f + 1]]`.
-    let (mut near, mut near_start) = (Vec::new(), Vec::with_capacity(frame_union.len() + 1));
+    let (mut near, mut near_start) = (Vec::new(), Vec::new());
+    query.boxes_meeting_each(&frame_union, &mut near, &mut near_start);
     let mut meeting = Vec::new();
-    for (f, u) in frame_union.iter().enumerate() {
-        near_start.push(near.len());
-        if let Some(u) = u {
-            query.boxes_meeting(f, u, &mut meeting);
-            near.extend_from_slice(&meeting);
-        }
-    }
-    near_start.push(near.len());
     for t in (0..boxes.len()).filter(tested) {
         let ego = &boxes[t];
         let mut in_intersection: Option<bool> = None;
