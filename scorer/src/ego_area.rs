@@ -116,23 +116,10 @@ impl<'a> MultipleLanes<'a> {
 
 /// One box's flags through the grid: per point, the polygons that contain it, then the same rules.
 fn flags_gridded(b: &EgoBox, map: &DrivableMap, grid: &AreaGrid, on_route: &[bool]) -> EgoAreaFlags {
-    let mut corner_drivable = [false; 4];
-    for (k, c) in b.quad.corners.iter().enumerate() {
-        grid.for_each_candidate(map, c, |cand| {
-            // Until the corner is known drivable, the drivable polygons get the exact test.
-            if cand.is_drivable && !corner_drivable[k] && cand.contains(map, c) {
-                corner_drivable[k] = true;
-            }
-        });
-    }
-    let mut center_on_route = false;
-    grid.for_each_candidate(map, &b.center, |cand| {
-        // Only on-route lanes decide the centre's flag, and one is enough.
-        if !center_on_route && cand.is_lane && on_route[cand.entry] && cand.contains(map, &b.center) {
-            center_on_route = true;
-        }
-    });
-    EgoAreaFlags { non_drivable_area: corner_drivable.contains(&false), oncoming_traffic: !center_on_route }
+    let off_road = b.quad.corners.iter().any(|c| !grid.in_drivable(map, c));
+    // Only on-route lanes decide the centre's flag, and one is enough.
+    let center_on_route = grid.any_containing(map, &b.center, |cand| cand.is_lane && on_route[cand.entry]);
+    EgoAreaFlags { non_drivable_area: off_road, oncoming_traffic: !center_on_route }
 }
 
 /// [`ego_areas`] by exact point-in-polygon tests against the polygons near the rollout.

@@ -112,6 +112,32 @@ struct Tile {
     tests: Vec<LocalTest>,
     /// The near edges of every boundary item, item after item.
     edges: Vec<NearEdge>,
+    /// Bit `c` set: cell `c` lies wholly inside some drivable-layer polygon (it lists one that is not a boundary
+    /// item), so every point of it is on drivable ground.
+    drivable_inside: u64,
+}
+const _: () = assert!(TILE_CELLS * TILE_CELLS <= u64::BITS as usize);
+
+impl Tile {
+    /// Cell `cell`'s candidates, in entry order.
+    #[inline]
+    fn candidates(&self, cell: usize) -> impl Iterator<Item = Candidate<'_>> {
+        let (s, t) = (self.cell_start[cell] as usize, self.cell_start[cell + 1] as usize);
+        let mut next_test = self.test_start[cell] as usize;
+        self.items[s..t].iter().map(move |&it| {
+            let local = (it & BOUNDARY_BIT != 0).then(|| {
+                let test = &self.tests[next_test];
+                next_test += 1;
+                (test, &self.edges[test.start as usize..test.end as usize])
+            });
+            Candidate {
+                entry: (it >> ITEM_SHIFT) as usize,
+                is_lane: it & LANE_BIT != 0,
+                is_drivable: it & DRIVABLE_BIT != 0,
+                local,
+            }
+        })
+    }
 }
 
 /// The test of one polygon in one of its boundary cells: the edges that come near the cell
@@ -481,6 +507,12 @@ impl AreaGrid {
             cell_start[i + 1] += cell_start[i];
             test_start[i + 1] += test_start[i];
         }
+        let mut drivable_inside = 0u64;
+        for &(c, it, _) in &pairs {
+            if it & (BOUNDARY_BIT | DRIVABLE_BIT) == DRIVABLE_BIT {
+                drivable_inside |= 1 << c;
+            }
+        }
         let (mut fill, mut fill_test) = (cell_start, test_start);
         let mut items = vec![0u32; pairs.len()];
         let mut tests = vec![LocalTest::default(); test_start[TILE_CELLS * TILE_CELLS] as usize];
@@ -492,7 +524,7 @@ impl AreaGrid {
                 fill_test[c as usize] += 1;
             }
         }
-        Tile { cell_start, items, test_start, tests, edges }
+        Tile { cell_start, items, test_start, tests, edges, drivable_inside }
     }
 
     /// The cells under each edge's bounding box of the ring `ring` (edge k from vertex k to the next).
@@ -572,30 +604,39 @@ impl AreaGrid {
     /// contains it. `map` must be the map the grid was built from.
     #[inline]
     pub fn for_each_candidate<'a>(&'a self, map: &DrivableMap, p: &Point, mut f: impl FnMut(Candidate<'a>)) {
+        if let Some((tile, cell)) = self.cell_of(map, p) {
+            tile.candidates(cell).for_each(&mut f);
+        }
+    }
+
+    /// Whether some drivable-layer polygon of `map` strictly contains `p`: what testing the drivable candidates
+    /// of [`AreaGrid::for_each_candidate`] says, with no test at all where `p`'s cell lies wholly inside one.
+    #[inline]
+    pub fn in_drivable(&self, map: &DrivableMap, p: &Point) -> bool {
+        let Some((tile, cell)) = self.cell_of(map, p) else { return false };
+        tile.drivable_inside >> cell & 1 == 1 || tile.candidates(cell).any(|c| c.is_drivable && c.contains(map, p))
+    }
+
+    /// Whether some candidate for `p` that `wanted` keeps strictly contains it (the wanted candidates tested in
+    /// entry order until one does).
+    #[inline]
+    pub fn any_containing(&self, map: &DrivableMap, p: &Point, wanted: impl Fn(&Candidate) -> bool) -> bool {
+        let Some((tile, cell)) = self.cell_of(map, p) else { return false };
+        tile.candidates(cell).any(|c| wanted(&c) && c.contains(map, p))
+    }
+
+    /// The tile (built on first use) and tile-local cell of `p`; `None` outside the grid (or NaN), which is
+    /// outside every polygon.
+    #[inline]
+    fn cell_of(&self, map: &DrivableMap, p: &Point) -> Option<(&Tile, usize)> {
         let (gx, gy) = self.to_grid(p);
-        // Outside the grid (or NaN): outside every polygon.
         if !(gx >= 0.0 && gy >= 0.0 && gx < self.nx as f64 && gy < self.ny as f64) {
-            return;
+            return None;
         }
         let (cx, cy) = (gx as usize, gy as usize);
         let (tx, ty) = (cx >> TILE_SHIFT, cy >> TILE_SHIFT);
         let tile = self.tiles[ty * self.tiles_x + tx].get_or_init(|| Box::new(self.build_tile(map, tx, ty)));
-        let cell = (cy - (ty << TILE_SHIFT)) * TILE_CELLS + (cx - (tx << TILE_SHIFT));
-        let (s, t) = (tile.cell_start[cell] as usize, tile.cell_start[cell + 1] as usize);
-        let mut next_test = tile.test_start[cell] as usize;
-        for &it in &tile.items[s..t] {
-            let local = (it & BOUNDARY_BIT != 0).then(|| {
-                let test = &tile.tests[next_test];
-                next_test += 1;
-                (test, &tile.edges[test.start as usize..test.end as usize])
-            });
-            f(Candidate {
-                entry: (it >> ITEM_SHIFT) as usize,
-                is_lane: it & LANE_BIT != 0,
-                is_drivable: it & DRIVABLE_BIT != 0,
-                local,
-            });
-        }
+        Some((tile, (cy - (ty << TILE_SHIFT)) * TILE_CELLS + (cx - (tx << TILE_SHIFT))))
     }
 
     /// Cells, and (cell, polygon) pairs listed by the tiles built so far, for benchmarks and tests.
@@ -676,6 +717,10 @@ mod tests {
         let mut through_containing = Vec::new();
         grid.for_each_containing(map, p, |e| through_containing.push(e));
         assert_eq!(v, through_containing);
+        // The layer queries (drivable: through the cells wholly inside a drivable polygon where it can).
+        let holds = |f: fn(MapLayer) -> bool| v.iter().any(|&e| f(map.entries[e].layer));
+        assert_eq!(grid.in_drivable(map, p), holds(MapLayer::is_drivable), "{p:?}");
+        assert_eq!(grid.any_containing(map, p, |c| c.is_lane), holds(MapLayer::is_lane), "{p:?}");
         v
     }
 
