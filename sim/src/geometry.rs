@@ -74,6 +74,15 @@ impl Aabb {
         dx * dx + dy * dy
     }
 
+    /// Squared distance between the two boxes (0 when they meet): a lower bound of the distance between any
+    /// shapes they hold. A NaN coordinate gives 0 on its axis (`max` drops NaN), so NaN is never found far.
+    #[inline]
+    pub fn distance_sq_to(&self, other: &Aabb) -> f64 {
+        let dx = (other.min.x - self.max.x).max(self.min.x - other.max.x).max(0.0);
+        let dy = (other.min.y - self.max.y).max(self.min.y - other.max.y).max(0.0);
+        dx * dx + dy * dy
+    }
+
     /// The four corners, counter-clockwise from the minimum.
     pub fn corners(&self) -> [Point; 4] {
         [self.min, Point::new(self.max.x, self.min.y), self.max, Point::new(self.min.x, self.max.y)]
@@ -472,14 +481,12 @@ impl Polygon {
         }
         let mut best = f64::INFINITY;
         for (a, b) in self.edges() {
-            let (ab_lo, ab_hi) = (Point::new(a.x.min(b.x), a.y.min(b.y)), Point::new(a.x.max(b.x), a.y.max(b.y)));
+            let ab = Aabb::from_points([a, b]);
             for (c, d) in other.edges() {
                 // A pair whose bounding boxes are farther apart than the best distance so far cannot lower it (the
                 // margin covers the few ulps either distance is rounded by); NaN never compares greater.
                 let bound = best * (1.0 + 1e-9);
-                let dx = (c.x.min(d.x) - ab_hi.x).max(ab_lo.x - c.x.max(d.x)).max(0.0);
-                let dy = (c.y.min(d.y) - ab_hi.y).max(ab_lo.y - c.y.max(d.y)).max(0.0);
-                if dx * dx + dy * dy > bound * bound {
+                if ab.distance_sq_to(&Aabb::from_points([c, d])) > bound * bound {
                     continue;
                 }
                 best = best.min(segment_segment_distance(a, b, c, d));
@@ -1504,7 +1511,11 @@ mod tests {
         }
         for p in &shapes {
             for q in &shapes {
-                assert_eq!(p.distance(q).to_bits(), every_pair(p, q).to_bits());
+                let d = p.distance(q);
+                assert_eq!(d.to_bits(), every_pair(p, q).to_bits());
+                // The boxes' distance bounds the shapes' (as PDM-Closed's nearest-object search relies on).
+                let bound = d * (1.0 + 1e-9);
+                assert!(!(p.aabb().distance_sq_to(q.aabb()) > bound * bound), "{p:?} {q:?}");
             }
         }
     }

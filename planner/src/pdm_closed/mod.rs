@@ -150,7 +150,15 @@ impl<'a> Generator<'a> {
                 let ego = footprint(&pose, &self.vehicle);
                 let mut best = (f64::INFINITY, usize::MAX);
                 for &(i, _) in &ahead {
-                    let d = ego.distance(&map[i].polygon);
+                    let polygon = &map[i].polygon;
+                    // An object whose bounding box is farther than the nearest distance so far is farther itself, so
+                    // neither nearer nor tied (argmin keeps the first); the margin covers the distances' rounding,
+                    // and NaN never compares greater.
+                    let bound = best.0 * (1.0 + 1e-9);
+                    if ego.aabb().distance_sq_to(polygon.aabb()) > bound * bound {
+                        continue;
+                    }
+                    let d = ego.distance(polygon);
                     // np.argmin: first minimum (NaN wins).
                     if best.1 == usize::MAX || d < best.0 || (d.is_nan() && !best.0.is_nan()) {
                         best = (d, i);
