@@ -459,9 +459,17 @@ impl Polygon {
     }
 
     /// Whether the polygon meets the closed axis-aligned box.
+    ///
+    /// A polygon whose bounding box lies within the box meets it, as the general test finds: a vertex on the
+    /// box's side touches that side (the orientation of a point on an axis-parallel line is exactly 0), and with
+    /// none there the first vertex lies strictly inside. So that case answers without the edge tests.
     pub fn intersects_aabb(&self, aabb: &Aabb) -> bool {
         if !self.aabb.intersects(aabb) {
             return false;
+        }
+        let a = &self.aabb;
+        if a.min.x >= aabb.min.x && a.max.x <= aabb.max.x && a.min.y >= aabb.min.y && a.max.y <= aabb.max.y {
+            return true;
         }
         self.intersects(&Polygon::new_unchecked(aabb.corners().to_vec()))
     }
@@ -1473,6 +1481,34 @@ mod tests {
                 assert_eq!(l.project(p).to_bits(), project_every_segment(&l, p).to_bits(), "case {case}: {p:?}");
             }
         }
+    }
+
+    /// A polygon within the box (touching its sides or not) meets it by the shortcut exactly when the general
+    /// test says so; and so do polygons crossing or outside it.
+    #[test]
+    fn intersects_aabb_shortcut_is_the_general_test() {
+        let mut rng = crate::rng::SplitMix64::new(31);
+        let mut r = || rng.next_f64();
+        let b = Aabb { min: Point::new(664_000.0, 3_997_000.0), max: Point::new(664_100.0, 3_997_100.0) };
+        let general =
+            |p: &Polygon| p.aabb().intersects(&b) && p.intersects(&Polygon::new_unchecked(b.corners().to_vec()));
+        let mut inside = 0;
+        for i in 0..4000 {
+            let c = Point::new(b.min.x - 10.0 + r() * 120.0, b.min.y - 10.0 + r() * 120.0);
+            let mut q = Quad::from_center(&c, r() * 6.3, 1.0 + r() * 8.0, 1.0 + r() * 3.0);
+            // Some vertices moved onto the box's sides.
+            if i % 4 == 0 {
+                q.corners[0].x = b.min.x;
+            }
+            if i % 7 == 0 {
+                q.corners[2].y = b.max.y;
+            }
+            let p = Polygon::new_unchecked(q.corners.to_vec());
+            let within = p.aabb().min.x >= b.min.x && p.aabb().max.x <= b.max.x;
+            inside += usize::from(within && p.aabb().min.y >= b.min.y && p.aabb().max.y <= b.max.y);
+            assert_eq!(p.intersects_aabb(&b), general(&p), "{p:?}");
+        }
+        assert!(inside > 1000, "{inside} polygons within the box");
     }
 
     #[test]
