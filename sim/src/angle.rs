@@ -33,9 +33,7 @@ pub fn principal_value(angle_rad: f64) -> f64 {
 #[inline]
 pub fn python_mod(a: f64, b: f64) -> f64 {
     // Python: mod = fmod(a, b); if mod != 0 and sign differs, mod += b. Zero keeps the divisor's sign.
-    // fmod(a, b) is a itself when |a| < |b| (the quotient truncates to 0; ±0 keeps its sign): an angle already
-    // in range skips the remainder's loop. NaN fails the test and goes through `%`.
-    let m = if a.abs() < b.abs() { a } else { a % b };
+    let m = fmod(a, b);
     if m != 0.0 {
         if (b < 0.0) != (m < 0.0) {
             m + b
@@ -44,6 +42,17 @@ pub fn python_mod(a: f64, b: f64) -> f64 {
         }
     } else {
         0.0_f64.copysign(b)
+    }
+}
+
+/// C's `fmod` (Rust's `%`), which is `a` itself when |a| < |b| (the quotient truncates to 0; ±0 keeps its sign): an
+/// angle already in range skips the remainder's loop. NaN fails the test and goes through `%`.
+#[inline]
+fn fmod(a: f64, b: f64) -> f64 {
+    if a.abs() < b.abs() {
+        a
+    } else {
+        a % b
     }
 }
 
@@ -107,19 +116,7 @@ mod tests {
     /// The in-range shortcut gives `%`'s bits: on random values of every magnitude and sign, at the range's ends,
     /// on signed zeros, subnormals, infinities and NaN.
     #[test]
-    fn python_mod_shortcut_is_fmod_bit_for_bit() {
-        let by_fmod = |a: f64, b: f64| {
-            let m = a % b;
-            if m != 0.0 {
-                if (b < 0.0) != (m < 0.0) {
-                    m + b
-                } else {
-                    m
-                }
-            } else {
-                0.0_f64.copysign(b)
-            }
-        };
+    fn fmod_shortcut_is_the_remainder_bit_for_bit() {
         let tau = 2.0 * PI;
         let mut values = vec![0.0, -0.0, f64::MIN_POSITIVE / 4.0, tau, -tau, PI, -PI, f64::INFINITY, f64::NAN];
         values.extend([tau.next_down(), tau.next_up(), (-tau).next_up(), 1e300, -7e-310]);
@@ -132,7 +129,7 @@ mod tests {
         }
         for &a in &values {
             for b in [tau, -tau, 1.5, f64::INFINITY] {
-                let (got, want) = (python_mod(a, b), by_fmod(a, b));
+                let (got, want) = (fmod(a, b), a % b);
                 assert!(got.to_bits() == want.to_bits() || (got.is_nan() && want.is_nan()), "{a} mod {b}");
             }
         }
