@@ -99,8 +99,8 @@ pub fn run_bench(opts: &BenchOptions) -> anyhow::Result<String> {
         checksum += time_candidates(&scenarios, &prepared, &mut roll_scene_us);
         roll_us.push(t.elapsed().as_secs_f64() * 1e6 / n_traj.max(1) as f64);
 
-        // Each scene's reference, then at once its candidates, as `score` runs them: the scene's shared structures
-        // (drivable-area grid, observation index) are built by the reference's 16 rollouts and still in the caches.
+        // Each scene's reference, then at once its candidates, as `score` runs them: the scene's map, boxes and
+        // observation index (built by the reference's 16 rollouts) are still in the caches.
         let (mut pdm_total_us, mut warm_total_us) = (0.0, 0.0);
         for (i, (s, p)) in scenarios.iter().zip(&prepared).enumerate() {
             let Some(p) = p else { continue };
@@ -142,8 +142,7 @@ pub fn run_bench(opts: &BenchOptions) -> anyhow::Result<String> {
     out.push_str(&format!("| simulate + score | {r:.1} | trajectory |\n"));
     out.push_str(&format!("| of which simulate (interpolate, LQR, bicycle) | {sm:.1} | trajectory |\n"));
     out.push_str(&format!(
-        "| simulate + score, the scene's shared structures built (after its reference, as in `score`) | \
-         {rw_mean:.1} | trajectory |\n"
+        "| simulate + score, right after the scene's reference (as in `score`) | {rw_mean:.1} | trajectory |\n"
     ));
     out.push_str(&format!(
         "| PDM-Closed reference (15 proposals: IDM, simulate, score; then its own rollout) | {pc:.1} | scene |\n"
@@ -161,7 +160,7 @@ pub fn run_bench(opts: &BenchOptions) -> anyhow::Result<String> {
         "\nPer scene (each scene's fastest iteration), median and worst over the scenes:\n\n\
          | | scenes | median µs | worst µs |\n|---|---:|---:|---:|\n\
          | simulate + score, per trajectory | {nr} | {rm:.1} | {rw:.1} |\n\
-         | simulate + score, per trajectory, shared structures built | {nw} | {wm:.1} | {ww:.1} |\n\
+         | simulate + score, per trajectory, right after the reference | {nw} | {wm:.1} | {ww:.1} |\n\
          | PDM-Closed reference | {np} | {pm:.1} | {pw:.1} |\n"
     ));
     out.push_str(&format!(

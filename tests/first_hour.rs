@@ -415,10 +415,10 @@ fn bench_on_the_shipped_scenes_reports_every_stage_and_the_per_scene_spread() {
     }
     cell("| PDM-Closed reference (15", 2);
     // Every shipped scene has candidates and a route, so each is in both per-scene rows; the worst is ≥ the median.
-    cell("| simulate + score, the scene's shared structures built", 2);
+    cell("| simulate + score, right after the scene's reference", 2);
     for row in [
         "| simulate + score, per trajectory |",
-        "| simulate + score, per trajectory, shared structures built |",
+        "| simulate + score, per trajectory, right after the reference |",
         "| PDM-Closed reference |",
     ] {
         assert_eq!(cell(row, 2), n_scenes as f64, "{row}");

@@ -107,6 +107,22 @@ fn golden_cases_progress_mode() {
                 break;
             }
         }
+        // The drivable-area grid (a scene's rollouts after the first GRID_AFTER_ROLLOUTS go through it) gives the
+        // same flags on this real map, for the candidate's boxes and the reference's when it is simulated.
+        let dm = &ev.prepared.drivable_map;
+        let grid = sim::area_grid::AreaGrid::build(dm).expect("a golden map gets a grid");
+        let lanes_through_grid = scorer::ego_area::MultipleLanes::new(dm, Some(&grid));
+        let reference_boxes = ev.reference_rollout().map(|(_, m)| &m.boxes[..]).unwrap_or_default();
+        for boxes in [&cand.metrics.boxes[..], reference_boxes] {
+            let on_route = &ev.prepared.on_route;
+            let exact = scorer::ego_area::ego_areas(boxes, dm, None, on_route);
+            if scorer::ego_area::ego_areas(boxes, dm, Some(&grid), on_route) != exact {
+                fail("ego areas through the grid differ from the exact tests".into());
+            }
+            if boxes.iter().any(|b| lanes_through_grid.at(b) != multiple_lanes.at(b)) {
+                fail("multiple lanes through the grid differ from the exact tests".into());
+            }
+        }
 
         // Metrics.
         let m = &exp["metrics"];

@@ -246,7 +246,7 @@ mod tests {
             }
         }
         // Through the map's grid: the first rollouts have none (exact tests), later ones do; same flags.
-        for _ in 0..4 {
+        for _ in 0..sim::drivable_map::GRID_AFTER_ROLLOUTS + 2 {
             let grid = map.grid_for_rollout();
             assert_eq!(ego_areas(&boxes, &map, grid, &on_route), ego_areas_exact(&boxes, &map, &on_route));
         }

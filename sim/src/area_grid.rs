@@ -26,8 +26,9 @@
 //! non-boundary cells cut at a tile's side is still wholly inside or outside), so which query builds it, and on
 //! which thread, never changes an answer.
 //!
-//! The grid pays for itself after a few rollouts of the same scene; [`DrivableMap`] makes it from the third
-//! rollout on (see [`DrivableMap::grid_for_rollout`]).
+//! The grid pays for itself after some tens of rollouts of the same scene; [`DrivableMap`] makes it after
+//! [`GRID_AFTER_ROLLOUTS`](crate::drivable_map::GRID_AFTER_ROLLOUTS) of them (see
+//! [`DrivableMap::grid_for_rollout`]).
 //!
 //! # Examples
 //!

@@ -1,8 +1,8 @@
 //! A per-scene index that is built only once the scene has been used enough times to pay for it.
 //!
 //! Shared scene structures (the drivable map's point grid, the observation's per-frame object order) cost more to
-//! build than they save on the two rollouts NAVSIM scores per scene, and far less than they save on PDM-Closed's
-//! sixteen or a vocabulary's thousands. [`BuiltAfter`] counts uses and builds the value on the first use after
+//! build than they save on the two rollouts NAVSIM scores per scene (the grid: on PDM-Closed's sixteen too), and
+//! far less than they save on a vocabulary's thousands. [`BuiltAfter`] counts uses and builds the value on the first use after
 //! the given number; every caller gets the same answers either way, so which use builds it (and on which thread)
 //! never changes a result.
 //!

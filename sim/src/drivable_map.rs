@@ -62,9 +62,11 @@ pub struct DrivableMap {
     grid: BuiltAfter<Option<AreaGrid>>,
 }
 
-/// Rollouts served by the exact tests alone before the grid is built (two rollouts, as NAVSIM scores per scene,
-/// never pay for it).
-pub const GRID_AFTER_ROLLOUTS: usize = 2;
+/// Rollouts served by the exact tests alone before the grid is built. On the golden corpus a rollout's exact
+/// ego-area tests take ≈ 52k instructions, its grid queries ≈ 33k, and a scene's tiles ≈ 1.4M: the grid pays from
+/// ≈ 70 rollouts of a scene on (vocabularies), so a scene's PDM-Closed reference and its candidates (18 rollouts)
+/// stay exact.
+pub const GRID_AFTER_ROLLOUTS: usize = 24;
 
 impl DrivableMap {
     /// Builds the map around `ego_center` (the ego box centre, world frame).
