@@ -148,9 +148,11 @@ impl BoxQuery<'_> {
         for (c, chunk) in queries.chunks(CHUNK_FRAMES).enumerate() {
             let mut kept = 0;
             if let Some((index, tracks)) = &self.candidates {
-                if let Some(u) = chunk.iter().flatten().copied().reduce(|a, b| a.union(&b)) {
-                    let t = index.track_aabb.len();
-                    let chunk_aabb = &index.chunk_aabb[c * t..];
+                let t = index.track_aabb.len();
+                // A chunk past the last frame has no boxes (and no chunk boxes).
+                let chunk_aabb = index.chunk_aabb.get(c * t..(c + 1) * t);
+                let union = chunk.iter().flatten().copied().reduce(|a, b| a.union(&b));
+                if let (Some(chunk_aabb), Some(u)) = (chunk_aabb, union) {
                     for &k in tracks {
                         if chunk_aabb[k as usize].intersects(&u) {
                             chunk_tracks[kept] = k;
@@ -462,8 +464,8 @@ mod tests {
         for q in 0..200 {
             let query = obs.box_query(&sweep);
             assert_eq!(query.candidates.is_some(), q >= INDEX_AFTER_QUERIES);
-            // 52 frames (one past the last), some without a query.
-            let queries: Vec<Option<Aabb>> = (0..52)
+            // 52 frames (one past the last) or 70 (chunks past the last), some without a query.
+            let queries: Vec<Option<Aabb>> = (0..if q % 2 == 0 { 52 } else { 70 })
                 .map(|_| {
                     let (x, y) = (5e5 + next() * 220.0 - 10.0, 4e6 + next() * 220.0 - 10.0);
                     let aabb = Aabb { min: Point::new(x, y), max: Point::new(x + next() * 8.0, y + next() * 8.0) };
