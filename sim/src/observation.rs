@@ -332,7 +332,8 @@ impl Observation {
         let mut out = Vec::with_capacity(NUM_OBSERVATION_FRAMES);
         for i in 0..NUM_OBSERVATION_FRAMES {
             let t = i as f64 * 0.1;
-            let mut boxes = Vec::new();
+            // At most one box a track (without the capacity, each frame's vector grew and was copied ~7 times).
+            let mut boxes = Vec::with_capacity(order.len());
             for (ti, s) in order.iter().enumerate() {
                 let first = s.first;
                 let start = s.rows[0][0];
