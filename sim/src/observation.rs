@@ -102,10 +102,7 @@ impl TrackIndex {
                     continue;
                 }
                 for u in [&mut track_aabb[b.track], &mut chunk_aabb[f / CHUNK_FRAMES * t + b.track]] {
-                    u.min.x = u.min.x.min(b.aabb.min.x);
-                    u.min.y = u.min.y.min(b.aabb.min.y);
-                    u.max.x = u.max.x.max(b.aabb.max.x);
-                    u.max.y = u.max.y.max(b.aabb.max.y);
+                    *u = u.union(&b.aabb);
                 }
                 let slot = &mut box_of[f * t + b.track];
                 if *slot != u32::MAX {

@@ -50,10 +50,7 @@ pub struct CollisionResult {
 pub(crate) fn union_aabb(boxes: impl Iterator<Item = Aabb>) -> Aabb {
     boxes.fold(
         Aabb { min: Point::new(f64::INFINITY, f64::INFINITY), max: Point::new(f64::NEG_INFINITY, f64::NEG_INFINITY) },
-        |u, a| Aabb {
-            min: Point::new(u.min.x.min(a.min.x), u.min.y.min(a.min.y)),
-            max: Point::new(u.max.x.max(a.max.x), u.max.y.max(a.max.y)),
-        },
+        |u, a| u.union(&a),
     )
 }
 
