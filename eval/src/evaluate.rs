@@ -81,6 +81,19 @@ pub fn simulate_trajectory(scenario: &Scenario, trajectory: &Trajectory) -> (Vec
     (refs, sim)
 }
 
+/// [`simulate_trajectory`]'s rollouts for several trajectories, in their order (each bit-identical to its own;
+/// the trackers' fits are solved four at a time, [`sim::simulator::simulate_many`]).
+pub fn simulate_trajectories(scenario: &Scenario, trajectories: &[Trajectory]) -> Vec<Vec<StateRow>> {
+    let refs: Vec<Vec<StateRow>> = trajectories.iter().map(|t| reference_states(&scenario.ego, t)).collect();
+    let refs: Vec<&[StateRow]> = refs.iter().map(|r| &r[..]).collect();
+    sim::simulator::simulate_many(
+        &scenario.ego,
+        &refs,
+        scenario.scoring_vehicle().wheel_base,
+        scenario.vehicle.wheel_base,
+    )
+}
+
 fn simulate_reference_states(scenario: &Scenario, refs: &[StateRow]) -> Vec<StateRow> {
     simulate(&scenario.ego, refs, scenario.scoring_vehicle().wheel_base, scenario.vehicle.wheel_base)
 }

@@ -20,7 +20,7 @@ use sim::scenario::{Scenario, Trajectory};
 use sim::Pose2;
 
 use crate::error::EvalError;
-use crate::evaluate::{cached_reference, scene_context, simulate_trajectory};
+use crate::evaluate::{cached_reference, scene_context, simulate_trajectories};
 use crate::inputs::{load_all_cached, Images, Input};
 use crate::reference_cache::ReferenceCache;
 
@@ -225,24 +225,31 @@ pub fn score_planned(
 ) -> Result<Vec<ProposalScore>, EvalError> {
     let ctx = scene_context(scenario, &plan.prepared)?;
     let reference = plan.reference_weighted_progress_m;
-    let scores: Vec<ProposalScore> = proposals
-        .par_iter()
-        .map(|t| {
-            let (_, states) = simulate_trajectory(scenario, t);
-            let m = score_rollout(&ctx, &states);
-            let s = score_against_reference(reference, &m);
-            ProposalScore {
-                nc: s.nc,
-                dac: s.dac,
-                ddc: s.ddc,
-                ep: s.ep,
-                ttc: s.ttc,
-                comfort: s.comfort,
-                pdms: s.pdms,
-                raw_progress_m: m.raw_progress_m,
-            }
+    // Four proposals a task: their trackers' fits are solved side by side (each result is its own either way, so
+    // the rows do not depend on the grouping or the thread count).
+    let groups: Vec<Vec<ProposalScore>> = proposals
+        .par_chunks(4)
+        .map(|group| {
+            simulate_trajectories(scenario, group)
+                .iter()
+                .map(|states| {
+                    let m = score_rollout(&ctx, states);
+                    let s = score_against_reference(reference, &m);
+                    ProposalScore {
+                        nc: s.nc,
+                        dac: s.dac,
+                        ddc: s.ddc,
+                        ep: s.ep,
+                        ttc: s.ttc,
+                        comfort: s.comfort,
+                        pdms: s.pdms,
+                        raw_progress_m: m.raw_progress_m,
+                    }
+                })
+                .collect()
         })
         .collect();
+    let scores: Vec<ProposalScore> = groups.into_iter().flatten().collect();
     if let Some(i) = scores.iter().position(|s| s.values().iter().any(|v| !v.is_finite())) {
         return Err(EvalError::trajectory(format!(
             "proposal {i}: a score is not finite (the scene's numbers overflow the arithmetic)"

@@ -22,6 +22,7 @@ pub mod binary_points;
 pub mod built_after;
 pub mod centerline;
 pub mod cholesky;
+pub mod cholesky_x4;
 pub mod drivable_map;
 pub mod format;
 pub mod frame;

@@ -104,7 +104,7 @@ fn jerk_gram(m: usize) -> std::borrow::Cow<'static, [f64]> {
 const MAX_FIT_STEPS: usize = crate::cholesky::MAX_DIM;
 
 /// Velocity and curvature profiles (length M = poses − 1) fitted to the reference poses.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct ReferenceProfiles {
     pub velocity_mps: Vec<f64>,
     pub curvature_per_m: Vec<f64>,
@@ -126,27 +126,102 @@ fn fit_profiles_given(poses: &[[f64; 3]], heading_sin_cos: &[(f64, f64)], p: &Lq
     if m == 0 {
         return ReferenceProfiles { velocity_mps: Vec::new(), curvature_per_m: Vec::new() };
     }
-    let dt = p.discretization_time_s;
-    let dt2 = dt * dt;
     // Stack buffers for the usual 40 steps; the heap only for longer references.
     let mut stack_h = [0.0f64; MAX_FIT_STEPS * MAX_FIT_STEPS];
-    let mut stack_rows = [[0.0f64; 2]; 2 * MAX_FIT_STEPS];
-    let mut stack_y = [0.0f64; 2 * MAX_FIT_STEPS];
     let mut stack_z = [0.0f64; MAX_FIT_STEPS];
-    let (mut heap_h, mut heap_rows, mut heap_y, mut heap_z);
-    let (h, rows, y, z): (&mut [f64], &mut [[f64; 2]], &mut [f64], &mut [f64]) = if m <= MAX_FIT_STEPS {
-        (&mut stack_h[..m * m], &mut stack_rows[..2 * m], &mut stack_y[..2 * m], &mut stack_z[..m])
+    let (mut heap_h, mut heap_z);
+    let (h, z): (&mut [f64], &mut [f64]) = if m <= MAX_FIT_STEPS {
+        (&mut stack_h[..m * m], &mut stack_z[..m])
     } else {
         heap_h = vec![0.0; m * m];
+        heap_z = vec![0.0; m];
+        (&mut heap_h[..], &mut heap_z[..])
+    };
+    velocity_system(poses, heading_sin_cos, p, h, z);
+    solve_spd(h, m, z);
+    let velocity = integrate(z, p.discretization_time_s);
+    curvature_system(poses, &velocity, p, h, z);
+    solve_spd(h, m, z);
+    let curvature = integrate(z, p.discretization_time_s);
+    ReferenceProfiles { velocity_mps: velocity, curvature_per_m: curvature }
+}
+
+/// [`fit_profiles_given`] for four references of the same length at once, their systems solved side by side
+/// ([`crate::cholesky_x4`]); each lane's profiles are bit-identical to its own fit. References longer than
+/// [`MAX_FIT_STEPS`] steps, or of different lengths, are fitted one by one.
+fn fit_profiles_x4(
+    poses: [&[[f64; 3]]; 4],
+    heading_sin_cos: [&[(f64, f64)]; 4],
+    p: &LqrParams,
+) -> [ReferenceProfiles; 4] {
+    let m = poses[0].len().saturating_sub(1);
+    if m == 0 || m > MAX_FIT_STEPS || poses.iter().any(|q| q.len() != m + 1) {
+        return std::array::from_fn(|l| fit_profiles_given(poses[l], heading_sin_cos[l], p));
+    }
+    let mut h = [[0.0f64; MAX_FIT_STEPS * MAX_FIT_STEPS]; 4];
+    let mut z = [[0.0f64; MAX_FIT_STEPS]; 4];
+    for l in 0..4 {
+        velocity_system(poses[l], heading_sin_cos[l], p, &mut h[l][..m * m], &mut z[l][..m]);
+    }
+    solve_x4(&h, m, &mut z);
+    let velocity: [Vec<f64>; 4] = std::array::from_fn(|l| integrate(&z[l][..m], p.discretization_time_s));
+    for l in 0..4 {
+        curvature_system(poses[l], &velocity[l], p, &mut h[l][..m * m], &mut z[l][..m]);
+    }
+    solve_x4(&h, m, &mut z);
+    let mut velocity = velocity;
+    std::array::from_fn(|l| ReferenceProfiles {
+        velocity_mps: std::mem::take(&mut velocity[l]),
+        curvature_per_m: integrate(&z[l][..m], p.discretization_time_s),
+    })
+}
+
+/// Four [`solve_spd`]s of `m × m` systems (the leading `m · m` of each `h`), side by side where Cholesky succeeds;
+/// a lane it refuses is solved alone, falling back as [`solve_spd`] does.
+fn solve_x4(h: &[[f64; MAX_FIT_STEPS * MAX_FIT_STEPS]; 4], m: usize, z: &mut [[f64; MAX_FIT_STEPS]; 4]) {
+    let [z0, z1, z2, z3] = z;
+    let hs = [&h[0][..m * m], &h[1][..m * m], &h[2][..m * m], &h[3][..m * m]];
+    let ok = crate::cholesky_x4::solve_spd_x4_in_place(hs, m, [&mut z0[..m], &mut z1[..m], &mut z2[..m], &mut z3[..m]]);
+    for (l, solved) in ok.into_iter().enumerate() {
+        if !solved {
+            // The refused lane's right-hand side is untouched.
+            solve_spd(hs[l], m, &mut z[l][..m]);
+        }
+    }
+}
+
+/// A fitted profile from its solution `(x0, ẋ_0 .. ẋ_{M-2})`: `x0`, then `x0` plus the running sum of `ẋ · dt`.
+fn integrate(z: &[f64], dt: f64) -> Vec<f64> {
+    let mut out = Vec::with_capacity(z.len());
+    let Some(&z0) = z.first() else { return out };
+    out.push(z0);
+    let mut cum = 0.0;
+    for &zj in &z[1..] {
+        cum += zj * dt;
+        out.push(z0 + cum);
+    }
+    out
+}
+
+/// The velocity fit's normal equations (into `h`, `m × m`, and `rhs`, `m = poses − 1`): unknowns
+/// `(v0, a_0 .. a_{M-2})`, row pair k of A is `(cos θ_k, sin θ_k)·[dt, dt², …, dt² (k times), 0, …]`, plus the jerk
+/// penalty.
+fn velocity_system(poses: &[[f64; 3]], heading_sin_cos: &[(f64, f64)], p: &LqrParams, h: &mut [f64], rhs: &mut [f64]) {
+    let m = poses.len().saturating_sub(1);
+    let dt = p.discretization_time_s;
+    let dt2 = dt * dt;
+    let mut stack_rows = [[0.0f64; 2]; 2 * MAX_FIT_STEPS];
+    let mut stack_y = [0.0f64; 2 * MAX_FIT_STEPS];
+    let (mut heap_rows, mut heap_y);
+    let (rows, y): (&mut [[f64; 2]], &mut [f64]) = if m <= MAX_FIT_STEPS {
+        (&mut stack_rows[..2 * m], &mut stack_y[..2 * m])
+    } else {
         heap_rows = vec![[0.0; 2]; 2 * m];
         heap_y = vec![0.0; 2 * m];
-        heap_z = vec![0.0; m];
-        (&mut heap_h[..], &mut heap_rows[..], &mut heap_y[..], &mut heap_z[..])
+        (&mut heap_rows[..], &mut heap_y[..])
     };
-
-    // Velocity fit: unknowns (v0, a_0 .. a_{M-2}). Row pair k of A is (cos θ_k, sin θ_k)·[dt, dt², …, dt² (k times),
-    // 0, …]. The normal equations are accumulated from that structure in O(M²), in exactly the order and with the
-    // same fused multiply-adds as a dense `AᵀA` (rows ascending, one accumulator per entry) and the plain
+    // The normal equations are accumulated from A's structure in O(M²), in exactly the order and with the same
+    // fused multiply-adds as a dense `AᵀA` (rows ascending, one accumulator per entry) and the plain
     // multiply-then-add `Aᵀy` of a column-by-column gemv, so the result does not depend on the CPU's GEMM kernel.
     for k in 0..m {
         let (s, c) = heading_sin_cos[k];
@@ -155,39 +230,38 @@ fn fit_profiles_given(poses: &[[f64; 3]], heading_sin_cos: &[(f64, f64)], p: &Lq
         y[2 * k] = poses[k + 1][0] - poses[k][0];
         y[2 * k + 1] = poses[k + 1][1] - poses[k][1];
     }
-    normal_equations(m, rows, y, 2, h, z);
+    normal_equations(m, rows, y, 2, h, rhs);
     // Jerk penalty λ·RᵀR with R = [0 | B] of size (M−2)×M, B = `_make_banded_difference_matrix(M − 2)`.
     let gram = jerk_gram(m);
     for (hv, g) in h.iter_mut().zip(gram.iter()) {
         *hv += g * p.jerk_penalty;
     }
-    solve_spd(h, m, z);
-    let mut velocity = Vec::with_capacity(m);
-    velocity.push(z[0]);
-    let mut cum = 0.0;
-    for &zj in &z[1..m] {
-        cum += zj * dt;
-        velocity.push(z[0] + cum);
-    }
+}
 
-    // Curvature fit: unknowns (κ0, κ̇_0 .. κ̇_{M-2}); row k of A is v_k·[dt, dt², …, dt² (k times), 0, …].
+/// The curvature fit's normal equations given the fitted velocities: unknowns `(κ0, κ̇_0 .. κ̇_{M-2})`, row k of
+/// A is `v_k·[dt, dt², …, dt² (k times), 0, …]`, plus the initial-curvature and curvature-rate penalties.
+fn curvature_system(poses: &[[f64; 3]], velocity: &[f64], p: &LqrParams, h: &mut [f64], rhs: &mut [f64]) {
+    let m = poses.len().saturating_sub(1);
+    let dt = p.discretization_time_s;
+    let dt2 = dt * dt;
+    let mut stack_rows = [[0.0f64; 2]; MAX_FIT_STEPS];
+    let mut stack_y = [0.0f64; MAX_FIT_STEPS];
+    let (mut heap_rows, mut heap_y);
+    let (rows, y): (&mut [[f64; 2]], &mut [f64]) = if m <= MAX_FIT_STEPS {
+        (&mut stack_rows[..m], &mut stack_y[..m])
+    } else {
+        heap_rows = vec![[0.0; 2]; m];
+        heap_y = vec![0.0; m];
+        (&mut heap_rows[..], &mut heap_y[..])
+    };
     for k in 0..m {
         rows[k] = [velocity[k] * dt, velocity[k] * dt2];
         y[k] = normalize_angle(poses[k + 1][2] - poses[k][2]);
     }
-    normal_equations(m, &rows[..m], &y[..m], 1, h, z);
+    normal_equations(m, rows, y, 1, h, rhs);
     for i in 0..m {
         h[i + i * m] += if i == 0 { p.initial_curvature_penalty } else { p.curvature_rate_penalty };
     }
-    solve_spd(h, m, z);
-    let mut curvature = Vec::with_capacity(m);
-    curvature.push(z[0]);
-    let mut cum = 0.0;
-    for &zj in &z[1..m] {
-        cum += zj * dt;
-        curvature.push(z[0] + cum);
-    }
-    ReferenceProfiles { velocity_mps: velocity, curvature_per_m: curvature }
 }
 
 /// `AᵀA` (into `h`, column-major `m × m`) and `Aᵀy` (into `rhs`) of a fit whose row `r` is `[e0, e1, …, e1, 0, …]`
@@ -440,6 +514,21 @@ impl LqrTracker {
         let heading_sin_cos = heading_sin_cos(&reference_poses);
         let profiles = fit_profiles_given(&reference_poses, &heading_sin_cos, &params);
         LqrTracker { params, reference: reference_poses, heading_sin_cos, profiles }
+    }
+
+    /// Four trackers at once ([`LqrTracker::new`] each, bit for bit): the four fits are solved side by side.
+    pub fn new_x4(reference_poses: [Vec<[f64; 3]>; 4], params: LqrParams) -> [Self; 4] {
+        let heading_sin_cos: [Vec<(f64, f64)>; 4] = std::array::from_fn(|l| heading_sin_cos(&reference_poses[l]));
+        let poses: [&[[f64; 3]]; 4] = std::array::from_fn(|l| &reference_poses[l][..]);
+        let sc: [&[(f64, f64)]; 4] = std::array::from_fn(|l| &heading_sin_cos[l][..]);
+        let mut profiles = fit_profiles_x4(poses, sc, &params);
+        let (mut reference_poses, mut heading_sin_cos) = (reference_poses, heading_sin_cos);
+        std::array::from_fn(|l| LqrTracker {
+            params,
+            reference: std::mem::take(&mut reference_poses[l]),
+            heading_sin_cos: std::mem::take(&mut heading_sin_cos[l]),
+            profiles: std::mem::take(&mut profiles[l]),
+        })
     }
 
     pub fn profiles(&self) -> &ReferenceProfiles {
@@ -819,6 +908,43 @@ mod tests {
                     .collect()
             })
             .collect()
+    }
+
+    #[test]
+    fn four_trackers_at_once_are_bit_identical_to_one_at_a_time() {
+        let p = LqrParams::navsim(3.089);
+        let bits = |t: &LqrTracker| {
+            let pr = t.profiles();
+            pr.velocity_mps.iter().chain(&pr.curvature_per_m).map(|v| v.to_bits()).collect::<Vec<u64>>()
+        };
+        let refs = random_references(12);
+        for group in refs.chunks(4) {
+            let four = LqrTracker::new_x4(std::array::from_fn(|l| group[l].clone()), p);
+            for (r, t) in group.iter().zip(&four) {
+                let alone = LqrTracker::new(r.clone(), p);
+                assert_eq!(bits(t), bits(&alone));
+                assert_eq!(t.reference, alone.reference);
+                assert_eq!(t.heading_sin_cos, alone.heading_sin_cos);
+            }
+        }
+        // Lengths that differ, or longer than the stack fit: each fitted alone, the same profiles.
+        let mut long = refs[0].clone();
+        long.extend(refs[1].iter().map(|q| [q[0] + 1e5, q[1], q[2]]));
+        let mixed = [refs[2][..30].to_vec(), long, refs[3].clone(), vec![[0.0, 0.0, 0.0]]];
+        let four = LqrTracker::new_x4(mixed.clone(), p);
+        for (r, t) in mixed.iter().zip(&four) {
+            assert_eq!(bits(t), bits(&LqrTracker::new(r.clone(), p)));
+        }
+        // A standstill reference (the curvature fit's rows all zero but the penalties), and one with a NaN
+        // heading, which Cholesky refuses and the lane solves alone by the fallbacks, as alone.
+        let still = vec![[5.0, 5.0, 0.3]; 41];
+        let mut nan = refs[6].clone();
+        nan[17][2] = f64::NAN;
+        let lanes = [refs[4].clone(), still, refs[5].clone(), nan];
+        let four = LqrTracker::new_x4(lanes.clone(), p);
+        for (r, t) in lanes.iter().zip(&four) {
+            assert_eq!(bits(t), bits(&LqrTracker::new(r.clone(), p)));
+        }
     }
 
     #[test]

@@ -16,9 +16,42 @@ pub fn simulate(
     tracker_wheel_base_m: f64,
     ego_wheel_base_m: f64,
 ) -> Vec<StateRow> {
-    let poses: Vec<[f64; 3]> = reference.iter().map(|s| [s[idx::X], s[idx::Y], s[idx::HEADING]]).collect();
-    let tracker = LqrTracker::new(poses, LqrParams::navsim(tracker_wheel_base_m));
-    let n = reference.len().min(NUM_STATES);
+    let tracker = LqrTracker::new(poses_of(reference), LqrParams::navsim(tracker_wheel_base_m));
+    run(ego, &tracker, reference.len(), ego_wheel_base_m)
+}
+
+/// [`simulate`] for every reference of `references` (the rollouts in the same order, each bit-identical to its
+/// own [`simulate`]): the trackers' fits are solved four at a time ([`LqrTracker::new_x4`]).
+pub fn simulate_many(
+    ego: &EgoState,
+    references: &[&[StateRow]],
+    tracker_wheel_base_m: f64,
+    ego_wheel_base_m: f64,
+) -> Vec<Vec<StateRow>> {
+    let params = LqrParams::navsim(tracker_wheel_base_m);
+    let mut out = Vec::with_capacity(references.len());
+    for group in references.chunks(4) {
+        if group.len() == 1 {
+            out.push(simulate(ego, group[0], tracker_wheel_base_m, ego_wheel_base_m));
+            continue;
+        }
+        // A group of two or three fills its spare lanes with its first reference; their rollouts are not run.
+        let trackers = LqrTracker::new_x4(std::array::from_fn(|l| poses_of(group[l.min(group.len() - 1)])), params);
+        for (reference, tracker) in group.iter().zip(&trackers) {
+            out.push(run(ego, tracker, reference.len(), ego_wheel_base_m));
+        }
+    }
+    out
+}
+
+/// The `[x, y, heading]` the tracker follows.
+fn poses_of(reference: &[StateRow]) -> Vec<[f64; 3]> {
+    reference.iter().map(|s| [s[idx::X], s[idx::Y], s[idx::HEADING]]).collect()
+}
+
+/// The loop: state 0 is the ego's, each next one the bicycle model's step under the tracker's command.
+fn run(ego: &EgoState, tracker: &LqrTracker, reference_len: usize, ego_wheel_base_m: f64) -> Vec<StateRow> {
+    let n = reference_len.min(NUM_STATES);
     let mut states = Vec::with_capacity(n);
     states.push(ego.to_row());
     for i in 1..n {
@@ -27,4 +60,50 @@ pub fn simulate(
         states.push(propagate(&prev, cmd, ego_wheel_base_m, SIM_STEP_S));
     }
     states
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::state::Pose2;
+
+    #[test]
+    fn many_rollouts_at_once_are_bit_identical_to_one_at_a_time() {
+        let ego = EgoState {
+            rear_axle: Pose2 { x: 10.0, y: -3.0, heading: 0.4 },
+            vx_mps: 7.0,
+            vy_mps: 0.1,
+            ax_mps2: 0.5,
+            ay_mps2: 0.0,
+            time_us: 0,
+        };
+        // Nine references (groups of four, four and one) turning and speeding differently, one of them shorter.
+        let references: Vec<Vec<StateRow>> = (0..9)
+            .map(|r| {
+                let (v, w) = (2.0 + r as f64, 0.05 * (r as f64 - 4.0));
+                let len = if r == 5 { 30 } else { NUM_STATES };
+                (0..len)
+                    .map(|i| {
+                        let t = i as f64 * 0.1;
+                        let h = 0.4 + w * t;
+                        let mut row = [0.0; idx::SIZE];
+                        row[idx::X] = 10.0 + v * t * h.cos();
+                        row[idx::Y] = -3.0 + v * t * h.sin();
+                        row[idx::HEADING] = h;
+                        row
+                    })
+                    .collect()
+            })
+            .collect();
+        for count in [0, 1, 2, 3, 4, 5, 9] {
+            let refs: Vec<&[StateRow]> = references[..count].iter().map(|r| &r[..]).collect();
+            let many = simulate_many(&ego, &refs, 3.089, 2.9);
+            assert_eq!(many.len(), count);
+            for (r, got) in refs.iter().zip(&many) {
+                let alone = simulate(&ego, r, 3.089, 2.9);
+                let bits = |s: &[StateRow]| s.iter().flatten().map(|v| v.to_bits()).collect::<Vec<u64>>();
+                assert_eq!(bits(got), bits(&alone));
+            }
+        }
+    }
 }

@@ -26,7 +26,7 @@ use sim::geometry::{Point, Polygon, Quad};
 use sim::interpolation::{InterpolatedTrajectory, TimedState};
 use sim::prepare::PreparedScene;
 use sim::scenario::Scenario;
-use sim::simulator::simulate;
+use sim::simulator::simulate_many;
 use sim::state::{idx, StateRow};
 use sim::{Pose2, VehicleParameters, DT_S, NUM_STATES};
 
@@ -261,12 +261,10 @@ pub fn pdm_closed(scenario: &Scenario, prepared: &PreparedScene) -> Result<PdmCl
         vehicle: scoring_vehicle,
         dt_s: DT_S,
     };
-    let simulated: Vec<Vec<StateRow>> = (0..NUM_PROPOSALS)
-        .map(|p| {
-            let refs: Vec<StateRow> = g.poses[p][..NUM_STATES].iter().map(pose_row).collect();
-            simulate(&scenario.ego, &refs, scoring_vehicle.wheel_base, vehicle.wheel_base)
-        })
-        .collect();
+    let references: Vec<Vec<StateRow>> =
+        (0..NUM_PROPOSALS).map(|p| g.poses[p][..NUM_STATES].iter().map(pose_row).collect()).collect();
+    let references: Vec<&[StateRow]> = references.iter().map(|r| &r[..]).collect();
+    let simulated = simulate_many(&scenario.ego, &references, scoring_vehicle.wheel_base, vehicle.wheel_base);
     let metrics: Vec<_> = simulated.iter().map(|s| score_rollout(&ctx, s)).collect();
     let refs: Vec<&_> = metrics.iter().collect();
     let scores = aggregate(&refs);
