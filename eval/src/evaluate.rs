@@ -81,17 +81,21 @@ pub fn simulate_trajectory(scenario: &Scenario, trajectory: &Trajectory) -> (Vec
     (refs, sim)
 }
 
-/// [`simulate_trajectory`]'s rollouts for several trajectories, in their order (each bit-identical to its own;
-/// the trackers' fits are solved four at a time, [`sim::simulator::simulate_many`]).
-pub fn simulate_trajectories(scenario: &Scenario, trajectories: &[Trajectory]) -> Vec<Vec<StateRow>> {
-    let refs: Vec<Vec<StateRow>> = trajectories.iter().map(|t| reference_states(&scenario.ego, t)).collect();
-    let refs: Vec<&[StateRow]> = refs.iter().map(|r| &r[..]).collect();
-    sim::simulator::simulate_many(
+/// [`simulate_trajectory`] for several trajectories: the reference states and rollout of each, in their order,
+/// each bit-identical to its own (the trackers' fits are solved four at a time, [`sim::simulator::simulate_many`]).
+pub fn simulate_trajectories<'a>(
+    scenario: &Scenario,
+    trajectories: impl IntoIterator<Item = &'a Trajectory>,
+) -> Vec<(Vec<StateRow>, Vec<StateRow>)> {
+    let refs: Vec<Vec<StateRow>> = trajectories.into_iter().map(|t| reference_states(&scenario.ego, t)).collect();
+    let views: Vec<&[StateRow]> = refs.iter().map(|r| &r[..]).collect();
+    let states = sim::simulator::simulate_many(
         &scenario.ego,
-        &refs,
+        &views,
         scenario.scoring_vehicle().wheel_base,
         scenario.vehicle.wheel_base,
-    )
+    );
+    refs.into_iter().zip(states).collect()
 }
 
 fn simulate_reference_states(scenario: &Scenario, refs: &[StateRow]) -> Vec<StateRow> {
@@ -219,11 +223,12 @@ pub fn evaluate_scene_keyed(
     let prepared = prepare(scenario).map_err(|e| EvalError::scene(e.to_string()))?;
     let ctx = scene_context(scenario, &prepared)?;
     let reference = cached_reference(scenario, &prepared, &ctx, cache, key)?;
+    let rollouts = simulate_trajectories(scenario, scenario.candidates.iter().map(|c| &c.trajectory));
     let candidates = scenario
         .candidates
         .iter()
-        .map(|c| {
-            let (refs, states) = simulate_trajectory(scenario, &c.trajectory);
+        .zip(rollouts)
+        .map(|(c, (refs, states))| {
             let metrics = score_rollout(&ctx, &states);
             let score = score_against_reference(reference.weighted_progress_m, &metrics);
             CandidateRollout { name: c.name.clone(), reference_states: refs, simulated_states: states, metrics, score }

@@ -232,7 +232,7 @@ pub fn score_planned(
         .map(|group| {
             simulate_trajectories(scenario, group)
                 .iter()
-                .map(|states| {
+                .map(|(_, states)| {
                     let m = score_rollout(&ctx, states);
                     let s = score_against_reference(reference, &m);
                     ProposalScore {
