@@ -225,31 +225,25 @@ pub fn score_planned(
 ) -> Result<Vec<ProposalScore>, EvalError> {
     let ctx = scene_context(scenario, &plan.prepared)?;
     let reference = plan.reference_weighted_progress_m;
-    // Four proposals a task: their trackers' fits are solved side by side (each result is its own either way, so
-    // the rows do not depend on the grouping or the thread count).
-    let groups: Vec<Vec<ProposalScore>> = proposals
-        .par_chunks(4)
-        .map(|group| {
-            simulate_trajectories(scenario, group)
-                .iter()
-                .map(|(_, states)| {
-                    let m = score_rollout(&ctx, states);
-                    let s = score_against_reference(reference, &m);
-                    ProposalScore {
-                        nc: s.nc,
-                        dac: s.dac,
-                        ddc: s.ddc,
-                        ep: s.ep,
-                        ttc: s.ttc,
-                        comfort: s.comfort,
-                        pdms: s.pdms,
-                        raw_progress_m: m.raw_progress_m,
-                    }
-                })
-                .collect()
-        })
-        .collect();
-    let scores: Vec<ProposalScore> = groups.into_iter().flatten().collect();
+    // Four proposals a task, their rows written in place: the trackers' fits are solved side by side (each result
+    // is its own either way, so the rows do not depend on the grouping or the thread count).
+    let mut scores = vec![ProposalScore::INVALID; proposals.len()];
+    scores.par_chunks_mut(4).zip(proposals.par_chunks(4)).for_each(|(rows, group)| {
+        for (row, (_, states)) in rows.iter_mut().zip(simulate_trajectories(scenario, group)) {
+            let m = score_rollout(&ctx, &states);
+            let s = score_against_reference(reference, &m);
+            *row = ProposalScore {
+                nc: s.nc,
+                dac: s.dac,
+                ddc: s.ddc,
+                ep: s.ep,
+                ttc: s.ttc,
+                comfort: s.comfort,
+                pdms: s.pdms,
+                raw_progress_m: m.raw_progress_m,
+            };
+        }
+    });
     if let Some(i) = scores.iter().position(|s| s.values().iter().any(|v| !v.is_finite())) {
         return Err(EvalError::trajectory(format!(
             "proposal {i}: a score is not finite (the scene's numbers overflow the arithmetic)"
