@@ -71,6 +71,10 @@ fn solve_spd(h: &[f64], m: usize, b: &mut [f64]) {
 /// overwrites every `+1` except the one in the last row. So B = [−I | e_n], not a difference matrix.
 fn jerk_regulariser(m: usize) -> DMatrix<f64> {
     let n = m.saturating_sub(2);
+    if n == 0 {
+        // No jerk rows (two or fewer unknowns); the view below would start past a one-column matrix.
+        return DMatrix::<f64>::zeros(0, m);
+    }
     let mut b = DMatrix::<f64>::zeros(n, n + 1);
     for r in 0..n {
         b[(r, r + 1)] = 1.0;
@@ -86,17 +90,39 @@ fn jerk_regulariser(m: usize) -> DMatrix<f64> {
 }
 
 /// `RᵀR` of [`jerk_regulariser`], column-major. Its entries are small integers (sums of products of −1, 0, 1), so
-/// any summation order gives them exactly; the 40-step one is built once per process.
-fn jerk_gram(m: usize) -> std::borrow::Cow<'static, [f64]> {
-    fn build(m: usize) -> Vec<f64> {
-        let r = jerk_regulariser(m);
-        (r.transpose() * &r).as_slice().to_vec()
+/// any summation order gives them exactly.
+fn jerk_gram(m: usize) -> Vec<f64> {
+    let r = jerk_regulariser(m);
+    (r.transpose() * &r).as_slice().to_vec()
+}
+
+/// The nonzero entries of [`jerk_gram`] as (column-major index, value): about three a column of its `m²`. The
+/// 40-step list is built once per process.
+fn jerk_gram_nonzero(m: usize) -> std::borrow::Cow<'static, [(usize, f64)]> {
+    fn build(m: usize) -> Vec<(usize, f64)> {
+        jerk_gram(m).into_iter().enumerate().filter(|&(_, g)| g != 0.0).collect()
     }
-    static GRAM_40: std::sync::OnceLock<Vec<f64>> = std::sync::OnceLock::new();
+    static GRAM_40: std::sync::OnceLock<Vec<(usize, f64)>> = std::sync::OnceLock::new();
     if m == MAX_FIT_STEPS {
         std::borrow::Cow::Borrowed(GRAM_40.get_or_init(|| build(MAX_FIT_STEPS)).as_slice())
     } else {
         std::borrow::Cow::Owned(build(m))
+    }
+}
+
+/// `h += λ·RᵀR` (the jerk penalty) over the nonzero entries of `RᵀR` only, which is the whole sum's bits when `λ`
+/// is finite: a zero entry adds `±0·λ = ±0`, and `x + ±0 = x` for every `x` but −0 — which no entry of the normal
+/// equations is (each is an `fma` chain from +0, and a round-to-nearest sum is −0 only when both terms are). A
+/// non-finite `λ` (`0·∞` is NaN) takes every entry.
+fn add_jerk_penalty(h: &mut [f64], m: usize, jerk_penalty: f64) {
+    if jerk_penalty.is_finite() {
+        for &(k, g) in jerk_gram_nonzero(m).iter() {
+            h[k] += g * jerk_penalty;
+        }
+    } else {
+        for (hv, g) in h.iter_mut().zip(jerk_gram(m)) {
+            *hv += g * jerk_penalty;
+        }
     }
 }
 
@@ -232,10 +258,7 @@ fn velocity_system(poses: &[[f64; 3]], heading_sin_cos: &[(f64, f64)], p: &LqrPa
     }
     normal_equations(m, rows, y, 2, h, rhs);
     // Jerk penalty λ·RᵀR with R = [0 | B] of size (M−2)×M, B = `_make_banded_difference_matrix(M − 2)`.
-    let gram = jerk_gram(m);
-    for (hv, g) in h.iter_mut().zip(gram.iter()) {
-        *hv += g * p.jerk_penalty;
-    }
+    add_jerk_penalty(h, m, p.jerk_penalty);
 }
 
 /// The curvature fit's normal equations given the fitted velocities: unknowns `(κ0, κ̇_0 .. κ̇_{M-2})`, row k of
@@ -908,6 +931,41 @@ mod tests {
                     .collect()
             })
             .collect()
+    }
+
+    #[test]
+    fn references_of_two_and_three_poses_fit() {
+        // Two poses: one unknown of each fit and no jerk rows (the regulariser used to slice past its matrix).
+        let p = LqrParams::navsim(3.089);
+        let two = LqrTracker::new(vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]], p);
+        assert_eq!(two.profiles().velocity_mps.len(), 1);
+        assert!((two.profiles().velocity_mps[0] - 10.0).abs() < 1e-9, "{:?}", two.profiles());
+        let three = LqrTracker::new(vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0]], p);
+        assert_eq!(three.profiles().curvature_per_m.len(), 2);
+    }
+
+    #[test]
+    fn the_jerk_penalty_over_nonzero_entries_is_the_whole_sum() {
+        let mut seed = 5u64;
+        let mut next = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        for m in [1, 2, 3, 7, 39, 40, 41] {
+            let gram = jerk_gram(m);
+            assert!(jerk_gram_nonzero(m).len() <= 3 * m);
+            for lambda in [1e-4, 0.0, -2.5, f64::INFINITY, f64::NAN] {
+                // Entries of every sign and size, +0 among them, as the normal equations give (never −0).
+                let h: Vec<f64> = (0..m * m)
+                    .map(|k| if k % 5 == 0 { 0.0 } else { next() * 10f64.powi((k % 7) as i32 - 3) })
+                    .collect();
+                let mut sparse = h.clone();
+                add_jerk_penalty(&mut sparse, m, lambda);
+                let dense: Vec<f64> = h.iter().zip(&gram).map(|(x, g)| x + g * lambda).collect();
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<u64>>();
+                assert_eq!(bits(&sparse), bits(&dense), "m = {m}, λ = {lambda}");
+            }
+        }
     }
 
     #[test]
