@@ -50,13 +50,14 @@ impl LqrParams {
     }
 }
 
-/// Solves the SPD system `h z = b` (column-major `m × m`): Cholesky on the stack, bit-identical to nalgebra's
-/// ([`crate::cholesky`]); falls back to LU, then to the SVD pseudo-inverse (the original's `pinv`).
+/// Solves the SPD system `h z = b` (column-major `m × m`, of which only the lower triangle is read): Cholesky on
+/// the stack, bit-identical to nalgebra's ([`crate::cholesky`]); falls back to LU, then to the SVD pseudo-inverse
+/// (the original's `pinv`), on the symmetric matrix whose lower triangle `h` holds.
 fn solve_spd(h: &[f64], m: usize, b: &mut [f64]) {
     if crate::cholesky::solve_spd_in_place(h, m, b) {
         return;
     }
-    let hm = DMatrix::from_column_slice(m, m, &h[..m * m]);
+    let hm = DMatrix::from_fn(m, m, |i, j| h[i.max(j) + i.min(j) * m]);
     let bv = DVector::from_column_slice(&b[..m]);
     let z = match hm.clone().lu().solve(&bv) {
         Some(z) => z,
@@ -96,11 +97,11 @@ fn jerk_gram(m: usize) -> Vec<f64> {
     (r.transpose() * &r).as_slice().to_vec()
 }
 
-/// The nonzero entries of [`jerk_gram`] as (column-major index, value): about three a column of its `m²`. The
-/// 40-step list is built once per process.
+/// The nonzero entries of [`jerk_gram`] on and below its diagonal as (column-major index, value): about two a
+/// column of its `m²`. The 40-step list is built once per process.
 fn jerk_gram_nonzero(m: usize) -> std::borrow::Cow<'static, [(usize, f64)]> {
     fn build(m: usize) -> Vec<(usize, f64)> {
-        jerk_gram(m).into_iter().enumerate().filter(|&(_, g)| g != 0.0).collect()
+        jerk_gram(m).into_iter().enumerate().filter(|&(k, g)| g != 0.0 && k % m.max(1) >= k / m.max(1)).collect()
     }
     static GRAM_40: std::sync::OnceLock<Vec<(usize, f64)>> = std::sync::OnceLock::new();
     if m == MAX_FIT_STEPS {
@@ -110,10 +111,10 @@ fn jerk_gram_nonzero(m: usize) -> std::borrow::Cow<'static, [(usize, f64)]> {
     }
 }
 
-/// `h += λ·RᵀR` (the jerk penalty) over the nonzero entries of `RᵀR` only, which is the whole sum's bits when `λ`
-/// is finite: a zero entry adds `±0·λ = ±0`, and `x + ±0 = x` for every `x` but −0 — which no entry of the normal
-/// equations is (each is an `fma` chain from +0, and a round-to-nearest sum is −0 only when both terms are). A
-/// non-finite `λ` (`0·∞` is NaN) takes every entry.
+/// `h += λ·RᵀR` (the jerk penalty) on the lower triangle, over the nonzero entries of `RᵀR` only, which is the
+/// whole sum's bits when `λ` is finite: a zero entry adds `±0·λ = ±0`, and `x + ±0 = x` for every `x` but −0 —
+/// which no entry of the normal equations is (each is an `fma` chain from +0, and a round-to-nearest sum is −0 only
+/// when both terms are). A non-finite `λ` (`0·∞` is NaN) takes every entry.
 fn add_jerk_penalty(h: &mut [f64], m: usize, jerk_penalty: f64) {
     if jerk_penalty.is_finite() {
         for &(k, g) in jerk_gram_nonzero(m).iter() {
@@ -287,9 +288,10 @@ fn curvature_system(poses: &[[f64; 3]], velocity: &[f64], p: &LqrParams, h: &mut
     }
 }
 
-/// `AᵀA` (into `h`, column-major `m × m`) and `Aᵀy` (into `rhs`) of a fit whose row `r` is `[e0, e1, …, e1, 0, …]`
-/// with `r / rows_per_step` copies of `e1 = rows[r][1]` after `e0 = rows[r][0]` (the velocity fit has an x and a y
-/// row per step, the curvature fit one).
+/// The lower triangle of `AᵀA` (into `h`, column-major `m × m`; the entries above the diagonal are left as they
+/// are: the solves read only the lower triangle) and `Aᵀy` (into `rhs`) of a fit whose row `r` is
+/// `[e0, e1, …, e1, 0, …]` with `r / rows_per_step` copies of `e1 = rows[r][1]` after `e0 = rows[r][0]` (the
+/// velocity fit has an x and a y row per step, the curvature fit one).
 ///
 /// Entry (i, j) sums rows `r` with `r / rows_per_step ≥ max(i, j)` in ascending order with `fma` (zero rows add
 /// nothing); `Aᵀy[i]` sums `A[r][i]·y[r]` the same way with a separate multiply and add. `fma` is the hardware
@@ -312,14 +314,13 @@ fn normal_equations(m: usize, rows: &[[f64; 2]], y: &[f64], rows_per_step: usize
     normal_equations_body(m, rows, y, rows_per_step, h, rhs);
 }
 
-/// Writes unknown q's sums into `AᵀA` (column-major `m × m`, q ≥ 1): `s01` in row and column 0, `s11` in rows and
-/// columns 1 ..= q of column and row q (the entries whose rows start at q's).
+/// Writes unknown q's sums into the lower triangle of `AᵀA` (column-major `m × m`, q ≥ 1): `s01` at (q, 0), `s11`
+/// in row q's columns 1 ..= q (the entries whose rows start at q's; their mirror images above the diagonal hold
+/// the same sums and are not written).
 #[inline(always)]
 fn put_sums(h: &mut [f64], m: usize, q: usize, s01: f64, s11: f64) {
-    h[q * m] = s01;
     h[q] = s01;
     for i in 1..=q {
-        h[i + q * m] = s11;
         h[q + i * m] = s11;
     }
 }
@@ -853,13 +854,17 @@ mod tests {
                 let y: Vec<f64> = (0..m * rps).map(|_| next() * 10.0).collect();
                 let (he, re) = normal_equations_serial(m, &rows, &y, rps);
                 let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                // Only the lower triangle of `h` is written (the upper one keeps the buffer's zeros).
+                let lower =
+                    |h: &[f64]| (0..m * m).filter(|k| k % m >= k / m).map(|k| h[k].to_bits()).collect::<Vec<_>>();
                 let (mut h, mut r) = (vec![0.0; m * m], vec![0.0; m]);
                 normal_equations(m, &rows, &y, rps, &mut h, &mut r);
-                assert_eq!(bits(&h), bits(&he), "m = {m}, rows per step = {rps}");
+                assert_eq!(lower(&h), lower(&he), "m = {m}, rows per step = {rps}");
+                assert!((0..m * m).filter(|k| k % m < k / m).all(|k| h[k] == 0.0), "upper triangle written");
                 assert_eq!(bits(&r), bits(&re), "m = {m}, rows per step = {rps}");
                 let (mut h, mut r) = (vec![0.0; m * m], vec![0.0; m]);
                 normal_equations_body(m, &rows, &y, rps, &mut h, &mut r);
-                assert_eq!(bits(&h), bits(&he), "scalar, m = {m}, rows per step = {rps}");
+                assert_eq!(lower(&h), lower(&he), "scalar, m = {m}, rows per step = {rps}");
                 assert_eq!(bits(&r), bits(&re), "scalar, m = {m}, rows per step = {rps}");
             }
         }
@@ -953,7 +958,7 @@ mod tests {
         };
         for m in [1, 2, 3, 7, 39, 40, 41] {
             let gram = jerk_gram(m);
-            assert!(jerk_gram_nonzero(m).len() <= 3 * m);
+            assert!(jerk_gram_nonzero(m).len() <= 2 * m);
             for lambda in [1e-4, 0.0, -2.5, f64::INFINITY, f64::NAN] {
                 // Entries of every sign and size, +0 among them, as the normal equations give (never −0).
                 let h: Vec<f64> = (0..m * m)
@@ -962,7 +967,9 @@ mod tests {
                 let mut sparse = h.clone();
                 add_jerk_penalty(&mut sparse, m, lambda);
                 let dense: Vec<f64> = h.iter().zip(&gram).map(|(x, g)| x + g * lambda).collect();
-                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<u64>>();
+                // The lower triangle, which the solves read.
+                let bits =
+                    |v: &[f64]| (0..m * m).filter(|k| k % m >= k / m).map(|k| v[k].to_bits()).collect::<Vec<u64>>();
                 assert_eq!(bits(&sparse), bits(&dense), "m = {m}, λ = {lambda}");
             }
         }
