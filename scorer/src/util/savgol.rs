@@ -130,6 +130,10 @@ struct Plan {
     /// and every output when the window is the whole series): the output index of the first, the shared start, and
     /// the weights lane-interleaved (`weights[k * LANES + j]` is output `first + j`'s weight `k`).
     blocks: Vec<Block>,
+    /// Runs of [`LANES`] consecutive outputs outside `blocks` with the same weights and windows starting at
+    /// consecutive samples (the interior of a window shorter than the series): output `first + j` sums
+    /// `weights[k]·y[start + j + k]`.
+    shifted: Vec<Shifted>,
 }
 
 #[derive(Debug)]
@@ -137,6 +141,13 @@ struct Block {
     first: usize,
     start: usize,
     weights: Vec<f64>,
+}
+
+#[derive(Debug)]
+struct Shifted {
+    first: usize,
+    start: usize,
+    weights: std::rc::Rc<Vec<f64>>,
 }
 
 /// Outputs summed side by side in one vector register.
@@ -200,7 +211,25 @@ fn filter_plan(
             first += 1;
         }
     }
-    let plan: FilterPlan = std::rc::Rc::new(Plan { rows, blocks });
+    let mut in_block = vec![false; n];
+    for b in &blocks {
+        in_block[b.first..b.first + LANES].fill(true);
+    }
+    let mut shifted = Vec::new();
+    let mut first = 0;
+    while first + LANES <= n {
+        let (start, weights) = &rows[first];
+        let run = &rows[first..first + LANES];
+        if !in_block[first..first + LANES].iter().any(|&b| b)
+            && run.iter().enumerate().all(|(j, r)| r.0 == start + j && std::rc::Rc::ptr_eq(&r.1, weights))
+        {
+            shifted.push(Shifted { first, start: *start, weights: weights.clone() });
+            first += LANES;
+        } else {
+            first += 1;
+        }
+    }
+    let plan: FilterPlan = std::rc::Rc::new(Plan { rows, blocks, shifted });
     PLANS.with(|m| {
         let mut plans = m.borrow_mut();
         if plans.len() >= MAX_PLANS {
@@ -238,6 +267,11 @@ pub fn savgol_filter(
             // SAFETY: the CPU supports AVX (checked just above), the only requirement of the target feature.
             unsafe { apply_blocks_avx(&plan, y, window_len, &mut out) };
             for b in &plan.blocks {
+                done[b.first..b.first + LANES].fill(true);
+            }
+            // SAFETY: as above.
+            unsafe { apply_shifted_avx(&plan, y, window_len, &mut out) };
+            for b in &plan.shifted {
                 done[b.first..b.first + LANES].fill(true);
             }
         }
@@ -350,6 +384,31 @@ unsafe fn apply_blocks_avx(plan: &Plan, y: &[f64], window_len: usize, out: &mut 
         }
         let dst = &mut out[b.first..b.first + LANES];
         // SAFETY: as above.
+        unsafe { _mm256_storeu_pd(dst.as_mut_ptr(), acc) };
+    }
+}
+
+/// The plan's shifted runs, four outputs per AVX register: lane j gets `acc = acc + w[k]·y[start + j + k]` for k
+/// ascending from −0.0 — [`apply_rows`]'s multiplies (the product's operands swapped, which is the same product)
+/// and adds in the same order, so the same bits.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn apply_shifted_avx(plan: &Plan, y: &[f64], window_len: usize, out: &mut [f64]) {
+    use std::arch::x86_64::{_mm256_add_pd, _mm256_loadu_pd, _mm256_mul_pd, _mm256_set1_pd, _mm256_storeu_pd};
+    for b in &plan.shifted {
+        // Lane j reads y[start + j ..][..window_len]: the run's samples are `ys`, window_len + 3 of them.
+        let ys = &y[b.start..b.start + window_len + LANES - 1];
+        let w = &b.weights[..window_len];
+        let mut acc = _mm256_set1_pd(-0.0);
+        for (k, &wk) in w.iter().enumerate() {
+            // SAFETY: `ys` holds window_len + 3 elements (sliced above), so the 4 from k < window_len are in bounds;
+            // AVX is enabled here.
+            unsafe {
+                acc = _mm256_add_pd(acc, _mm256_mul_pd(_mm256_set1_pd(wk), _mm256_loadu_pd(ys.as_ptr().add(k))));
+            }
+        }
+        let dst = &mut out[b.first..b.first + LANES];
+        // SAFETY: `dst` holds exactly 4 elements (bounds-checked slice above); AVX is enabled here.
         unsafe { _mm256_storeu_pd(dst.as_mut_ptr(), acc) };
     }
 }
@@ -487,6 +546,10 @@ mod tests {
                     assert_eq!(plan.blocks.len(), n / LANES);
                 } else if w / 2 >= LANES {
                     assert!(!plan.blocks.is_empty());
+                }
+                // A window shorter than the series has its interior in shifted runs.
+                if n >= w + 2 * LANES {
+                    assert!(!plan.shifted.is_empty(), "n {n}, window {w}");
                 }
                 let plain: Vec<f64> = plan
                     .rows
