@@ -4,8 +4,10 @@
 //! Each lane gets exactly the operations, in exactly the order, that [`crate::cholesky::solve_spd_in_place`] (and
 //! so nalgebra 0.34) gives its system — the same multiplies, adds, square roots and divisions, element by element —
 //! so every lane's result has the same bits as a solve of its system alone. What changes is the schedule: one
-//! solve waits on its chains of dependent adds (a column's updates, each substitution's running sums); four
-//! independent systems fill those waits, so four solves cost about what two did one at a time.
+//! solve waits on its chains of dependent adds (a column's updates, each substitution's running sums), and four
+//! independent systems fill those waits. The gain is modest (BENCHMARKS.md, session 16: −5 % on a vocabulary
+//! run): the one-system solve already takes a column's rows four at a time in one register, so the vector
+//! operations are as many, and the divisions under each pivot stay.
 //!
 //! Scheme: the factor is kept packed by columns (column `j`'s rows `j .. n` side by side), each element four lanes.
 //! Column `j` takes its rows eight at a time in registers and adds the terms `(−l[j][k]) · l[i][k]` for `k = 0 ..

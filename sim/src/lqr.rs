@@ -230,6 +230,18 @@ fn integrate(z: &[f64], dt: f64) -> Vec<f64> {
     out
 }
 
+/// Runs `f` on `len` zeroed rows of A (`[e0, e1]`, see [`normal_equations`]) and as many right-hand sides: stack
+/// buffers of `STACK` rows (sized for a fit of [`MAX_FIT_STEPS`] steps), the heap for longer references.
+#[inline(always)]
+fn with_fit_rows<const STACK: usize, R>(len: usize, f: impl FnOnce(&mut [[f64; 2]], &mut [f64]) -> R) -> R {
+    if len <= STACK {
+        let (mut rows, mut y) = ([[0.0f64; 2]; STACK], [0.0f64; STACK]);
+        f(&mut rows[..len], &mut y[..len])
+    } else {
+        f(&mut vec![[0.0; 2]; len], &mut vec![0.0; len])
+    }
+}
+
 /// The velocity fit's normal equations (into `h`, `m × m`, and `rhs`, `m = poses − 1`): unknowns
 /// `(v0, a_0 .. a_{M-2})`, row pair k of A is `(cos θ_k, sin θ_k)·[dt, dt², …, dt² (k times), 0, …]`, plus the jerk
 /// penalty.
@@ -237,27 +249,19 @@ fn velocity_system(poses: &[[f64; 3]], heading_sin_cos: &[(f64, f64)], p: &LqrPa
     let m = poses.len().saturating_sub(1);
     let dt = p.discretization_time_s;
     let dt2 = dt * dt;
-    let mut stack_rows = [[0.0f64; 2]; 2 * MAX_FIT_STEPS];
-    let mut stack_y = [0.0f64; 2 * MAX_FIT_STEPS];
-    let (mut heap_rows, mut heap_y);
-    let (rows, y): (&mut [[f64; 2]], &mut [f64]) = if m <= MAX_FIT_STEPS {
-        (&mut stack_rows[..2 * m], &mut stack_y[..2 * m])
-    } else {
-        heap_rows = vec![[0.0; 2]; 2 * m];
-        heap_y = vec![0.0; 2 * m];
-        (&mut heap_rows[..], &mut heap_y[..])
-    };
     // The normal equations are accumulated from A's structure in O(M²), in exactly the order and with the same
     // fused multiply-adds as a dense `AᵀA` (rows ascending, one accumulator per entry) and the plain
     // multiply-then-add `Aᵀy` of a column-by-column gemv, so the result does not depend on the CPU's GEMM kernel.
-    for k in 0..m {
-        let (s, c) = heading_sin_cos[k];
-        rows[2 * k] = [c * dt, c * dt2];
-        rows[2 * k + 1] = [s * dt, s * dt2];
-        y[2 * k] = poses[k + 1][0] - poses[k][0];
-        y[2 * k + 1] = poses[k + 1][1] - poses[k][1];
-    }
-    normal_equations(m, rows, y, 2, h, rhs);
+    with_fit_rows::<{ 2 * MAX_FIT_STEPS }, _>(2 * m, |rows, y| {
+        for k in 0..m {
+            let (s, c) = heading_sin_cos[k];
+            rows[2 * k] = [c * dt, c * dt2];
+            rows[2 * k + 1] = [s * dt, s * dt2];
+            y[2 * k] = poses[k + 1][0] - poses[k][0];
+            y[2 * k + 1] = poses[k + 1][1] - poses[k][1];
+        }
+        normal_equations(m, rows, y, 2, h, rhs);
+    });
     // Jerk penalty λ·RᵀR with R = [0 | B] of size (M−2)×M, B = `_make_banded_difference_matrix(M − 2)`.
     add_jerk_penalty(h, m, p.jerk_penalty);
 }
@@ -268,21 +272,13 @@ fn curvature_system(poses: &[[f64; 3]], velocity: &[f64], p: &LqrParams, h: &mut
     let m = poses.len().saturating_sub(1);
     let dt = p.discretization_time_s;
     let dt2 = dt * dt;
-    let mut stack_rows = [[0.0f64; 2]; MAX_FIT_STEPS];
-    let mut stack_y = [0.0f64; MAX_FIT_STEPS];
-    let (mut heap_rows, mut heap_y);
-    let (rows, y): (&mut [[f64; 2]], &mut [f64]) = if m <= MAX_FIT_STEPS {
-        (&mut stack_rows[..m], &mut stack_y[..m])
-    } else {
-        heap_rows = vec![[0.0; 2]; m];
-        heap_y = vec![0.0; m];
-        (&mut heap_rows[..], &mut heap_y[..])
-    };
-    for k in 0..m {
-        rows[k] = [velocity[k] * dt, velocity[k] * dt2];
-        y[k] = normalize_angle(poses[k + 1][2] - poses[k][2]);
-    }
-    normal_equations(m, rows, y, 1, h, rhs);
+    with_fit_rows::<MAX_FIT_STEPS, _>(m, |rows, y| {
+        for k in 0..m {
+            rows[k] = [velocity[k] * dt, velocity[k] * dt2];
+            y[k] = normalize_angle(poses[k + 1][2] - poses[k][2]);
+        }
+        normal_equations(m, rows, y, 1, h, rhs);
+    });
     for i in 0..m {
         h[i + i * m] += if i == 0 { p.initial_curvature_penalty } else { p.curvature_rate_penalty };
     }
