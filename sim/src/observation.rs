@@ -5,8 +5,16 @@
 //! `k·0.5`, queried at `i·0.1` (so `15·0.1 = 1.5000000000000002` lies *after* a track ending at 1.5 s), with no
 //! extrapolation; a track seen in exactly one keyframe keeps its original box in all 51 frames.
 //! Every track's *first appearance* (`unique_objects`) supplies the type and velocity used for "stopped".
+//!
+//! A box's corners, bounding box and centroid (two `sin_cos`, and `normalize_angle`'s `sin_cos` and `atan2` for an
+//! interpolated heading) are built on the box's first use: each box keeps what it is built from and a bound that
+//! holds it for sure (its centre ± half its length plus half its width, padded for rounding), and the box searches
+//! test the bound before they build the box, so only the boxes near some rollout are ever built — a few of a
+//! scene's hundreds. A box is a function of what it is built from, so which query builds it (and on which thread)
+//! never changes a number; boxes of a track that stands still share one build.
 
 use std::collections::HashMap;
+use std::sync::OnceLock;
 
 use crate::angle::{normalize_angle, unwrap};
 use crate::built_after::BuiltAfter;
@@ -54,16 +62,129 @@ pub struct ObservedBox {
 #[derive(Clone, Debug, Default)]
 pub struct Observation {
     pub tracks: Vec<Track>,
-    pub frames: Vec<Vec<ObservedBox>>,
+    /// Per frame, its boxes in order: `(track, shape, bound)`.
+    frames: Vec<Vec<Slot>>,
+    /// Boxes given built ([`Observation::new`]).
+    built: Vec<ObservedBox>,
+    /// Boxes built on first use; boxes of a track with the same inputs in consecutive frames share one.
+    lazy: Vec<LazyBox>,
     /// Each track's bounding box over all frames and its box in each frame ([`Observation::box_query`]), built
     /// once the observation has served a few rollouts.
     tracks_index: BuiltAfter<Option<TrackIndex>>,
 }
 
+/// One box of a frame: its track, its box (`built[shape]`, or `lazy[shape]` when `lazy`) and a bounding box that
+/// holds the box's.
+#[derive(Clone, Copy, Debug)]
+struct Slot {
+    track: usize,
+    shape: usize,
+    lazy: bool,
+    bound: Aabb,
+}
+
+/// What a lazily built box is built from ([`observed`]'s inputs; the heading normalised first when `normalize`).
+#[derive(Clone, Copy, Debug)]
+struct BoxInputs {
+    track: usize,
+    x: f64,
+    y: f64,
+    heading: f64,
+    normalize: bool,
+    length: f64,
+    width: f64,
+    velocity: [f64; 2],
+}
+
+impl BoxInputs {
+    fn build(&self) -> ObservedBox {
+        let heading = if self.normalize { normalize_angle(self.heading) } else { self.heading };
+        observed(self.track, self.x, self.y, heading, self.length, self.width, self.velocity)
+    }
+
+    /// The bits `build` depends on.
+    fn key(&self) -> [u64; 8] {
+        [
+            self.x.to_bits(),
+            self.y.to_bits(),
+            self.heading.to_bits(),
+            self.normalize as u64,
+            self.length.to_bits(),
+            self.width.to_bits(),
+            self.velocity[0].to_bits(),
+            self.velocity[1].to_bits(),
+        ]
+    }
+
+    /// A box holding every corner (so the bounding box and the centroid) `build` can give: the centre ±
+    /// (length + width) / 2. A corner is the centre plus `±l/2·cos ± w/2·cos'` (sines and cosines within [−1, 1]), so
+    /// it lies within (l + w)/2 of the centre up to a few ulps of the products and of the centre; the padding
+    /// (1e-9 of the half extent and 1e-12 of the coordinates) is many orders above that and above the rounding of
+    /// the bound's own sums. Non-finite inputs give a bound that meets nothing or everything; the exact test decides.
+    fn bound(&self) -> Aabb {
+        let half = 0.5 * (self.length.abs() + self.width.abs());
+        let r = half + half * 1e-9 + self.x.abs().max(self.y.abs()) * 1e-12 + 1e-12;
+        Aabb { min: Point::new(self.x - r, self.y - r), max: Point::new(self.x + r, self.y + r) }
+    }
+}
+
+/// A box built on first use from its inputs.
+#[derive(Clone, Debug)]
+struct LazyBox {
+    inputs: BoxInputs,
+    built: OnceLock<ObservedBox>,
+}
+
+impl LazyBox {
+    #[inline]
+    fn get(&self) -> &ObservedBox {
+        self.built.get_or_init(|| self.inputs.build())
+    }
+}
+
+/// Collects a lazily built observation: per track, the last shape and its inputs' bits, so a standing object's
+/// boxes share one shape.
+struct LazyFrames {
+    frames: Vec<Vec<Slot>>,
+    lazy: Vec<LazyBox>,
+    last: Vec<Option<([u64; 8], usize, Aabb)>>,
+}
+
+impl LazyFrames {
+    fn new(tracks: usize) -> LazyFrames {
+        LazyFrames { frames: Vec::with_capacity(NUM_OBSERVATION_FRAMES), lazy: Vec::new(), last: vec![None; tracks] }
+    }
+
+    fn slot(&mut self, inputs: BoxInputs) -> Slot {
+        let key = inputs.key();
+        let track = inputs.track;
+        if let Some((k, shape, bound)) = self.last[track] {
+            if k == key {
+                return Slot { track, shape, lazy: true, bound };
+            }
+        }
+        let bound = inputs.bound();
+        let shape = self.lazy.len();
+        self.lazy.push(LazyBox { inputs, built: OnceLock::new() });
+        self.last[track] = Some((key, shape, bound));
+        Slot { track, shape, lazy: true, bound }
+    }
+
+    fn finish(self, tracks: Vec<Track>) -> Observation {
+        Observation {
+            tracks,
+            frames: self.frames,
+            built: Vec::new(),
+            lazy: self.lazy,
+            tracks_index: BuiltAfter::default(),
+        }
+    }
+}
+
 /// Queries (two per rollout: NC and TTC) answered by scanning before the track index is built.
 pub const INDEX_AFTER_QUERIES: usize = 4;
-/// Most frame × track slots of the index (16 MB); an observation with more is scanned in full.
-const MAX_INDEX_SLOTS: usize = 1 << 22;
+/// Most frame × track slots of the index (36 bytes each: 19 MB); an observation with more is scanned in full.
+const MAX_INDEX_SLOTS: usize = 1 << 19;
 /// Most candidate tracks a query keeps as a list; more, and every frame is scanned in full.
 const MAX_CANDIDATE_TRACKS: usize = 64;
 
@@ -71,15 +192,22 @@ const MAX_CANDIDATE_TRACKS: usize = 64;
 const CHUNK_FRAMES: usize = 8;
 
 /// Per track: the bounding box of all its boxes, and of its boxes in each chunk of [`CHUNK_FRAMES`] frames; per
-/// frame and track: the index of the track's box, if any.
+/// frame and track: the index of the track's box, if any; per box, its bounding box. An observation that has
+/// served enough rollouts to pay for the index has every box built, and the searches read the boxes' bounding
+/// boxes from this list rather than from the boxes.
 #[derive(Clone, Debug, Default)]
 pub struct TrackIndex {
+    /// `box_aabb[frame_start[f] + i]`: the bounding box of box i of frame f.
+    box_aabb: Vec<Aabb>,
+    frame_start: Vec<usize>,
     track_aabb: Vec<Aabb>,
     /// `chunk_aabb[chunk * tracks + track]`: the bounding box of the track's boxes in frames
     /// `chunk * CHUNK_FRAMES ..` (inverted, meeting nothing, when it has none there).
     chunk_aabb: Vec<Aabb>,
     /// `box_of[frame * tracks + track]`, `u32::MAX` when the track has no box in the frame (or several).
     box_of: Vec<u32>,
+    /// `slot_aabb[frame * tracks + track]`: the bounding box of that box.
+    slot_aabb: Vec<Aabb>,
     /// Frames where some track has several boxes: scanned in full.
     irregular_frame: Vec<bool>,
 }
@@ -94,24 +222,32 @@ impl TrackIndex {
         let mut track_aabb = vec![empty; t];
         let mut chunk_aabb = vec![empty; obs.frames.len().div_ceil(CHUNK_FRAMES) * t];
         let mut box_of = vec![u32::MAX; obs.frames.len() * t];
+        let mut slot_aabb = vec![empty; obs.frames.len() * t];
         let mut irregular_frame = vec![false; obs.frames.len()];
+        let mut box_aabb = Vec::with_capacity(obs.frames.iter().map(Vec::len).sum());
+        let mut frame_start = Vec::with_capacity(obs.frames.len() + 1);
         for (f, frame) in obs.frames.iter().enumerate() {
+            frame_start.push(box_aabb.len());
             for (i, b) in frame.iter().enumerate() {
+                let aabb = obs.shape(b).aabb;
+                box_aabb.push(aabb);
                 if b.track >= t {
                     irregular_frame[f] = true;
                     continue;
                 }
                 for u in [&mut track_aabb[b.track], &mut chunk_aabb[f / CHUNK_FRAMES * t + b.track]] {
-                    *u = u.union(&b.aabb);
+                    *u = u.union(&aabb);
                 }
                 let slot = &mut box_of[f * t + b.track];
                 if *slot != u32::MAX {
                     irregular_frame[f] = true;
                 }
                 *slot = i as u32;
+                slot_aabb[f * t + b.track] = aabb;
             }
         }
-        TrackIndex { track_aabb, chunk_aabb, box_of, irregular_frame }
+        frame_start.push(box_aabb.len());
+        TrackIndex { box_aabb, frame_start, track_aabb, chunk_aabb, box_of, slot_aabb, irregular_frame }
     }
 }
 
@@ -119,6 +255,7 @@ impl TrackIndex {
 #[derive(Clone, Debug)]
 pub struct BoxQuery<'a> {
     observation: &'a Observation,
+    index: Option<&'a TrackIndex>,
     /// With the index: the tracks whose boxes ever meet the rollout's sweep, ascending.
     candidates: Option<(&'a TrackIndex, Vec<u32>)>,
 }
@@ -139,7 +276,8 @@ impl BoxQuery<'_> {
         // Room for a few boxes a frame, so that the usual search grows `near` once at most.
         near.reserve(4 * queries.len());
         start.reserve(queries.len() + 1);
-        let frames = &self.observation.frames;
+        let obs = self.observation;
+        let frames = &obs.frames;
         // The chunk's tracks are `chunk_tracks[..kept]` (a query keeps at most MAX_CANDIDATE_TRACKS tracks).
         let mut chunk_tracks = [0u32; MAX_CANDIDATE_TRACKS];
         for (c, chunk) in queries.chunks(CHUNK_FRAMES).enumerate() {
@@ -162,19 +300,30 @@ impl BoxQuery<'_> {
                 let f = c * CHUNK_FRAMES + j;
                 start.push(near.len());
                 let (Some(query), Some(boxes)) = (query, frames.get(f)) else { continue };
-                match &self.candidates {
-                    Some((index, _)) if !index.irregular_frame[f] => {
+                // With the index, the boxes' bounding boxes come from its lists; without, a box's bound (which holds
+                // its bounding box) is tested first, and only a box whose bound meets the query is built.
+                match (&self.candidates, self.index) {
+                    (Some((index, _)), _) if !index.irregular_frame[f] => {
                         let t = index.track_aabb.len();
                         let first = near.len();
                         for &k in &chunk_tracks[..kept] {
-                            let i = index.box_of[f * t + k as usize];
-                            if i != u32::MAX && boxes[i as usize].aabb.intersects(query) {
+                            let slot = f * t + k as usize;
+                            let i = index.box_of[slot];
+                            if i != u32::MAX && index.slot_aabb[slot].intersects(query) {
                                 near.push(i as usize);
                             }
                         }
                         near[first..].sort_unstable();
                     }
-                    _ => near.extend((0..boxes.len()).filter(|&i| boxes[i].aabb.intersects(query))),
+                    (_, Some(index)) => {
+                        let aabbs = &index.box_aabb[index.frame_start[f]..index.frame_start[f + 1]];
+                        near.extend((0..aabbs.len()).filter(|&i| aabbs[i].intersects(query)));
+                    }
+                    (_, None) => {
+                        near.extend((0..boxes.len()).filter(|&i| {
+                            boxes[i].bound.intersects(query) && obs.shape(&boxes[i]).aabb.intersects(query)
+                        }))
+                    }
                 }
             }
         }
@@ -183,9 +332,66 @@ impl BoxQuery<'_> {
 }
 
 impl Observation {
-    /// An observation of these tracks and frames.
+    /// An observation of these tracks and frames of built boxes.
     pub fn new(tracks: Vec<Track>, frames: Vec<Vec<ObservedBox>>) -> Observation {
-        Observation { tracks, frames, tracks_index: BuiltAfter::default() }
+        let mut built = Vec::with_capacity(frames.iter().map(Vec::len).sum());
+        let frames = frames
+            .into_iter()
+            .map(|frame| {
+                frame
+                    .into_iter()
+                    .map(|b| {
+                        let slot = Slot { track: b.track, shape: built.len(), lazy: false, bound: b.aabb };
+                        built.push(b);
+                        slot
+                    })
+                    .collect()
+            })
+            .collect();
+        Observation { tracks, frames, built, lazy: Vec::new(), tracks_index: BuiltAfter::default() }
+    }
+
+    /// Number of frames.
+    pub fn num_frames(&self) -> usize {
+        self.frames.len()
+    }
+
+    /// Number of boxes in frame `f` (0 past the last frame).
+    pub fn frame_len(&self, f: usize) -> usize {
+        self.frames.get(f).map_or(0, Vec::len)
+    }
+
+    /// Box `i` of frame `f`, built on first use; `None` past the frame's boxes.
+    #[inline]
+    pub fn get(&self, f: usize, i: usize) -> Option<&ObservedBox> {
+        self.frames.get(f).and_then(|frame| frame.get(i)).map(|b| self.shape(b))
+    }
+
+    /// The boxes of frame `f` in order (none past the last frame), each built on first use.
+    pub fn frame(&self, f: usize) -> impl ExactSizeIterator<Item = &ObservedBox> + '_ {
+        self.frames.get(f).map_or(&[][..], Vec::as_slice).iter().map(move |b| self.shape(b))
+    }
+
+    /// The track of box `i` of frame `f` (without building the box).
+    pub fn track_of(&self, f: usize, i: usize) -> Option<usize> {
+        self.frames.get(f).and_then(|frame| frame.get(i)).map(|b| b.track)
+    }
+
+    /// Every box of every frame built (boxes are built on first use; this builds the rest, e.g. before timing).
+    pub fn build_all(&self) {
+        for l in &self.lazy {
+            l.get();
+        }
+    }
+
+    #[inline]
+    fn shape(&self, b: &Slot) -> &ObservedBox {
+        // Slots index their observation's boxes: both are made together and never changed.
+        if b.lazy {
+            self.lazy[b.shape].get()
+        } else {
+            &self.built[b.shape]
+        }
     }
 
     /// The box search of one metric of one rollout whose every query box lies inside `sweep` (see
@@ -203,35 +409,15 @@ impl Observation {
                 .collect();
             (tracks.len() <= MAX_CANDIDATE_TRACKS).then_some((index, tracks))
         });
-        BoxQuery { observation: self, candidates }
+        BoxQuery { observation: self, index, candidates }
     }
 }
 
-/// A track's last heading (its bits) with `heading.sin_cos()` and `(heading + π/2).sin_cos()`: most tracks keep
-/// their heading from one frame to the next (standing objects, vehicles on a straight), and the corners of a box
-/// are a function of these two pairs ([`Quad::from_center_turned`]), so reusing them gives the same bits.
-type HeadingTrig = Option<(u64, (f64, f64), (f64, f64))>;
-
-#[allow(clippy::too_many_arguments)]
-fn observed(
-    track: usize,
-    x: f64,
-    y: f64,
-    heading: f64,
-    length: f64,
-    width: f64,
-    velocity: [f64; 2],
-    trig: &mut HeadingTrig,
-) -> ObservedBox {
-    let (sc, turned) = match *trig {
-        Some((bits, sc, turned)) if bits == heading.to_bits() => (sc, turned),
-        _ => {
-            let sc = heading.sin_cos();
-            let turned = (heading + std::f64::consts::FRAC_PI_2).sin_cos();
-            *trig = Some((heading.to_bits(), sc, turned));
-            (sc, turned)
-        }
-    };
+/// The box of a track at `(x, y)` with this heading and size: corners from `heading.sin_cos()` and
+/// `(heading + π/2).sin_cos()` ([`Quad::from_center_turned`]), their bounding box and GEOS centroid.
+fn observed(track: usize, x: f64, y: f64, heading: f64, length: f64, width: f64, velocity: [f64; 2]) -> ObservedBox {
+    let sc = heading.sin_cos();
+    let turned = (heading + std::f64::consts::FRAC_PI_2).sin_cos();
     let center = Point::new(x, y);
     let quad = Quad::from_center_turned(&center, sc, turned, length, width);
     ObservedBox { track, center, heading, velocity, aabb: quad.aabb(), centroid: quad.centroid(), quad }
@@ -258,8 +444,8 @@ impl Observation {
     fn direct(frames: &[Vec<AgentBox>]) -> Observation {
         let mut index: HashMap<&str, usize> = HashMap::new();
         let mut tracks: Vec<Track> = Vec::new();
-        let mut trig: Vec<HeadingTrig> = Vec::new();
-        let mut out = Vec::with_capacity(frames.len());
+        let mut out = LazyFrames::new(0);
+        out.lazy.reserve(frames.iter().map(Vec::len).sum());
         // Frames usually list the same tracks in the same order: the track at the same place in the previous
         // frame is tried first (a string comparison), the hash map only when it is another one.
         let mut previous: Vec<usize> = Vec::new();
@@ -276,17 +462,26 @@ impl Observation {
                             first_velocity: velocity_of(b),
                             first_heading: b.heading,
                         });
-                        trig.push(None);
+                        out.last.push(None);
                         tracks.len() - 1
                     })
                 });
                 current.push(ti);
-                boxes.push(observed(ti, b.x, b.y, b.heading, b.length, b.width, velocity_of(b), &mut trig[ti]));
+                boxes.push(out.slot(BoxInputs {
+                    track: ti,
+                    x: b.x,
+                    y: b.y,
+                    heading: b.heading,
+                    normalize: false,
+                    length: b.length,
+                    width: b.width,
+                    velocity: velocity_of(b),
+                }));
             }
             previous = current;
-            out.push(boxes);
+            out.frames.push(boxes);
         }
-        Observation::new(tracks, out)
+        out.finish(tracks)
     }
 
     fn interpolated(frames: &[Vec<AgentBox>], dt_s: f64) -> Observation {
@@ -306,7 +501,9 @@ impl Observation {
                     Some(&i) => order[i].rows.push(row),
                     None => {
                         index.insert(b.id.as_str(), order.len());
-                        order.push(Samples { first: b, rows: vec![row] });
+                        let mut rows = Vec::with_capacity(frames.len());
+                        rows.push(row);
+                        order.push(Samples { first: b, rows });
                     }
                 }
             }
@@ -320,13 +517,22 @@ impl Observation {
         }
 
         let mut tracks: Vec<Option<Track>> = vec![None; order.len()];
-        // Per track, the last box built and the bits of its inputs: a standing object's next box has the same
-        // inputs, and `observed` is a function of them, so the copy is the box it would build.
-        let mut last: Vec<Option<([u64; 5], ObservedBox)>> = vec![None; order.len()];
-        let mut trig: Vec<HeadingTrig> = vec![None; order.len()];
-        // Per track, the last interpolated heading (bits) and its normalised value: a function of it.
-        let mut normalized: Vec<Option<(u64, f64)>> = vec![None; order.len()];
-        let mut out = Vec::with_capacity(NUM_OBSERVATION_FRAMES);
+        let mut out = LazyFrames::new(order.len());
+        // Room for every box (fewer are made when standing objects share one), so the list is filled without
+        // regrowing.
+        let query_times = || (0..NUM_OBSERVATION_FRAMES).map(|i| i as f64 * 0.1);
+        let most: usize = order
+            .iter()
+            .map(|s| {
+                let (start, end) = (s.rows[0][0], s.rows[s.rows.len() - 1][0]);
+                if start == end {
+                    1 // the same box in every frame
+                } else {
+                    query_times().filter(|&t| start <= t && t <= end).count()
+                }
+            })
+            .sum();
+        out.lazy.reserve(most);
         for i in 0..NUM_OBSERVATION_FRAMES {
             let t = i as f64 * 0.1;
             // At most one box a track (without the capacity, each frame's vector grew and was copied ~7 times).
@@ -335,43 +541,30 @@ impl Observation {
                 let first = s.first;
                 let start = s.rows[0][0];
                 let end = s.rows[s.rows.len() - 1][0];
-                let (x, y, heading, v) = if start == end {
-                    (first.x, first.y, first.heading, velocity_of(first))
+                // A track seen once keeps its box as given; an interpolated heading is normalised when built.
+                let (x, y, heading, normalize, velocity) = if start == end {
+                    (first.x, first.y, first.heading, false, velocity_of(first))
                 } else if start <= t && t <= end {
                     let st = interp_rows(&s.rows, t);
-                    let heading = match normalized[ti] {
-                        Some((bits, h)) if bits == st[2].to_bits() => h,
-                        _ => {
-                            let h = normalize_angle(st[2]);
-                            normalized[ti] = Some((st[2].to_bits(), h));
-                            h
-                        }
-                    };
                     let v = if first.kind.is_agent() { [st[3], st[4]] } else { [0.0, 0.0] };
-                    (st[0], st[1], heading, v)
+                    (st[0], st[1], st[2], true, v)
                 } else {
                     continue;
                 };
-                let key = [x.to_bits(), y.to_bits(), heading.to_bits(), v[0].to_bits(), v[1].to_bits()];
-                let ob = match &last[ti] {
-                    Some((k, ob)) if *k == key => ob.clone(),
-                    _ => {
-                        let ob = observed(ti, x, y, heading, first.length, first.width, v, &mut trig[ti]);
-                        last[ti] = Some((key, ob.clone()));
-                        ob
-                    }
-                };
                 if tracks[ti].is_none() {
+                    // The first box's heading as its box has it (normalised when interpolated).
+                    let first_heading = if normalize { normalize_angle(heading) } else { heading };
                     tracks[ti] = Some(Track {
                         token: first.id.clone(),
                         kind: first.kind,
-                        first_velocity: ob.velocity,
-                        first_heading: ob.heading,
+                        first_velocity: velocity,
+                        first_heading,
                     });
                 }
-                boxes.push(ob);
+                let (length, width) = (first.length, first.width);
+                boxes.push(out.slot(BoxInputs { track: ti, x, y, heading, normalize, length, width, velocity }));
             }
-            out.push(boxes);
+            out.frames.push(boxes);
         }
         // Every track appears at least at its first keyframe time, which is a 0.1 s query time (k·0.5 = (5k)·0.1
         // up to rounding handled by the bracket); a track that never shows keeps its first object as identity.
@@ -387,7 +580,7 @@ impl Observation {
                 })
             })
             .collect();
-        Observation::new(tracks, out)
+        out.finish(tracks)
     }
 }
 
@@ -410,35 +603,108 @@ fn interp_rows(rows: &[[f64; 6]], t: f64) -> [f64; 5] {
 mod tests {
     use super::*;
 
-    /// A box built with a track's remembered heading trigonometry is the box built from scratch, bit for bit.
+    /// A box built on first use is the box built at once, and its bound holds its corners, bounding box and
+    /// centroid, at UTM-sized and at the largest coordinates a scene may have.
     #[test]
-    fn remembered_heading_trigonometry_gives_the_same_boxes() {
-        let mut trig = None;
-        for (k, heading) in [0.3, 0.3, -2.9, -2.9, 0.3, 1e-17, 1e-17].into_iter().enumerate() {
-            let (x, y) = (664_000.5 + k as f64, 3_997_000.25 - k as f64);
-            let remembered = observed(0, x, y, heading, 4.7, 1.9, [1.0, 0.0], &mut trig);
-            let fresh = observed(0, x, y, heading, 4.7, 1.9, [1.0, 0.0], &mut None);
-            assert_eq!(remembered.quad.corners, fresh.quad.corners);
-            assert_eq!(remembered.centroid, fresh.centroid);
-            let direct = Quad::from_center(&Point::new(x, y), heading, 4.7, 1.9);
-            assert_eq!(remembered.quad.corners, direct.corners);
+    fn lazily_built_boxes_are_the_eager_ones_inside_their_bounds() {
+        let mut seed = 7u64;
+        let mut next = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for k in 0..20_000 {
+            let scale = [1.0, 1e6, 1e9][k % 3];
+            let inputs = BoxInputs {
+                track: k % 7,
+                x: (next() - 0.5) * 2.0 * scale,
+                y: (next() - 0.5) * 2.0 * scale,
+                heading: (next() - 0.5) * 40.0,
+                normalize: k % 2 == 0,
+                length: next() * 30.0,
+                width: if k % 5 == 0 { 0.0 } else { next() * 5.0 },
+                velocity: [next(), -next()],
+            };
+            let lazy = inputs.build();
+            let heading = if inputs.normalize { normalize_angle(inputs.heading) } else { inputs.heading };
+            let eager =
+                observed(inputs.track, inputs.x, inputs.y, heading, inputs.length, inputs.width, inputs.velocity);
+            assert_eq!(lazy, eager);
+            assert_eq!(
+                lazy.quad.corners,
+                Quad::from_center(&lazy.center, heading, inputs.length, inputs.width).corners
+            );
+            let bound = inputs.bound();
+            for p in lazy.quad.corners.iter().chain([&lazy.centroid, &lazy.aabb.min, &lazy.aabb.max]) {
+                assert!(bound.contains_point(p), "box {k}: {p:?} outside {bound:?}");
+            }
         }
+    }
+
+    /// Boxes of a standing object share one build; a moved box is built anew.
+    #[test]
+    fn standing_boxes_share_their_build() {
+        let agent = |x: f64| AgentBox {
+            id: "a".into(),
+            kind: crate::scenario::AgentKind::Vehicle,
+            x,
+            y: 2.0,
+            heading: 0.25,
+            length: 4.0,
+            width: 2.0,
+            height: 1.5,
+            vx: 0.0,
+            vy: 0.0,
+        };
+        let frames: Vec<Vec<AgentBox>> =
+            (0..NUM_OBSERVATION_FRAMES).map(|f| vec![agent(if f < 30 { 1.0 } else { 1.5 })]).collect();
+        let obs = Observation::build(&AgentFrames { dt_s: 0.1, frames });
+        assert_eq!(obs.lazy.len(), 2);
+        assert_eq!(obs.num_frames(), NUM_OBSERVATION_FRAMES);
+        assert_eq!(obs.get(0, 0), obs.get(29, 0));
+        assert_ne!(obs.get(29, 0), obs.get(30, 0));
+        assert_eq!(obs.get(30, 0).map(|b| b.center.x), Some(1.5));
+        assert!(obs.get(0, 1).is_none() && obs.get(51, 0).is_none() && obs.frame_len(51) == 0);
+        assert_eq!(obs.frame(3).count(), 1);
     }
 
     #[test]
     fn the_ordered_search_finds_what_a_full_scan_finds() {
+        // Boxes given built, and the same boxes built on first use from agent frames.
+        for lazy in [false, true] {
+            ordered_search_matches_scan(lazy);
+        }
+    }
+
+    fn ordered_search_matches_scan(lazy: bool) {
         let mut seed = 41u64;
         let mut next = || {
             seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
             (seed >> 11) as f64 / (1u64 << 53) as f64
         };
-        let frames: Vec<Vec<ObservedBox>> = (0..51)
+        let agents: Vec<Vec<AgentBox>> = (0..51)
             .map(|f| {
                 (0..(f % 40))
-                    .map(|i| {
-                        let (x, y) = (5e5 + next() * 200.0, 4e6 + next() * 200.0);
-                        observed(i, x, y, next() * 6.3, 0.5 + next() * 15.0, 0.5 + next() * 3.0, [0.0, 0.0], &mut None)
+                    .map(|i| AgentBox {
+                        id: format!("t{i}"),
+                        kind: crate::scenario::AgentKind::Vehicle,
+                        x: 5e5 + next() * 200.0,
+                        y: 4e6 + next() * 200.0,
+                        heading: next() * 6.3,
+                        length: 0.5 + next() * 15.0,
+                        width: 0.5 + next() * 3.0,
+                        height: 1.5,
+                        vx: 0.0,
+                        vy: 0.0,
                     })
+                    .collect()
+            })
+            .collect();
+        let frames: Vec<Vec<ObservedBox>> = agents
+            .iter()
+            .map(|f| {
+                f.iter()
+                    .enumerate()
+                    .map(|(i, b)| observed(i, b.x, b.y, b.heading, b.length, b.width, [0.0, 0.0]))
                     .collect()
             })
             .collect();
@@ -450,12 +716,15 @@ mod tests {
                 first_heading: 0.0,
             })
             .collect();
-        let obs = Observation::new(tracks, frames);
+        let obs = if lazy {
+            let obs = Observation::build(&AgentFrames { dt_s: 0.1, frames: agents });
+            assert!(obs.tracks.iter().zip(&tracks).all(|(a, b)| a.token == b.token));
+            obs
+        } else {
+            Observation::new(tracks, frames)
+        };
         let scan = |f: usize, aabb: &Aabb| -> Vec<usize> {
-            obs.frames
-                .get(f)
-                .map(|b| (0..b.len()).filter(|&i| b[i].aabb.intersects(aabb)).collect())
-                .unwrap_or_default()
+            obs.frame(f).enumerate().filter(|(_, b)| b.aabb.intersects(aabb)).map(|(i, _)| i).collect()
         };
         let (mut near, mut start) = (Vec::new(), Vec::new());
         let sweep = Aabb { min: Point::new(5e5 - 20.0, 4e6 - 20.0), max: Point::new(5e5 + 230.0, 4e6 + 230.0) };

@@ -604,8 +604,9 @@ impl SceneLogger<'_> {
 
     fn log_step(&self, step: usize) -> Res {
         let obs = &self.eval.prepared.observation;
-        if let Some(frame) = obs.frames.get(step) {
-            self.log_objects(obs, frame)?;
+        if step < obs.num_frames() {
+            let frame: Vec<&ObservedBox> = obs.frame(step).collect();
+            self.log_objects(obs, &frame)?;
         }
         for (i, c) in self.eval.candidates.iter().enumerate() {
             self.log_candidate_step(i, c, step)?;
@@ -626,7 +627,7 @@ impl SceneLogger<'_> {
         Ok(())
     }
 
-    fn log_objects(&self, obs: &Observation, frame: &[ObservedBox]) -> Res {
+    fn log_objects(&self, obs: &Observation, frame: &[&ObservedBox]) -> Res {
         // One entity per agent type, one for all static objects (each still coloured by its type).
         let groups: [(&str, fn(AgentKind) -> bool); 4] = [
             ("agents/vehicle", |k| k == AgentKind::Vehicle),
@@ -635,12 +636,18 @@ impl SceneLogger<'_> {
             ("static_objects", |k| !k.is_agent()),
         ];
         for (name, pick) in groups {
-            let boxes: Vec<&ObservedBox> =
-                frame.iter().filter(|b| pick(obs.tracks[b.track].kind) && self.frame.inside(&b.center)).collect();
+            let boxes: Vec<&ObservedBox> = frame
+                .iter()
+                .copied()
+                .filter(|b| pick(obs.tracks[b.track].kind) && self.frame.inside(&b.center))
+                .collect();
             let path = self.path(&format!("world/{name}"));
             if boxes.is_empty() {
                 // Clear what an earlier step showed (nothing is logged for a group that never appears).
-                if obs.frames.iter().any(|f| f.iter().any(|b| pick(obs.tracks[b.track].kind))) {
+                let appears = (0..obs.num_frames()).any(|f| {
+                    (0..obs.frame_len(f)).any(|i| obs.track_of(f, i).is_some_and(|t| pick(obs.tracks[t].kind)))
+                });
+                if appears {
                     self.rec.log(path, &rerun::Clear::flat())?;
                 }
                 continue;
@@ -707,7 +714,7 @@ impl SceneLogger<'_> {
                 .with_draw_order(11.0),
         )?;
         if let Some(ev) = ev {
-            if let Some(ob) = obs.frames.get(step).and_then(|f| f.iter().find(|o| o.track == ev.track)) {
+            if let Some(ob) = obs.frame(step).find(|o| o.track == ev.track) {
                 self.rec.log(
                     self.candidate_path(c, "collision_object"),
                     &LineStrips2D::new([self.frame.oriented_box(&ob.quad, &ob.center)])
@@ -736,11 +743,9 @@ impl SceneLogger<'_> {
             let center = Point::new(b.center.x + dx, b.center.y + dy);
             strips.push(self.frame.oriented_box(&quad, &center));
             labels.push(format!("+{dt:.1} s"));
-            if let Some(frame) = obs.frames.get(step + k) {
-                for ob in frame.iter().filter(|o| quad.intersects(&o.quad)) {
-                    hit_strips.push(self.frame.oriented_box(&ob.quad, &ob.center));
-                    hit_labels.push(format!("{} @ +{dt:.1} s", obs.tracks[ob.track].token));
-                }
+            for ob in obs.frame(step + k).filter(|o| quad.intersects(&o.quad)) {
+                hit_strips.push(self.frame.oriented_box(&ob.quad, &ob.center));
+                hit_labels.push(format!("{} @ +{dt:.1} s", obs.tracks[ob.track].token));
             }
         }
         self.rec.log(

@@ -177,15 +177,11 @@ pub fn scene_json(token: &str, cache: &MetricCache, candidate: Option<&SceneCand
             .collect()
     };
     // Agents, 51 frames at 0.1 s.
-    let frames: Vec<Value> = cache
-        .observation
-        .frames
-        .iter()
-        .take(sim::NUM_OBSERVATION_FRAMES)
-        .enumerate()
-        .map(|(t, boxes)| {
-            let boxes: Vec<Value> = boxes
-                .iter()
+    let frames: Vec<Value> = (0..cache.observation.num_frames().min(sim::NUM_OBSERVATION_FRAMES))
+        .map(|t| {
+            let boxes: Vec<Value> = cache
+                .observation
+                .frame(t)
                 .filter_map(|b| {
                     let track = &cache.observation.tracks[b.track];
                     if track.token.contains("red_light") {

@@ -68,13 +68,12 @@ pub fn no_at_fault_collisions(
     let sweep = union_aabb(boxes.iter().map(|b| b.quad.aabb()));
     let query = observation.box_query(&sweep);
     // Each step's ego box against its frame (steps past the last frame have none).
-    let steps = boxes.len().min(observation.frames.len());
+    let steps = boxes.len().min(observation.num_frames());
     let queries: Vec<Option<Aabb>> = boxes[..steps].iter().map(|b| Some(b.quad.aabb())).collect();
     let (mut near, mut near_start) = (Vec::new(), Vec::new());
     query.boxes_meeting_each(&queries, &mut near, &mut near_start);
     for (t, ego) in boxes[..steps].iter().enumerate() {
-        let frame = &observation.frames[t];
-        for ob in near[near_start[t]..near_start[t + 1]].iter().map(|&i| &frame[i]) {
+        for ob in near[near_start[t]..near_start[t + 1]].iter().filter_map(|&i| observation.get(t, i)) {
             // `boxes_meeting_each` has checked the bounding boxes.
             if !ego.quad.intersects_given_meeting_boxes(&ob.quad) {
                 continue;

@@ -69,7 +69,7 @@ pub fn time_to_collision(
     // Each frame f is compared with up to four projected boxes (t + k = f); the frame's boxes meeting the union of
     // their bounding boxes are found once, and each (t, k) filters that short list. The same boxes in the same
     // (ascending) order as a search per (t, k): a box meeting a query box meets the union holding it.
-    let mut frame_union: Vec<Option<Aabb>> = vec![None; observation.frames.len()];
+    let mut frame_union: Vec<Option<Aabb>> = vec![None; observation.num_frames()];
     for t in (0..boxes.len()).filter(tested) {
         for (ki, k) in OFFSETS_STEPS.into_iter().enumerate() {
             if let Some(u) = frame_union.get_mut(t + k) {
@@ -86,16 +86,21 @@ pub fn time_to_collision(
         let ego = &boxes[t];
         let mut in_intersection: Option<bool> = None;
         for (ki, k) in OFFSETS_STEPS.into_iter().enumerate() {
-            let Some(frame) = observation.frames.get(t + k) else { continue };
+            if t + k >= observation.num_frames() {
+                continue;
+            }
             let (shift, quad_aabb) = &projected[t][ki];
             meeting.clear();
+            // `near` holds the boxes of frame t + k met by the union of its queries, built by the search.
             let near_f = &near[near_start[t + k]..near_start[t + k + 1]];
-            meeting.extend(near_f.iter().copied().filter(|&i| frame[i].aabb.intersects(quad_aabb)));
+            meeting.extend(
+                near_f.iter().filter_map(|&i| observation.get(t + k, i)).filter(|b| b.aabb.intersects(quad_aabb)),
+            );
             if meeting.is_empty() {
                 continue;
             }
             let quad: Quad = ego.quad.translated(shift);
-            for ob in meeting.iter().map(|&i| &frame[i]) {
+            for &ob in &meeting {
                 if !quad.intersects_given_meeting_boxes(&ob.quad) {
                     continue;
                 }
