@@ -191,23 +191,19 @@ const MAX_CANDIDATE_TRACKS: usize = 64;
 /// Frames per chunk of [`TrackIndex::chunk_aabb`].
 const CHUNK_FRAMES: usize = 8;
 
-/// Per track: the bounding box of all its boxes, and of its boxes in each chunk of [`CHUNK_FRAMES`] frames; per
-/// frame and track: the index of the track's box, if any; per box, its bounding box. An observation that has
-/// served enough rollouts to pay for the index has every box built, and the searches read the boxes' bounding
-/// boxes from this list rather than from the boxes.
+/// Per track: a box holding all its boxes, and one holding its boxes in each chunk of [`CHUNK_FRAMES`] frames; per
+/// frame and track: the index of the track's box, if any, and its bound. Made of the boxes' bounds (which hold
+/// their bounding boxes), so building the index builds no box.
 #[derive(Clone, Debug, Default)]
 pub struct TrackIndex {
-    /// `box_aabb[frame_start[f] + i]`: the bounding box of box i of frame f.
-    box_aabb: Vec<Aabb>,
-    frame_start: Vec<usize>,
     track_aabb: Vec<Aabb>,
     /// `chunk_aabb[chunk * tracks + track]`: the bounding box of the track's boxes in frames
     /// `chunk * CHUNK_FRAMES ..` (inverted, meeting nothing, when it has none there).
     chunk_aabb: Vec<Aabb>,
     /// `box_of[frame * tracks + track]`, `u32::MAX` when the track has no box in the frame (or several).
     box_of: Vec<u32>,
-    /// `slot_aabb[frame * tracks + track]`: the bounding box of that box.
-    slot_aabb: Vec<Aabb>,
+    /// `slot_bound[frame * tracks + track]`: the bound of that box.
+    slot_bound: Vec<Aabb>,
     /// Frames where some track has several boxes: scanned in full.
     irregular_frame: Vec<bool>,
 }
@@ -222,15 +218,11 @@ impl TrackIndex {
         let mut track_aabb = vec![empty; t];
         let mut chunk_aabb = vec![empty; obs.frames.len().div_ceil(CHUNK_FRAMES) * t];
         let mut box_of = vec![u32::MAX; obs.frames.len() * t];
-        let mut slot_aabb = vec![empty; obs.frames.len() * t];
+        let mut slot_bound = vec![empty; obs.frames.len() * t];
         let mut irregular_frame = vec![false; obs.frames.len()];
-        let mut box_aabb = Vec::with_capacity(obs.frames.iter().map(Vec::len).sum());
-        let mut frame_start = Vec::with_capacity(obs.frames.len() + 1);
         for (f, frame) in obs.frames.iter().enumerate() {
-            frame_start.push(box_aabb.len());
             for (i, b) in frame.iter().enumerate() {
-                let aabb = obs.shape(b).aabb;
-                box_aabb.push(aabb);
+                let aabb = b.bound;
                 if b.track >= t {
                     irregular_frame[f] = true;
                     continue;
@@ -243,11 +235,10 @@ impl TrackIndex {
                     irregular_frame[f] = true;
                 }
                 *slot = i as u32;
-                slot_aabb[f * t + b.track] = aabb;
+                slot_bound[f * t + b.track] = aabb;
             }
         }
-        frame_start.push(box_aabb.len());
-        TrackIndex { box_aabb, frame_start, track_aabb, chunk_aabb, box_of, slot_aabb, irregular_frame }
+        TrackIndex { track_aabb, chunk_aabb, box_of, slot_bound, irregular_frame }
     }
 }
 
@@ -255,7 +246,6 @@ impl TrackIndex {
 #[derive(Clone, Debug)]
 pub struct BoxQuery<'a> {
     observation: &'a Observation,
-    index: Option<&'a TrackIndex>,
     /// With the index: the tracks whose boxes ever meet the rollout's sweep, ascending.
     candidates: Option<(&'a TrackIndex, Vec<u32>)>,
 }
@@ -300,26 +290,25 @@ impl BoxQuery<'_> {
                 let f = c * CHUNK_FRAMES + j;
                 start.push(near.len());
                 let (Some(query), Some(boxes)) = (query, frames.get(f)) else { continue };
-                // With the index, the boxes' bounding boxes come from its lists; without, a box's bound (which holds
-                // its bounding box) is tested first, and only a box whose bound meets the query is built.
-                match (&self.candidates, self.index) {
-                    (Some((index, _)), _) if !index.irregular_frame[f] => {
+                // A box's bound (which holds its bounding box) is tested first, and only a box whose bound meets the
+                // query is built for the exact test.
+                match &self.candidates {
+                    Some((index, _)) if !index.irregular_frame[f] => {
                         let t = index.track_aabb.len();
                         let first = near.len();
                         for &k in &chunk_tracks[..kept] {
                             let slot = f * t + k as usize;
                             let i = index.box_of[slot];
-                            if i != u32::MAX && index.slot_aabb[slot].intersects(query) {
+                            if i != u32::MAX
+                                && index.slot_bound[slot].intersects(query)
+                                && obs.shape(&boxes[i as usize]).aabb.intersects(query)
+                            {
                                 near.push(i as usize);
                             }
                         }
                         near[first..].sort_unstable();
                     }
-                    (_, Some(index)) => {
-                        let aabbs = &index.box_aabb[index.frame_start[f]..index.frame_start[f + 1]];
-                        near.extend((0..aabbs.len()).filter(|&i| aabbs[i].intersects(query)));
-                    }
-                    (_, None) => {
+                    _ => {
                         near.extend((0..boxes.len()).filter(|&i| {
                             boxes[i].bound.intersects(query) && obs.shape(&boxes[i]).aabb.intersects(query)
                         }))
@@ -409,7 +398,7 @@ impl Observation {
                 .collect();
             (tracks.len() <= MAX_CANDIDATE_TRACKS).then_some((index, tracks))
         });
-        BoxQuery { observation: self, index, candidates }
+        BoxQuery { observation: self, candidates }
     }
 }
 
