@@ -34,6 +34,24 @@ pub struct Command {
 
 /// Propagates one state by `dt_s` under `command`; `wheel_base_m` is the ego vehicle's.
 pub fn propagate(state: &StateRow, command: Command, wheel_base_m: f64, dt_s: f64) -> StateRow {
+    let heading_rate = state[idx::VELOCITY_X] * state[idx::STEERING_ANGLE].tan() / wheel_base_m;
+    propagate_at_heading_rate(state, command, wheel_base_m, dt_s, heading_rate)
+}
+
+/// [`propagate`] of a state that [`propagate`] made with the same wheel base: the heading rate it needs,
+/// `v · tan(steering) / wheel base` of the state, is the state's angular velocity, which that step computed with
+/// the same operands in the same order (same bits, one `tan` fewer).
+pub fn propagate_propagated(state: &StateRow, command: Command, wheel_base_m: f64, dt_s: f64) -> StateRow {
+    propagate_at_heading_rate(state, command, wheel_base_m, dt_s, state[idx::ANGULAR_VELOCITY])
+}
+
+fn propagate_at_heading_rate(
+    state: &StateRow,
+    command: Command,
+    wheel_base_m: f64,
+    dt_s: f64,
+    heading_dot: f64,
+) -> StateRow {
     let accel = state[idx::ACCELERATION_X];
     let steering = state[idx::STEERING_ANGLE];
     let ideal_steering = dt_s * command.steering_rate_radps + steering;
@@ -46,7 +64,6 @@ pub fn propagate(state: &StateRow, command: Command, wheel_base_m: f64, dt_s: f6
     let h = state[idx::HEADING];
     let x_dot = v * h.cos();
     let y_dot = v * h.sin();
-    let heading_dot = v * steering.tan() / wheel_base_m;
 
     let mut out = *state;
     out[idx::X] = state[idx::X] + x_dot * dt_s;
@@ -67,6 +84,34 @@ pub fn propagate(state: &StateRow, command: Command, wheel_base_m: f64, dt_s: f6
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A state the model made carries the heading rate of its next step as its angular velocity: stepping it
+    /// with that is stepping it afresh, bit for bit (steering clamped or not, reversing, huge and non-finite).
+    #[test]
+    fn a_propagated_state_steps_on_its_angular_velocity() {
+        let mut seed = 0xb1c7_u64;
+        let mut next = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        for k in 0..20_000 {
+            let mut state = [0.0; idx::SIZE];
+            state[idx::X] = next() * 1e6;
+            state[idx::Y] = next() * 1e6;
+            state[idx::HEADING] = next() * 7.0;
+            state[idx::VELOCITY_X] = [next() * 60.0, 1e300, f64::NAN, -0.0][k % 4];
+            state[idx::ACCELERATION_X] = next() * 8.0;
+            state[idx::STEERING_ANGLE] = next() * 2.5;
+            state[idx::ANGULAR_VELOCITY] = next();
+            let command = |r: f64| Command { accel_mps2: r * 10.0, steering_rate_radps: r * 3.0 };
+            let wheel_base = 2.5 + next().abs();
+            let made = propagate(&state, command(next()), wheel_base, SIM_STEP_S);
+            let c = command(next());
+            let fresh = propagate(&made, c, wheel_base, SIM_STEP_S);
+            let reused = propagate_propagated(&made, c, wheel_base, SIM_STEP_S);
+            assert_eq!(fresh.map(f64::to_bits), reused.map(f64::to_bits), "case {k}");
+        }
+    }
 
     #[test]
     fn step_constant_is_nuplan_time_point() {

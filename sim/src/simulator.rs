@@ -3,7 +3,7 @@
 //! State 0 is the initial ego state; for i = 1 … 40 the tracker's command from state i−1 is propagated by the
 //! bicycle model over [`SIM_STEP_S`](crate::bicycle::SIM_STEP_S) while the tracker itself discretises at 0.1 s.
 
-use crate::bicycle::{propagate, SIM_STEP_S};
+use crate::bicycle::{propagate, propagate_propagated, SIM_STEP_S};
 use crate::lqr::{LqrParams, LqrTracker};
 use crate::state::{idx, EgoState, StateRow};
 use crate::NUM_STATES;
@@ -57,7 +57,13 @@ fn run(ego: &EgoState, tracker: &LqrTracker, reference_len: usize, ego_wheel_bas
     for i in 1..n {
         let prev = states[i - 1];
         let cmd = tracker.command(i - 1, &prev);
-        states.push(propagate(&prev, cmd, ego_wheel_base_m, SIM_STEP_S));
+        // State 0 is the ego's (its angular velocity is measured); every later one is the model's.
+        let next = if i == 1 {
+            propagate(&prev, cmd, ego_wheel_base_m, SIM_STEP_S)
+        } else {
+            propagate_propagated(&prev, cmd, ego_wheel_base_m, SIM_STEP_S)
+        };
+        states.push(next);
     }
     states
 }
