@@ -565,6 +565,9 @@ impl RawAgents {
                 format!("{} frames at {dt} s; need exactly {expected} (t = 0 … 5 s)", frames.len()),
             ));
         }
+        // The last frame whose ids were found unique: a frame listing the same ids in the same order (the usual
+        // case) is unique too, without the sort.
+        let mut unique_ids: Option<&[AgentBox]> = None;
         for (i, frame) in frames.iter().enumerate() {
             if frame.len() > crate::limits::MAX_AGENTS_PER_FRAME {
                 return Err(FormatError::new(
@@ -586,14 +589,23 @@ impl RawAgents {
             // Ids unique in the frame: sorted, a repeat sits next to its twin; only then is the first repeat in
             // frame order looked for. Errors come in frame order as one pass would give them: box j's values, then
             // whether box j repeats an earlier id.
-            let mut ids: Vec<&str> = frame.iter().map(|b| b.id.as_str()).collect();
-            ids.sort_unstable();
-            let first_repeat = if ids.windows(2).any(|w| w[0] == w[1]) {
-                let mut seen = std::collections::HashSet::new();
-                frame.iter().position(|b| !seen.insert(b.id.as_str()))
-            } else {
+            let same_ids =
+                unique_ids.is_some_and(|u| u.len() == frame.len() && u.iter().zip(frame).all(|(a, b)| a.id == b.id));
+            let first_repeat = if same_ids {
                 None
+            } else {
+                let mut ids: Vec<&str> = frame.iter().map(|b| b.id.as_str()).collect();
+                ids.sort_unstable();
+                if ids.windows(2).any(|w| w[0] == w[1]) {
+                    let mut seen = std::collections::HashSet::new();
+                    frame.iter().position(|b| !seen.insert(b.id.as_str()))
+                } else {
+                    None
+                }
             };
+            if first_repeat.is_none() {
+                unique_ids = Some(frame);
+            }
             for (j, b) in frame.iter().enumerate() {
                 check_box(|| field(j), b)?;
                 if first_repeat == Some(j) {
@@ -1065,5 +1077,17 @@ mod tests {
         assert_eq!(e.field, "agents.frames[0][1].id");
         let ok = with((0..40).map(|k| b(&format!("t{k}"), "1")).collect());
         assert_eq!(parse_scenario(ok.as_bytes()).unwrap().agents.frames[0].len(), 40);
+        // A later frame is checked on its own, whether or not it lists an earlier frame's ids.
+        let two = |f0: &[&str], f1: &[&str]| {
+            let frame = |ids: &[&str]| ids.iter().map(|id| b(id, "1")).collect::<Vec<_>>().join(",");
+            MINIMAL.replacen("[[],[],", &format!("[[{}],[{}],", frame(f0), frame(f1)), 1)
+        };
+        for f1 in [&["a", "b"][..], &["b", "a"], &["a"], &["a", "b", "c"]] {
+            assert!(parse_scenario(two(&["a", "b"], f1).as_bytes()).is_ok(), "{f1:?}");
+        }
+        for (f1, j) in [(&["a", "a"][..], 1), (&["b", "b"], 1), (&["a", "b", "a"], 2)] {
+            let e = parse_scenario(two(&["a", "b"], f1).as_bytes()).unwrap_err();
+            assert_eq!(e.field, format!("agents.frames[1][{j}].id"), "{f1:?}");
+        }
     }
 }
