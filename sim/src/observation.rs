@@ -64,8 +64,8 @@ pub struct Observation {
     pub tracks: Vec<Track>,
     /// Per frame, its boxes in order: `(track, shape, bound)`.
     frames: Vec<Vec<Slot>>,
-    /// Boxes given built ([`Observation::new`]).
-    built: Vec<ObservedBox>,
+    /// Boxes given built ([`Observation::new`]), as given: frame by frame.
+    built: Vec<Vec<ObservedBox>>,
     /// Boxes built on first use; boxes of a track with the same inputs in consecutive frames share one.
     lazy: Vec<LazyBox>,
     /// Each track's bounding box over all frames and its box in each frame ([`Observation::box_query`]), built
@@ -73,7 +73,8 @@ pub struct Observation {
     tracks_index: BuiltAfter<Option<TrackIndex>>,
 }
 
-/// One box of a frame: its track, its box (`built[shape]`, or `lazy[shape]` when `lazy`) and a bounding box that
+/// One box of box `i` of frame `f`: its track, its box (`built[f][shape]`, or `lazy[shape]` when `lazy`) and a
+/// bounding box that
 /// holds the box's.
 #[derive(Clone, Copy, Debug)]
 struct Slot {
@@ -128,17 +129,18 @@ impl BoxInputs {
     }
 }
 
-/// A box built on first use from its inputs.
+/// A box built on first use from its inputs (on the heap: most boxes are never built, and the list of the
+/// unbuilt ones stays small).
 #[derive(Clone, Debug)]
 struct LazyBox {
     inputs: BoxInputs,
-    built: OnceLock<ObservedBox>,
+    built: OnceLock<Box<ObservedBox>>,
 }
 
 impl LazyBox {
     #[inline]
     fn get(&self) -> &ObservedBox {
-        self.built.get_or_init(|| self.inputs.build())
+        self.built.get_or_init(|| Box::new(self.inputs.build()))
     }
 }
 
@@ -301,18 +303,16 @@ impl BoxQuery<'_> {
                             let i = index.box_of[slot];
                             if i != u32::MAX
                                 && index.slot_bound[slot].intersects(query)
-                                && obs.shape(&boxes[i as usize]).aabb.intersects(query)
+                                && obs.shape(f, &boxes[i as usize]).aabb.intersects(query)
                             {
                                 near.push(i as usize);
                             }
                         }
                         near[first..].sort_unstable();
                     }
-                    _ => {
-                        near.extend((0..boxes.len()).filter(|&i| {
-                            boxes[i].bound.intersects(query) && obs.shape(&boxes[i]).aabb.intersects(query)
-                        }))
-                    }
+                    _ => near.extend((0..boxes.len()).filter(|&i| {
+                        boxes[i].bound.intersects(query) && obs.shape(f, &boxes[i]).aabb.intersects(query)
+                    })),
                 }
             }
         }
@@ -323,21 +323,15 @@ impl BoxQuery<'_> {
 impl Observation {
     /// An observation of these tracks and frames of built boxes.
     pub fn new(tracks: Vec<Track>, frames: Vec<Vec<ObservedBox>>) -> Observation {
-        let mut built = Vec::with_capacity(frames.iter().map(Vec::len).sum());
-        let frames = frames
-            .into_iter()
+        let slots = frames
+            .iter()
             .map(|frame| {
-                frame
-                    .into_iter()
-                    .map(|b| {
-                        let slot = Slot { track: b.track, shape: built.len(), lazy: false, bound: b.aabb };
-                        built.push(b);
-                        slot
-                    })
-                    .collect()
+                let slot =
+                    |(i, b): (usize, &ObservedBox)| Slot { track: b.track, shape: i, lazy: false, bound: b.aabb };
+                frame.iter().enumerate().map(slot).collect()
             })
             .collect();
-        Observation { tracks, frames, built, lazy: Vec::new(), tracks_index: BuiltAfter::default() }
+        Observation { tracks, frames: slots, built: frames, lazy: Vec::new(), tracks_index: BuiltAfter::default() }
     }
 
     /// Number of frames.
@@ -353,12 +347,12 @@ impl Observation {
     /// Box `i` of frame `f`, built on first use; `None` past the frame's boxes.
     #[inline]
     pub fn get(&self, f: usize, i: usize) -> Option<&ObservedBox> {
-        self.frames.get(f).and_then(|frame| frame.get(i)).map(|b| self.shape(b))
+        self.frames.get(f).and_then(|frame| frame.get(i)).map(|b| self.shape(f, b))
     }
 
     /// The boxes of frame `f` in order (none past the last frame), each built on first use.
     pub fn frame(&self, f: usize) -> impl ExactSizeIterator<Item = &ObservedBox> + '_ {
-        self.frames.get(f).map_or(&[][..], Vec::as_slice).iter().map(move |b| self.shape(b))
+        self.frames.get(f).map_or(&[][..], Vec::as_slice).iter().map(move |b| self.shape(f, b))
     }
 
     /// The track of box `i` of frame `f` (without building the box).
@@ -366,20 +360,13 @@ impl Observation {
         self.frames.get(f).and_then(|frame| frame.get(i)).map(|b| b.track)
     }
 
-    /// Every box of every frame built (boxes are built on first use; this builds the rest, e.g. before timing).
-    pub fn build_all(&self) {
-        for l in &self.lazy {
-            l.get();
-        }
-    }
-
     #[inline]
-    fn shape(&self, b: &Slot) -> &ObservedBox {
+    fn shape(&self, f: usize, b: &Slot) -> &ObservedBox {
         // Slots index their observation's boxes: both are made together and never changed.
         if b.lazy {
             self.lazy[b.shape].get()
         } else {
-            &self.built[b.shape]
+            &self.built[f][b.shape]
         }
     }
 
