@@ -71,6 +71,8 @@ pub struct Observation {
     /// Each track's bounding box over all frames and its box in each frame ([`Observation::box_query`]), built
     /// once the observation has served a few rollouts.
     tracks_index: BuiltAfter<Option<TrackIndex>>,
+    /// The same of the boxes themselves ([`HOT_AFTER_QUERIES`]).
+    exact_index: BuiltAfter<Option<TrackIndex>>,
 }
 
 /// One box of box `i` of frame `f`: its track, its box (`built[f][shape]`, or `lazy[shape]` when `lazy`) and a
@@ -179,14 +181,18 @@ impl LazyFrames {
             built: Vec::new(),
             lazy: self.lazy,
             tracks_index: BuiltAfter::default(),
+            exact_index: BuiltAfter::default(),
         }
     }
 }
 
 /// Queries (two per rollout: NC and TTC) answered by scanning before the track index is built.
 pub const INDEX_AFTER_QUERIES: usize = 4;
-/// Most frame × track slots of the index (36 bytes each: 19 MB); an observation with more is scanned in full.
-const MAX_INDEX_SLOTS: usize = 1 << 19;
+/// Queries answered before the index of the boxes themselves replaces the index of their bounds: it builds every
+/// box, which pays once a scene serves dozens of rollouts (a vocabulary), not a few.
+pub const HOT_AFTER_QUERIES: usize = 64;
+/// Most frame × track slots of an index (36 bytes each: 9.4 MB); an observation with more is scanned in full.
+const MAX_INDEX_SLOTS: usize = 1 << 18;
 /// Most candidate tracks a query keeps as a list; more, and every frame is scanned in full.
 const MAX_CANDIDATE_TRACKS: usize = 64;
 
@@ -194,24 +200,27 @@ const MAX_CANDIDATE_TRACKS: usize = 64;
 const CHUNK_FRAMES: usize = 8;
 
 /// Per track: a box holding all its boxes, and one holding its boxes in each chunk of [`CHUNK_FRAMES`] frames; per
-/// frame and track: the index of the track's box, if any, and its bound. Made of the boxes' bounds (which hold
-/// their bounding boxes), so building the index builds no box.
+/// frame and track: the index of the track's box, if any, and a box holding it. Made of the boxes' bounds (which
+/// hold their bounding boxes), so that building it builds no box, or, for a hot observation, of the boxes'
+/// bounding boxes themselves (every box built).
 #[derive(Clone, Debug, Default)]
 pub struct TrackIndex {
+    /// Whether the boxes below are the boxes' bounding boxes (else their bounds).
+    exact: bool,
     track_aabb: Vec<Aabb>,
     /// `chunk_aabb[chunk * tracks + track]`: the bounding box of the track's boxes in frames
     /// `chunk * CHUNK_FRAMES ..` (inverted, meeting nothing, when it has none there).
     chunk_aabb: Vec<Aabb>,
     /// `box_of[frame * tracks + track]`, `u32::MAX` when the track has no box in the frame (or several).
     box_of: Vec<u32>,
-    /// `slot_bound[frame * tracks + track]`: the bound of that box.
-    slot_bound: Vec<Aabb>,
+    /// `slot_aabb[frame * tracks + track]`: that box's bounding box (or bound).
+    slot_aabb: Vec<Aabb>,
     /// Frames where some track has several boxes: scanned in full.
     irregular_frame: Vec<bool>,
 }
 
 impl TrackIndex {
-    fn build(obs: &Observation) -> TrackIndex {
+    fn build(obs: &Observation, exact: bool) -> TrackIndex {
         let t = obs.tracks.len();
         let empty = Aabb {
             min: Point::new(f64::INFINITY, f64::INFINITY),
@@ -220,11 +229,11 @@ impl TrackIndex {
         let mut track_aabb = vec![empty; t];
         let mut chunk_aabb = vec![empty; obs.frames.len().div_ceil(CHUNK_FRAMES) * t];
         let mut box_of = vec![u32::MAX; obs.frames.len() * t];
-        let mut slot_bound = vec![empty; obs.frames.len() * t];
+        let mut slot_aabb = vec![empty; obs.frames.len() * t];
         let mut irregular_frame = vec![false; obs.frames.len()];
         for (f, frame) in obs.frames.iter().enumerate() {
             for (i, b) in frame.iter().enumerate() {
-                let aabb = b.bound;
+                let aabb = if exact { obs.shape(f, b).aabb } else { b.bound };
                 if b.track >= t {
                     irregular_frame[f] = true;
                     continue;
@@ -237,10 +246,10 @@ impl TrackIndex {
                     irregular_frame[f] = true;
                 }
                 *slot = i as u32;
-                slot_bound[f * t + b.track] = aabb;
+                slot_aabb[f * t + b.track] = aabb;
             }
         }
-        TrackIndex { track_aabb, chunk_aabb, box_of, slot_bound, irregular_frame }
+        TrackIndex { exact, track_aabb, chunk_aabb, box_of, slot_aabb, irregular_frame }
     }
 }
 
@@ -302,8 +311,8 @@ impl BoxQuery<'_> {
                             let slot = f * t + k as usize;
                             let i = index.box_of[slot];
                             if i != u32::MAX
-                                && index.slot_bound[slot].intersects(query)
-                                && obs.shape(f, &boxes[i as usize]).aabb.intersects(query)
+                                && index.slot_aabb[slot].intersects(query)
+                                && (index.exact || obs.shape(f, &boxes[i as usize]).aabb.intersects(query))
                             {
                                 near.push(i as usize);
                             }
@@ -331,7 +340,14 @@ impl Observation {
                 frame.iter().enumerate().map(slot).collect()
             })
             .collect();
-        Observation { tracks, frames: slots, built: frames, lazy: Vec::new(), tracks_index: BuiltAfter::default() }
+        Observation {
+            tracks,
+            frames: slots,
+            built: frames,
+            lazy: Vec::new(),
+            tracks_index: BuiltAfter::default(),
+            exact_index: BuiltAfter::default(),
+        }
     }
 
     /// Number of frames.
@@ -372,13 +388,16 @@ impl Observation {
 
     /// The box search of one metric of one rollout whose every query box lies inside `sweep` (see
     /// [`BoxQuery::boxes_meeting_each`]). Once the observation has answered [`INDEX_AFTER_QUERIES`] such requests, it
-    /// keeps only the tracks whose boxes ever meet `sweep`, and a query visits those tracks' boxes alone.
+    /// keeps only the tracks whose boxes ever meet `sweep`, and a query visits those tracks' boxes alone; after
+    /// [`HOT_AFTER_QUERIES`], with every box built.
     pub fn box_query(&self, sweep: &Aabb) -> BoxQuery<'_> {
         // An observation too large for the index (frames × tracks above MAX_INDEX_SLOTS) is always scanned.
-        let build = || {
-            (self.frames.len().saturating_mul(self.tracks.len()) <= MAX_INDEX_SLOTS).then(|| TrackIndex::build(self))
-        };
-        let index = self.tracks_index.get_after(INDEX_AFTER_QUERIES, build).and_then(Option::as_ref);
+        let small = self.frames.len().saturating_mul(self.tracks.len()) <= MAX_INDEX_SLOTS;
+        let exact = self.exact_index.get_after(HOT_AFTER_QUERIES, || small.then(|| TrackIndex::build(self, true)));
+        let index = exact.and_then(Option::as_ref).or_else(|| {
+            let build = || small.then(|| TrackIndex::build(self, false));
+            self.tracks_index.get_after(INDEX_AFTER_QUERIES, build).and_then(Option::as_ref)
+        });
         let candidates = index.and_then(|index| {
             let tracks: Vec<u32> = (0..index.track_aabb.len() as u32)
                 .filter(|&c| index.track_aabb[c as usize].intersects(sweep))
