@@ -213,7 +213,8 @@ pub struct TrackIndex {
     chunk_aabb: Vec<Aabb>,
     /// `box_of[frame * tracks + track]`, `u32::MAX` when the track has no box in the frame (or several).
     box_of: Vec<u32>,
-    /// `slot_aabb[frame * tracks + track]`: that box's bounding box (or bound).
+    /// Exact only: `slot_aabb[frame * tracks + track]`, that box's bounding box (the index of bounds reads the
+    /// slots' own bounds, and so holds no more than the observation does).
     slot_aabb: Vec<Aabb>,
     /// Frames where some track has several boxes: scanned in full.
     irregular_frame: Vec<bool>,
@@ -229,7 +230,7 @@ impl TrackIndex {
         let mut track_aabb = vec![empty; t];
         let mut chunk_aabb = vec![empty; obs.frames.len().div_ceil(CHUNK_FRAMES) * t];
         let mut box_of = vec![u32::MAX; obs.frames.len() * t];
-        let mut slot_aabb = vec![empty; obs.frames.len() * t];
+        let mut slot_aabb = if exact { vec![empty; obs.frames.len() * t] } else { Vec::new() };
         let mut irregular_frame = vec![false; obs.frames.len()];
         for (f, frame) in obs.frames.iter().enumerate() {
             for (i, b) in frame.iter().enumerate() {
@@ -246,7 +247,9 @@ impl TrackIndex {
                     irregular_frame[f] = true;
                 }
                 *slot = i as u32;
-                slot_aabb[f * t + b.track] = aabb;
+                if exact {
+                    slot_aabb[f * t + b.track] = aabb;
+                }
             }
         }
         TrackIndex { exact, track_aabb, chunk_aabb, box_of, slot_aabb, irregular_frame }
@@ -310,10 +313,14 @@ impl BoxQuery<'_> {
                         for &k in &chunk_tracks[..kept] {
                             let slot = f * t + k as usize;
                             let i = index.box_of[slot];
-                            if i != u32::MAX
-                                && index.slot_aabb[slot].intersects(query)
-                                && (index.exact || obs.shape(f, &boxes[i as usize]).aabb.intersects(query))
-                            {
+                            let meets = i != u32::MAX
+                                && if index.exact {
+                                    index.slot_aabb[slot].intersects(query)
+                                } else {
+                                    let b = &boxes[i as usize];
+                                    b.bound.intersects(query) && obs.shape(f, b).aabb.intersects(query)
+                                };
+                            if meets {
                                 near.push(i as usize);
                             }
                         }
