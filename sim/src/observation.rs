@@ -11,7 +11,8 @@
 //! holds it for sure (its centre ± half its length plus half its width, padded for rounding), and the box searches
 //! test the bound before they build the box, so only the boxes near some rollout are ever built — a few of a
 //! scene's hundreds. A box is a function of what it is built from, so which query builds it (and on which thread)
-//! never changes a number; boxes of a track that stands still share one build.
+//! never changes a number; boxes of a track that stands still share one build. An observation that serves dozens
+//! of rollouts (a vocabulary) builds them all once, for an index of the boxes themselves ([`HOT_AFTER_QUERIES`]).
 
 use std::collections::HashMap;
 use std::sync::OnceLock;
@@ -75,7 +76,7 @@ pub struct Observation {
     exact_index: BuiltAfter<Option<TrackIndex>>,
 }
 
-/// One box of box `i` of frame `f`: its track, its box (`built[f][shape]`, or `lazy[shape]` when `lazy`) and a
+/// Box `i` of frame `f`: its track, the box itself (`built[f][shape]`, or `lazy[shape]` when `lazy`) and a
 /// bounding box that
 /// holds the box's.
 #[derive(Clone, Copy, Debug)]
