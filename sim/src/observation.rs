@@ -77,8 +77,7 @@ pub struct Observation {
 }
 
 /// Box `i` of frame `f`: its track, the box itself (`built[f][shape]`, or `lazy[shape]` when `lazy`) and a
-/// bounding box that
-/// holds the box's.
+/// bounding box that holds the box's.
 #[derive(Clone, Copy, Debug)]
 struct Slot {
     track: usize,
