@@ -89,11 +89,8 @@ mod tests {
     /// with that is stepping it afresh, bit for bit (steering clamped or not, reversing, huge and non-finite).
     #[test]
     fn a_propagated_state_steps_on_its_angular_velocity() {
-        let mut seed = 0xb1c7_u64;
-        let mut next = || {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-        };
+        let mut rng = crate::rng::SplitMix64::new(0xb1c7_u64);
+        let mut next = || rng.next_f64() - 0.5;
         for k in 0..20_000 {
             let mut state = [0.0; idx::SIZE];
             state[idx::X] = next() * 1e6;

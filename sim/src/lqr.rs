@@ -947,11 +947,8 @@ mod tests {
 
     #[test]
     fn the_jerk_penalty_over_nonzero_entries_is_the_whole_sum() {
-        let mut seed = 5u64;
-        let mut next = || {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-        };
+        let mut rng = crate::rng::SplitMix64::new(5u64);
+        let mut next = || rng.next_f64() - 0.5;
         for m in [1, 2, 3, 7, 39, 40, 41] {
             let gram = jerk_gram(m);
             assert!(jerk_gram_nonzero(m).len() <= 2 * m);

@@ -609,11 +609,8 @@ mod tests {
     /// centroid, at UTM-sized and at the largest coordinates a scene may have.
     #[test]
     fn lazily_built_boxes_are_the_eager_ones_inside_their_bounds() {
-        let mut seed = 7u64;
-        let mut next = || {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            (seed >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rng = crate::rng::SplitMix64::new(7u64);
+        let mut next = || rng.next_f64();
         for k in 0..20_000 {
             let scale = [1.0, 1e6, 1e9][k % 3];
             let inputs = BoxInputs {
