@@ -522,11 +522,12 @@ impl Observation {
         let mut out = LazyFrames::new(order.len());
         // Room for every box (fewer are made when standing objects share one), so the list is filled without
         // regrowing.
+        // Each track's first and last keyframe times.
+        let spans: Vec<(f64, f64)> = order.iter().map(|s| (s.rows[0][0], s.rows[s.rows.len() - 1][0])).collect();
         let query_times = || (0..NUM_OBSERVATION_FRAMES).map(|i| i as f64 * 0.1);
-        let most: usize = order
+        let most: usize = spans
             .iter()
-            .map(|s| {
-                let (start, end) = (s.rows[0][0], s.rows[s.rows.len() - 1][0]);
+            .map(|&(start, end)| {
                 if start == end {
                     1 // the same box in every frame
                 } else {
@@ -541,8 +542,7 @@ impl Observation {
             let mut boxes = Vec::with_capacity(order.len());
             for (ti, s) in order.iter().enumerate() {
                 let first = s.first;
-                let start = s.rows[0][0];
-                let end = s.rows[s.rows.len() - 1][0];
+                let (start, end) = spans[ti];
                 // A track seen once keeps its box as given; an interpolated heading is normalised when built.
                 let (x, y, heading, normalize, velocity) = if start == end {
                     (first.x, first.y, first.heading, false, velocity_of(first))
