@@ -13,7 +13,7 @@
 //!   expansion) ends the path;
 //! * the centerline concatenates whole discrete baselines, so the shared endpoint of consecutive lanes appears twice.
 
-use std::collections::{HashMap, HashSet};
+use foldhash::{HashMap, HashMapExt, HashSet, HashSetExt};
 
 use crate::angle::normalize_angle;
 use crate::geometry::{Point, Polygon, Quad};

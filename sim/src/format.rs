@@ -597,7 +597,7 @@ impl RawAgents {
                 let mut ids: Vec<&str> = frame.iter().map(|b| b.id.as_str()).collect();
                 ids.sort_unstable();
                 if ids.windows(2).any(|w| w[0] == w[1]) {
-                    let mut seen = std::collections::HashSet::new();
+                    let mut seen = foldhash::HashSet::default();
                     frame.iter().position(|b| !seen.insert(b.id.as_str()))
                 } else {
                     None
@@ -849,7 +849,7 @@ impl RawScenario {
             if self.trajectory.is_some() {
                 return Err(FormatError::new("trajectory", "the native format names its trajectories in `candidates`"));
             }
-            let mut names = std::collections::HashSet::new();
+            let mut names = foldhash::HashSet::default();
             for (i, c) in self.candidates.unwrap_or_default().into_iter().enumerate() {
                 let f = format!("candidates[{i}]");
                 let name =

@@ -4,7 +4,7 @@
 //! Object order is input order everywhere (lanes within a roadblock, objects within a layer); graph edges are
 //! derived from lane `outgoing` lists: roadblock A → B when some lane of A has an outgoing lane in B.
 
-use std::collections::HashMap;
+use foldhash::{HashMap, HashMapExt};
 use std::sync::OnceLock;
 
 use crate::geometry::{Point, Polygon, Polyline};
@@ -143,9 +143,11 @@ impl Map {
         carparks: Vec<Area>,
         route_roadblock_ids: Vec<String>,
     ) -> Result<Map, MapError> {
-        let mut roadblock_by_id = HashMap::new();
-        let mut lane_by_id = HashMap::new();
-        let mut all_ids: HashMap<&str, ()> = HashMap::new();
+        let lanes: usize = roadblocks.iter().map(|rb| rb.lanes.len()).sum();
+        let mut roadblock_by_id = HashMap::with_capacity(roadblocks.len());
+        let mut lane_by_id = HashMap::with_capacity(lanes);
+        let mut all_ids: HashMap<&str, ()> =
+            HashMap::with_capacity(roadblocks.len() + lanes + intersections.len() + carparks.len());
         for (ri, rb) in roadblocks.iter().enumerate() {
             if all_ids.insert(rb.id.as_str(), ()).is_some() {
                 return Err(MapError::DuplicateId { field: format!("map.roadblocks[{ri}].id"), id: rb.id.clone() });

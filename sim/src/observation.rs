@@ -14,7 +14,7 @@
 //! never changes a number; boxes of a track that stands still share one build. An observation that serves dozens
 //! of rollouts (a vocabulary) builds them all once, for an index of the boxes themselves ([`HOT_AFTER_QUERIES`]).
 
-use std::collections::HashMap;
+use foldhash::{HashMap, HashMapExt};
 use std::sync::OnceLock;
 
 use crate::angle::{normalize_angle, unwrap};

@@ -18,7 +18,7 @@
 //! * Fix 3 (loop removal) only looks at roadblock *connectors* and truncates the route at the first connector whose
 //!   polygon overlaps an earlier route connector by more than 1 m².
 
-use std::collections::{HashMap, HashSet};
+use foldhash::{HashMap, HashMapExt, HashSet, HashSetExt};
 
 use crate::angle::normalize_angle;
 use crate::geometry::{next_index, Aabb, Point, Polygon};
