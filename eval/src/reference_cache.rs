@@ -9,6 +9,7 @@
 //! Entries are written atomically; a corrupt entry is ignored and rewritten. The same folder holds the
 //! prepared-scene cache ([`crate::scene_cache`], `DIR/scenes/`), which also stores each scene's key.
 
+use std::borrow::Cow;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
@@ -51,8 +52,53 @@ impl CachedReference {
         let dac_ok = [0.0, 1.0].contains(&self.dac);
         let weighted_ok = self.weighted_progress_m.to_bits() == (self.raw_progress_m * (self.nc * self.dac)).to_bits();
         let traj = &self.pdm_closed_trajectory_10hz;
-        let traj_ok = traj.len() <= 1000 && traj.iter().flatten().all(|v| v.is_finite());
+        let traj_ok = traj.len() <= MAX_CACHED_POSES && traj.iter().flatten().all(|v| v.is_finite());
         raw_ok && nc_ok && dac_ok && weighted_ok && traj_ok
+    }
+}
+
+/// Most poses a stored PDM-Closed trajectory may list.
+pub const MAX_CACHED_POSES: usize = 1000;
+
+/// What a cache hit reads of an entry ([`ReferenceCache::get`]): [`CachedReference`]'s fields, the trajectory
+/// counted, not parsed.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Hit<'a> {
+    #[serde(borrow)]
+    schema: Cow<'a, str>,
+    #[serde(borrow)]
+    s2sim_version: Cow<'a, str>,
+    #[serde(borrow)]
+    key: Cow<'a, str>,
+    token: String,
+    weighted_progress_m: f64,
+    raw_progress_m: f64,
+    nc: f64,
+    dac: f64,
+    pdm_closed_trajectory_10hz: SkippedList,
+}
+
+/// A JSON list whose items are skipped (JSON's syntax still checked), and their count.
+struct SkippedList(usize);
+
+impl<'de> Deserialize<'de> for SkippedList {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl<'de> serde::de::Visitor<'de> for V {
+            type Value = SkippedList;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a list")
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> Result<SkippedList, A::Error> {
+                let mut n = 0;
+                while seq.next_element::<serde::de::IgnoredAny>()?.is_some() {
+                    n += 1;
+                }
+                Ok(SkippedList(n))
+            }
+        }
+        d.deserialize_seq(V)
     }
 }
 
@@ -190,13 +236,28 @@ impl ReferenceCache {
         self.dir.join(format!("{key}.json"))
     }
 
-    /// The entry for `key`, if present and well-formed for this s2sim version.
+    /// The entry for `key`, if present and well-formed for this s2sim version. The PDM-Closed trajectory is
+    /// written for inspection and not read back: a hit checks that it is a list of at most
+    /// [`MAX_CACHED_POSES`] items and skips its numbers (most of the entry's bytes, and nothing the scorer uses),
+    /// so the entry returned holds none.
     pub fn get(&self, key: &str) -> Option<CachedReference> {
         let bytes = sim::limits::read_file(&self.path(key)).ok()?;
-        let entry: CachedReference = serde_json::from_slice(&bytes).ok()?;
+        let hit: Hit = serde_json::from_slice(&bytes).ok()?;
+        let entry = CachedReference {
+            schema: hit.schema.into_owned(),
+            s2sim_version: hit.s2sim_version.into_owned(),
+            key: hit.key.into_owned(),
+            token: hit.token,
+            weighted_progress_m: hit.weighted_progress_m,
+            raw_progress_m: hit.raw_progress_m,
+            nc: hit.nc,
+            dac: hit.dac,
+            pdm_closed_trajectory_10hz: Vec::new(),
+        };
         (entry.schema == CACHE_SCHEMA
             && entry.key == key
             && entry.s2sim_version == env!("CARGO_PKG_VERSION")
+            && hit.pdm_closed_trajectory_10hz.0 <= MAX_CACHED_POSES
             && entry.plausible())
         .then_some(entry)
     }
@@ -208,5 +269,54 @@ impl ReferenceCache {
         }
         let text = serde_json::to_vec_pretty(entry).map_err(std::io::Error::other)?;
         crate::report::write_atomic(&self.path(&entry.key), &text)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn entry(key: &str) -> CachedReference {
+        CachedReference {
+            schema: CACHE_SCHEMA.into(),
+            s2sim_version: env!("CARGO_PKG_VERSION").into(),
+            key: key.into(),
+            token: "t\u{e9}\"".into(),
+            weighted_progress_m: 12.5 * 0.5,
+            raw_progress_m: 12.5,
+            nc: 0.5,
+            dac: 1.0,
+            pdm_closed_trajectory_10hz: (0..51).map(|i| [664_000.0 + i as f64 * 0.37, 3.9e6, 0.1]).collect(),
+        }
+    }
+
+    /// A hit gives back every field but the trajectory; an entry is refused when its trajectory is not a list
+    /// or lists too many items, whatever the items are.
+    #[test]
+    fn a_hit_reads_the_scores_and_counts_the_trajectory() {
+        let dir = std::env::temp_dir().join(format!("s2sim-refcache-{}", std::process::id()));
+        let cache = ReferenceCache::open(&dir).unwrap();
+        let e = entry("k1");
+        cache.put(&e).unwrap();
+        let got = cache.get("k1").unwrap();
+        assert_eq!(got, CachedReference { pdm_closed_trajectory_10hz: Vec::new(), ..e.clone() });
+        assert!(cache.get("k2").is_none());
+        let path = dir.join("k1.json");
+        let mut v: serde_json::Value = serde_json::to_value(&e).unwrap();
+        for (traj, hit) in [
+            (serde_json::json!([]), true),
+            (serde_json::json!([[1, 2, 3], "x", {"a": [1]}]), true),
+            (serde_json::json!(vec![0; MAX_CACHED_POSES]), true),
+            (serde_json::json!(vec![0; MAX_CACHED_POSES + 1]), false),
+            (serde_json::json!("[]"), false),
+            (serde_json::json!(null), false),
+        ] {
+            v["pdm_closed_trajectory_10hz"] = traj.clone();
+            std::fs::write(&path, serde_json::to_vec(&v).unwrap()).unwrap();
+            assert_eq!(cache.get("k1").is_some(), hit, "{traj}");
+        }
+        std::fs::write(&path, b"{\"schema\": ").unwrap();
+        assert!(cache.get("k1").is_none());
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }
