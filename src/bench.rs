@@ -10,7 +10,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{bail, Context};
-use scorer::score_rollout;
+use scorer::score_simulated;
 use sim::prepare::prepare;
 
 use crate::evaluate::simulate_trajectory;
@@ -121,7 +121,7 @@ pub fn run_bench(opts: &BenchOptions) -> anyhow::Result<String> {
         let t = Instant::now();
         for s in &scenarios {
             for c in &s.candidates {
-                checksum += simulate_trajectory(s, &c.trajectory).1.len() as f64;
+                checksum += simulate_trajectory(s, &c.trajectory).1.states.len() as f64;
             }
         }
         sim_us.push(t.elapsed().as_secs_f64() * 1e6 / n_traj.max(1) as f64);
@@ -200,8 +200,8 @@ fn time_scene_candidates(s: &sim::scenario::Scenario, ctx: &scorer::SceneContext
     let mut checksum = 0.0;
     let t_scene = Instant::now();
     for c in &s.candidates {
-        let (_, states) = simulate_trajectory(s, &c.trajectory);
-        checksum += score_rollout(ctx, &states).raw_progress_m;
+        let (_, rollout) = simulate_trajectory(s, &c.trajectory);
+        checksum += score_simulated(ctx, &rollout).raw_progress_m;
     }
     let us = t_scene.elapsed().as_secs_f64() * 1e6;
     if !s.candidates.is_empty() {

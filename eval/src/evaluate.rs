@@ -1,10 +1,10 @@
 //! Scenario → rows: scene preparation, the EP reference, simulation of each candidate, scoring.
 
-use scorer::{score_against_reference, score_rollout, PdmScore, RolloutMetrics, SceneContext};
+use scorer::{score_against_reference, score_simulated, PdmScore, RolloutMetrics, SceneContext};
 use sim::interpolation::reference_states;
 use sim::prepare::{prepare, PreparedScene};
 use sim::scenario::{Reference, Scenario, Trajectory};
-use sim::simulator::simulate;
+use sim::simulator::{simulate_rollout, Rollout};
 use sim::state::StateRow;
 use sim::DT_S;
 
@@ -75,7 +75,7 @@ impl SceneEvaluation {
 }
 
 /// Simulates a trajectory from the scene's ego state: 41 reference states, then the tracker and bicycle model.
-pub fn simulate_trajectory(scenario: &Scenario, trajectory: &Trajectory) -> (Vec<StateRow>, Vec<StateRow>) {
+pub fn simulate_trajectory(scenario: &Scenario, trajectory: &Trajectory) -> (Vec<StateRow>, Rollout) {
     let refs = reference_states(&scenario.ego, trajectory);
     let sim = simulate_reference_states(scenario, &refs);
     (refs, sim)
@@ -86,10 +86,10 @@ pub fn simulate_trajectory(scenario: &Scenario, trajectory: &Trajectory) -> (Vec
 pub fn simulate_trajectories<'a>(
     scenario: &Scenario,
     trajectories: impl IntoIterator<Item = &'a Trajectory>,
-) -> Vec<(Vec<StateRow>, Vec<StateRow>)> {
+) -> Vec<(Vec<StateRow>, Rollout)> {
     let refs: Vec<Vec<StateRow>> = trajectories.into_iter().map(|t| reference_states(&scenario.ego, t)).collect();
     let views: Vec<&[StateRow]> = refs.iter().map(|r| &r[..]).collect();
-    let states = sim::simulator::simulate_many(
+    let states = sim::simulator::simulate_many_rollouts(
         &scenario.ego,
         &views,
         scenario.scoring_vehicle().wheel_base,
@@ -98,8 +98,8 @@ pub fn simulate_trajectories<'a>(
     refs.into_iter().zip(states).collect()
 }
 
-fn simulate_reference_states(scenario: &Scenario, refs: &[StateRow]) -> Vec<StateRow> {
-    simulate(&scenario.ego, refs, scenario.scoring_vehicle().wheel_base, scenario.vehicle.wheel_base)
+fn simulate_reference_states(scenario: &Scenario, refs: &[StateRow]) -> Rollout {
+    simulate_rollout(&scenario.ego, refs, scenario.scoring_vehicle().wheel_base, scenario.vehicle.wheel_base)
 }
 
 /// The scorer's view of a prepared scene.
@@ -144,12 +144,12 @@ pub fn compute_reference(
             entry: entry(*raw_progress_m, *raw_progress_m, 1.0, 1.0, Vec::new()),
         }),
         Reference::Poses(traj) => {
-            let (_, states) = simulate_trajectory(scenario, traj);
-            let m = score_rollout(ctx, &states);
+            let (_, rollout) = simulate_trajectory(scenario, traj);
+            let m = score_simulated(ctx, &rollout);
             Ok(SceneReference {
                 weighted_progress_m: m.weighted_progress_m(),
                 entry: entry(m.weighted_progress_m(), m.raw_progress_m, m.nc, m.dac, Vec::new()),
-                rollout: Some((states, m)),
+                rollout: Some((rollout.states, m)),
                 pdm_closed: None,
             })
         }
@@ -157,13 +157,13 @@ pub fn compute_reference(
             let pdm = planner::pdm_closed(scenario, prepared)
                 .map_err(|e| EvalError::scene(format!("PDM-Closed reference: {e}")))?;
             let refs = planner::reference_states_41(scenario, &pdm);
-            let states = simulate_reference_states(scenario, &refs);
-            let m = score_rollout(ctx, &states);
+            let rollout = simulate_reference_states(scenario, &refs);
+            let m = score_simulated(ctx, &rollout);
             let traj = pdm.trajectory_10hz.iter().map(|p| [p.x, p.y, p.heading]).collect();
             Ok(SceneReference {
                 weighted_progress_m: m.weighted_progress_m(),
                 entry: entry(m.weighted_progress_m(), m.raw_progress_m, m.nc, m.dac, traj),
-                rollout: Some((states, m)),
+                rollout: Some((rollout.states, m)),
                 pdm_closed: Some(pdm),
             })
         }
@@ -228,10 +228,11 @@ pub fn evaluate_scene_keyed(
         .candidates
         .iter()
         .zip(rollouts)
-        .map(|(c, (refs, states))| {
-            let metrics = score_rollout(&ctx, &states);
+        .map(|(c, (refs, rollout))| {
+            let metrics = score_simulated(&ctx, &rollout);
             let score = score_against_reference(reference.weighted_progress_m, &metrics);
-            CandidateRollout { name: c.name.clone(), reference_states: refs, simulated_states: states, metrics, score }
+            let simulated_states = rollout.states;
+            CandidateRollout { name: c.name.clone(), reference_states: refs, simulated_states, metrics, score }
         })
         .collect();
     Ok(SceneEvaluation { prepared, reference, candidates })

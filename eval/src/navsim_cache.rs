@@ -11,10 +11,10 @@ use std::path::{Path, PathBuf};
 
 use rayon::prelude::*;
 use scenarios::navsim::{list_cache, read_metric_cache, CacheListing, MetricCache};
-use scorer::{score_against_reference, score_rollout, PdmScore, RolloutMetrics, SceneContext};
+use scorer::{score_against_reference, score_simulated, PdmScore, RolloutMetrics, SceneContext};
 use sim::interpolation::{reference_states, InterpolatedTrajectory};
 use sim::scenario::Trajectory;
-use sim::simulator::simulate;
+use sim::simulator::simulate_rollout;
 use sim::state::StateRow;
 use sim::{VehicleParameters, DT_S};
 
@@ -52,13 +52,14 @@ pub fn evaluate_cache(cache: &MetricCache, trajectory: &Trajectory) -> CacheEval
         vehicle: pacifica,
         dt_s: DT_S,
     };
-    let sim = |refs: &[StateRow]| simulate(&cache.ego, refs, pacifica.wheel_base, cache.ego_vehicle.wheel_base);
+    let sim = |refs: &[StateRow]| simulate_rollout(&cache.ego, refs, pacifica.wheel_base, cache.ego_vehicle.wheel_base);
     let reference_states = pdm_closed_reference_states(cache);
-    let reference_simulated = sim(&reference_states);
-    let reference_metrics = score_rollout(&ctx, &reference_simulated);
+    let reference_rollout = sim(&reference_states);
+    let reference_metrics = score_simulated(&ctx, &reference_rollout);
     let candidate_states = reference_states_of(cache, trajectory);
-    let candidate_simulated = sim(&candidate_states);
-    let candidate_metrics = score_rollout(&ctx, &candidate_simulated);
+    let candidate_rollout = sim(&candidate_states);
+    let candidate_metrics = score_simulated(&ctx, &candidate_rollout);
+    let (reference_simulated, candidate_simulated) = (reference_rollout.states, candidate_rollout.states);
     let score = score_against_reference(reference_metrics.weighted_progress_m(), &candidate_metrics);
     CacheEvaluation {
         reference_states,

@@ -15,7 +15,7 @@ use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 
 use rayon::prelude::*;
-use scorer::{score_against_reference, score_rollout};
+use scorer::{score_against_reference, score_simulated};
 use sim::scenario::{Scenario, Trajectory};
 use sim::Pose2;
 
@@ -229,8 +229,8 @@ pub fn score_planned(
     // is its own either way, so the rows do not depend on the grouping or the thread count).
     let mut scores = vec![ProposalScore::INVALID; proposals.len()];
     scores.par_chunks_mut(4).zip(proposals.par_chunks(4)).for_each(|(rows, group)| {
-        for (row, (_, states)) in rows.iter_mut().zip(simulate_trajectories(scenario, group)) {
-            let m = score_rollout(&ctx, &states);
+        for (row, (_, rollout)) in rows.iter_mut().zip(simulate_trajectories(scenario, group)) {
+            let m = score_simulated(&ctx, &rollout);
             let s = score_against_reference(reference, &m);
             *row = ProposalScore {
                 nc: s.nc,

@@ -20,11 +20,15 @@ pub struct EgoBox {
 impl EgoBox {
     /// Centre = rear axle + `rear_axle_to_center` along the heading; corners ± half length / half width.
     pub fn from_state(state: &StateRow, vehicle: &VehicleParameters) -> EgoBox {
+        EgoBox::from_state_given(state, state[idx::HEADING].sin_cos(), vehicle)
+    }
+
+    /// [`EgoBox::from_state`] given `state[HEADING].sin_cos()` (the simulator's, [`sim::simulator::Rollout`]).
+    pub fn from_state_given(state: &StateRow, (s, c): (f64, f64), vehicle: &VehicleParameters) -> EgoBox {
         let h = state[idx::HEADING];
         let d = vehicle.rear_axle_to_center();
         let half_pi = std::f64::consts::FRAC_PI_2;
         // The same sines and cosines for the centre and the corners (Quad::from_center's), computed once.
-        let (s, c) = h.sin_cos();
         let (sl, cl) = (h + half_pi).sin_cos();
         // translate_lon_and_lat(rear_axle, h, d, 0): lat·cos(h + π/2) + lon·cos(h)
         let center = Point::new(state[idx::X] + (0.0 * cl + d * c), state[idx::Y] + (0.0 * sl + d * s));
@@ -42,6 +46,15 @@ impl EgoBox {
 /// The boxes of a whole rollout.
 pub fn ego_boxes(states: &[StateRow], vehicle: &VehicleParameters) -> Vec<EgoBox> {
     states.iter().map(|s| EgoBox::from_state(s, vehicle)).collect()
+}
+
+/// [`ego_boxes`] given each state's `heading.sin_cos()` (`heading_sin_cos[k]` for `states[k]`).
+pub fn ego_boxes_given(
+    states: &[StateRow],
+    heading_sin_cos: &[(f64, f64)],
+    vehicle: &VehicleParameters,
+) -> Vec<EgoBox> {
+    states.iter().zip(heading_sin_cos).map(|(s, &sc)| EgoBox::from_state_given(s, sc, vehicle)).collect()
 }
 
 #[cfg(test)]

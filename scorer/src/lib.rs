@@ -112,7 +112,22 @@ pub struct PdmScore {
 
 /// Scores one simulated rollout (41 states).
 pub fn score_rollout(ctx: &SceneContext, states: &[StateRow]) -> RolloutMetrics {
-    let boxes = ego_box::ego_boxes(states, &ctx.vehicle);
+    score_boxes(ctx, states, ego_box::ego_boxes(states, &ctx.vehicle))
+}
+
+/// [`score_rollout`] of a simulated rollout, whose heading sines and cosines the ego boxes take as they are (the
+/// same bits as computing them again).
+pub fn score_simulated(ctx: &SceneContext, rollout: &sim::simulator::Rollout) -> RolloutMetrics {
+    let states = &rollout.states;
+    let boxes = if rollout.heading_sin_cos.len() == states.len() {
+        ego_box::ego_boxes_given(states, &rollout.heading_sin_cos, &ctx.vehicle)
+    } else {
+        ego_box::ego_boxes(states, &ctx.vehicle)
+    };
+    score_boxes(ctx, states, boxes)
+}
+
+fn score_boxes(ctx: &SceneContext, states: &[StateRow], boxes: Vec<EgoBox>) -> RolloutMetrics {
     let grid = ctx.drivable_map.grid_for_rollout();
     let ego_areas = ego_area::ego_areas(&boxes, ctx.drivable_map, grid, ctx.on_route);
     let multiple_lanes = ego_area::MultipleLanes::new(ctx.drivable_map, grid);

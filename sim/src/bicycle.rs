@@ -35,14 +35,39 @@ pub struct Command {
 /// Propagates one state by `dt_s` under `command`; `wheel_base_m` is the ego vehicle's.
 pub fn propagate(state: &StateRow, command: Command, wheel_base_m: f64, dt_s: f64) -> StateRow {
     let heading_rate = state[idx::VELOCITY_X] * state[idx::STEERING_ANGLE].tan() / wheel_base_m;
-    propagate_at_heading_rate(state, command, wheel_base_m, dt_s, heading_rate)
+    propagate_at_heading_rate(state, command, wheel_base_m, dt_s, heading_rate, state[idx::HEADING].sin_cos())
+}
+
+/// [`propagate`] given `state[HEADING].sin_cos()` (the step's `cos`/`sin` of the old heading: a caller that needs
+/// them too computes them once).
+pub fn propagate_given(
+    state: &StateRow,
+    command: Command,
+    wheel_base_m: f64,
+    dt_s: f64,
+    heading_sin_cos: (f64, f64),
+) -> StateRow {
+    let heading_rate = state[idx::VELOCITY_X] * state[idx::STEERING_ANGLE].tan() / wheel_base_m;
+    propagate_at_heading_rate(state, command, wheel_base_m, dt_s, heading_rate, heading_sin_cos)
 }
 
 /// [`propagate`] of a state that [`propagate`] made with the same wheel base: the heading rate it needs,
 /// `v · tan(steering) / wheel base` of the state, is the state's angular velocity, which that step computed with
 /// the same operands in the same order (same bits, one `tan` fewer).
 pub fn propagate_propagated(state: &StateRow, command: Command, wheel_base_m: f64, dt_s: f64) -> StateRow {
-    propagate_at_heading_rate(state, command, wheel_base_m, dt_s, state[idx::ANGULAR_VELOCITY])
+    let sin_cos = state[idx::HEADING].sin_cos();
+    propagate_at_heading_rate(state, command, wheel_base_m, dt_s, state[idx::ANGULAR_VELOCITY], sin_cos)
+}
+
+/// [`propagate_propagated`] given `state[HEADING].sin_cos()` ([`propagate_given`]).
+pub fn propagate_propagated_given(
+    state: &StateRow,
+    command: Command,
+    wheel_base_m: f64,
+    dt_s: f64,
+    heading_sin_cos: (f64, f64),
+) -> StateRow {
+    propagate_at_heading_rate(state, command, wheel_base_m, dt_s, state[idx::ANGULAR_VELOCITY], heading_sin_cos)
 }
 
 fn propagate_at_heading_rate(
@@ -51,6 +76,7 @@ fn propagate_at_heading_rate(
     wheel_base_m: f64,
     dt_s: f64,
     heading_dot: f64,
+    (sin_h, cos_h): (f64, f64),
 ) -> StateRow {
     let accel = state[idx::ACCELERATION_X];
     let steering = state[idx::STEERING_ANGLE];
@@ -62,8 +88,9 @@ fn propagate_at_heading_rate(
     // Derivatives from the old speed, heading and steering angle with the filtered commands.
     let v = state[idx::VELOCITY_X];
     let h = state[idx::HEADING];
-    let x_dot = v * h.cos();
-    let y_dot = v * h.sin();
+    // `h.sin_cos()` is `(h.sin(), h.cos())`: the same calls, the same bits.
+    let x_dot = v * cos_h;
+    let y_dot = v * sin_h;
 
     let mut out = *state;
     out[idx::X] = state[idx::X] + x_dot * dt_s;

@@ -3,7 +3,7 @@
 //! State 0 is the initial ego state; for i = 1 … 40 the tracker's command from state i−1 is propagated by the
 //! bicycle model over [`SIM_STEP_S`](crate::bicycle::SIM_STEP_S) while the tracker itself discretises at 0.1 s.
 
-use crate::bicycle::{propagate, propagate_propagated, SIM_STEP_S};
+use crate::bicycle::{propagate_given, propagate_propagated_given, SIM_STEP_S};
 use crate::lqr::{LqrParams, LqrTracker};
 use crate::state::{idx, EgoState, StateRow};
 use crate::NUM_STATES;
@@ -16,6 +16,33 @@ pub fn simulate(
     tracker_wheel_base_m: f64,
     ego_wheel_base_m: f64,
 ) -> Vec<StateRow> {
+    simulate_rollout(ego, reference, tracker_wheel_base_m, ego_wheel_base_m).states
+}
+
+/// A simulated rollout: its states, and each state's `heading.sin_cos()`, which the bicycle model computes for
+/// every step and the scorer's ego boxes need again (same calls, same bits: computed once).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Rollout {
+    pub states: Vec<StateRow>,
+    /// `states[k][HEADING].sin_cos()` for every k.
+    pub heading_sin_cos: Vec<(f64, f64)>,
+}
+
+impl Rollout {
+    /// The rollout of `states`, their headings' sines and cosines computed.
+    pub fn of_states(states: Vec<StateRow>) -> Rollout {
+        let heading_sin_cos = states.iter().map(|s| s[idx::HEADING].sin_cos()).collect();
+        Rollout { states, heading_sin_cos }
+    }
+}
+
+/// [`simulate`], with the states' heading sines and cosines.
+pub fn simulate_rollout(
+    ego: &EgoState,
+    reference: &[StateRow],
+    tracker_wheel_base_m: f64,
+    ego_wheel_base_m: f64,
+) -> Rollout {
     let tracker = LqrTracker::new(poses_of(reference), LqrParams::navsim(tracker_wheel_base_m));
     run(ego, &tracker, reference.len(), ego_wheel_base_m)
 }
@@ -28,11 +55,24 @@ pub fn simulate_many(
     tracker_wheel_base_m: f64,
     ego_wheel_base_m: f64,
 ) -> Vec<Vec<StateRow>> {
+    simulate_many_rollouts(ego, references, tracker_wheel_base_m, ego_wheel_base_m)
+        .into_iter()
+        .map(|r| r.states)
+        .collect()
+}
+
+/// [`simulate_many`], with each rollout's heading sines and cosines ([`Rollout`]).
+pub fn simulate_many_rollouts(
+    ego: &EgoState,
+    references: &[&[StateRow]],
+    tracker_wheel_base_m: f64,
+    ego_wheel_base_m: f64,
+) -> Vec<Rollout> {
     let params = LqrParams::navsim(tracker_wheel_base_m);
     let mut out = Vec::with_capacity(references.len());
     for group in references.chunks(4) {
         if group.len() == 1 {
-            out.push(simulate(ego, group[0], tracker_wheel_base_m, ego_wheel_base_m));
+            out.push(simulate_rollout(ego, group[0], tracker_wheel_base_m, ego_wheel_base_m));
             continue;
         }
         // A group of two or three fills its spare lanes with its first reference; their rollouts are not run.
@@ -50,22 +90,28 @@ fn poses_of(reference: &[StateRow]) -> Vec<[f64; 3]> {
 }
 
 /// The loop: state 0 is the ego's, each next one the bicycle model's step under the tracker's command.
-fn run(ego: &EgoState, tracker: &LqrTracker, reference_len: usize, ego_wheel_base_m: f64) -> Vec<StateRow> {
+fn run(ego: &EgoState, tracker: &LqrTracker, reference_len: usize, ego_wheel_base_m: f64) -> Rollout {
     let n = reference_len.min(NUM_STATES);
     let mut states = Vec::with_capacity(n);
+    let mut heading_sin_cos = Vec::with_capacity(n);
     states.push(ego.to_row());
     for i in 1..n {
         let prev = states[i - 1];
+        let sin_cos = prev[idx::HEADING].sin_cos();
+        heading_sin_cos.push(sin_cos);
         let cmd = tracker.command(i - 1, &prev);
         // State 0 is the ego's (its angular velocity is measured); every later one is the model's.
         let next = if i == 1 {
-            propagate(&prev, cmd, ego_wheel_base_m, SIM_STEP_S)
+            propagate_given(&prev, cmd, ego_wheel_base_m, SIM_STEP_S, sin_cos)
         } else {
-            propagate_propagated(&prev, cmd, ego_wheel_base_m, SIM_STEP_S)
+            propagate_propagated_given(&prev, cmd, ego_wheel_base_m, SIM_STEP_S, sin_cos)
         };
         states.push(next);
     }
-    states
+    if let Some(last) = states.last() {
+        heading_sin_cos.push(last[idx::HEADING].sin_cos());
+    }
+    Rollout { states, heading_sin_cos }
 }
 
 #[cfg(test)]
@@ -105,10 +151,16 @@ mod tests {
             let refs: Vec<&[StateRow]> = references[..count].iter().map(|r| &r[..]).collect();
             let many = simulate_many(&ego, &refs, 3.089, 2.9);
             assert_eq!(many.len(), count);
-            for (r, got) in refs.iter().zip(&many) {
+            let rollouts = simulate_many_rollouts(&ego, &refs, 3.089, 2.9);
+            for ((r, got), rollout) in refs.iter().zip(&many).zip(&rollouts) {
                 let alone = simulate(&ego, r, 3.089, 2.9);
                 let bits = |s: &[StateRow]| s.iter().flatten().map(|v| v.to_bits()).collect::<Vec<u64>>();
                 assert_eq!(bits(got), bits(&alone));
+                assert_eq!(bits(&rollout.states), bits(&alone));
+                // The sines and cosines carried are the states' own.
+                let own = Rollout::of_states(alone.clone()).heading_sin_cos;
+                let sc_bits = |v: &[(f64, f64)]| v.iter().map(|(s, c)| (s.to_bits(), c.to_bits())).collect::<Vec<_>>();
+                assert_eq!(sc_bits(&rollout.heading_sin_cos), sc_bits(&own));
             }
         }
     }

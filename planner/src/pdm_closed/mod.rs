@@ -21,12 +21,12 @@ pub mod idm;
 pub mod path;
 pub mod strtree;
 
-use scorer::{aggregate, score_rollout, SceneContext};
+use scorer::{aggregate, score_simulated, SceneContext};
 use sim::geometry::{Point, Polygon, Quad};
 use sim::interpolation::{InterpolatedTrajectory, TimedState};
 use sim::prepare::PreparedScene;
 use sim::scenario::Scenario;
-use sim::simulator::simulate_many;
+use sim::simulator::simulate_many_rollouts;
 use sim::state::{idx, StateRow};
 use sim::{Pose2, VehicleParameters, DT_S, NUM_STATES};
 
@@ -264,8 +264,8 @@ pub fn pdm_closed(scenario: &Scenario, prepared: &PreparedScene) -> Result<PdmCl
     let references: Vec<Vec<StateRow>> =
         (0..NUM_PROPOSALS).map(|p| g.poses[p][..NUM_STATES].iter().map(pose_row).collect()).collect();
     let references: Vec<&[StateRow]> = references.iter().map(|r| &r[..]).collect();
-    let simulated = simulate_many(&scenario.ego, &references, scoring_vehicle.wheel_base, vehicle.wheel_base);
-    let metrics: Vec<_> = simulated.iter().map(|s| score_rollout(&ctx, s)).collect();
+    let simulated = simulate_many_rollouts(&scenario.ego, &references, scoring_vehicle.wheel_base, vehicle.wheel_base);
+    let metrics: Vec<_> = simulated.iter().map(|r| score_simulated(&ctx, r)).collect();
     let refs: Vec<&_> = metrics.iter().collect();
     let scores = aggregate(&refs);
     let mut selected = 0;
@@ -306,7 +306,7 @@ pub fn pdm_closed(scenario: &Scenario, prepared: &PreparedScene) -> Result<PdmCl
                 collision_time_s: m.collision.first_at_fault_step.map(|t| t as f64 * DT_S),
                 ttc_infraction_time_s: m.ttc_detail.first_violation_step.map(|t| t as f64 * DT_S),
                 path_states: g.poses[p][..NUM_STATES].to_vec(),
-                states: simulated[p].clone(),
+                states: simulated[p].states.clone(),
             }
         })
         .collect();
