@@ -557,6 +557,12 @@ impl LqrTracker {
 
     /// The command at iteration `i` (0-based) from the current simulated state.
     pub fn command(&self, i: usize, state: &StateRow) -> Command {
+        self.command_at(i, state, true)
+    }
+
+    /// [`LqrTracker::command`]; `skip_unweighted`: leave out the normalisation of the predicted steering angle when
+    /// its weight is zero (see below), which gives the same bits.
+    fn command_at(&self, i: usize, state: &StateRow, skip_unweighted: bool) -> Command {
         let p = &self.params;
         let dt = p.discretization_time_s;
         let n = p.tracking_horizon;
@@ -619,9 +625,15 @@ impl LqrTracker {
             }
             xe[ii] = acc + g[ii];
         }
-        xe[1] = normalize_angle(xe[1]);
-        xe[2] = normalize_angle(xe[2]);
         let btq = [bm[0] * p.q_lateral[0], bm[1] * p.q_lateral[1], bm[2] * p.q_lateral[2]];
+        xe[1] = normalize_angle(xe[1]);
+        // The predicted steering angle enters only as btq[2]·xe[2], and NAVSIM weighs it by 0 (q_lateral[2]): a ±0
+        // weight times a finite angle is a zero with the angle's sign, and normalize_angle keeps both the sign and
+        // the finiteness of an angle below π/2 in size (cos > 0, sin of the angle's sign), so the product's bits —
+        // and the sum's — are the same without its sin_cos and atan2.
+        if !(skip_unweighted && btq[2] == 0.0 && xe[2].abs() < std::f64::consts::FRAC_PI_2) {
+            xe[2] = normalize_angle(xe[2]);
+        }
         let btqb = btq[0] * bm[0] + btq[1] * bm[1] + btq[2] * bm[2];
         let inv = -1.0 / (btqb + p.r_lateral);
         let tail = btq[0] * xe[0] + btq[1] * xe[1] + btq[2] * xe[2];
@@ -1058,6 +1070,45 @@ mod tests {
         }
         assert!(worst < 1e-9, "structured and dense fits differ by {worst:e}");
         eprintln!("structured vs dense LQR fit: max difference {worst:e}");
+    }
+
+    /// Skipping the unweighted steering normalisation gives every command's bits: NAVSIM's weights (steering
+    /// weight 0) and a weighted steering angle, steering at ±0, near the ±π/3 clamp and beyond π/2, headings
+    /// off by more than π.
+    #[test]
+    fn the_unweighted_steering_normalisation_changes_no_bit() {
+        let mut rng = crate::rng::SplitMix64::new(0x57ee);
+        let refs = random_references(64);
+        for (k, reference) in refs.into_iter().enumerate() {
+            let mut params = LqrParams::navsim(2.5 + rng.next_f64());
+            if k % 4 == 3 {
+                params.q_lateral[2] = rng.next_f64() * 5.0;
+            }
+            let tracker = LqrTracker::new(reference.clone(), params);
+            for i in 0..reference.len().saturating_sub(1) {
+                let mut state = [0.0; idx::SIZE];
+                let r = reference[i];
+                state[idx::X] = r[0] + (rng.next_f64() - 0.5) * 4.0;
+                state[idx::Y] = r[1] + (rng.next_f64() - 0.5) * 4.0;
+                state[idx::HEADING] = r[2] + (rng.next_f64() - 0.5) * [0.2, 2.0, 9.0][i % 3];
+                state[idx::VELOCITY_X] = rng.next_f64() * 25.0;
+                state[idx::STEERING_ANGLE] = match i % 6 {
+                    0 => 0.0,
+                    1 => -0.0,
+                    2 => std::f64::consts::FRAC_PI_3 * if i % 4 == 2 { -1.0 } else { 1.0 },
+                    3 => (rng.next_f64() - 0.5) * 4.0,
+                    4 => (rng.next_f64() - 0.5) * 1e-9,
+                    _ => (rng.next_f64() - 0.5) * 2.0,
+                };
+                let fast = tracker.command_at(i, &state, true);
+                let full = tracker.command_at(i, &state, false);
+                assert_eq!(
+                    (fast.accel_mps2.to_bits(), fast.steering_rate_radps.to_bits()),
+                    (full.accel_mps2.to_bits(), full.steering_rate_radps.to_bits()),
+                    "reference {k} step {i}"
+                );
+            }
+        }
     }
 
     #[test]
