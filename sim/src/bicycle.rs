@@ -34,40 +34,40 @@ pub struct Command {
 
 /// Propagates one state by `dt_s` under `command`; `wheel_base_m` is the ego vehicle's.
 pub fn propagate(state: &StateRow, command: Command, wheel_base_m: f64, dt_s: f64) -> StateRow {
-    let heading_rate = state[idx::VELOCITY_X] * state[idx::STEERING_ANGLE].tan() / wheel_base_m;
-    propagate_at_heading_rate(state, command, wheel_base_m, dt_s, heading_rate, state[idx::HEADING].sin_cos())
-}
-
-/// [`propagate`] given `state[HEADING].sin_cos()` (the step's `cos`/`sin` of the old heading: a caller that needs
-/// them too computes them once).
-pub fn propagate_given(
-    state: &StateRow,
-    command: Command,
-    wheel_base_m: f64,
-    dt_s: f64,
-    heading_sin_cos: (f64, f64),
-) -> StateRow {
-    let heading_rate = state[idx::VELOCITY_X] * state[idx::STEERING_ANGLE].tan() / wheel_base_m;
-    propagate_at_heading_rate(state, command, wheel_base_m, dt_s, heading_rate, heading_sin_cos)
+    propagate_given(state, command, wheel_base_m, dt_s, state[idx::HEADING].sin_cos(), HeadingRate::Fresh)
 }
 
 /// [`propagate`] of a state that [`propagate`] made with the same wheel base: the heading rate it needs,
 /// `v · tan(steering) / wheel base` of the state, is the state's angular velocity, which that step computed with
 /// the same operands in the same order (same bits, one `tan` fewer).
 pub fn propagate_propagated(state: &StateRow, command: Command, wheel_base_m: f64, dt_s: f64) -> StateRow {
-    let sin_cos = state[idx::HEADING].sin_cos();
-    propagate_at_heading_rate(state, command, wheel_base_m, dt_s, state[idx::ANGULAR_VELOCITY], sin_cos)
+    propagate_given(state, command, wheel_base_m, dt_s, state[idx::HEADING].sin_cos(), HeadingRate::Carried)
 }
 
-/// [`propagate_propagated`] given `state[HEADING].sin_cos()` ([`propagate_given`]).
-pub fn propagate_propagated_given(
+/// Where a step's heading rate comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum HeadingRate {
+    /// `v · tan(steering) / wheel base` of the state ([`propagate`]).
+    Fresh,
+    /// The state's angular velocity, for a state the model made ([`propagate_propagated`]).
+    Carried,
+}
+
+/// [`propagate`] or [`propagate_propagated`] (`rate`) given `state[HEADING].sin_cos()`, the step's `cos`/`sin` of
+/// the old heading: a caller that needs them too computes them once.
+pub fn propagate_given(
     state: &StateRow,
     command: Command,
     wheel_base_m: f64,
     dt_s: f64,
     heading_sin_cos: (f64, f64),
+    rate: HeadingRate,
 ) -> StateRow {
-    propagate_at_heading_rate(state, command, wheel_base_m, dt_s, state[idx::ANGULAR_VELOCITY], heading_sin_cos)
+    let heading_rate = match rate {
+        HeadingRate::Fresh => state[idx::VELOCITY_X] * state[idx::STEERING_ANGLE].tan() / wheel_base_m,
+        HeadingRate::Carried => state[idx::ANGULAR_VELOCITY],
+    };
+    propagate_at_heading_rate(state, command, wheel_base_m, dt_s, heading_rate, heading_sin_cos)
 }
 
 fn propagate_at_heading_rate(

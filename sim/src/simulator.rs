@@ -3,7 +3,7 @@
 //! State 0 is the initial ego state; for i = 1 … 40 the tracker's command from state i−1 is propagated by the
 //! bicycle model over [`SIM_STEP_S`](crate::bicycle::SIM_STEP_S) while the tracker itself discretises at 0.1 s.
 
-use crate::bicycle::{propagate_given, propagate_propagated_given, SIM_STEP_S};
+use crate::bicycle::{propagate_given, HeadingRate, SIM_STEP_S};
 use crate::lqr::{LqrParams, LqrTracker};
 use crate::state::{idx, EgoState, StateRow};
 use crate::NUM_STATES;
@@ -101,11 +101,8 @@ fn run(ego: &EgoState, tracker: &LqrTracker, reference_len: usize, ego_wheel_bas
         heading_sin_cos.push(sin_cos);
         let cmd = tracker.command(i - 1, &prev);
         // State 0 is the ego's (its angular velocity is measured); every later one is the model's.
-        let next = if i == 1 {
-            propagate_given(&prev, cmd, ego_wheel_base_m, SIM_STEP_S, sin_cos)
-        } else {
-            propagate_propagated_given(&prev, cmd, ego_wheel_base_m, SIM_STEP_S, sin_cos)
-        };
+        let rate = if i == 1 { HeadingRate::Fresh } else { HeadingRate::Carried };
+        let next = propagate_given(&prev, cmd, ego_wheel_base_m, SIM_STEP_S, sin_cos, rate);
         states.push(next);
     }
     if let Some(last) = states.last() {
