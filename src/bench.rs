@@ -121,7 +121,7 @@ pub fn run_bench(opts: &BenchOptions) -> anyhow::Result<String> {
         let t = Instant::now();
         for s in &scenarios {
             for c in &s.candidates {
-                checksum += simulate_trajectory(s, &c.trajectory).1.states.len() as f64;
+                checksum += simulate_trajectory(s, &c.trajectory).1.states().len() as f64;
             }
         }
         sim_us.push(t.elapsed().as_secs_f64() * 1e6 / n_traj.max(1) as f64);

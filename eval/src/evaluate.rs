@@ -149,7 +149,7 @@ pub fn compute_reference(
             Ok(SceneReference {
                 weighted_progress_m: m.weighted_progress_m(),
                 entry: entry(m.weighted_progress_m(), m.raw_progress_m, m.nc, m.dac, Vec::new()),
-                rollout: Some((rollout.states, m)),
+                rollout: Some((rollout.into_states(), m)),
                 pdm_closed: None,
             })
         }
@@ -163,7 +163,7 @@ pub fn compute_reference(
             Ok(SceneReference {
                 weighted_progress_m: m.weighted_progress_m(),
                 entry: entry(m.weighted_progress_m(), m.raw_progress_m, m.nc, m.dac, traj),
-                rollout: Some((rollout.states, m)),
+                rollout: Some((rollout.into_states(), m)),
                 pdm_closed: Some(pdm),
             })
         }
@@ -231,7 +231,7 @@ pub fn evaluate_scene_keyed(
         .map(|(c, (refs, rollout))| {
             let metrics = score_simulated(&ctx, &rollout);
             let score = score_against_reference(reference.weighted_progress_m, &metrics);
-            let simulated_states = rollout.states;
+            let simulated_states = rollout.into_states();
             CandidateRollout { name: c.name.clone(), reference_states: refs, simulated_states, metrics, score }
         })
         .collect();

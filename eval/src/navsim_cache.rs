@@ -59,7 +59,7 @@ pub fn evaluate_cache(cache: &MetricCache, trajectory: &Trajectory) -> CacheEval
     let candidate_states = reference_states_of(cache, trajectory);
     let candidate_rollout = sim(&candidate_states);
     let candidate_metrics = score_simulated(&ctx, &candidate_rollout);
-    let (reference_simulated, candidate_simulated) = (reference_rollout.states, candidate_rollout.states);
+    let (reference_simulated, candidate_simulated) = (reference_rollout.into_states(), candidate_rollout.into_states());
     let score = score_against_reference(reference_metrics.weighted_progress_m(), &candidate_metrics);
     CacheEvaluation {
         reference_states,

@@ -118,12 +118,8 @@ pub fn score_rollout(ctx: &SceneContext, states: &[StateRow]) -> RolloutMetrics 
 /// [`score_rollout`] of a simulated rollout, whose heading sines and cosines the ego boxes take as they are (the
 /// same bits as computing them again).
 pub fn score_simulated(ctx: &SceneContext, rollout: &sim::simulator::Rollout) -> RolloutMetrics {
-    let states = &rollout.states;
-    let boxes = if rollout.heading_sin_cos.len() == states.len() {
-        ego_box::ego_boxes_given(states, &rollout.heading_sin_cos, &ctx.vehicle)
-    } else {
-        ego_box::ego_boxes(states, &ctx.vehicle)
-    };
+    let states = rollout.states();
+    let boxes = ego_box::ego_boxes_given(states, rollout.heading_sin_cos(), &ctx.vehicle);
     score_boxes(ctx, states, boxes)
 }
 

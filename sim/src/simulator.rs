@@ -16,16 +16,17 @@ pub fn simulate(
     tracker_wheel_base_m: f64,
     ego_wheel_base_m: f64,
 ) -> Vec<StateRow> {
-    simulate_rollout(ego, reference, tracker_wheel_base_m, ego_wheel_base_m).states
+    simulate_rollout(ego, reference, tracker_wheel_base_m, ego_wheel_base_m).into_states()
 }
 
 /// A simulated rollout: its states, and each state's `heading.sin_cos()`, which the bicycle model computes for
-/// every step and the scorer's ego boxes need again (same calls, same bits: computed once).
+/// every step and the scorer's ego boxes need again (same calls, same bits: computed once). Made only by the
+/// simulator and [`Rollout::of_states`], so the two always agree.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Rollout {
-    pub states: Vec<StateRow>,
+    states: Vec<StateRow>,
     /// `states[k][HEADING].sin_cos()` for every k.
-    pub heading_sin_cos: Vec<(f64, f64)>,
+    heading_sin_cos: Vec<(f64, f64)>,
 }
 
 impl Rollout {
@@ -33,6 +34,19 @@ impl Rollout {
     pub fn of_states(states: Vec<StateRow>) -> Rollout {
         let heading_sin_cos = states.iter().map(|s| s[idx::HEADING].sin_cos()).collect();
         Rollout { states, heading_sin_cos }
+    }
+
+    pub fn states(&self) -> &[StateRow] {
+        &self.states
+    }
+
+    /// `states()[k][HEADING].sin_cos()` for every k.
+    pub fn heading_sin_cos(&self) -> &[(f64, f64)] {
+        &self.heading_sin_cos
+    }
+
+    pub fn into_states(self) -> Vec<StateRow> {
+        self.states
     }
 }
 
@@ -57,7 +71,7 @@ pub fn simulate_many(
 ) -> Vec<Vec<StateRow>> {
     simulate_many_rollouts(ego, references, tracker_wheel_base_m, ego_wheel_base_m)
         .into_iter()
-        .map(|r| r.states)
+        .map(Rollout::into_states)
         .collect()
 }
 

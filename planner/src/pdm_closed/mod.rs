@@ -306,7 +306,7 @@ pub fn pdm_closed(scenario: &Scenario, prepared: &PreparedScene) -> Result<PdmCl
                 collision_time_s: m.collision.first_at_fault_step.map(|t| t as f64 * DT_S),
                 ttc_infraction_time_s: m.ttc_detail.first_violation_step.map(|t| t as f64 * DT_S),
                 path_states: g.poses[p][..NUM_STATES].to_vec(),
-                states: simulated[p].states.clone(),
+                states: simulated[p].states().to_vec(),
             }
         })
         .collect();
