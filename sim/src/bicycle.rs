@@ -37,23 +37,17 @@ pub fn propagate(state: &StateRow, command: Command, wheel_base_m: f64, dt_s: f6
     propagate_given(state, command, wheel_base_m, dt_s, state[idx::HEADING].sin_cos(), HeadingRate::Fresh)
 }
 
-/// [`propagate`] of a state that [`propagate`] made with the same wheel base: the heading rate it needs,
-/// `v · tan(steering) / wheel base` of the state, is the state's angular velocity, which that step computed with
-/// the same operands in the same order (same bits, one `tan` fewer).
-pub fn propagate_propagated(state: &StateRow, command: Command, wheel_base_m: f64, dt_s: f64) -> StateRow {
-    propagate_given(state, command, wheel_base_m, dt_s, state[idx::HEADING].sin_cos(), HeadingRate::Carried)
-}
-
 /// Where a step's heading rate comes from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum HeadingRate {
     /// `v · tan(steering) / wheel base` of the state ([`propagate`]).
     Fresh,
-    /// The state's angular velocity, for a state the model made ([`propagate_propagated`]).
+    /// The state's angular velocity, for a state that a step with the same wheel base made: that step computed it
+    /// as the same operands in the same order (same bits, one `tan` fewer).
     Carried,
 }
 
-/// [`propagate`] or [`propagate_propagated`] (`rate`) given `state[HEADING].sin_cos()`, the step's `cos`/`sin` of
+/// [`propagate`] with the heading rate from `rate`, given `state[HEADING].sin_cos()`, the step's `cos`/`sin` of
 /// the old heading: a caller that needs them too computes them once.
 pub fn propagate_given(
     state: &StateRow,
@@ -132,7 +126,8 @@ mod tests {
             let made = propagate(&state, command(next()), wheel_base, SIM_STEP_S);
             let c = command(next());
             let fresh = propagate(&made, c, wheel_base, SIM_STEP_S);
-            let reused = propagate_propagated(&made, c, wheel_base, SIM_STEP_S);
+            let reused =
+                propagate_given(&made, c, wheel_base, SIM_STEP_S, made[idx::HEADING].sin_cos(), HeadingRate::Carried);
             assert_eq!(fresh.map(f64::to_bits), reused.map(f64::to_bits), "case {k}");
         }
     }

@@ -21,7 +21,7 @@ pub fn simulate(
 
 /// A simulated rollout: its states, and each state's `heading.sin_cos()`, which the bicycle model computes for
 /// every step and the scorer's ego boxes need again (same calls, same bits: computed once). Made only by the
-/// simulator and [`Rollout::of_states`], so the two always agree.
+/// simulator, so the two always agree.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Rollout {
     states: Vec<StateRow>,
@@ -30,12 +30,6 @@ pub struct Rollout {
 }
 
 impl Rollout {
-    /// The rollout of `states`, their headings' sines and cosines computed.
-    pub fn of_states(states: Vec<StateRow>) -> Rollout {
-        let heading_sin_cos = states.iter().map(|s| s[idx::HEADING].sin_cos()).collect();
-        Rollout { states, heading_sin_cos }
-    }
-
     pub fn states(&self) -> &[StateRow] {
         &self.states
     }
@@ -169,7 +163,7 @@ mod tests {
                 assert_eq!(bits(got), bits(&alone));
                 assert_eq!(bits(&rollout.states), bits(&alone));
                 // The sines and cosines carried are the states' own.
-                let own = Rollout::of_states(alone.clone()).heading_sin_cos;
+                let own: Vec<(f64, f64)> = alone.iter().map(|s| s[idx::HEADING].sin_cos()).collect();
                 let sc_bits = |v: &[(f64, f64)]| v.iter().map(|(s, c)| (s.to_bits(), c.to_bits())).collect::<Vec<_>>();
                 assert_eq!(sc_bits(&rollout.heading_sin_cos), sc_bits(&own));
             }
