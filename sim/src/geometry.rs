@@ -189,7 +189,7 @@ pub struct Polygon {
     /// wholly left of the point (every later one is too). Built on the first point test: most polygons of a map
     /// are never tested (they lie outside the drivable map or far from the ego), and the strips are a function of
     /// the ring alone, so whichever thread builds them builds the same.
-    strips: OnceLock<Vec<Vec<StripEdge>>>,
+    strips: OnceLock<Strips>,
 }
 
 /// Equal rings (the strips follow from the ring).
@@ -245,7 +245,7 @@ impl Polygon {
 
     /// The strips, built on first use.
     #[inline]
-    fn strips(&self) -> &[Vec<StripEdge>] {
+    fn strips(&self) -> &Strips {
         self.strips.get_or_init(|| build_strips(&self.ring, &self.aabb))
     }
 
@@ -403,7 +403,7 @@ impl Polygon {
         // change the answer.
         let mut crossings = 0usize;
         let strips = self.strips();
-        for e in &strips[strip_index(p.y, &self.aabb, strips.len())] {
+        for e in strips.strip(strip_index(p.y, &self.aabb, strips.count())) {
             if e.max_x < p.x {
                 break;
             }
@@ -841,34 +841,66 @@ fn strip_index(y: f64, aabb: &Aabb, count: usize) -> usize {
     if count <= 1 || !(h > 0.0) {
         return 0;
     }
-    let k = ((y - aabb.min.y) / h * count as f64).floor();
-    if k <= 0.0 {
-        0
-    } else {
-        (k as usize).min(count - 1)
+    // `floor` then clamp to [0, count - 1], without the call to libm's `floor`: a float-to-integer cast truncates
+    // towards zero and saturates (NaN and negatives give 0), and for a positive value truncation is the floor.
+    (((y - aabb.min.y) / h * count as f64) as usize).min(count - 1)
+}
+
+/// A polygon's edges bucketed by horizontal strips ([`Polygon::contains_point`]): strip `k` is
+/// `edges[starts[k]..starts[k + 1]]`.
+#[derive(Clone, Debug, Default)]
+struct Strips {
+    starts: Vec<usize>,
+    edges: Vec<StripEdge>,
+}
+
+impl Strips {
+    fn count(&self) -> usize {
+        self.starts.len() - 1
+    }
+
+    fn strip(&self, k: usize) -> &[StripEdge] {
+        &self.edges[self.starts[k]..self.starts[k + 1]]
     }
 }
 
-fn build_strips(ring: &[Point], aabb: &Aabb) -> Vec<Vec<StripEdge>> {
+/// The strips in two allocations: the edges sorted once by `max_x` decreasing (stable, so equal keys keep ring
+/// order), then counted into their strips and placed in that order, so each strip comes out sorted as a
+/// per-strip stable sort would leave it.
+fn build_strips(ring: &[Point], aabb: &Aabb) -> Strips {
     let n = ring.len();
     let count = (n / 4).clamp(1, 64);
-    let mut strips = vec![Vec::new(); count];
-    for i in 0..n {
-        let (a, b) = (ring[i], ring[next_index(i, n)]);
-        // strip_index is monotone in y (correctly rounded arithmetic is monotone), so every y in the edge's range
-        // maps to a strip between these two.
-        let lo = strip_index(a.y.min(b.y), aabb, count);
-        let hi = strip_index(a.y.max(b.y), aabb, count);
-        let max_x = if a.x.is_nan() || b.x.is_nan() { f64::INFINITY } else { a.x.max(b.x) };
-        for strip in strips.iter_mut().take(hi + 1).skip(lo) {
-            strip.push(StripEdge { a, b, max_x });
+    let mut sorted: Vec<(StripEdge, u32, u32)> = (0..n)
+        .map(|i| {
+            let (a, b) = (ring[i], ring[next_index(i, n)]);
+            // strip_index is monotone in y (correctly rounded arithmetic is monotone), so every y in the edge's
+            // range maps to a strip between these two.
+            let lo = strip_index(a.y.min(b.y), aabb, count) as u32;
+            let hi = strip_index(a.y.max(b.y), aabb, count) as u32;
+            let max_x = if a.x.is_nan() || b.x.is_nan() { f64::INFINITY } else { a.x.max(b.x) };
+            (StripEdge { a, b, max_x }, lo, hi)
+        })
+        .collect();
+    sorted.sort_by(|p, q| q.0.max_x.total_cmp(&p.0.max_x));
+    let mut starts = vec![0usize; count + 1];
+    for &(_, lo, hi) in &sorted {
+        for k in lo..=hi {
+            starts[k as usize + 1] += 1;
         }
     }
-    for strip in &mut strips {
-        // Stable: equal keys keep ring order.
-        strip.sort_by(|p: &StripEdge, q: &StripEdge| q.max_x.total_cmp(&p.max_x));
+    for k in 0..count {
+        starts[k + 1] += starts[k];
     }
-    strips
+    let mut next: Vec<usize> = starts[..count].to_vec();
+    let filler = StripEdge { a: Point::new(0.0, 0.0), b: Point::new(0.0, 0.0), max_x: 0.0 };
+    let mut edges = vec![filler; starts[count]];
+    for &(e, lo, hi) in &sorted {
+        for k in lo..=hi {
+            edges[next[k as usize]] = e;
+            next[k as usize] += 1;
+        }
+    }
+    Strips { starts, edges }
 }
 
 /// GEOS `Centroid::addShell` on a ring given without its closing point.
