@@ -55,7 +55,8 @@ pub fn run_bench(opts: &BenchOptions) -> anyhow::Result<String> {
         .iter()
         .zip(&scenarios)
         .map(|(bytes, s)| {
-            let scene = CachedScene::new(sim::format::parse_raw(bytes)?, crate::reference_cache::scene_key(s));
+            let parts = sim::prepare::prepare_with_parts(s).ok().map(|(_, parts)| parts);
+            let scene = CachedScene::new(sim::format::parse_raw(bytes)?, crate::reference_cache::scene_key(s), parts);
             scene_cache::encode(&[scene]).map_err(|e| anyhow::anyhow!("{e}"))
         })
         .collect::<anyhow::Result<_>>()?;

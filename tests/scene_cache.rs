@@ -162,3 +162,35 @@ fn a_changed_file_is_read_afresh_and_damaged_entries_are_misses() {
         assert_eq!(std::fs::read(&e).unwrap(), good, "{what}: the entry is written again");
     }
 }
+
+/// The prepared parts a cache entry stores rebuild, after their trip through the entry's binary form, the very
+/// scene `prepare` gives (every field, bit for bit through `Debug`), on every golden case and the shipped scenes.
+#[test]
+fn stored_prepared_parts_rebuild_the_prepared_scene_of_every_golden_case() {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scenarios/scenes"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "json"))
+        .collect();
+    if let Some((dir, names)) = crate::common::golden_cases() {
+        files.extend(names.iter().map(|n| dir.join(format!("{n}.json"))));
+    }
+    files.sort();
+    let mut checked = 0;
+    for f in &files {
+        let Ok(s) = sim::format::load_scenario(f) else { continue };
+        let Ok((prepared, parts)) = sim::prepare::prepare_with_parts(&s) else { continue };
+        let scene = s2sim::scene_cache::CachedScene::new(
+            sim::format::parse_raw(&std::fs::read(f).unwrap()).unwrap(),
+            s2sim::reference_cache::scene_key(&s),
+            Some(parts),
+        );
+        let back = s2sim::scene_cache::decode(&s2sim::scene_cache::encode(&[scene]).unwrap()).unwrap();
+        let rebuilt = back[0].prepared.as_ref().expect("parts stored").rebuild(&back[0].scenario).unwrap();
+        let direct = format!("{:?}", sim::prepare::prepare(&s).unwrap());
+        assert_eq!(format!("{prepared:?}"), direct, "{}", f.display());
+        assert_eq!(format!("{rebuilt:?}"), direct, "{}", f.display());
+        checked += 1;
+    }
+    assert!(checked >= 5, "{checked} scenes checked");
+}

@@ -2,13 +2,14 @@
 
 use scorer::{score_against_reference, score_simulated, PdmScore, RolloutMetrics, SceneContext};
 use sim::interpolation::reference_states;
-use sim::prepare::{prepare, PreparedScene};
+use sim::prepare::PreparedScene;
 use sim::scenario::{Reference, Scenario, Trajectory};
 use sim::simulator::{simulate_rollout, Rollout};
 use sim::state::StateRow;
 use sim::DT_S;
 
 use crate::error::EvalError;
+use crate::inputs::{prepared_scene, Known};
 use crate::reference_cache::{scene_key, CachedReference, ReferenceCache, CACHE_SCHEMA};
 
 /// One scored (scenario, candidate) pair.
@@ -209,20 +210,20 @@ pub fn evaluate_scene_cached(
     scenario: &Scenario,
     cache: Option<&ReferenceCache>,
 ) -> Result<SceneEvaluation, EvalError> {
-    evaluate_scene_keyed(scenario, cache, None)
+    evaluate_scene_keyed(scenario, cache, Known::default())
 }
 
-/// [`evaluate_scene_cached`] given the scene's reference key when it is known ([`crate::inputs::LoadedScene`]:
-/// the prepared-scene cache stores it), so that the scene is not hashed again. `key` must be
-/// [`scene_key`]`(scenario)`.
+/// [`evaluate_scene_cached`] given what the caches know of the scene ([`crate::inputs::LoadedScene`]: the
+/// prepared-scene cache stores its reference key and prepared parts), so that it is neither hashed nor searched
+/// again.
 pub fn evaluate_scene_keyed(
     scenario: &Scenario,
     cache: Option<&ReferenceCache>,
-    key: Option<&str>,
+    known: Known,
 ) -> Result<SceneEvaluation, EvalError> {
-    let prepared = prepare(scenario).map_err(|e| EvalError::scene(e.to_string()))?;
+    let prepared = prepared_scene(scenario, known)?;
     let ctx = scene_context(scenario, &prepared)?;
-    let reference = cached_reference(scenario, &prepared, &ctx, cache, key)?;
+    let reference = cached_reference(scenario, &prepared, &ctx, cache, known.reference_key)?;
     let rollouts = simulate_trajectories(scenario, scenario.candidates.iter().map(|c| &c.trajectory));
     let candidates = scenario
         .candidates
@@ -270,13 +271,13 @@ pub fn scene_rows_observed(
     cache: Option<&ReferenceCache>,
     observer: Option<SceneObserver>,
 ) -> Vec<Row> {
-    scene_rows_keyed(scenario, None, cache, observer)
+    scene_rows_keyed(scenario, Known::default(), cache, observer)
 }
 
-/// [`scene_rows_observed`] given the scene's reference key when known ([`evaluate_scene_keyed`]).
+/// [`scene_rows_observed`] given what the caches know of the scene ([`evaluate_scene_keyed`]).
 pub fn scene_rows_keyed(
     scenario: &Scenario,
-    key: Option<&str>,
+    known: Known,
     cache: Option<&ReferenceCache>,
     observer: Option<SceneObserver>,
 ) -> Vec<Row> {
@@ -287,7 +288,7 @@ pub fn scene_rows_keyed(
             EvalError::scene("candidates: the scene has no candidate trajectory"),
         )];
     }
-    match evaluate_scene_keyed(scenario, cache, key) {
+    match evaluate_scene_keyed(scenario, cache, known) {
         Ok(ev) => {
             if let Some(observe) = observer {
                 observe(scenario, &ev);

@@ -4,6 +4,8 @@ use crate::error::EvalError;
 use std::path::{Path, PathBuf};
 
 use sim::format::load_scenario;
+use sim::prepare::PreparedScene;
+use sim::prepared_parts::PreparedParts;
 use sim::Scenario;
 
 /// One input: a scenario file, or a path that yields nothing usable (with the reason).
@@ -267,6 +269,38 @@ pub fn load_all_with(path: &Path, images: Images) -> Result<Vec<Scenario>, EvalE
 pub struct LoadedScene {
     pub scenario: Scenario,
     pub reference_key: Option<String>,
+    /// What preparing the scene finds, when the prepared-scene cache knows it ([`sim::prepared_parts`]).
+    pub prepared: Option<PreparedParts>,
+}
+
+impl LoadedScene {
+    /// A scene the caches know nothing of.
+    pub fn new(scenario: Scenario) -> LoadedScene {
+        LoadedScene { scenario, reference_key: None, prepared: None }
+    }
+
+    /// What the caches know of it beyond the scene itself.
+    pub fn known(&self) -> Known<'_> {
+        Known { reference_key: self.reference_key.as_deref(), prepared: self.prepared.as_ref() }
+    }
+}
+
+/// What the caches know of a scene beyond the scene itself, so that evaluating it does not hash or search again.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Known<'a> {
+    /// Its reference key: must be [`crate::reference_cache::scene_key`] of the scene.
+    pub reference_key: Option<&'a str>,
+    /// Its prepared parts: must have been taken from this scene's preparation (they are checked against its map
+    /// when rebuilt; parts that do not fit it are ignored and the scene is prepared afresh).
+    pub prepared: Option<&'a PreparedParts>,
+}
+
+/// The prepared scene of `scenario`: rebuilt from `known`'s parts when given and fitting, else prepared.
+pub fn prepared_scene(scenario: &Scenario, known: Known) -> Result<PreparedScene, EvalError> {
+    if let Some(p) = known.prepared.and_then(|parts| parts.rebuild(scenario).ok()) {
+        return Ok(p);
+    }
+    sim::prepare::prepare(scenario).map_err(|e| EvalError::scene(e.to_string()))
 }
 
 /// [`load_all_with`] through the prepared-scene cache of `cache` ([`crate::scene_cache`]): a file whose bytes
@@ -281,7 +315,7 @@ pub fn load_all_cached(
     use crate::scene_cache::{file_key, CachedScene, FileKind};
     let uncached = || {
         load_all_with(path, images)
-            .map(|v| v.into_iter().map(|scenario| LoadedScene { scenario, reference_key: None }).collect())
+            .map(|v| v.into_iter().map(LoadedScene::new).collect())
     };
     let Some(cache) = cache.and_then(|c| c.scenes()) else { return uncached() };
     let Ok(bytes) = sim::limits::read_file(path) else { return uncached() };
@@ -309,8 +343,9 @@ pub fn load_all_cached(
             return uncached();
         }
         let reference_key = crate::reference_cache::scene_key(&scenario);
-        stored.push(CachedScene::new(keep, reference_key.clone()));
-        out.push(LoadedScene { scenario, reference_key: Some(reference_key) });
+        let prepared = sim::prepare::prepare_with_parts(&scenario).ok().map(|(_, parts)| parts);
+        stored.push(CachedScene::new(keep, reference_key.clone(), prepared.clone()));
+        out.push(LoadedScene { scenario, reference_key: Some(reference_key), prepared });
     }
     // A cache that cannot be written only costs time later; the scenes are unaffected. Said once per run: a
     // read-only or full cache folder would otherwise repeat it for every file.

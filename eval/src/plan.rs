@@ -18,7 +18,7 @@ use planner::{plan_scenario, Planner};
 
 use crate::error::EvalError;
 use crate::evaluate::{scene_rows_keyed, Row, SceneObserver};
-use crate::inputs::{fallback_token, load_all_cached, Images, Input, LoadedScene};
+use crate::inputs::{fallback_token, load_all_cached, Images, Input, Known, LoadedScene};
 use crate::reference_cache::ReferenceCache;
 use crate::submission::{Submission, SubmittedTrajectory};
 
@@ -56,7 +56,7 @@ pub fn scene_rows_from(
     cache: Option<&ReferenceCache>,
     observer: Option<SceneObserver>,
 ) -> Vec<Row> {
-    scene_rows_from_loaded(LoadedScene { scenario, reference_key: None }, source, cache, observer)
+    scene_rows_from_loaded(LoadedScene::new(scenario), source, cache, observer)
 }
 
 /// [`scene_rows_from`] for a loaded scene (its reference key, when known, spares hashing it).
@@ -66,19 +66,19 @@ pub fn scene_rows_from_loaded(
     cache: Option<&ReferenceCache>,
     observer: Option<SceneObserver>,
 ) -> Vec<Row> {
-    let LoadedScene { mut scenario, reference_key } = loaded;
-    let key = reference_key.as_deref();
+    let LoadedScene { mut scenario, reference_key, prepared } = loaded;
+    // The reference key and the prepared parts leave the candidates out, so they still hold for new candidates.
+    let known = Known { reference_key: reference_key.as_deref(), prepared: prepared.as_ref() };
     let trajectory = match source {
-        CandidateSource::Files => return scene_rows_keyed(&scenario, key, cache, observer),
+        CandidateSource::Files => return scene_rows_keyed(&scenario, known, cache, observer),
         CandidateSource::Planner(p) => plan_one(p, &scenario),
         CandidateSource::Submission(s) => s.trajectory_for(&scenario.token),
     };
     let name = source.candidate_name().expect("planner or submission").to_string();
     match trajectory {
         Ok(trajectory) => {
-            // The reference key leaves the candidates out, so it still holds.
             scenario.candidates = vec![Candidate { name, trajectory }];
-            scene_rows_keyed(&scenario, key, cache, observer)
+            scene_rows_keyed(&scenario, known, cache, observer)
         }
         Err(e) => vec![Row::invalid(&scenario.token, name, e)],
     }

@@ -33,7 +33,7 @@ pub fn score_inputs_observed(
                     // One file may hold several scenes (MCAP): score them in parallel, rows in file order.
                     Ok(scenes) => scenes
                         .par_iter()
-                        .flat_map_iter(|s| scene_rows_keyed(&s.scenario, s.reference_key.as_deref(), cache, observer))
+                        .flat_map_iter(|s| scene_rows_keyed(&s.scenario, s.known(), cache, observer))
                         .collect(),
                     Err(e) => vec![Row::invalid(fallback_token(path), "*", e)],
                 },
@@ -119,7 +119,7 @@ fn evaluate_reference(loaded: &LoadedScene, cache: &ReferenceCache) -> Result<Ca
     if let Some(entry) = cache.get(&key) {
         return Ok(entry);
     }
-    let prepared = sim::prepare::prepare(scenario).map_err(|e| EvalError::scene(e.to_string()))?;
+    let prepared = crate::inputs::prepared_scene(scenario, loaded.known())?;
     let ctx = crate::evaluate::scene_context(scenario, &prepared)?;
     let mut r = crate::evaluate::compute_reference(scenario, &prepared, &ctx)?;
     r.entry.key = key;

@@ -10,11 +10,13 @@
 //! * **Entry**: `MAGIC`, the CRC-32 of the payload and its length (little-endian `u32`, `u64`), then the payload:
 //!   MessagePack (with field names) of the scenes as parsed ([`RawScenario`], fields the reader ignores dropped;
 //!   point lists and agent frames in their binary forms, [`sim::binary_points`] and [`sim::binary_frames`]), each
-//!   with its EP-reference key ([`crate::reference_cache::scene_key`]), so a cached run hashes no scene.
+//!   with its EP-reference key ([`crate::reference_cache::scene_key`]), so a cached run hashes no scene, and with
+//!   what its preparation's searches found ([`sim::prepared_parts`]: route, route lanes, drivable-map objects,
+//!   starting lane, centerline), so a cached run prepares a scene without searching its map.
 //! * **Reading** an entry checks everything again except the scan for crossing polygon edges
 //!   ([`RingChecks::KnownSimple`]): only scenes that passed it are stored. Numbers, ids, frames, trajectories and
-//!   the map graph are validated as for a file read afresh, so a damaged or edited entry can give an error or a
-//!   miss, never a panic. An entry that is truncated, fails its CRC, does not decode or does not validate is a
+//!   the map graph are validated as for a file read afresh, and the prepared parts against the scene's map
+//!   ([`PreparedParts::check`]), so a damaged or edited entry can give an error or a miss, never a panic. An entry that is truncated, fails its CRC, does not decode or does not validate is a
 //!   miss: the file is read afresh and the entry rewritten.
 //! * **Writing** is atomic (temp file, then rename), so a reader sees a whole entry or none; it is not synced to
 //!   disk, so storing thousands of entries does not wait on the disk each time (an entry cut short by a crash is a
@@ -28,11 +30,12 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 use sim::format::{RawScenario, RingChecks};
+use sim::prepared_parts::PreparedParts;
 
 use crate::inputs::LoadedScene;
 
 /// Schema id of the entries (part of every key): raised whenever the entry layout or the checks it leaves out change.
-pub const SCENE_CACHE_SCHEMA: &str = "s2sim-scene-cache/3";
+pub const SCENE_CACHE_SCHEMA: &str = "s2sim-scene-cache/4";
 
 /// First bytes of every entry.
 pub const MAGIC: &[u8; 8] = b"s2simSC1";
@@ -69,13 +72,16 @@ pub struct CachedScene {
     pub raw: RawScenario,
     /// Its EP-reference cache key.
     pub reference_key: String,
+    /// What its preparation found ([`sim::prepare::prepare_with_parts`]); `None` when it cannot be prepared (the
+    /// run prepares it again and reports why).
+    pub prepared: Option<PreparedParts>,
 }
 
 impl CachedScene {
     /// The entry scene for `raw`, the fields the reader ignores dropped ([`RawScenario::drop_ignored`]).
-    pub fn new(mut raw: RawScenario, reference_key: String) -> CachedScene {
+    pub fn new(mut raw: RawScenario, reference_key: String, prepared: Option<PreparedParts>) -> CachedScene {
         raw.drop_ignored();
-        CachedScene { raw, reference_key }
+        CachedScene { raw, reference_key, prepared }
     }
 }
 
@@ -172,11 +178,12 @@ pub fn decode(bytes: &[u8]) -> Result<Vec<LoadedScene>, EntryError> {
         .into_iter()
         .enumerate()
         .map(|(index, c)| {
-            let scenario = c
-                .raw
-                .into_scenario_with(RingChecks::KnownSimple)
-                .map_err(|e| EntryError::Invalid { index, message: e.to_string() })?;
-            Ok(LoadedScene { scenario, reference_key: Some(c.reference_key) })
+            let invalid = |message: String| EntryError::Invalid { index, message };
+            let scenario = c.raw.into_scenario_with(RingChecks::KnownSimple).map_err(|e| invalid(e.to_string()))?;
+            if let Some(parts) = &c.prepared {
+                parts.check(&scenario.map).map_err(|e| invalid(e.to_string()))?;
+            }
+            Ok(LoadedScene { scenario, reference_key: Some(c.reference_key), prepared: c.prepared })
         })
         .collect()
 }
@@ -223,7 +230,9 @@ mod tests {
       "reference": {"mode": "progress", "raw_progress_m": 4.0}}"#;
 
     fn cached() -> Vec<CachedScene> {
-        vec![CachedScene::new(sim::format::parse_raw(SCENE.as_bytes()).unwrap(), "k".into())]
+        let raw = sim::format::parse_raw(SCENE.as_bytes()).unwrap();
+        let parts = sim::prepare::prepare_with_parts(&raw.clone().into_scenario().unwrap()).unwrap().1;
+        vec![CachedScene::new(raw, "k".into(), Some(parts))]
     }
 
     #[test]
@@ -234,6 +243,9 @@ mod tests {
         assert_eq!(back[0].reference_key.as_deref(), Some("k"));
         let s = &back[0].scenario;
         assert_eq!(format!("{s:?}"), format!("{direct:?}"));
+        // Its prepared parts rebuild the prepared scene.
+        let rebuilt = back[0].prepared.as_ref().unwrap().rebuild(s).unwrap();
+        assert_eq!(format!("{rebuilt:?}"), format!("{:?}", sim::prepare::prepare(&direct).unwrap()));
     }
 
     #[test]
@@ -254,6 +266,13 @@ mod tests {
         let edited = encode(&raw).unwrap();
         match decode(&edited).unwrap_err() {
             EntryError::Invalid { index: 0, message } => assert!(message.contains("ego.vx"), "{message}"),
+            e => panic!("{e}"),
+        }
+        // Prepared parts that do not fit the scene's map (its CRC mended) are refused too.
+        let mut raw = cached();
+        raw[0].prepared.as_mut().unwrap().route.push(99);
+        match decode(&encode(&raw).unwrap()).unwrap_err() {
+            EntryError::Invalid { index: 0, message } => assert!(message.contains("route index 99"), "{message}"),
             e => panic!("{e}"),
         }
         // Arbitrary bytes with a valid header decode to an error, not a panic.

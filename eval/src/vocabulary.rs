@@ -21,7 +21,7 @@ use sim::Pose2;
 
 use crate::error::EvalError;
 use crate::evaluate::{cached_reference, scene_context, simulate_trajectories};
-use crate::inputs::{load_all_cached, Images, Input};
+use crate::inputs::{load_all_cached, Images, Input, Known};
 use crate::reference_cache::ReferenceCache;
 
 /// The vocabulary's proposals.
@@ -201,19 +201,18 @@ pub struct ScenePlan {
 
 /// Prepares `scenario` and computes (or takes from `cache`) its EP reference.
 pub fn plan_scene(scenario: &Scenario, cache: Option<&ReferenceCache>) -> Result<ScenePlan, EvalError> {
-    plan_scene_keyed(scenario, cache, None)
+    plan_scene_keyed(scenario, cache, Known::default())
 }
 
-/// [`plan_scene`] given the scene's reference key when known (it must be
-/// [`crate::reference_cache::scene_key`]`(scenario)`).
+/// [`plan_scene`] given what the caches know of the scene ([`crate::inputs::Known`]).
 pub fn plan_scene_keyed(
     scenario: &Scenario,
     cache: Option<&ReferenceCache>,
-    key: Option<&str>,
+    known: Known,
 ) -> Result<ScenePlan, EvalError> {
-    let prepared = sim::prepare::prepare(scenario).map_err(|e| EvalError::scene(e.to_string()))?;
+    let prepared = crate::inputs::prepared_scene(scenario, known)?;
     let ctx = scene_context(scenario, &prepared)?;
-    let reference = cached_reference(scenario, &prepared, &ctx, cache, key)?.weighted_progress_m;
+    let reference = cached_reference(scenario, &prepared, &ctx, cache, known.reference_key)?.weighted_progress_m;
     Ok(ScenePlan { prepared, reference_weighted_progress_m: reference })
 }
 
@@ -440,7 +439,7 @@ pub fn score_inputs<'a>(
                     .iter()
                     .map(|l| {
                         let s = &l.scenario;
-                        let result = plan_scene_keyed(s, cache, l.reference_key.as_deref())
+                        let result = plan_scene_keyed(s, cache, l.known())
                             .and_then(|plan| score_planned(s, &plan, &vocabulary.proposals));
                         SceneScores { token: s.token.clone(), result: result.map_err(|e| e.in_file(path)) }
                     })

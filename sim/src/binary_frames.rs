@@ -113,7 +113,7 @@ pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<RawFrame>, D::
 }
 
 /// A byte string field (serde writes `Vec<u8>` as a list of numbers unless told).
-mod bytes {
+pub(crate) mod bytes {
     use serde::de::{Error, SeqAccess, Visitor};
     use serde::{Deserializer, Serializer};
 

@@ -7,6 +7,8 @@
 use crate::area_grid::AreaGrid;
 use crate::built_after::BuiltAfter;
 use crate::geometry::{Aabb, Point, Polygon};
+use serde::{Deserialize, Serialize};
+
 use crate::map::{LaneRef, Map};
 
 /// Half-size of the proximity square, metres (`map_radius`).
@@ -44,6 +46,32 @@ impl MapLayer {
     }
 }
 
+/// Where a drivable-map entry comes from in the scene's map ([`DrivableMap::select`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum DrivableSource {
+    /// A roadblock's own polygon (`map.roadblocks[i]`, not a connector).
+    Roadblock(usize),
+    /// A lane or lane connector.
+    Lane(LaneRef),
+    /// `map.intersections[i]`.
+    Intersection(usize),
+    /// `map.carparks[i]`.
+    Carpark(usize),
+}
+
+impl DrivableSource {
+    /// Whether `map` holds this object (an index within its list; a roadblock that is not a connector: the
+    /// drivable map holds only the lanes of connectors) — exactly when [`DrivableMap::of_sources`] takes it.
+    pub fn is_in(&self, map: &Map) -> bool {
+        match *self {
+            DrivableSource::Roadblock(ri) => map.roadblocks.get(ri).is_some_and(|rb| !rb.connector),
+            DrivableSource::Lane(l) => map.roadblocks.get(l.roadblock).is_some_and(|rb| l.lane < rb.lanes.len()),
+            DrivableSource::Intersection(i) => i < map.intersections.len(),
+            DrivableSource::Carpark(i) => i < map.carparks.len(),
+        }
+    }
+}
+
 /// One polygon of the drivable map.
 #[derive(Clone, Debug)]
 pub struct DrivableEntry {
@@ -71,54 +99,78 @@ pub const GRID_AFTER_ROLLOUTS: usize = 24;
 impl DrivableMap {
     /// Builds the map around `ego_center` (the ego box centre, world frame).
     pub fn build(map: &Map, ego_center: &Point) -> DrivableMap {
+        // `select` names only indices below the lengths of this map's lists, and roadblocks only when they are not
+        // connectors: exactly what `of_sources` accepts, so it cannot refuse.
+        DrivableMap::of_sources(map, &DrivableMap::select(map, ego_center))
+            .expect("the selection names only objects of the map it was made from")
+    }
+
+    /// The map objects [`DrivableMap::build`] takes around `ego_center`, in its order.
+    pub fn select(map: &Map, ego_center: &Point) -> Vec<DrivableSource> {
         let square = Aabb::square(ego_center, MAP_RADIUS_M);
         let near = |p: &Polygon| p.intersects_aabb(&square);
-        let mut entries = Vec::new();
+        let mut out = Vec::new();
         let near_blocks: Vec<usize> = (0..map.roadblocks.len()).filter(|&i| near(&map.roadblocks[i].polygon)).collect();
-        for &ri in &near_blocks {
-            let rb = &map.roadblocks[ri];
-            if !rb.connector {
-                entries.push(DrivableEntry {
-                    token: rb.id.clone(),
-                    layer: MapLayer::Roadblock,
-                    polygon: rb.polygon.clone(),
-                    lane: None,
-                });
-            }
-        }
+        out.extend(near_blocks.iter().filter(|&&ri| !map.roadblocks[ri].connector).map(|&ri| DrivableSource::Roadblock(ri)));
         for connector_pass in [false, true] {
             for &ri in &near_blocks {
                 let rb = &map.roadblocks[ri];
-                if rb.connector != connector_pass {
-                    continue;
-                }
-                for (li, lane) in rb.lanes.iter().enumerate() {
-                    entries.push(DrivableEntry {
-                        token: lane.id.clone(),
-                        layer: if rb.connector { MapLayer::LaneConnector } else { MapLayer::Lane },
-                        polygon: lane.polygon.clone(),
-                        lane: Some(LaneRef { roadblock: ri, lane: li }),
-                    });
+                if rb.connector == connector_pass {
+                    out.extend((0..rb.lanes.len()).map(|li| DrivableSource::Lane(LaneRef { roadblock: ri, lane: li })));
                 }
             }
         }
-        for a in map.intersections.iter().filter(|a| near(&a.polygon)) {
-            entries.push(DrivableEntry {
-                token: a.id.clone(),
-                layer: MapLayer::Intersection,
-                polygon: a.polygon.clone(),
-                lane: None,
+        out.extend((0..map.intersections.len()).filter(|&i| near(&map.intersections[i].polygon)).map(DrivableSource::Intersection));
+        out.extend((0..map.carparks.len()).filter(|&i| near(&map.carparks[i].polygon)).map(DrivableSource::Carpark));
+        out
+    }
+
+    /// The map of these objects of `map`, in this order; `None` when one is not in `map` (an index past its end, or
+    /// a roadblock connector given as a roadblock: the drivable map holds only their lanes).
+    pub fn of_sources(map: &Map, sources: &[DrivableSource]) -> Option<DrivableMap> {
+        let mut entries = Vec::with_capacity(sources.len());
+        for &source in sources {
+            entries.push(match source {
+                DrivableSource::Roadblock(ri) => {
+                    let rb = map.roadblocks.get(ri).filter(|rb| !rb.connector)?;
+                    DrivableEntry {
+                        token: rb.id.clone(),
+                        layer: MapLayer::Roadblock,
+                        polygon: rb.polygon.clone(),
+                        lane: None,
+                    }
+                }
+                DrivableSource::Lane(l) => {
+                    let rb = map.roadblocks.get(l.roadblock)?;
+                    let lane = rb.lanes.get(l.lane)?;
+                    DrivableEntry {
+                        token: lane.id.clone(),
+                        layer: if rb.connector { MapLayer::LaneConnector } else { MapLayer::Lane },
+                        polygon: lane.polygon.clone(),
+                        lane: Some(l),
+                    }
+                }
+                DrivableSource::Intersection(i) => {
+                    let a = map.intersections.get(i)?;
+                    DrivableEntry {
+                        token: a.id.clone(),
+                        layer: MapLayer::Intersection,
+                        polygon: a.polygon.clone(),
+                        lane: None,
+                    }
+                }
+                DrivableSource::Carpark(i) => {
+                    let a = map.carparks.get(i)?;
+                    DrivableEntry {
+                        token: a.id.clone(),
+                        layer: MapLayer::CarparkArea,
+                        polygon: a.polygon.clone(),
+                        lane: None,
+                    }
+                }
             });
         }
-        for a in map.carparks.iter().filter(|a| near(&a.polygon)) {
-            entries.push(DrivableEntry {
-                token: a.id.clone(),
-                layer: MapLayer::CarparkArea,
-                polygon: a.polygon.clone(),
-                lane: None,
-            });
-        }
-        DrivableMap::new(entries)
+        Some(DrivableMap::new(entries))
     }
 
     /// A map of these entries.

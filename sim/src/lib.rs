@@ -35,6 +35,7 @@ pub mod map;
 pub mod observation;
 pub mod output;
 pub mod prepare;
+pub mod prepared_parts;
 pub mod quad_separation;
 pub mod rng;
 pub mod route;

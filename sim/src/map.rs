@@ -14,7 +14,7 @@ use crate::state::Pose2;
 pub type RoadblockIdx = usize;
 
 /// A lane's position: (roadblock index, lane index inside it).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize)]
 pub struct LaneRef {
     pub roadblock: RoadblockIdx,
     pub lane: usize,

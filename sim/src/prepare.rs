@@ -7,6 +7,7 @@ use crate::drivable_map::DrivableMap;
 use crate::geometry::{Point, Polyline};
 use crate::map::{LaneRef, RoadblockIdx};
 use crate::observation::Observation;
+use crate::prepared_parts::{centerline_of, PreparedParts};
 use crate::route::{correct_route, load_route, route_lanes};
 use crate::scenario::Scenario;
 use crate::state::Pose2;
@@ -53,28 +54,44 @@ pub fn ego_center(scenario: &Scenario) -> Point {
 
 /// Prepares a scene.
 pub fn prepare(scenario: &Scenario) -> Result<PreparedScene, PrepareError> {
+    prepare_with_parts(scenario).map(|(prepared, _)| prepared)
+}
+
+/// [`prepare`], with what its searches found as stored data ([`PreparedParts`]: the prepared-scene cache keeps it,
+/// and [`PreparedParts::rebuild`] gives this prepared scene back from it).
+pub fn prepare_with_parts(scenario: &Scenario) -> Result<(PreparedScene, PreparedParts), PrepareError> {
     let map = &scenario.map;
     let loaded = load_route(map, &map.route_roadblock_ids).map_err(PrepareError::Route)?;
     let route = correct_route(map, &scenario.ego, &loaded);
     let lanes = route_lanes(map, &route);
-    let drivable_map = DrivableMap::build(map, &ego_center(scenario));
-    let on_route: Vec<bool> = drivable_map.entries.iter().map(|e| e.lane.is_some_and(|l| lanes.contains(&l))).collect();
+    let drivable = DrivableMap::select(map, &ego_center(scenario));
+    // `select` names only objects of this map (see `DrivableMap::build`).
+    let drivable_map =
+        DrivableMap::of_sources(map, &drivable).expect("the selection names only objects of the map it was made from");
     let rear_axle = Point::new(scenario.ego.rear_axle.x, scenario.ego.rear_axle.y);
     let at_rear_axle: Vec<LaneRef> = drivable_map.lanes_at(&rear_axle);
     let start = starting_lane(map, &scenario.ego, &scenario.vehicle, &lanes, &at_rear_axle);
-    let centerline = start.map(|s| {
-        let discrete = discrete_centerline(map, &route, &lanes, s);
-        let line = Polyline::new(discrete.iter().map(|p| Point::new(p.x, p.y)).collect());
-        Centerline { discrete, line }
-    });
-    let observation = Observation::build(&scenario.agents);
-    Ok(PreparedScene {
+    let discrete = start.map(|s| discrete_centerline(map, &route, &lanes, s));
+    let parts = PreparedParts {
+        route: route.clone(),
+        route_lanes: lanes.clone(),
+        drivable,
+        starting_lane: start,
+        centerline: discrete.as_ref().map(|d| d.iter().map(|p| [p.x, p.y, p.heading]).collect()),
+    };
+    let prepared = PreparedScene {
+        on_route: on_route(&drivable_map, &lanes),
         route,
         route_lanes: lanes,
         drivable_map,
-        on_route,
         starting_lane: start,
-        centerline,
-        observation,
-    })
+        centerline: discrete.map(centerline_of),
+        observation: Observation::build(&scenario.agents),
+    };
+    Ok((prepared, parts))
+}
+
+/// For each drivable-map entry: whether it is one of the route's lanes.
+pub(crate) fn on_route(drivable_map: &DrivableMap, route_lanes: &[LaneRef]) -> Vec<bool> {
+    drivable_map.entries.iter().map(|e| e.lane.is_some_and(|l| route_lanes.contains(&l))).collect()
 }
