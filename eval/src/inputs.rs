@@ -313,10 +313,7 @@ pub fn load_all_cached(
     cache: Option<&crate::reference_cache::ReferenceCache>,
 ) -> Result<Vec<LoadedScene>, EvalError> {
     use crate::scene_cache::{file_key, CachedScene, FileKind};
-    let uncached = || {
-        load_all_with(path, images)
-            .map(|v| v.into_iter().map(LoadedScene::new).collect())
-    };
+    let uncached = || load_all_with(path, images).map(|v| v.into_iter().map(LoadedScene::new).collect());
     let Some(cache) = cache.and_then(|c| c.scenes()) else { return uncached() };
     let Ok(bytes) = sim::limits::read_file(path) else { return uncached() };
     let kind = if is_mcap_file(path) { FileKind::Mcap } else { FileKind::Json };

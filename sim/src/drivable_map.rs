@@ -111,7 +111,9 @@ impl DrivableMap {
         let near = |p: &Polygon| p.intersects_aabb(&square);
         let mut out = Vec::new();
         let near_blocks: Vec<usize> = (0..map.roadblocks.len()).filter(|&i| near(&map.roadblocks[i].polygon)).collect();
-        out.extend(near_blocks.iter().filter(|&&ri| !map.roadblocks[ri].connector).map(|&ri| DrivableSource::Roadblock(ri)));
+        out.extend(
+            near_blocks.iter().filter(|&&ri| !map.roadblocks[ri].connector).map(|&ri| DrivableSource::Roadblock(ri)),
+        );
         for connector_pass in [false, true] {
             for &ri in &near_blocks {
                 let rb = &map.roadblocks[ri];
@@ -120,7 +122,11 @@ impl DrivableMap {
                 }
             }
         }
-        out.extend((0..map.intersections.len()).filter(|&i| near(&map.intersections[i].polygon)).map(DrivableSource::Intersection));
+        out.extend(
+            (0..map.intersections.len())
+                .filter(|&i| near(&map.intersections[i].polygon))
+                .map(DrivableSource::Intersection),
+        );
         out.extend((0..map.carparks.len()).filter(|&i| near(&map.carparks[i].polygon)).map(DrivableSource::Carpark));
         out
     }

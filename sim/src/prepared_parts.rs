@@ -190,9 +190,10 @@ impl PreparedParts {
             on_route: crate::prepare::on_route(&drivable_map, &self.route_lanes),
             drivable_map,
             starting_lane: self.starting_lane,
-            centerline: self.centerline.as_ref().map(|poses| {
-                centerline_of(poses.iter().map(|p| Pose2::new(p[0], p[1], p[2])).collect())
-            }),
+            centerline: self
+                .centerline
+                .as_ref()
+                .map(|poses| centerline_of(poses.iter().map(|p| Pose2::new(p[0], p[1], p[2])).collect())),
             observation: Observation::build(&scenario.agents),
         })
     }
