@@ -864,28 +864,21 @@ impl Strips {
     }
 }
 
-/// The strips in two allocations: the edges sorted once by `max_x` decreasing (stable, so equal keys keep ring
-/// order), then counted into their strips and placed in that order, so each strip comes out sorted as a
-/// per-strip stable sort would leave it.
+/// The strips in two allocations: the edges counted into their strips, placed in ring order, then each strip
+/// sorted by `max_x` decreasing (stable: equal keys keep ring order; a strip holds a few edges, so this is an
+/// insertion sort; one sort of the whole ring first, or ring scans instead of strips for a polygon's first tests,
+/// both cost more instructions on the golden corpus).
 fn build_strips(ring: &[Point], aabb: &Aabb) -> Strips {
     let n = ring.len();
     let count = (n / 4).clamp(1, 64);
-    let mut sorted: Vec<(StripEdge, u32, u32)> = (0..n)
-        .map(|i| {
-            let (a, b) = (ring[i], ring[next_index(i, n)]);
-            // strip_index is monotone in y (correctly rounded arithmetic is monotone), so every y in the edge's
-            // range maps to a strip between these two.
-            let lo = strip_index(a.y.min(b.y), aabb, count) as u32;
-            let hi = strip_index(a.y.max(b.y), aabb, count) as u32;
-            let max_x = if a.x.is_nan() || b.x.is_nan() { f64::INFINITY } else { a.x.max(b.x) };
-            (StripEdge { a, b, max_x }, lo, hi)
-        })
-        .collect();
-    sorted.sort_by(|p, q| q.0.max_x.total_cmp(&p.0.max_x));
+    // strip_index is monotone in y (correctly rounded arithmetic is monotone), so every y in an edge's range maps
+    // to a strip between those of its two ends.
+    let span = |a: &Point, b: &Point| (strip_index(a.y.min(b.y), aabb, count), strip_index(a.y.max(b.y), aabb, count));
     let mut starts = vec![0usize; count + 1];
-    for &(_, lo, hi) in &sorted {
+    for i in 0..n {
+        let (lo, hi) = span(&ring[i], &ring[next_index(i, n)]);
         for k in lo..=hi {
-            starts[k as usize + 1] += 1;
+            starts[k + 1] += 1;
         }
     }
     for k in 0..count {
@@ -894,11 +887,17 @@ fn build_strips(ring: &[Point], aabb: &Aabb) -> Strips {
     let mut next: Vec<usize> = starts[..count].to_vec();
     let filler = StripEdge { a: Point::new(0.0, 0.0), b: Point::new(0.0, 0.0), max_x: 0.0 };
     let mut edges = vec![filler; starts[count]];
-    for &(e, lo, hi) in &sorted {
-        for k in lo..=hi {
-            edges[next[k as usize]] = e;
-            next[k as usize] += 1;
+    for i in 0..n {
+        let (a, b) = (ring[i], ring[next_index(i, n)]);
+        let max_x = if a.x.is_nan() || b.x.is_nan() { f64::INFINITY } else { a.x.max(b.x) };
+        let (lo, hi) = span(&a, &b);
+        for slot in &mut next[lo..=hi] {
+            edges[*slot] = StripEdge { a, b, max_x };
+            *slot += 1;
         }
+    }
+    for k in 0..count {
+        edges[starts[k]..starts[k + 1]].sort_by(|p, q| q.max_x.total_cmp(&p.max_x));
     }
     Strips { starts, edges }
 }
