@@ -536,6 +536,7 @@ impl Observation {
             })
             .sum();
         out.lazy.reserve(most);
+        let mut cursors = vec![RowsCursor::default(); order.len()];
         for i in 0..NUM_OBSERVATION_FRAMES {
             let t = i as f64 * 0.1;
             // At most one box a track (without the capacity, each frame's vector grew and was copied ~7 times).
@@ -547,7 +548,7 @@ impl Observation {
                 let (x, y, heading, normalize, velocity) = if start == end {
                     (first.x, first.y, first.heading, false, velocity_of(first))
                 } else if start <= t && t <= end {
-                    let st = interp_rows(&s.rows, t);
+                    let st = cursors[ti].at(&s.rows, t);
                     let v = if first.kind.is_agent() { [st[3], st[4]] } else { [0.0, 0.0] };
                     (st[0], st[1], st[2], true, v)
                 } else {
@@ -586,7 +587,44 @@ impl Observation {
     }
 }
 
-/// scipy `interp1d` (linear, `axis=0`) of rows `[t, y0..y4]` at time `t`: returns the 5 interpolated values.
+/// [`interp_rows`] at increasing times: the bracket walks on from the previous query, and a segment's slopes are
+/// computed once for all the queries inside it (the same operations on the same operands, so the same bits).
+#[derive(Clone, Copy, Debug, Default)]
+struct RowsCursor {
+    /// The first row not before the last query time (`partition_point` of it).
+    pos: usize,
+    /// The upper row of the segment whose slopes are held (0: none yet).
+    segment: usize,
+    slopes: [f64; 5],
+}
+
+impl RowsCursor {
+    /// `interp_rows(rows, t)`, for rows in increasing time and `t` not below the previous query's.
+    fn at(&mut self, rows: &[[f64; 6]], t: f64) -> [f64; 5] {
+        let n = rows.len();
+        while self.pos < n && rows[self.pos][0] < t {
+            self.pos += 1;
+        }
+        let hi = self.pos.clamp(1, n - 1);
+        let lo = hi - 1;
+        if self.segment != hi {
+            let dx = rows[hi][0] - rows[lo][0];
+            for k in 0..5 {
+                self.slopes[k] = (rows[hi][k + 1] - rows[lo][k + 1]) / dx;
+            }
+            self.segment = hi;
+        }
+        let mut out = [0.0; 5];
+        for k in 0..5 {
+            out[k] = self.slopes[k] * (t - rows[lo][0]) + rows[lo][k + 1];
+        }
+        out
+    }
+}
+
+/// scipy `interp1d` (linear, `axis=0`) of rows `[t, y0..y4]` at time `t`: returns the 5 interpolated values
+/// ([`RowsCursor`] computes it at increasing times).
+#[cfg(test)]
 fn interp_rows(rows: &[[f64; 6]], t: f64) -> [f64; 5] {
     let n = rows.len();
     let pos = rows.partition_point(|r| r[0] < t);
@@ -604,6 +642,31 @@ fn interp_rows(rows: &[[f64; 6]], t: f64) -> [f64; 5] {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The cursor's values at increasing times are `interp_rows`'s, bit for bit: before, at and between the rows'
+    /// times and past the last, for rows of 2 to 11 times at 0.5 s (and uneven ones), at the 51 query times.
+    #[test]
+    fn the_rows_cursor_gives_the_bits_of_interp_rows() {
+        let mut rng = crate::rng::SplitMix64::new(11);
+        for case in 0..3000 {
+            let n = 2 + case % 10;
+            let first = (case / 10) % 6;
+            let mut t0 = first as f64 * 0.5;
+            let rows: Vec<[f64; 6]> = (0..n)
+                .map(|_| {
+                    let row = std::array::from_fn(|k| if k == 0 { t0 } else { (rng.next_f64() - 0.5) * 1e3 });
+                    t0 += if case % 7 == 0 { 0.1 + rng.next_f64() } else { 0.5 };
+                    row
+                })
+                .collect();
+            let mut cursor = RowsCursor::default();
+            for i in 0..NUM_OBSERVATION_FRAMES {
+                let t = i as f64 * 0.1;
+                let (a, b) = (cursor.at(&rows, t), interp_rows(&rows, t));
+                assert_eq!(a.map(f64::to_bits), b.map(f64::to_bits), "case {case}, t {t}");
+            }
+        }
+    }
 
     /// A box built on first use is the box built at once, and its bound holds its corners, bounding box and
     /// centroid, at UTM-sized and at the largest coordinates a scene may have.
