@@ -35,7 +35,7 @@ use sim::prepared_parts::PreparedParts;
 use crate::inputs::LoadedScene;
 
 /// Schema id of the entries (part of every key): raised whenever the entry layout or the checks it leaves out change.
-pub const SCENE_CACHE_SCHEMA: &str = "s2sim-scene-cache/4";
+pub const SCENE_CACHE_SCHEMA: &str = "s2sim-scene-cache/5";
 
 /// First bytes of every entry.
 pub const MAGIC: &[u8; 8] = b"s2simSC1";
