@@ -267,7 +267,8 @@ impl ReferenceCache {
         if entry.key.is_empty() {
             return Err(std::io::Error::other("a reference without its scene key cannot be cached"));
         }
-        let text = serde_json::to_vec_pretty(entry).map_err(std::io::Error::other)?;
+        // Compact (one line): a hit reads the whole entry, and the indentation of its 41 poses was a third of the bytes.
+        let text = serde_json::to_vec(entry).map_err(std::io::Error::other)?;
         crate::report::write_atomic(&self.path(&entry.key), &text)
     }
 }
