@@ -7,6 +7,8 @@
 //!   golden corpus's `navsim-v1.1-oracle/1`);
 //! * [`map`], [`route`], [`centerline`], [`drivable_map`]: the local map, NAVSIM's route correction, the
 //!   Dijkstra centerline and the 100 m drivable-area map (scene preparation);
+//! * [`prepare`] and [`prepared_parts`]: scene preparation, and what it finds as stored indices (the prepared-scene
+//!   cache rebuilds a prepared scene from them);
 //! * [`observation`]: the 51-frame scoring observation (2 Hz ground truth interpolated to 10 Hz as NAVSIM does);
 //! * [`interpolation`]: 8 poses at 0.5 s → 41 reference states at 0.1 s;
 //! * [`lqr`], [`bicycle`], [`simulator`]: the batch LQR tracker, the kinematic bicycle model and their loop.
