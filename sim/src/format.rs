@@ -374,14 +374,16 @@ fn finite(field: impl FnOnce() -> String, v: f64) -> Result<f64> {
 }
 
 /// `field` names the points' field; it is formatted only when a point is bad.
-fn points(field: impl Fn() -> String, pts: &[[f64; 2]]) -> Result<Vec<Point>> {
+/// The points of `pts`, checked; the list's own allocation becomes the result's (`[f64; 2]` and [`Point`] have one
+/// layout, so the standard library collects in place), so a map's point lists are not copied again.
+fn points(field: impl Fn() -> String, pts: Vec<[f64; 2]>) -> Result<Vec<Point>> {
     // `!(|v| <= MAX)` is "too large or NaN": [`finite`] names the first bad coordinate.
     if let Some(i) = pts.iter().position(|p| !(p[0].abs() <= MAX_ABS_VALUE && p[1].abs() <= MAX_ABS_VALUE)) {
         let p = pts[i];
         finite(|| format!("{}[{i}][0]", field()), p[0])?;
         finite(|| format!("{}[{i}][1]", field()), p[1])?;
     }
-    Ok(pts.iter().map(|p| Point::new(p[0], p[1])).collect())
+    Ok(pts.into_iter().map(|p| Point::new(p[0], p[1])).collect())
 }
 
 /// How much of a polygon's validity [`RawScenario::into_scenario_with`] checks.
@@ -395,7 +397,7 @@ pub enum RingChecks {
 }
 
 /// `field` names the polygon; it is formatted only when the polygon is bad.
-fn polygon(field: impl Fn() -> String, pts: &[[f64; 2]], checks: RingChecks) -> Result<Polygon> {
+fn polygon(field: impl Fn() -> String, pts: Vec<[f64; 2]>, checks: RingChecks) -> Result<Polygon> {
     if pts.is_empty() {
         return Err(FormatError::new(field(), "polygon is empty"));
     }
@@ -705,15 +707,15 @@ fn build_map(raw: RawMap, checks: RingChecks) -> Result<Map> {
                     let lf = || format!("{}.lanes[{li}]", f());
                     short_str(|| format!("{}.id", lf()), &l.id)?;
                     lanes.push(LaneInput {
-                        polygon: polygon(|| format!("{}.polygon", lf()), &l.polygon, checks)?,
-                        centerline: points(|| format!("{}.centerline", lf()), &l.centerline)?,
+                        polygon: polygon(|| format!("{}.polygon", lf()), l.polygon, checks)?,
+                        centerline: points(|| format!("{}.centerline", lf()), l.centerline)?,
                         speed_limit_mps: speed_limit(|| format!("{}.speed_limit_mps", lf()), l.speed_limit_mps)?,
                         outgoing: l.outgoing,
                         id: l.id,
                     });
                 }
                 roadblocks.push(RoadblockInput {
-                    polygon: polygon(|| format!("{}.polygon", f()), &rb.polygon, checks)?,
+                    polygon: polygon(|| format!("{}.polygon", f()), rb.polygon, checks)?,
                     id: rb.id,
                     connector: rb.connector,
                     lanes,
@@ -724,7 +726,7 @@ fn build_map(raw: RawMap, checks: RingChecks) -> Result<Map> {
                     .enumerate()
                     .map(|(i, a)| {
                         let field = || format!("map.{name}[{i}].polygon");
-                        Ok(Area { polygon: polygon(field, &a.polygon, checks)?, id: a.id })
+                        Ok(Area { polygon: polygon(field, a.polygon, checks)?, id: a.id })
                     })
                     .collect()
             };
@@ -746,7 +748,7 @@ fn build_map(raw: RawMap, checks: RingChecks) -> Result<Map> {
             let mut intersections = Vec::new();
             let mut carparks = Vec::new();
             for (i, a) in m.drivable_areas.into_iter().enumerate() {
-                let p = polygon(|| format!("map.drivable_areas[{i}].polygon"), &a.polygon, checks)?;
+                let p = polygon(|| format!("map.drivable_areas[{i}].polygon"), a.polygon, checks)?;
                 match a.kind {
                     RawAreaType::Roadblock => {
                         if road.is_some() {
@@ -765,7 +767,7 @@ fn build_map(raw: RawMap, checks: RingChecks) -> Result<Map> {
             let lane = LaneInput {
                 id: "route_lane".into(),
                 polygon: road.clone(),
-                centerline: points(|| "map.route_centerline".into(), &m.route_centerline)?,
+                centerline: points(|| "map.route_centerline".into(), m.route_centerline)?,
                 speed_limit_mps: speed_limit(|| "map.speed_limit_mps".into(), m.speed_limit_mps)?,
                 outgoing: Vec::new(),
             };
