@@ -9,7 +9,7 @@ use crate::built_after::BuiltAfter;
 use crate::geometry::{Aabb, Point, Polygon};
 use serde::{Deserialize, Serialize};
 
-use crate::map::{LaneRef, Map};
+use crate::map::{Area, LaneRef, Map};
 
 /// Half-size of the proximity square, metres (`map_radius`).
 pub const MAP_RADIUS_M: f64 = 100.0;
@@ -70,6 +70,11 @@ impl DrivableSource {
             DrivableSource::Carpark(i) => i < map.carparks.len(),
         }
     }
+}
+
+/// The entry of an intersection or car-park polygon.
+fn area_entry(a: &Area, layer: MapLayer) -> DrivableEntry {
+    DrivableEntry { token: a.id.clone(), layer, polygon: a.polygon.clone(), lane: None }
 }
 
 /// One polygon of the drivable map.
@@ -156,24 +161,8 @@ impl DrivableMap {
                         lane: Some(l),
                     }
                 }
-                DrivableSource::Intersection(i) => {
-                    let a = map.intersections.get(i)?;
-                    DrivableEntry {
-                        token: a.id.clone(),
-                        layer: MapLayer::Intersection,
-                        polygon: a.polygon.clone(),
-                        lane: None,
-                    }
-                }
-                DrivableSource::Carpark(i) => {
-                    let a = map.carparks.get(i)?;
-                    DrivableEntry {
-                        token: a.id.clone(),
-                        layer: MapLayer::CarparkArea,
-                        polygon: a.polygon.clone(),
-                        lane: None,
-                    }
-                }
+                DrivableSource::Intersection(i) => area_entry(map.intersections.get(i)?, MapLayer::Intersection),
+                DrivableSource::Carpark(i) => area_entry(map.carparks.get(i)?, MapLayer::CarparkArea),
             });
         }
         Some(DrivableMap::new(entries))
