@@ -315,4 +315,48 @@ mod tests {
         let e = checked_finite(PdmScore { ttc: f64::INFINITY, ..ok }).unwrap_err();
         assert!(e.to_string().starts_with("time_to_collision is inf"), "{e}");
     }
+
+    /// Prepared parts that fit the map but not the scene (an edited cache entry) give rows — valid with finite
+    /// numbers, or invalid — never a panic: a centerline of one repeated point, none at all, no lanes, every
+    /// roadblock, the starting lane off the route, the route reversed.
+    #[test]
+    fn parts_that_fit_the_map_but_not_the_scene_give_rows_not_panics() {
+        use sim::drivable_map::DrivableSource;
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/scenes/highway_cut_in.json");
+        let scenario = sim::format::load_scenario(std::path::Path::new(path)).unwrap();
+        let (_, parts) = sim::prepare::prepare_with_parts(&scenario).unwrap();
+        let blocks = scenario.map.roadblocks.len();
+        let edits: Vec<Box<dyn Fn(&mut sim::prepared_parts::PreparedParts)>> = vec![
+            Box::new(|p| {
+                let c = p.centerline.as_mut().unwrap();
+                let first = c[0];
+                c.iter_mut().for_each(|q| *q = first);
+            }),
+            Box::new(|p| p.centerline = None),
+            Box::new(|p| {
+                p.route_lanes.clear();
+                p.starting_lane = None;
+            }),
+            Box::new(move |p| {
+                p.drivable = (0..blocks).map(DrivableSource::Roadblock).collect();
+            }),
+            Box::new(|p| p.drivable.clear()),
+            Box::new(|p| p.route.reverse()),
+            Box::new(|p| p.route_lanes.truncate(1)),
+        ];
+        for (k, edit) in edits.iter().enumerate() {
+            let mut odd = parts.clone();
+            edit(&mut odd);
+            if odd.check(&scenario.map).is_err() {
+                continue;
+            }
+            let known = Known { reference_key: None, prepared: Some(&odd) };
+            for row in scene_rows_keyed(&scenario, known, None, None) {
+                if let Ok(s) = row.result {
+                    let v = [s.nc, s.dac, s.ddc, s.ep, s.ttc, s.comfort, s.pdms];
+                    assert!(v.iter().all(|x| x.is_finite()), "edit {k}: {s:?}");
+                }
+            }
+        }
+    }
 }
