@@ -47,7 +47,7 @@ impl MapLayer {
 }
 
 /// Where a drivable-map entry comes from in the scene's map ([`DrivableMap::select`]).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub enum DrivableSource {
     /// A roadblock's own polygon (`map.roadblocks[i]`, not a connector).
     Roadblock(usize),

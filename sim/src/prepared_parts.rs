@@ -10,7 +10,8 @@
 //! * **Not stored**: the 51-frame observation, which is rebuilt from the scene's agent frames (stored, it would be
 //!   five times the size of those frames, and reading it back would cost about what interpolating costs).
 //! * **Checked** before use ([`PreparedParts::check`]): every index against the map (a lane inside its roadblock,
-//!   no roadblock connector as a roadblock entry), every centerline number finite and within the scene format's
+//!   no roadblock connector as a roadblock entry), no route roadblock, route lane or drivable-map object twice (so
+//!   the rebuilt map is never larger than the map), every centerline number finite and within the scene format's
 //!   bounds, at least two centerline poses. Parts that were damaged or edited therefore give an error, never a
 //!   panic or a non-finite number; parts that pass describe a scene the scorer can take, whatever their values.
 
@@ -165,6 +166,18 @@ impl PreparedParts {
         if let Some(s) = self.drivable.iter().find(|s| !s.is_in(map)) {
             return err(format!("drivable-map entry {s:?} is not in the map"));
         }
+        // Each appears once in what `prepare` finds (the route is deduplicated, its lanes come from a dict, the
+        // drivable map takes each object once), which also bounds the rebuilt map by the map itself: a repeated
+        // entry would clone a polygon once per repeat.
+        if let Some(i) = first_repeat(&self.route) {
+            return err(format!("route index {} repeated", self.route[i]));
+        }
+        if let Some(i) = first_repeat(&self.route_lanes) {
+            return err(format!("route lane {:?} repeated", self.route_lanes[i]));
+        }
+        if let Some(i) = first_repeat(&self.drivable) {
+            return err(format!("drivable-map entry {:?} repeated", self.drivable[i]));
+        }
         if let Some(poses) = &self.centerline {
             if poses.len() < 2 {
                 return err(format!("centerline of {} poses", poses.len()));
@@ -197,6 +210,12 @@ impl PreparedParts {
             observation: Observation::build(&scenario.agents),
         })
     }
+}
+
+/// The index of the first item that appeared before it, if any.
+fn first_repeat<T: std::hash::Hash + Eq>(items: &[T]) -> Option<usize> {
+    let mut seen = foldhash::HashSet::with_capacity_and_hasher(items.len(), Default::default());
+    items.iter().position(|x| !seen.insert(x))
 }
 
 /// The centerline of these discrete poses (its polyline made of their points).
@@ -279,6 +298,9 @@ mod tests {
             Box::new(|p| p.centerline.as_mut().unwrap()[0][0] = f64::NAN),
             Box::new(|p| p.centerline.as_mut().unwrap()[1][1] = 1e300),
             Box::new(|p| p.centerline.as_mut().unwrap()[1][2] = 4.0),
+            Box::new(|p| p.route.push(p.route[0])),
+            Box::new(|p| p.route_lanes.push(p.route_lanes[0])),
+            Box::new(|p| p.drivable.push(p.drivable[0])),
         ];
         if let Some(c) = connector {
             edits.push(Box::new(move |p| p.drivable.push(DrivableSource::Roadblock(c))));
