@@ -8,8 +8,9 @@
 //!
 //! The choice follows serde's `is_human_readable` (true for JSON, false for MessagePack), so JSON files are read
 //! and written exactly as before. Columns of different lengths, a byte string of the wrong length, an id index past
-//! the ids, id ends out of order or off a character boundary, or an unknown kind byte are errors; the values are
-//! checked later with the rest of the scene.
+//! the ids, id ends out of order or off a character boundary, an unknown kind byte, or ids whose copies would take
+//! more than four times the boxes' number bytes (a long id named by many boxes) are errors; the values are checked
+//! later with the rest of the scene.
 
 use serde::de::Error;
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
@@ -168,8 +169,25 @@ pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<RawFrame>, D::
     let mut t = Table::deserialize(d)?;
     let frames = std::mem::take(&mut t.frames);
     let ids = table_ids::<D::Error>(&t)?;
+    // Each box gets its own copy of its id, so a long id named by many boxes would make the frames far larger
+    // than the entry: the copies may take at most [`ID_BYTES_PER_VALUE_BYTE`] times the boxes' own number bytes
+    // (plus the ids' text), far above any real scene's (track tokens are ≈ 0.5 of them).
+    let value_bytes: usize = frames.iter().map(|c| c.values.len()).sum();
+    let budget = value_bytes.saturating_mul(ID_BYTES_PER_VALUE_BYTE).saturating_add(t.id_text.len());
+    let mut copied = 0usize;
+    for c in &frames {
+        for i in c.ids.chunks_exact(4) {
+            copied = copied.saturating_add(ids.get(u32_le(i) as usize).map_or(0, |id| id.len()));
+        }
+    }
+    if copied > budget {
+        return Err(D::Error::custom(format!("agent ids of {copied} bytes in all, more than the frames allow")));
+    }
     frames.into_iter().map(|c| frame(&ids, c)).collect()
 }
+
+/// Bytes of box ids allowed per byte of box numbers in the binary form ([`deserialize`]).
+const ID_BYTES_PER_VALUE_BYTE: usize = 4;
 
 /// A byte string field (serde writes `Vec<u8>` as a list of numbers unless told).
 pub(crate) mod bytes {
@@ -305,6 +323,11 @@ mod tests {
         assert!(e.contains("out of place"), "{e}");
         let e = decode(t(&[0xff], &[1], vec![])).unwrap_err();
         assert!(e.contains("UTF-8"), "{e}");
+        // A long id named by many boxes: more copies than the frames allow.
+        let long = vec![b'x'; 4096];
+        let many: Vec<u32> = vec![0; 200];
+        let e = decode(t(&long, &[4096], vec![c(&many, vec![0; 200], 200 * 64)])).unwrap_err();
+        assert!(e.contains("more than the frames allow"), "{e}");
         let mut ragged = t(b"ab", &[1, 2], vec![]);
         ragged.id_ends.pop();
         assert!(decode(ragged).unwrap_err().contains("multiple of 4"));
