@@ -61,7 +61,8 @@ struct Columns {
     values: Vec<u8>,
 }
 
-fn u32_le(c: &[u8]) -> u32 {
+/// A little-endian `u32` of a 4-byte chunk (the binary forms' index words).
+pub(crate) fn u32_le(c: &[u8]) -> u32 {
     // `c` has exactly 4 bytes (every caller takes `chunks_exact(4)`).
     u32::from_le_bytes([c[0], c[1], c[2], c[3]])
 }

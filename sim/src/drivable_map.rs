@@ -65,7 +65,7 @@ impl DrivableSource {
     pub fn is_in(&self, map: &Map) -> bool {
         match *self {
             DrivableSource::Roadblock(ri) => map.roadblocks.get(ri).is_some_and(|rb| !rb.connector),
-            DrivableSource::Lane(l) => map.roadblocks.get(l.roadblock).is_some_and(|rb| l.lane < rb.lanes.len()),
+            DrivableSource::Lane(l) => map.get_lane(l).is_some(),
             DrivableSource::Intersection(i) => i < map.intersections.len(),
             DrivableSource::Carpark(i) => i < map.carparks.len(),
         }
@@ -104,10 +104,17 @@ pub const GRID_AFTER_ROLLOUTS: usize = 24;
 impl DrivableMap {
     /// Builds the map around `ego_center` (the ego box centre, world frame).
     pub fn build(map: &Map, ego_center: &Point) -> DrivableMap {
+        DrivableMap::build_with_sources(map, ego_center).0
+    }
+
+    /// [`DrivableMap::build`], with the map objects it took ([`DrivableMap::select`]).
+    pub fn build_with_sources(map: &Map, ego_center: &Point) -> (DrivableMap, Vec<DrivableSource>) {
+        let sources = DrivableMap::select(map, ego_center);
         // `select` names only indices below the lengths of this map's lists, and roadblocks only when they are not
         // connectors: exactly what `of_sources` accepts, so it cannot refuse.
-        DrivableMap::of_sources(map, &DrivableMap::select(map, ego_center))
-            .expect("the selection names only objects of the map it was made from")
+        let built = DrivableMap::of_sources(map, &sources)
+            .expect("the selection names only objects of the map it was made from");
+        (built, sources)
     }
 
     /// The map objects [`DrivableMap::build`] takes around `ego_center`, in its order.
@@ -152,11 +159,15 @@ impl DrivableMap {
                     }
                 }
                 DrivableSource::Lane(l) => {
-                    let rb = map.roadblocks.get(l.roadblock)?;
-                    let lane = rb.lanes.get(l.lane)?;
+                    let lane = map.get_lane(l)?;
+                    // `get_lane` found the lane, so its roadblock exists.
                     DrivableEntry {
                         token: lane.id.clone(),
-                        layer: if rb.connector { MapLayer::LaneConnector } else { MapLayer::Lane },
+                        layer: if map.roadblocks[l.roadblock].connector {
+                            MapLayer::LaneConnector
+                        } else {
+                            MapLayer::Lane
+                        },
                         polygon: lane.polygon.clone(),
                         lane: Some(l),
                     }

@@ -265,6 +265,11 @@ impl Map {
         &self.roadblocks[r.roadblock].lanes[r.lane]
     }
 
+    /// The lane `r` names, if the map has it (a reference from stored data, not from this map's own searches).
+    pub fn get_lane(&self, r: LaneRef) -> Option<&Lane> {
+        self.roadblocks.get(r.roadblock)?.lanes.get(r.lane)
+    }
+
     /// All lanes in input order.
     pub fn lanes(&self) -> impl Iterator<Item = (LaneRef, &Lane)> + '_ {
         self.roadblocks.iter().enumerate().flat_map(|(ri, rb)| {

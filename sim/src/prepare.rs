@@ -64,10 +64,7 @@ pub fn prepare_with_parts(scenario: &Scenario) -> Result<(PreparedScene, Prepare
     let loaded = load_route(map, &map.route_roadblock_ids).map_err(PrepareError::Route)?;
     let route = correct_route(map, &scenario.ego, &loaded);
     let lanes = route_lanes(map, &route);
-    let drivable = DrivableMap::select(map, &ego_center(scenario));
-    // `select` names only objects of this map (see `DrivableMap::build`).
-    let drivable_map =
-        DrivableMap::of_sources(map, &drivable).expect("the selection names only objects of the map it was made from");
+    let (drivable_map, drivable) = DrivableMap::build_with_sources(map, &ego_center(scenario));
     let rear_axle = Point::new(scenario.ego.rear_axle.x, scenario.ego.rear_axle.y);
     let at_rear_axle: Vec<LaneRef> = drivable_map.lanes_at(&rear_axle);
     let start = starting_lane(map, &scenario.ego, &scenario.vehicle, &lanes, &at_rear_axle);

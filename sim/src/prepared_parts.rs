@@ -97,7 +97,7 @@ impl<'de> Deserialize<'de> for PreparedParts {
         if wire.indices.len() % 4 != 0 || wire.centerline.len() % 24 != 0 {
             return Err(D::Error::custom("prepared-scene byte strings of a ragged length"));
         }
-        let mut words = wire.indices.chunks_exact(4).map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]) as usize);
+        let mut words = wire.indices.chunks_exact(4).map(|c| crate::binary_frames::u32_le(c) as usize);
         let mut next = || words.next().ok_or_else(|| D::Error::custom("prepared-scene indices cut short"));
         // Lengths are read before their items; each item takes at least one word, so capacity is bounded by the
         // bytes actually present.
@@ -147,10 +147,6 @@ impl<'de> Deserialize<'de> for PreparedParts {
 #[error("prepared scene: {0}")]
 pub struct PartsError(String);
 
-fn lane_in(map: &Map, l: &LaneRef) -> bool {
-    map.roadblocks.get(l.roadblock).is_some_and(|rb| l.lane < rb.lanes.len())
-}
-
 impl PreparedParts {
     /// Whether these parts fit `map`: every index names an object of it, and the centerline has at least two
     /// poses of finite numbers within the scene format's bounds ([`crate::format::MAX_ABS_VALUE`]; headings within
@@ -160,7 +156,7 @@ impl PreparedParts {
         if let Some(&i) = self.route.iter().find(|&&i| i >= map.roadblocks.len()) {
             return err(format!("route index {i} past the map's {} roadblocks", map.roadblocks.len()));
         }
-        if let Some(l) = self.route_lanes.iter().chain(&self.starting_lane).find(|l| !lane_in(map, l)) {
+        if let Some(l) = self.route_lanes.iter().chain(&self.starting_lane).find(|l| map.get_lane(**l).is_none()) {
             return err(format!("lane {l:?} is not in the map"));
         }
         if let Some(s) = self.drivable.iter().find(|s| !s.is_in(map)) {
