@@ -194,3 +194,48 @@ fn stored_prepared_parts_rebuild_the_prepared_scene_of_every_golden_case() {
     }
     assert!(checked >= 5, "{checked} scenes checked");
 }
+
+/// On Unix a run finds the entry of a file unchanged for the settle margin by the file's stamp, without reading
+/// the file (`DIR/scene-stamps/`); a file younger than that gets no second name, and a changed file — even one with
+/// its size and modification time put back — misses its old one and is read afresh.
+#[cfg(unix)]
+#[test]
+fn a_settled_file_is_found_by_its_stamp_and_a_changed_one_is_read_afresh() {
+    let tmp = TempDir::new("scene-cache-stamps");
+    let dir = scene_folder(&tmp);
+    let cache = tmp.path().join("cache");
+    let stamps = || std::fs::read_dir(cache.join("scene-stamps")).unwrap().count();
+    let fresh = score(&["score", p(&dir), "--format", "json"]);
+    // Just written: no second names (unless this machine took longer than the margin to get here).
+    let started = std::time::Instant::now();
+    assert_eq!(s2sim(&["prepare", p(&dir), "--cache", p(&cache)]).status.code(), Some(1));
+    if started.elapsed() < s2sim::scene_cache::SETTLE_MARGIN {
+        assert_eq!(stamps(), 0);
+    }
+    std::thread::sleep(s2sim::scene_cache::SETTLE_MARGIN + std::time::Duration::from_millis(300));
+    assert_eq!(s2sim(&["prepare", p(&dir), "--cache", p(&cache)]).status.code(), Some(1));
+    assert_eq!(stamps(), 6, "the five scenes and the log, not the bad file");
+
+    // With every entry gone from `scenes/`, the run still takes each file's scenes from its second name: the same
+    // bytes as a fresh run, and no entry written again (no file was read, so none was found new).
+    for e in entries(&cache) {
+        std::fs::remove_file(e).unwrap();
+    }
+    let cached = score(&["score", p(&dir), "--format", "json", "--cache", p(&cache)]);
+    assert_eq!(String::from_utf8_lossy(&cached), String::from_utf8_lossy(&fresh));
+    assert_eq!(entries(&cache), Vec::<PathBuf>::new());
+
+    // New bytes of the same size, the old modification time put back: read afresh, the new token scored.
+    let f = dir.join("highway_cut_in.json");
+    let text = std::fs::read_to_string(&f).unwrap();
+    let changed = text.replacen("\"token\": \"highway_cut_in\"", "\"token\": \"highway_cut_on\"", 1);
+    assert!(changed != text && changed.len() == text.len());
+    let modified = std::fs::metadata(&f).unwrap().modified().unwrap();
+    std::fs::write(&f, &changed).unwrap();
+    std::fs::File::options().write(true).open(&f).unwrap().set_modified(modified).unwrap();
+    let fresh = score(&["score", p(&dir), "--format", "json"]);
+    let cached = score(&["score", p(&dir), "--format", "json", "--cache", p(&cache)]);
+    assert_eq!(String::from_utf8_lossy(&cached), String::from_utf8_lossy(&fresh));
+    assert!(String::from_utf8_lossy(&cached).contains("highway_cut_on"));
+    assert_eq!(entries(&cache).len(), 1, "the changed file, read and stored");
+}

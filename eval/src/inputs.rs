@@ -304,25 +304,41 @@ pub fn prepared_scene(scenario: &Scenario, known: Known) -> Result<PreparedScene
 }
 
 /// [`load_all_with`] through the prepared-scene cache of `cache` ([`crate::scene_cache`]): a file whose bytes
-/// the cache knows is not parsed; any other file is read as without a cache and, when every scene of it is
-/// valid, stored. Scenes, errors and their messages are the same either way (a file that fails is always read
+/// the cache knows is not parsed, and one whose settled stamp names an entry is not even read; any other file is
+/// read as without a cache and, when every scene of it is valid, stored. Scenes, errors and their messages are the same either way (a file that fails is always read
 /// by [`load_all_with`], which names what is wrong); without a cache this is [`load_all_with`].
 pub fn load_all_cached(
     path: &Path,
     images: Images,
     cache: Option<&crate::reference_cache::ReferenceCache>,
 ) -> Result<Vec<LoadedScene>, EvalError> {
-    use crate::scene_cache::{file_key, CachedScene, FileKind};
+    use crate::scene_cache::{file_key, CachedScene, FileKind, FileStamp};
     let uncached = || load_all_with(path, images).map(|v| v.into_iter().map(LoadedScene::new).collect());
     let Some(cache) = cache.and_then(|c| c.scenes()) else { return uncached() };
-    let Ok(bytes) = sim::limits::read_file(path) else { return uncached() };
     let kind = if is_mcap_file(path) { FileKind::Mcap } else { FileKind::Json };
-    let key = file_key(kind, &bytes);
-    if let Ok(mut hit) = cache.get(&key) {
+    let with_images = |mut hit: Vec<LoadedScene>| {
         for l in &mut hit {
             camera_images(&mut l.scenario, path, images)?;
         }
-        return Ok(hit);
+        Ok(hit)
+    };
+    // A settled stamp may name the entry without the file being read (`scene_cache`, "Second name").
+    let now = std::time::SystemTime::now();
+    let stamp = FileStamp::of_path(path).filter(|s| s.settled(now, cache.settle_margin()));
+    if let Some(s) = &stamp {
+        if let Ok(hit) = cache.get_stamped(kind, s) {
+            return with_images(hit);
+        }
+    }
+    let Ok(bytes) = sim::limits::read_file(path) else { return uncached() };
+    let key = file_key(kind, &bytes);
+    // The stamp names these bytes only if the file was settled before the read and is unchanged after it.
+    let stamp = stamp.filter(|s| FileStamp::of_path(path).as_ref() == Some(s));
+    if let Ok(hit) = cache.get(&key) {
+        if let Some(s) = &stamp {
+            cache.link_stamp(kind, s, &key);
+        }
+        return with_images(hit);
     }
     let raws: Option<Vec<sim::format::RawScenario>> = match kind {
         FileKind::Json => sim::format::parse_raw(&bytes).ok().map(|r| vec![r]),
@@ -346,13 +362,20 @@ pub fn load_all_cached(
     }
     // A cache that cannot be written only costs time later; the scenes are unaffected. Said once per run: a
     // read-only or full cache folder would otherwise repeat it for every file.
-    if let Err(e) = cache.put(&key, &stored) {
-        static SAID: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
-        if !SAID.swap(true, std::sync::atomic::Ordering::Relaxed) {
-            eprintln!(
-                "warning: scene cache not written for {}: {e} (later scene-cache write failures of this run are not reported)",
-                path.display()
-            );
+    match cache.put(&key, &stored) {
+        Ok(()) => {
+            if let Some(s) = &stamp {
+                cache.link_stamp(kind, s, &key);
+            }
+        }
+        Err(e) => {
+            static SAID: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+            if !SAID.swap(true, std::sync::atomic::Ordering::Relaxed) {
+                eprintln!(
+                    "warning: scene cache not written for {}: {e} (later scene-cache write failures of this run are not reported)",
+                    path.display()
+                );
+            }
         }
     }
     Ok(out)
@@ -361,4 +384,93 @@ pub fn load_all_cached(
 /// The token used for rows of a file that could not be read: its stem.
 pub fn fallback_token(path: &Path) -> String {
     path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| path.display().to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::reference_cache::ReferenceCache;
+    use crate::scene_cache::{file_key, stamp_key, FileKind, FileStamp};
+    use std::time::Duration;
+
+    fn tmp(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("s2sim-inputs-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    /// What a scene's rows depend on, for comparing a scene decoded from an entry with one parsed (the whole
+    /// `Debug` differs where preparation has filled a lane's lazily built path).
+    fn gist(l: &LoadedScene) -> String {
+        let s = &l.scenario;
+        format!("{} {:?} {:?} {:?} {:?} {:?}", s.token, s.ego, s.candidates, s.agents, l.reference_key, l.prepared)
+    }
+
+    fn shipped(name: &str) -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/scenes").join(format!("{name}.json"))
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn a_settled_stamp_names_the_entry_and_any_change_of_the_file_misses_it() {
+        use std::os::unix::fs::MetadataExt;
+        let d = tmp("stamps");
+        let file = d.join("scene.json");
+        std::fs::copy(shipped("highway_cut_in"), &file).unwrap();
+        // Margin zero: the file just written counts as settled (a test cannot set a change time back).
+        let cache = ReferenceCache::open(&d.join("cache")).unwrap().with_settle_margin(Duration::ZERO);
+        let first = load_all_cached(&file, Images::CheckHeaders, Some(&cache)).unwrap();
+        let content = d
+            .join("cache/scenes")
+            .join(format!("{}.msgpack", file_key(FileKind::Json, &std::fs::read(&file).unwrap())));
+        let stamp = FileStamp::of_path(&file).unwrap();
+        let named = d.join("cache/scene-stamps").join(format!("{}.msgpack", stamp_key(FileKind::Json, &stamp)));
+        assert_eq!(std::fs::metadata(&named).unwrap().ino(), std::fs::metadata(&content).unwrap().ino());
+
+        // The second load takes the entry by its stamp: the content entry is gone and is not written again, so
+        // the file was not read and hashed.
+        std::fs::remove_file(&content).unwrap();
+        let second = load_all_cached(&file, Images::CheckHeaders, Some(&cache)).unwrap();
+        assert_eq!(gist(&second[0]), gist(&first[0]));
+        assert!(!content.exists());
+
+        // New bytes of the same size with the old modification time put back: the change time moved on, so the
+        // stamp is another and the file is read afresh (the new token, not the stored one).
+        let text = std::fs::read_to_string(&file).unwrap();
+        let changed = text.replacen("\"token\": \"highway_cut_in\"", "\"token\": \"highway_cut_on\"", 1);
+        assert!(changed != text && changed.len() == text.len());
+        let modified = std::fs::metadata(&file).unwrap().modified().unwrap();
+        std::fs::write(&file, &changed).unwrap();
+        std::fs::File::options().write(true).open(&file).unwrap().set_modified(modified).unwrap();
+        assert_eq!(std::fs::metadata(&file).unwrap().modified().unwrap(), modified);
+        let third = load_all_cached(&file, Images::CheckHeaders, Some(&cache)).unwrap();
+        assert_eq!(first[0].scenario.token, "highway_cut_in");
+        assert_eq!(third[0].scenario.token, "highway_cut_on");
+        let fresh = LoadedScene::new(load(&file).unwrap());
+        assert_eq!(format!("{:?}", third[0].scenario.candidates), format!("{:?}", fresh.scenario.candidates));
+
+        // A damaged second name is a miss: the scenes come from the file, and the name is made again.
+        let stamp = FileStamp::of_path(&file).unwrap();
+        let named = d.join("cache/scene-stamps").join(format!("{}.msgpack", stamp_key(FileKind::Json, &stamp)));
+        std::fs::remove_file(&named).unwrap();
+        std::fs::write(&named, b"s2simSC1 junk").unwrap();
+        let fourth = load_all_cached(&file, Images::CheckHeaders, Some(&cache)).unwrap();
+        assert_eq!(gist(&fourth[0]), gist(&third[0]));
+        let content = d.join("cache/scenes").join(format!("{}.msgpack", file_key(FileKind::Json, changed.as_bytes())));
+        assert_eq!(std::fs::metadata(&named).unwrap().ino(), std::fs::metadata(&content).unwrap().ino());
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn a_file_changed_too_recently_gets_no_second_name() {
+        let d = tmp("fresh");
+        let file = d.join("scene.json");
+        std::fs::copy(shipped("highway_cut_in"), &file).unwrap();
+        let cache = ReferenceCache::open(&d.join("cache")).unwrap().with_settle_margin(Duration::from_secs(3600));
+        load_all_cached(&file, Images::CheckHeaders, Some(&cache)).unwrap();
+        let entries = |sub: &str| std::fs::read_dir(d.join("cache").join(sub)).unwrap().count();
+        assert_eq!((entries("scenes"), entries("scene-stamps")), (1, 0));
+        let _ = std::fs::remove_dir_all(&d);
+    }
 }

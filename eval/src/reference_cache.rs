@@ -226,6 +226,13 @@ impl ReferenceCache {
         Ok(ReferenceCache { dir: dir.to_path_buf(), scenes })
     }
 
+    /// The same cache, its prepared-scene cache with another settle margin
+    /// ([`SceneCache::with_settle_margin`]; for tests).
+    pub fn with_settle_margin(mut self, margin: std::time::Duration) -> Self {
+        self.scenes = self.scenes.map(|s| s.with_settle_margin(margin));
+        self
+    }
+
     /// The prepared-scene cache of this folder (scene files in binary, [`crate::scene_cache`]), if it could be
     /// opened.
     pub fn scenes(&self) -> Option<&SceneCache> {

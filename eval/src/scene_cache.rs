@@ -7,6 +7,13 @@
 //! * **Key**: BLAKE3 of the cache schema, the s2sim version, the file's kind (JSON scene or MCAP log) and the
 //!   file's bytes. Any change to the file — a digit, a space — or a new s2sim gives a new key, so an entry is never
 //!   used for a file it was not made from; nothing else (the file's name, time stamp or folder) takes part.
+//! * **Second name** (Unix): so that a hit need not read and hash the file at all, an entry is also hard-linked as
+//!   `DIR/scene-stamps/<stamp key>.msgpack`, the stamp key being BLAKE3 of the schema, version, kind and the
+//!   file's [`FileStamp`] (device, inode, size, modification and change times to the nanosecond), as git's index
+//!   trusts a file's stat data. The link is made only for a file whose two times were at least
+//!   [`SETTLE_MARGIN`] old before it was read and whose stamp is the same after the read, so any later change of
+//!   its bytes — which moves its change time on, and a change time cannot be set back — gives a new stamp key and a
+//!   miss there; the file is then read and hashed as above. A stamp hit is decoded and checked like any entry.
 //! * **Entry**: `MAGIC`, the CRC-32 of the payload and its length (little-endian `u32`, `u64`), then the payload:
 //!   MessagePack (with field names) of the scenes as parsed ([`RawScenario`], fields the reader ignores dropped;
 //!   point lists and agent frames in their binary forms, [`sim::binary_points`] and [`sim::binary_frames`]), each
@@ -27,6 +34,7 @@
 
 use std::borrow::Cow;
 use std::path::{Path, PathBuf};
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use serde::{Deserialize, Serialize};
 use sim::format::{RawScenario, RingChecks};
@@ -94,10 +102,88 @@ struct Payload<'a> {
     scenes: Cow<'a, [CachedScene]>,
 }
 
-/// The `scenes/` folder of a cache folder.
+/// How old a file's modification and change times must be, when it is read, for its entry to get a second name
+/// from its stamp ([`FileStamp::settled`]): longer than any file system's time-stamp step (FAT's is 2 s), so that a
+/// change made after the read cannot leave the stamp as it was.
+pub const SETTLE_MARGIN: Duration = Duration::from_secs(3);
+
+/// The `scenes/` folder of a cache folder, and the `scene-stamps/` folder of its entries' second names.
 #[derive(Clone, Debug)]
 pub struct SceneCache {
     dir: PathBuf,
+    /// `None` where the folder could not be made: entries are then found by content only.
+    stamps: Option<PathBuf>,
+    settle_margin: Duration,
+}
+
+/// A file's identity and times, as its stat data gives them: device, inode, size, and the modification and
+/// change times (seconds, nanoseconds). Two reads of a file with the same stamp, the stamp settled
+/// ([`FileStamp::settled`]), read the same bytes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct FileStamp {
+    dev: u64,
+    ino: u64,
+    size: u64,
+    modified: (i64, i64),
+    changed: (i64, i64),
+}
+
+impl FileStamp {
+    /// The stamp of a regular file's metadata (`None` for anything else, and off Unix, where the change time and
+    /// inode are not at hand).
+    pub fn of(meta: &std::fs::Metadata) -> Option<FileStamp> {
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::MetadataExt;
+            meta.is_file().then(|| FileStamp {
+                dev: meta.dev(),
+                ino: meta.ino(),
+                size: meta.size(),
+                modified: (meta.mtime(), meta.mtime_nsec()),
+                changed: (meta.ctime(), meta.ctime_nsec()),
+            })
+        }
+        #[cfg(not(unix))]
+        {
+            let _ = meta;
+            None
+        }
+    }
+
+    /// The stamp of the file at `path` (symbolic links followed), if it is a regular file.
+    pub fn of_path(path: &Path) -> Option<FileStamp> {
+        std::fs::metadata(path).ok().as_ref().and_then(FileStamp::of)
+    }
+
+    /// Whether both times are after 1970 and at least `margin` before `now`: a file that had not changed for
+    /// `margin` when it was read. A time in the future (a clock set back, a skewed file server) is never settled.
+    pub fn settled(&self, now: SystemTime, margin: Duration) -> bool {
+        let Some(limit) = now.duration_since(UNIX_EPOCH).ok().and_then(|n| n.checked_sub(margin)) else {
+            return false;
+        };
+        [self.modified, self.changed].iter().all(|&(s, ns)| match (u64::try_from(s), u32::try_from(ns)) {
+            (Ok(s), Ok(ns)) if s > 0 && ns < 1_000_000_000 => Duration::new(s, ns) <= limit,
+            _ => false,
+        })
+    }
+}
+
+/// The stamp key of a file: BLAKE3 of the schema, version, kind and stamp (64 hex digits), never equal to a
+/// [`file_key`] (a marker part comes first).
+pub fn stamp_key(kind: FileKind, stamp: &FileStamp) -> String {
+    let mut h = blake3::Hasher::new();
+    for part in ["stamp", SCENE_CACHE_SCHEMA, env!("CARGO_PKG_VERSION"), kind.as_str()] {
+        h.update(&(part.len() as u64).to_le_bytes());
+        h.update(part.as_bytes());
+    }
+    for n in [stamp.dev, stamp.ino, stamp.size] {
+        h.update(&n.to_le_bytes());
+    }
+    for (s, ns) in [stamp.modified, stamp.changed] {
+        h.update(&s.to_le_bytes());
+        h.update(&ns.to_le_bytes());
+    }
+    h.finalize().to_hex().to_string()
 }
 
 /// The key of a file's entry: BLAKE3 (a cryptographic hash at twice SHA-256's speed here: 31 against 64 µs for
@@ -190,14 +276,49 @@ pub fn decode(bytes: &[u8]) -> Result<Vec<LoadedScene>, EntryError> {
 
 impl SceneCache {
     /// The scene cache inside the cache folder `cache_dir` (its `scenes/` folder, created if missing).
+    /// Its `scene-stamps/` folder is created too; where it cannot be, entries get no second names.
     pub fn open(cache_dir: &Path) -> std::io::Result<SceneCache> {
         let dir = cache_dir.join("scenes");
         std::fs::create_dir_all(&dir)?;
-        Ok(SceneCache { dir })
+        let stamps = cache_dir.join("scene-stamps");
+        let stamps = std::fs::create_dir_all(&stamps).is_ok().then_some(stamps);
+        Ok(SceneCache { dir, stamps, settle_margin: SETTLE_MARGIN })
+    }
+
+    /// The same cache with another settle margin ([`SETTLE_MARGIN`] by default): for tests, which cannot set a
+    /// file's change time back.
+    pub fn with_settle_margin(mut self, margin: Duration) -> SceneCache {
+        self.settle_margin = margin;
+        self
+    }
+
+    /// The settle margin a file's stamp must pass for its entry to get a second name.
+    pub fn settle_margin(&self) -> Duration {
+        self.settle_margin
     }
 
     fn path(&self, key: &str) -> PathBuf {
         self.dir.join(format!("{key}.msgpack"))
+    }
+
+    fn stamp_path(&self, kind: FileKind, stamp: &FileStamp) -> Option<PathBuf> {
+        Some(self.stamps.as_ref()?.join(format!("{}.msgpack", stamp_key(kind, stamp))))
+    }
+
+    /// The scenes of the entry whose second name is the file's stamp, or why there is none usable.
+    pub fn get_stamped(&self, kind: FileKind, stamp: &FileStamp) -> Result<Vec<LoadedScene>, EntryError> {
+        let path = self.stamp_path(kind, stamp).ok_or(EntryError::Magic)?;
+        let bytes = sim::limits::read_file(&path).map_err(|_| EntryError::Magic)?;
+        decode(&bytes)
+    }
+
+    /// Gives the entry `key` the file's stamp as its second name (replacing any link of that name). The caller
+    /// vouches that the stamp is settled and was the file's before and after the read its key was made from;
+    /// failures are ignored (the entry is then found by content only).
+    pub fn link_stamp(&self, kind: FileKind, stamp: &FileStamp, key: &str) {
+        if let Some(path) = self.stamp_path(kind, stamp) {
+            let _ = sim::output::link_atomic(&self.path(key), &path);
+        }
     }
 
     /// The scenes of the entry `key`, or why there is none usable (missing, unreadable, damaged, stale).
@@ -319,5 +440,67 @@ mod tests {
         let mut b = SCENE.as_bytes().to_vec();
         b.push(b' ');
         assert_ne!(a, file_key(FileKind::Json, &b));
+    }
+
+    fn stamp() -> FileStamp {
+        FileStamp { dev: 1, ino: 2, size: 3, modified: (1_700_000_000, 5), changed: (1_700_000_100, 6) }
+    }
+
+    #[test]
+    fn stamp_keys_change_with_every_field_and_the_kind_and_are_never_content_keys() {
+        let s = stamp();
+        let a = stamp_key(FileKind::Json, &s);
+        assert_eq!(a, stamp_key(FileKind::Json, &s));
+        assert_ne!(a, stamp_key(FileKind::Mcap, &s));
+        let others = [
+            FileStamp { dev: 9, ..s },
+            FileStamp { ino: 9, ..s },
+            FileStamp { size: 9, ..s },
+            FileStamp { modified: (1_700_000_001, 5), ..s },
+            FileStamp { modified: (1_700_000_000, 4), ..s },
+            FileStamp { changed: (1_700_000_101, 6), ..s },
+            FileStamp { changed: (1_700_000_100, 7), ..s },
+        ];
+        for o in others {
+            assert_ne!(a, stamp_key(FileKind::Json, &o), "{o:?}");
+        }
+        assert_ne!(a, file_key(FileKind::Json, b""));
+    }
+
+    #[test]
+    fn a_stamp_is_settled_only_when_both_times_are_old_enough() {
+        let at = |s: u64| UNIX_EPOCH + Duration::from_secs(s);
+        let s = stamp();
+        let margin = Duration::from_secs(3);
+        assert!(s.settled(at(1_700_000_104), margin));
+        // The change time (the later one) is 3 s old only from ...103.000000006 on.
+        assert!(!s.settled(at(1_700_000_103), margin));
+        assert!(s.settled(at(1_700_000_103) + Duration::from_nanos(6), margin));
+        // A modification time after the change time (set forward with `touch`) counts too.
+        let forward = FileStamp { modified: (1_700_000_200, 0), ..s };
+        assert!(!forward.settled(at(1_700_000_104), margin));
+        // Times at or before 1970, or with nanoseconds out of range, are never settled; nor is a clock before the
+        // margin.
+        for odd in [(0, 0), (-5, 0), (1_700_000_000, -1), (1_700_000_000, 1_000_000_000)] {
+            assert!(!FileStamp { modified: odd, ..s }.settled(at(1_800_000_000), margin), "{odd:?}");
+            assert!(!FileStamp { changed: odd, ..s }.settled(at(1_800_000_000), margin), "{odd:?}");
+        }
+        assert!(!s.settled(at(1), margin));
+    }
+
+    #[test]
+    fn only_regular_files_have_stamps() {
+        let dir = std::env::temp_dir();
+        assert_eq!(FileStamp::of_path(&dir), None);
+        assert_eq!(FileStamp::of_path(&dir.join("s2sim-no-such-file-for-a-stamp")), None);
+        #[cfg(unix)]
+        {
+            let f = dir.join(format!("s2sim-stamp-{}", std::process::id()));
+            std::fs::write(&f, b"abc").unwrap();
+            let s = FileStamp::of_path(&f).expect("a regular file");
+            assert_eq!(s.size, 3);
+            assert_eq!(FileStamp::of_path(&f), Some(s), "the same file, unchanged, the same stamp");
+            let _ = std::fs::remove_file(&f);
+        }
     }
 }

@@ -6,6 +6,7 @@
 //!   two threads or processes never share one), written, flushed and synced, then renamed over the target. A
 //!   target that exists and is not a regular file (a device, FIFO, folder or symbolic link) is refused before
 //!   anything is written. On any error the temp file is removed.
+//! * [`link_atomic`]: a second name for an existing file (a hard link made under a temp name, then renamed).
 //! * [`remove_stale_temps`]: temp files of runs that were killed (their process is gone) are removed.
 //! * [`safe_file_name`]: a token turned into a file name that stays inside the output folder.
 
@@ -97,6 +98,21 @@ fn write_atomic_impl(
         check_replaceable(path)?;
         std::fs::rename(&tmp, path)
     })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
+}
+
+/// Makes `path` a second name (a hard link) of the existing file `existing`, atomically: a hard link under a temp
+/// name beside `path`, renamed over it, so that a reader of `path` sees the old file or `existing`, never a half.
+/// A `path` that exists and is not a regular file is refused ([`check_replaceable`]); on any error the temp
+/// name is removed. Fails where the file system has no hard links (the caller then does without).
+pub fn link_atomic(existing: &Path, path: &Path) -> std::io::Result<()> {
+    check_replaceable(path)?;
+    let tmp = temp_path(path);
+    std::fs::hard_link(existing, &tmp)?;
+    let result = check_replaceable(path).and_then(|()| std::fs::rename(&tmp, path));
     if result.is_err() {
         let _ = std::fs::remove_file(&tmp);
     }
@@ -225,6 +241,36 @@ mod tests {
         assert!(na.len() <= MAX_NAME_BYTES + 5 && na != nb, "{na} {nb}");
         let multibyte = safe_file_name(&"é".repeat(200), "").unwrap();
         assert!(multibyte.len() <= MAX_NAME_BYTES);
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn a_link_names_the_file_it_was_made_from_and_replaces_only_regular_files() {
+        use std::os::unix::fs::MetadataExt;
+        let d = tmp("link");
+        let (a, b, name) = (d.join("a"), d.join("b"), d.join("name"));
+        std::fs::write(&a, b"first").unwrap();
+        std::fs::write(&b, b"second").unwrap();
+        link_atomic(&a, &name).unwrap();
+        assert_eq!(std::fs::read(&name).unwrap(), b"first");
+        // Made again to another file: the name now shows that file, whole.
+        link_atomic(&b, &name).unwrap();
+        assert_eq!(std::fs::read(&name).unwrap(), b"second");
+        assert_eq!(std::fs::metadata(&name).unwrap().ino(), std::fs::metadata(&b).unwrap().ino());
+        // A folder or a symbolic link in the name's place is refused and left as it was.
+        let dir = d.join("dir");
+        std::fs::create_dir(&dir).unwrap();
+        assert!(link_atomic(&a, &dir).is_err());
+        assert!(dir.is_dir());
+        let sym = d.join("sym");
+        std::os::unix::fs::symlink(&b, &sym).unwrap();
+        assert!(link_atomic(&a, &sym).is_err());
+        assert!(std::fs::symlink_metadata(&sym).unwrap().file_type().is_symlink());
+        // A missing file: an error, no temp name left behind.
+        assert!(link_atomic(&d.join("missing"), &d.join("other")).is_err());
+        let left: Vec<_> = std::fs::read_dir(&d).unwrap().flatten().map(|e| e.file_name()).collect();
+        assert_eq!(left.len(), 5, "{left:?}");
+        let _ = std::fs::remove_dir_all(&d);
     }
 
     #[cfg(unix)]
