@@ -56,7 +56,8 @@ pub fn run_bench(opts: &BenchOptions) -> anyhow::Result<String> {
         .zip(&scenarios)
         .map(|(bytes, s)| {
             let parts = sim::prepare::prepare_with_parts(s).ok().map(|(_, parts)| parts);
-            let scene = CachedScene::new(sim::format::parse_raw(bytes)?, crate::reference_cache::scene_key(s), parts);
+            let scene =
+                CachedScene::new(sim::format::parse_raw(bytes)?, crate::reference_cache::scene_key(s), parts, None);
             scene_cache::encode(&[scene]).map_err(|e| anyhow::anyhow!("{e}"))
         })
         .collect::<anyhow::Result<_>>()?;

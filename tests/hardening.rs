@@ -427,6 +427,11 @@ fn a_tampered_cache_entry_is_not_trusted() {
     let plain = s2sim(&[os("score"), scene.as_os_str()]);
     let o = s2sim(&[os("prepare"), os("--cache"), cache.as_os_str(), scene.as_os_str()]);
     assert_eq!(o.status.code(), Some(0));
+    // Without the prepared-scene entries (which `prepare` gives the reference's numbers too) the runs below read
+    // the reference entry.
+    for sub in ["scenes", "scene-stamps"] {
+        std::fs::remove_dir_all(cache.join(sub)).unwrap();
+    }
     let entry = std::fs::read_dir(&cache).unwrap().flatten().map(|e| e.path()).find(|p| p.is_file()).unwrap();
     let mut v: Value = serde_json::from_slice(&std::fs::read(&entry).unwrap()).unwrap();
     for (field, value) in [("weighted_progress_m", 1e308), ("raw_progress_m", 1e308), ("nc", 0.75)] {

@@ -159,7 +159,12 @@ fn a_changed_file_is_read_afresh_and_damaged_entries_are_misses() {
         std::fs::write(&e, &bytes).unwrap();
         let cached = score(&["score", p(&dir), "--format", "json", "--cache", p(&cache)]);
         assert_eq!(String::from_utf8_lossy(&cached), String::from_utf8_lossy(&fresh), "{what}");
-        assert_eq!(std::fs::read(&e).unwrap(), good, "{what}: the entry is written again");
+        // Written again: it decodes to the file's scene (the reference numbers `prepare` had given it are not
+        // there: a scoring run stores entries without them).
+        let again = std::fs::read(&e).unwrap();
+        let back = s2sim::scene_cache::decode(&again).unwrap_or_else(|err| panic!("{what}: {err}"));
+        assert_eq!(back[0].scenario.token, "suburb_tight_corner", "{what}");
+        assert!(again.len() + 100 > good.len() && again.len() < good.len(), "{what}: {} {}", again.len(), good.len());
     }
 }
 
@@ -184,6 +189,7 @@ fn stored_prepared_parts_rebuild_the_prepared_scene_of_every_golden_case() {
             sim::format::parse_raw(&std::fs::read(f).unwrap()).unwrap(),
             s2sim::reference_cache::scene_key(&s),
             Some(parts),
+            None,
         );
         let back = s2sim::scene_cache::decode(&s2sim::scene_cache::encode(&[scene]).unwrap()).unwrap();
         let rebuilt = back[0].prepared.as_ref().expect("parts stored").rebuild(&back[0].scenario).unwrap();
@@ -238,4 +244,50 @@ fn a_settled_file_is_found_by_its_stamp_and_a_changed_one_is_read_afresh() {
     assert_eq!(String::from_utf8_lossy(&cached), String::from_utf8_lossy(&fresh));
     assert!(String::from_utf8_lossy(&cached).contains("highway_cut_on"));
     assert_eq!(entries(&cache).len(), 1, "the changed file, read and stored");
+}
+
+/// `prepare --cache` stores each scene's reference numbers in its file's entry, so that a cached run after it
+/// reads no reference file: with every reference file deleted the rows are the same and none is written again.
+/// Entries stored by `score --cache` hold none (a run reads or computes the references), and a `prepare` after
+/// it stores them.
+#[test]
+fn prepare_keeps_the_references_in_the_scene_entries() {
+    let tmp = TempDir::new("scene-cache-references");
+    let dir = scene_folder(&tmp);
+    let cache = tmp.path().join("cache");
+    let references = || -> Vec<PathBuf> {
+        let mut v: Vec<PathBuf> = std::fs::read_dir(&cache)
+            .unwrap()
+            .flatten()
+            .map(|e| e.path())
+            .filter(|p| p.extension().is_some_and(|x| x == "json"))
+            .collect();
+        v.sort();
+        v
+    };
+    let remove = |files: Vec<PathBuf>| files.into_iter().for_each(|f| std::fs::remove_file(f).unwrap());
+    let fresh = score(&["score", p(&dir), "--format", "json"]);
+    let run = || score(&["score", p(&dir), "--format", "json", "--cache", p(&cache)]);
+
+    assert_eq!(String::from_utf8_lossy(&run()), String::from_utf8_lossy(&fresh));
+    let stored = references();
+    assert_eq!(stored.len(), 7, "five scenes and the log's two: {stored:?}");
+    remove(references());
+    assert_eq!(String::from_utf8_lossy(&run()), String::from_utf8_lossy(&fresh));
+    assert_eq!(references(), stored, "entries stored by score hold no reference: computed and stored again");
+
+    assert_eq!(s2sim(&["prepare", p(&dir), "--cache", p(&cache)]).status.code(), Some(1));
+    remove(references());
+    for _ in 0..2 {
+        assert_eq!(String::from_utf8_lossy(&run()), String::from_utf8_lossy(&fresh));
+        assert_eq!(references(), Vec::<PathBuf>::new(), "the references came from the scene entries");
+    }
+    // `prepare` itself finds them there too (and says so: every scene has its reference).
+    let o = s2sim(&["prepare", p(&dir), "--cache", p(&cache)]);
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("8 scenes, 7 references"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert_eq!(references(), Vec::<PathBuf>::new());
 }

@@ -171,16 +171,27 @@ pub fn compute_reference(
     }
 }
 
-/// The scene's EP reference: taken from `cache` when it holds the scene (under `key`, which must be
+/// The scene's EP reference: the numbers `known` holds (stored in the prepared-scene cache by `prepare`), else
+/// taken from `cache` when it holds the scene (under `known`'s reference key, which must be
 /// [`scene_key`]`(scenario)`, or the key computed here), else computed and, with a cache, stored.
 pub fn cached_reference(
     scenario: &Scenario,
     prepared: &PreparedScene,
     ctx: &SceneContext,
     cache: Option<&ReferenceCache>,
-    key: Option<&str>,
+    known: Known,
 ) -> Result<SceneReference, EvalError> {
-    let key = cache.map(|_| key.map_or_else(|| scene_key(scenario), str::to_owned));
+    if let Some(&v) = known.reference {
+        let key = known.reference_key.map_or_else(|| scene_key(scenario), str::to_owned);
+        let entry = CachedReference::from_values(key, scenario.token.clone(), v);
+        return Ok(SceneReference {
+            weighted_progress_m: v.weighted_progress_m,
+            rollout: None,
+            pdm_closed: None,
+            entry,
+        });
+    }
+    let key = cache.map(|_| known.reference_key.map_or_else(|| scene_key(scenario), str::to_owned));
     if let Some(entry) = cache.zip(key.as_ref()).and_then(|(c, k)| c.get(k)) {
         return Ok(SceneReference {
             weighted_progress_m: entry.weighted_progress_m,
@@ -223,7 +234,7 @@ pub fn evaluate_scene_keyed(
 ) -> Result<SceneEvaluation, EvalError> {
     let prepared = prepared_scene(scenario, known)?;
     let ctx = scene_context(scenario, &prepared)?;
-    let reference = cached_reference(scenario, &prepared, &ctx, cache, known.reference_key)?;
+    let reference = cached_reference(scenario, &prepared, &ctx, cache, known)?;
     let rollouts = simulate_trajectories(scenario, scenario.candidates.iter().map(|c| &c.trajectory));
     let candidates = scenario
         .candidates
@@ -350,7 +361,7 @@ mod tests {
             if odd.check(&scenario.map).is_err() {
                 continue;
             }
-            let known = Known { reference_key: None, prepared: Some(&odd) };
+            let known = Known { reference_key: None, prepared: Some(&odd), reference: None };
             for row in scene_rows_keyed(&scenario, known, None, None) {
                 if let Ok(s) = row.result {
                     let v = [s.nc, s.dac, s.ddc, s.ep, s.ttc, s.comfort, s.pdms];

@@ -8,6 +8,9 @@ use sim::prepare::PreparedScene;
 use sim::prepared_parts::PreparedParts;
 use sim::Scenario;
 
+use crate::reference_cache::{CachedReference, ReferenceCache, ReferenceValues};
+use crate::scene_cache::{file_key, CachedScene, FileKind, FileStamp, SceneCache};
+
 /// One input: a scenario file, or a path that yields nothing usable (with the reason).
 #[derive(Clone, Debug)]
 pub enum Input {
@@ -271,17 +274,23 @@ pub struct LoadedScene {
     pub reference_key: Option<String>,
     /// What preparing the scene finds, when the prepared-scene cache knows it ([`sim::prepared_parts`]).
     pub prepared: Option<PreparedParts>,
+    /// Its reference's numbers, when the prepared-scene cache holds them (entries stored by `prepare`).
+    pub reference: Option<ReferenceValues>,
 }
 
 impl LoadedScene {
     /// A scene the caches know nothing of.
     pub fn new(scenario: Scenario) -> LoadedScene {
-        LoadedScene { scenario, reference_key: None, prepared: None }
+        LoadedScene { scenario, reference_key: None, prepared: None, reference: None }
     }
 
     /// What the caches know of it beyond the scene itself.
     pub fn known(&self) -> Known<'_> {
-        Known { reference_key: self.reference_key.as_deref(), prepared: self.prepared.as_ref() }
+        Known {
+            reference_key: self.reference_key.as_deref(),
+            prepared: self.prepared.as_ref(),
+            reference: self.reference.as_ref(),
+        }
     }
 }
 
@@ -293,6 +302,8 @@ pub struct Known<'a> {
     /// Its prepared parts: must have been taken from this scene's preparation (they are checked against its map
     /// when rebuilt; parts that do not fit it are ignored and the scene is prepared afresh).
     pub prepared: Option<&'a PreparedParts>,
+    /// Its reference's numbers: must be those the scene's reference gives (they are used as they are).
+    pub reference: Option<&'a ReferenceValues>,
 }
 
 /// The prepared scene of `scenario`: rebuilt from `known`'s parts when given and fitting, else prepared.
@@ -305,17 +316,17 @@ pub fn prepared_scene(scenario: &Scenario, known: Known) -> Result<PreparedScene
 
 /// [`load_all_with`] through the prepared-scene cache of `cache` ([`crate::scene_cache`]): a file whose bytes
 /// the cache knows is not parsed, and one whose settled stamp names an entry is not even read; any other file is
-/// read as without a cache and, when every scene of it is valid, stored. Scenes, errors and their messages are the same either way (a file that fails is always read
-/// by [`load_all_with`], which names what is wrong); without a cache this is [`load_all_with`].
+/// read as without a cache and, when every scene of it is valid, stored. Scenes, errors and their messages are
+/// the same either way (a file that fails is always read by [`load_all_with`], which names what is wrong);
+/// without a cache this is [`load_all_with`].
 pub fn load_all_cached(
     path: &Path,
     images: Images,
-    cache: Option<&crate::reference_cache::ReferenceCache>,
+    cache: Option<&ReferenceCache>,
 ) -> Result<Vec<LoadedScene>, EvalError> {
-    use crate::scene_cache::{file_key, CachedScene, FileKind, FileStamp};
     let uncached = || load_all_with(path, images).map(|v| v.into_iter().map(LoadedScene::new).collect());
-    let Some(cache) = cache.and_then(|c| c.scenes()) else { return uncached() };
-    let kind = if is_mcap_file(path) { FileKind::Mcap } else { FileKind::Json };
+    let Some(scenes) = cache.and_then(|c| c.scenes()) else { return uncached() };
+    let kind = FileKind::of(path);
     let with_images = |mut hit: Vec<LoadedScene>| {
         for l in &mut hit {
             camera_images(&mut l.scenario, path, images)?;
@@ -323,10 +334,9 @@ pub fn load_all_cached(
         Ok(hit)
     };
     // A settled stamp may name the entry without the file being read (`scene_cache`, "Second name").
-    let now = std::time::SystemTime::now();
-    let stamp = FileStamp::of_path(path).filter(|s| s.settled(now, cache.settle_margin()));
+    let stamp = settled_stamp(path, scenes);
     if let Some(s) = &stamp {
-        if let Ok(hit) = cache.get_stamped(kind, s) {
+        if let Ok(hit) = scenes.get_stamped(kind, s) {
             return with_images(hit);
         }
     }
@@ -334,38 +344,85 @@ pub fn load_all_cached(
     let key = file_key(kind, &bytes);
     // The stamp names these bytes only if the file was settled before the read and is unchanged after it.
     let stamp = stamp.filter(|s| FileStamp::of_path(path).as_ref() == Some(s));
-    if let Ok(hit) = cache.get(&key) {
+    if let Ok(hit) = scenes.get(&key) {
         if let Some(s) = &stamp {
-            cache.link_stamp(kind, s, &key);
+            scenes.link_stamp(kind, s, &key);
         }
         return with_images(hit);
     }
-    let raws: Option<Vec<sim::format::RawScenario>> = match kind {
-        FileKind::Json => sim::format::parse_raw(&bytes).ok().map(|r| vec![r]),
-        FileKind::Mcap => scenarios::mcap_io::read_scenes_from(&bytes)
-            .ok()
-            .and_then(|ms| ms.iter().map(|m| sim::format::parse_raw(&m.json).ok()).collect()),
+    match store(path, images, scenes, Fresh { kind, bytes: &bytes, key: &key, stamp }, &|_| None) {
+        Some(out) => Ok(out),
+        None => uncached(),
+    }
+}
+
+/// Stores the entry of the scene file `path` again with each scene's reference numbers in it, as `prepare` does
+/// once it knows them (`references`: by reference key, as [`CachedReference::key`] names them), so that a later
+/// cached run reads no reference file. The file is read afresh, and a scene gets the numbers of its own reference
+/// key only, so a file changed since its references were computed is stored with none for its changed scenes.
+/// Failures are ignored (the entry, or the file's scenes, stay as they were).
+pub fn store_references(path: &Path, cache: &ReferenceCache, references: &[CachedReference]) {
+    let Some(scenes) = cache.scenes() else { return };
+    let kind = FileKind::of(path);
+    let stamp = settled_stamp(path, scenes);
+    let Ok(bytes) = sim::limits::read_file(path) else { return };
+    let key = file_key(kind, &bytes);
+    let stamp = stamp.filter(|s| FileStamp::of_path(path).as_ref() == Some(s));
+    let by_key = |k: &str| references.iter().find(|r| r.key == k).map(CachedReference::values);
+    let _ = store(path, Images::CheckHeaders, scenes, Fresh { kind, bytes: &bytes, key: &key, stamp }, &by_key);
+}
+
+/// The file's stamp, if settled now ([`FileStamp::settled`] with the cache's margin).
+fn settled_stamp(path: &Path, scenes: &SceneCache) -> Option<FileStamp> {
+    let now = std::time::SystemTime::now();
+    FileStamp::of_path(path).filter(|s| s.settled(now, scenes.settle_margin()))
+}
+
+/// A scene file read afresh: its bytes, their key and, if the file was settled and unchanged through the read,
+/// its stamp.
+struct Fresh<'a> {
+    kind: FileKind,
+    bytes: &'a [u8],
+    key: &'a str,
+    stamp: Option<FileStamp>,
+}
+
+/// Parses a file read afresh and, when every scene of it is valid, stores its entry (each scene with its
+/// reference key, prepared parts and `reference(key)`) and gives it its stamp's name; `None` when a scene fails
+/// (the caller reads the file as without a cache, which names what is wrong).
+fn store(
+    path: &Path,
+    images: Images,
+    cache: &SceneCache,
+    fresh: Fresh,
+    reference: &dyn Fn(&str) -> Option<ReferenceValues>,
+) -> Option<Vec<LoadedScene>> {
+    let raws: Vec<sim::format::RawScenario> = match fresh.kind {
+        FileKind::Json => vec![sim::format::parse_raw(fresh.bytes).ok()?],
+        FileKind::Mcap => scenarios::mcap_io::read_scenes_from(fresh.bytes)
+            .ok()?
+            .iter()
+            .map(|m| sim::format::parse_raw(&m.json).ok())
+            .collect::<Option<_>>()?,
     };
-    let Some(raws) = raws else { return uncached() };
     let mut stored = Vec::with_capacity(raws.len());
     let mut out = Vec::with_capacity(raws.len());
     for raw in raws {
         let keep = raw.clone();
-        let Ok(mut scenario) = raw.into_scenario() else { return uncached() };
-        if camera_images(&mut scenario, path, images).is_err() {
-            return uncached();
-        }
+        let mut scenario = raw.into_scenario().ok()?;
+        camera_images(&mut scenario, path, images).ok()?;
         let reference_key = crate::reference_cache::scene_key(&scenario);
         let prepared = sim::prepare::prepare_with_parts(&scenario).ok().map(|(_, parts)| parts);
-        stored.push(CachedScene::new(keep, reference_key.clone(), prepared.clone()));
-        out.push(LoadedScene { scenario, reference_key: Some(reference_key), prepared });
+        let values = reference(&reference_key);
+        stored.push(CachedScene::new(keep, reference_key.clone(), prepared.clone(), values));
+        out.push(LoadedScene { scenario, reference_key: Some(reference_key), prepared, reference: values });
     }
     // A cache that cannot be written only costs time later; the scenes are unaffected. Said once per run: a
     // read-only or full cache folder would otherwise repeat it for every file.
-    match cache.put(&key, &stored) {
+    match cache.put(fresh.key, &stored) {
         Ok(()) => {
-            if let Some(s) = &stamp {
-                cache.link_stamp(kind, s, &key);
+            if let Some(s) = &fresh.stamp {
+                cache.link_stamp(fresh.kind, s, fresh.key);
             }
         }
         Err(e) => {
@@ -378,7 +435,7 @@ pub fn load_all_cached(
             }
         }
     }
-    Ok(out)
+    Some(out)
 }
 
 /// The token used for rows of a file that could not be read: its stem.

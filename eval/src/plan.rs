@@ -66,9 +66,10 @@ pub fn scene_rows_from_loaded(
     cache: Option<&ReferenceCache>,
     observer: Option<SceneObserver>,
 ) -> Vec<Row> {
-    let LoadedScene { mut scenario, reference_key, prepared } = loaded;
+    let LoadedScene { mut scenario, reference_key, prepared, reference } = loaded;
     // The reference key and the prepared parts leave the candidates out, so they still hold for new candidates.
-    let known = Known { reference_key: reference_key.as_deref(), prepared: prepared.as_ref() };
+    let known =
+        Known { reference_key: reference_key.as_deref(), prepared: prepared.as_ref(), reference: reference.as_ref() };
     let trajectory = match source {
         CandidateSource::Files => return scene_rows_keyed(&scenario, known, cache, observer),
         CandidateSource::Planner(p) => plan_one(p, &scenario),

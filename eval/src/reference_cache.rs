@@ -41,19 +41,65 @@ pub struct CachedReference {
 /// Most progress a 4 s reference can make (metres): 4 s at 250 m/s, far past any road vehicle.
 pub const MAX_REFERENCE_PROGRESS_M: f64 = 1000.0;
 
-impl CachedReference {
-    /// Whether a well-formed entry is also a possible one, so that a tampered or bit-rotted entry is recomputed
-    /// rather than trusted: NC ∈ {0, 0.5, 1}, DAC ∈ {0, 1}, raw progress finite in [0, 1000 m] (the EP reference
-    /// is never negative: NAVSIM clips it at 0), the weighted progress exactly raw · NC · DAC as the scorer
-    /// computes it, and the PDM-Closed trajectory finite (51 poses, or none for other reference modes).
+/// The numbers of a reference that scoring uses ([`CachedReference`] without its trajectory and names): what the
+/// prepared-scene cache keeps of each scene's reference after `prepare` ([`crate::scene_cache`]).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReferenceValues {
+    /// Raw progress · NC · DAC, metres: what EP is normalised with.
+    pub weighted_progress_m: f64,
+    pub raw_progress_m: f64,
+    pub nc: f64,
+    pub dac: f64,
+}
+
+impl ReferenceValues {
+    /// Whether these can be a reference's: NC ∈ {0, 0.5, 1}, DAC ∈ {0, 1}, raw progress finite in [0, 1000 m]
+    /// (the EP reference is never negative: NAVSIM clips it at 0), and the weighted progress exactly
+    /// raw · NC · DAC as the scorer computes it.
     pub fn plausible(&self) -> bool {
         let raw_ok = self.raw_progress_m.is_finite() && (0.0..=MAX_REFERENCE_PROGRESS_M).contains(&self.raw_progress_m);
         let nc_ok = [0.0, 0.5, 1.0].contains(&self.nc);
         let dac_ok = [0.0, 1.0].contains(&self.dac);
         let weighted_ok = self.weighted_progress_m.to_bits() == (self.raw_progress_m * (self.nc * self.dac)).to_bits();
+        raw_ok && nc_ok && dac_ok && weighted_ok
+    }
+}
+
+impl CachedReference {
+    /// Whether a well-formed entry is also a possible one, so that a tampered or bit-rotted entry is recomputed
+    /// rather than trusted: its numbers plausible ([`ReferenceValues::plausible`]) and the PDM-Closed trajectory
+    /// finite (51 poses, or none for other reference modes).
+    pub fn plausible(&self) -> bool {
         let traj = &self.pdm_closed_trajectory_10hz;
         let traj_ok = traj.len() <= MAX_CACHED_POSES && traj.iter().flatten().all(|v| v.is_finite());
-        raw_ok && nc_ok && dac_ok && weighted_ok && traj_ok
+        self.values().plausible() && traj_ok
+    }
+
+    /// Its numbers that scoring uses.
+    pub fn values(&self) -> ReferenceValues {
+        ReferenceValues {
+            weighted_progress_m: self.weighted_progress_m,
+            raw_progress_m: self.raw_progress_m,
+            nc: self.nc,
+            dac: self.dac,
+        }
+    }
+
+    /// The entry of the scene `token` with reference key `key` and these numbers, its trajectory not kept (as a
+    /// cache hit gives it, [`ReferenceCache::get`]).
+    pub fn from_values(key: String, token: String, v: ReferenceValues) -> CachedReference {
+        CachedReference {
+            schema: CACHE_SCHEMA.into(),
+            s2sim_version: env!("CARGO_PKG_VERSION").into(),
+            key,
+            token,
+            weighted_progress_m: v.weighted_progress_m,
+            raw_progress_m: v.raw_progress_m,
+            nc: v.nc,
+            dac: v.dac,
+            pdm_closed_trajectory_10hz: Vec::new(),
+        }
     }
 }
 

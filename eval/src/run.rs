@@ -97,13 +97,22 @@ pub fn prepare_inputs(
                 }
                 Input::File(path) => match load_all_cached(path, Images::CheckHeaders, Some(cache)) {
                     Err(e) => vec![(fallback_token(path), Err(e))],
-                    Ok(scenes) => scenes
-                        .par_iter()
-                        .map(|s| {
-                            let r = evaluate_reference(s, cache).map_err(|e| e.in_file(path));
-                            (s.scenario.token.clone(), r)
-                        })
-                        .collect(),
+                    Ok(scenes) => {
+                        let out: Vec<(String, Result<CachedReference, EvalError>)> = scenes
+                            .par_iter()
+                            .map(|s| {
+                                let r = evaluate_reference(s, cache).map_err(|e| e.in_file(path));
+                                (s.scenario.token.clone(), r)
+                            })
+                            .collect();
+                        // The file's entry keeps its references' numbers too, so that a cached run reads no
+                        // reference file (stored again only when one of them is new to it).
+                        if scenes.iter().zip(&out).any(|(s, (_, r))| s.reference.is_none() && r.is_ok()) {
+                            let known: Vec<CachedReference> = out.iter().filter_map(|(_, r)| r.clone().ok()).collect();
+                            crate::inputs::store_references(path, cache, &known);
+                        }
+                        out
+                    }
                 },
             };
             on_done();
@@ -116,6 +125,9 @@ pub fn prepare_inputs(
 fn evaluate_reference(loaded: &LoadedScene, cache: &ReferenceCache) -> Result<CachedReference, EvalError> {
     let scenario = &loaded.scenario;
     let key = loaded.reference_key.clone().unwrap_or_else(|| crate::reference_cache::scene_key(scenario));
+    if let Some(v) = loaded.reference {
+        return Ok(CachedReference::from_values(key, scenario.token.clone(), v));
+    }
     if let Some(entry) = cache.get(&key) {
         return Ok(entry);
     }

@@ -19,7 +19,9 @@
 //!   point lists and agent frames in their binary forms, [`sim::binary_points`] and [`sim::binary_frames`]), each
 //!   with its EP-reference key ([`crate::reference_cache::scene_key`]), so a cached run hashes no scene, and with
 //!   what its preparation's searches found ([`sim::prepared_parts`]: route, route lanes, drivable-map objects,
-//!   starting lane, centerline), so a cached run prepares a scene without searching its map.
+//!   starting lane, centerline), so a cached run prepares a scene without searching its map, and — in the entries
+//!   `prepare` stores — with its EP reference's numbers ([`ReferenceValues`]), so a cached run reads no reference
+//!   file either.
 //! * **Reading** an entry checks everything again except the scan for crossing polygon edges
 //!   ([`RingChecks::KnownSimple`]): only scenes that passed it are stored. Numbers, ids, frames, trajectories and
 //!   the map graph are validated as for a file read afresh, and the prepared parts against the scene's map
@@ -41,9 +43,10 @@ use sim::format::{RawScenario, RingChecks};
 use sim::prepared_parts::PreparedParts;
 
 use crate::inputs::LoadedScene;
+use crate::reference_cache::ReferenceValues;
 
 /// Schema id of the entries (part of every key): raised whenever the entry layout or the checks it leaves out change.
-pub const SCENE_CACHE_SCHEMA: &str = "s2sim-scene-cache/5";
+pub const SCENE_CACHE_SCHEMA: &str = "s2sim-scene-cache/6";
 
 /// First bytes of every entry.
 pub const MAGIC: &[u8; 8] = b"s2simSC1";
@@ -64,6 +67,15 @@ pub enum FileKind {
 }
 
 impl FileKind {
+    /// The kind of the file at `path`, by its extension ([`crate::inputs::is_mcap_file`]).
+    pub fn of(path: &Path) -> FileKind {
+        if crate::inputs::is_mcap_file(path) {
+            FileKind::Mcap
+        } else {
+            FileKind::Json
+        }
+    }
+
     fn as_str(self) -> &'static str {
         match self {
             FileKind::Json => "json",
@@ -83,13 +95,21 @@ pub struct CachedScene {
     /// What its preparation found ([`sim::prepare::prepare_with_parts`]); `None` when it cannot be prepared (the
     /// run prepares it again and reports why).
     pub prepared: Option<PreparedParts>,
+    /// Its reference's numbers, when the entry was stored by `prepare` (which computes them); `None` otherwise
+    /// (a run then takes the reference from the reference cache or computes it).
+    pub reference: Option<ReferenceValues>,
 }
 
 impl CachedScene {
     /// The entry scene for `raw`, the fields the reader ignores dropped ([`RawScenario::drop_ignored`]).
-    pub fn new(mut raw: RawScenario, reference_key: String, prepared: Option<PreparedParts>) -> CachedScene {
+    pub fn new(
+        mut raw: RawScenario,
+        reference_key: String,
+        prepared: Option<PreparedParts>,
+        reference: Option<ReferenceValues>,
+    ) -> CachedScene {
         raw.drop_ignored();
-        CachedScene { raw, reference_key, prepared }
+        CachedScene { raw, reference_key, prepared, reference }
     }
 }
 
@@ -269,7 +289,15 @@ pub fn decode(bytes: &[u8]) -> Result<Vec<LoadedScene>, EntryError> {
             if let Some(parts) = &c.prepared {
                 parts.check(&scenario.map).map_err(|e| invalid(e.to_string()))?;
             }
-            Ok(LoadedScene { scenario, reference_key: Some(c.reference_key), prepared: c.prepared })
+            if c.reference.is_some_and(|r| !r.plausible()) {
+                return Err(invalid("stored reference is not a possible one".into()));
+            }
+            Ok(LoadedScene {
+                scenario,
+                reference_key: Some(c.reference_key),
+                prepared: c.prepared,
+                reference: c.reference,
+            })
         })
         .collect()
 }
@@ -353,7 +381,7 @@ mod tests {
     fn cached() -> Vec<CachedScene> {
         let raw = sim::format::parse_raw(SCENE.as_bytes()).unwrap();
         let parts = sim::prepare::prepare_with_parts(&raw.clone().into_scenario().unwrap()).unwrap().1;
-        vec![CachedScene::new(raw, "k".into(), Some(parts))]
+        vec![CachedScene::new(raw, "k".into(), Some(parts), None)]
     }
 
     #[test]
@@ -367,6 +395,28 @@ mod tests {
         // Its prepared parts rebuild the prepared scene.
         let rebuilt = back[0].prepared.as_ref().unwrap().rebuild(s).unwrap();
         assert_eq!(format!("{rebuilt:?}"), format!("{:?}", sim::prepare::prepare(&direct).unwrap()));
+    }
+
+    #[test]
+    fn a_stored_reference_comes_back_and_an_impossible_one_is_refused() {
+        let v = ReferenceValues { weighted_progress_m: 12.5 * 0.5, raw_progress_m: 12.5, nc: 0.5, dac: 1.0 };
+        let mut scenes = cached();
+        scenes[0].reference = Some(v);
+        let back = decode(&encode(&scenes).unwrap()).unwrap();
+        assert_eq!(back[0].reference, Some(v));
+        assert_eq!(decode(&encode(&cached()).unwrap()).unwrap()[0].reference, None);
+        // Numbers no reference can have (the weighted progress not raw · NC · DAC, NC outside {0, ½, 1},
+        // progress out of range or not finite): the entry is refused, so the reference is computed again.
+        for bad in [
+            ReferenceValues { weighted_progress_m: 12.5, ..v },
+            ReferenceValues { nc: 0.7, weighted_progress_m: 12.5 * 0.7, ..v },
+            ReferenceValues { raw_progress_m: -1.0, weighted_progress_m: -0.5, ..v },
+            ReferenceValues { raw_progress_m: f64::NAN, weighted_progress_m: f64::NAN, ..v },
+        ] {
+            scenes[0].reference = Some(bad);
+            let e = decode(&encode(&scenes).unwrap()).unwrap_err();
+            assert!(matches!(e, EntryError::Invalid { index: 0, .. }), "{bad:?}: {e:?}");
+        }
     }
 
     #[test]

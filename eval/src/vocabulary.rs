@@ -212,7 +212,7 @@ pub fn plan_scene_keyed(
 ) -> Result<ScenePlan, EvalError> {
     let prepared = crate::inputs::prepared_scene(scenario, known)?;
     let ctx = scene_context(scenario, &prepared)?;
-    let reference = cached_reference(scenario, &prepared, &ctx, cache, known.reference_key)?.weighted_progress_m;
+    let reference = cached_reference(scenario, &prepared, &ctx, cache, known)?.weighted_progress_m;
     Ok(ScenePlan { prepared, reference_weighted_progress_m: reference })
 }
 
