@@ -413,8 +413,11 @@ fn prepare_the_same_scene_twice_on_two_threads_and_quote_tokens() {
         assert_eq!(&r[0], "comma, \"quote\"\nnewline");
         assert_eq!(&r[3], "");
     }
-    let entries = std::fs::read_dir(&cache).unwrap().flatten().filter(|e| e.path() != cache.join("scenes")).count();
+    let folders = [cache.join("scenes"), cache.join("scene-stamps")];
+    let entries = std::fs::read_dir(&cache).unwrap().flatten().filter(|e| !folders.contains(&e.path())).count();
     assert_eq!(entries, 1, "one reference entry, no temp files left");
+    let stamps = std::fs::read_dir(cache.join("scene-stamps")).unwrap().flatten().count();
+    assert!(stamps <= 1, "at most one second name (the file may have settled meanwhile), no temp files left");
     let scenes = std::fs::read_dir(cache.join("scenes")).unwrap().flatten().count();
     assert_eq!(scenes, 1, "one scene entry (six times the same bytes), no temp files left");
 }

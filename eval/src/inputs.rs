@@ -104,7 +104,7 @@ impl Walker {
                             self.walk(&p);
                         }
                     }
-                    Ok(m) => self.file(p, &m),
+                    Ok(m) => self.file(p, m.file_type()),
                     Err(err) if is_scenario_file(&p) => self.problem(p, format!("broken symbolic link: {err}")),
                     Err(_) => {}
                 }
@@ -114,25 +114,23 @@ impl Walker {
                     _ => self.walk(&p),
                 }
             } else {
-                match std::fs::symlink_metadata(&p) {
-                    Ok(m) => self.file(p, &m),
-                    Err(err) if is_scenario_file(&p) => self.problem(p, format!("cannot read: {err}")),
-                    Err(_) => {}
-                }
+                // The entry's type (from the folder listing itself where the file system gives it) says whether it
+                // is a regular file: no metadata call per entry.
+                self.file(p, ty);
             }
         }
     }
 
     /// A non-folder entry: a scenario file if regular; a FIFO, socket or device named like one is a problem.
-    fn file(&mut self, p: PathBuf, meta: &std::fs::Metadata) {
+    fn file(&mut self, p: PathBuf, ty: std::fs::FileType) {
         if !is_scenario_file(&p) {
             return;
         }
-        if meta.is_file() {
+        if ty.is_file() {
             self.files += 1;
             self.out.push(Input::File(p));
         } else {
-            let kind = sim::limits::file_kind(meta);
+            let kind = sim::limits::file_type_kind(ty);
             self.problem(p, format!("not a regular file ({kind}), not read"));
         }
     }

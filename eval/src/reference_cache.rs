@@ -294,7 +294,7 @@ impl ReferenceCache {
     /// [`MAX_CACHED_POSES`] items and skips its numbers (most of the entry's bytes, and nothing the scorer uses),
     /// so the entry returned holds none.
     pub fn get(&self, key: &str) -> Option<CachedReference> {
-        let bytes = sim::limits::read_file(&self.path(key)).ok()?;
+        let bytes = sim::limits::read_own_file(&self.path(key)).ok()?;
         let hit: Hit = serde_json::from_slice(&bytes).ok()?;
         let entry = CachedReference {
             schema: hit.schema.into_owned(),

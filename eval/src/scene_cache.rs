@@ -336,7 +336,7 @@ impl SceneCache {
     /// The scenes of the entry whose second name is the file's stamp, or why there is none usable.
     pub fn get_stamped(&self, kind: FileKind, stamp: &FileStamp) -> Result<Vec<LoadedScene>, EntryError> {
         let path = self.stamp_path(kind, stamp).ok_or(EntryError::Magic)?;
-        let bytes = sim::limits::read_file(&path).map_err(|_| EntryError::Magic)?;
+        let bytes = sim::limits::read_own_file(&path).map_err(|_| EntryError::Magic)?;
         decode(&bytes)
     }
 
@@ -351,7 +351,7 @@ impl SceneCache {
 
     /// The scenes of the entry `key`, or why there is none usable (missing, unreadable, damaged, stale).
     pub fn get(&self, key: &str) -> Result<Vec<LoadedScene>, EntryError> {
-        let bytes = sim::limits::read_file(&self.path(key)).map_err(|_| EntryError::Magic)?;
+        let bytes = sim::limits::read_own_file(&self.path(key)).map_err(|_| EntryError::Magic)?;
         decode(&bytes)
     }
 

@@ -81,13 +81,54 @@ pub fn read_file(path: &Path) -> Result<Vec<u8>, ReadError> {
         return Err(ReadError::TooLarge { size_bytes: meta.len(), limit_bytes: limit });
     }
     let file = std::fs::File::open(path).map_err(io)?;
-    // The file may have been swapped since the metadata call: check what was opened, and bound the read anyway.
+    read_opened(file, limit)
+}
+
+/// [`read_file`] for a file s2sim wrote itself (a cache entry): opened without following a symbolic link and
+/// without blocking (so a FIFO put in its place is refused, not waited on), then checked as [`read_file`] checks,
+/// with one metadata call fewer. A symbolic link in its place is an error.
+pub fn read_own_file(path: &Path) -> Result<Vec<u8>, ReadError> {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::OpenOptionsExt;
+        let file = std::fs::OpenOptions::new()
+            .read(true)
+            .custom_flags(libc::O_NOFOLLOW | libc::O_NONBLOCK)
+            .open(path)
+            .map_err(|e| ReadError::Io(e.to_string()))?;
+        read_opened(file, max_file_bytes())
+    }
+    #[cfg(not(unix))]
+    read_file(path)
+}
+
+/// The bytes of an opened file: checked to be a regular file within `limit` after opening (it may have been
+/// swapped since a metadata call), read in one call of its size where it has not changed, and bounded anyway.
+fn read_opened(file: std::fs::File, limit: u64) -> Result<Vec<u8>, ReadError> {
+    let io = |e: std::io::Error| ReadError::Io(e.to_string());
     let opened = file.metadata().map_err(io)?;
     if !opened.is_file() {
         return Err(ReadError::NotAFile(file_kind(&opened)));
     }
-    let mut buf = Vec::with_capacity(opened.len().min(limit) as usize);
-    file.take(limit + 1).read_to_end(&mut buf).map_err(io)?;
+    if opened.len() > limit {
+        return Err(ReadError::TooLarge { size_bytes: opened.len(), limit_bytes: limit });
+    }
+    // The size just checked (≤ limit) is what the file holds unless it changes meanwhile: read that much into a
+    // buffer of its size (one read call instead of doubling reads from 8 KiB), then whatever follows, bounded.
+    let expected = opened.len() as usize;
+    let mut buf = vec![0u8; expected];
+    let mut filled = 0;
+    let mut reader = &file;
+    while filled < expected {
+        match reader.read(&mut buf[filled..]) {
+            Ok(0) => break,
+            Ok(n) => filled += n,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(io(e)),
+        }
+    }
+    buf.truncate(filled);
+    reader.take(limit + 1 - filled as u64).read_to_end(&mut buf).map_err(io)?;
     if buf.len() as u64 > limit {
         return Err(ReadError::Grew { limit_bytes: limit });
     }
@@ -96,7 +137,11 @@ pub fn read_file(path: &Path) -> Result<Vec<u8>, ReadError> {
 
 /// What a non-regular file is, in words.
 pub fn file_kind(meta: &std::fs::Metadata) -> &'static str {
-    let t = meta.file_type();
+    file_type_kind(meta.file_type())
+}
+
+/// What a non-regular file is, in words, from its type alone (a folder entry's type needs no metadata call).
+pub fn file_type_kind(t: std::fs::FileType) -> &'static str {
     if t.is_dir() {
         return "a folder";
     }
@@ -183,5 +228,31 @@ mod tests {
         assert!(e.to_string().contains("not a regular file (a device)"), "{e}");
         let e = read_file(Path::new("/")).unwrap_err();
         assert!(e.to_string().contains("a folder"), "{e}");
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn own_files_are_read_whole_and_links_fifos_and_folders_refused_without_blocking() {
+        let d = std::env::temp_dir().join(format!("s2sim-limits-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        // Whole, for sizes around the first read's and empty.
+        for n in [0usize, 1, 8191, 8192, 8193, 100_000] {
+            let f = d.join(format!("f{n}"));
+            let bytes: Vec<u8> = (0..n).map(|i| (i % 251) as u8).collect();
+            std::fs::write(&f, &bytes).unwrap();
+            assert_eq!(read_own_file(&f).unwrap(), bytes, "{n}");
+            assert_eq!(read_file(&f).unwrap(), bytes, "{n}");
+        }
+        // A symbolic link in its place (even to a regular file) is refused; so are a folder and a FIFO (at once:
+        // opening a FIFO to read would otherwise wait for a writer).
+        let link = d.join("link");
+        std::os::unix::fs::symlink(d.join("f1"), &link).unwrap();
+        assert!(matches!(read_own_file(&link), Err(ReadError::Io(_))));
+        assert_eq!(read_own_file(&d), Err(ReadError::NotAFile("a folder")));
+        let fifo = d.join("fifo");
+        assert!(std::process::Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+        assert_eq!(read_own_file(&fifo), Err(ReadError::NotAFile("a FIFO")));
+        let _ = std::fs::remove_dir_all(&d);
     }
 }
