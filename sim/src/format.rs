@@ -591,8 +591,9 @@ impl RawAgents {
             // Ids unique in the frame: sorted, a repeat sits next to its twin; only then is the first repeat in
             // frame order looked for. Errors come in frame order as one pass would give them: box j's values, then
             // whether box j repeats an earlier id.
-            let same_ids =
-                unique_ids.is_some_and(|u| u.len() == frame.len() && u.iter().zip(frame).all(|(a, b)| a.id == b.id));
+            let same_ids = unique_ids.is_some_and(|u| {
+                u.len() == frame.len() && u.iter().zip(frame).all(|(a, b)| crate::same_id::same_id(&a.id, &b.id))
+            });
             let first_repeat = if same_ids {
                 None
             } else {

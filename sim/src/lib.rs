@@ -41,6 +41,7 @@ pub mod prepared_parts;
 pub mod quad_separation;
 pub mod rng;
 pub mod route;
+pub mod same_id;
 pub mod scenario;
 pub mod simulator;
 pub mod state;

@@ -14,6 +14,7 @@
 //! never changes a number; boxes of a track that stands still share one build. An observation that serves dozens
 //! of rollouts (a vocabulary) builds them all once, for an index of the boxes themselves ([`HOT_AFTER_QUERIES`]).
 
+use crate::same_id::{same_id, IdKey};
 use foldhash::{HashMap, HashMapExt};
 use std::sync::OnceLock;
 
@@ -444,7 +445,7 @@ impl Observation {
     }
 
     fn direct(frames: &[Vec<AgentBox>]) -> Observation {
-        let mut index: HashMap<&str, usize> = HashMap::new();
+        let mut index: HashMap<IdKey, usize> = HashMap::new();
         let mut tracks: Vec<Track> = Vec::new();
         let mut out = LazyFrames::new(0);
         out.lazy.reserve(frames.iter().map(Vec::len).sum());
@@ -455,9 +456,9 @@ impl Observation {
             let mut boxes = Vec::with_capacity(frame.len());
             let mut current = Vec::with_capacity(frame.len());
             for (j, b) in frame.iter().enumerate() {
-                let same_place = previous.get(j).copied().filter(|&ti| tracks[ti].token == b.id);
+                let same_place = previous.get(j).copied().filter(|&ti| same_id(&tracks[ti].token, &b.id));
                 let ti = same_place.unwrap_or_else(|| {
-                    *index.entry(b.id.as_str()).or_insert_with(|| {
+                    *index.entry(IdKey(&b.id)).or_insert_with(|| {
                         tracks.push(Track {
                             token: b.id.clone(),
                             kind: b.kind,
@@ -493,22 +494,34 @@ impl Observation {
             rows: Vec<[f64; 6]>,
         }
         let mut order: Vec<Samples> = Vec::new();
-        let mut index: HashMap<&str, usize> = HashMap::new();
+        let mut index: HashMap<IdKey, usize> = HashMap::new();
+        // Frames usually list the same tracks in the same order: the track at the same place in the previous
+        // frame is tried first (one id comparison), the hash map only when it is another one.
+        let mut previous: Vec<usize> = Vec::new();
+        let mut current: Vec<usize> = Vec::new();
         for (k, frame) in frames.iter().enumerate() {
             let t = k as f64 * dt_s;
-            for b in frame {
+            current.clear();
+            for (j, b) in frame.iter().enumerate() {
                 let v = velocity_of(b);
                 let row = [t, b.x, b.y, b.heading, v[0], v[1]];
-                match index.get(b.id.as_str()) {
-                    Some(&i) => order[i].rows.push(row),
+                let same_place = previous.get(j).copied().filter(|&i| same_id(&order[i].first.id, &b.id));
+                let i = match same_place.or_else(|| index.get(&IdKey(&b.id)).copied()) {
+                    Some(i) => {
+                        order[i].rows.push(row);
+                        i
+                    }
                     None => {
-                        index.insert(b.id.as_str(), order.len());
+                        index.insert(IdKey(&b.id), order.len());
                         let mut rows = Vec::with_capacity(frames.len());
                         rows.push(row);
                         order.push(Samples { first: b, rows });
+                        order.len() - 1
                     }
-                }
+                };
+                current.push(i);
             }
+            std::mem::swap(&mut previous, &mut current);
         }
         for s in &mut order {
             let mut h: Vec<f64> = s.rows.iter().map(|r| r[3]).collect();
