@@ -74,14 +74,14 @@ fn the_openscene_fixture_loads_into_scenes_with_three_cameras() {
         assert!((poses[7].heading - 32.0 / 200.0).abs() < 1e-9, "{:?}", poses[7]);
         assert_eq!(s.driving_command, Some(sim::scenario::DrivingCommand::Straight));
         // The vehicle 20 m ahead in the ego frame is 20 m ahead in the world.
-        let car = s.agents.frames[0].iter().find(|b| b.id == "track_car").expect("car");
+        let car = s.agents.frames[0].iter().find(|b| &*b.id == "track_car").expect("car");
         let e = &s.ego.rear_axle;
         let (dx, dy) = (car.x - e.x, car.y - e.y);
         let ahead = dx * e.heading.cos() + dy * e.heading.sin();
         assert!((ahead - 20.0).abs() < 1e-9, "{ahead}");
         assert!((car.vx.hypot(car.vy) - 8.0).abs() < 1e-9);
         assert!(
-            s.agents.frames.iter().all(|f| f.iter().any(|b| b.id == "track_ped")),
+            s.agents.frames.iter().all(|f| f.iter().any(|b| &*b.id == "track_ped")),
             "every frame has the pedestrian"
         );
     }

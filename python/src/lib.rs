@@ -91,7 +91,17 @@ impl Scene {
             .map(|f| {
                 f.iter()
                     .map(|b| {
-                        (b.id.clone(), b.kind.as_str().to_string(), b.x, b.y, b.heading, b.length, b.width, b.vx, b.vy)
+                        (
+                            b.id.to_string(),
+                            b.kind.as_str().to_string(),
+                            b.x,
+                            b.y,
+                            b.heading,
+                            b.length,
+                            b.width,
+                            b.vx,
+                            b.vy,
+                        )
                     })
                     .collect()
             })

@@ -655,7 +655,7 @@ fn scene(
                     (0.0, 0.0)
                 };
                 AgentBox {
-                    id: b.track.clone(),
+                    id: b.track.as_str().into(),
                     kind: b.kind,
                     x: b.x,
                     y: b.y,

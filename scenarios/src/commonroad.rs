@@ -706,7 +706,7 @@ fn scene(
                 seen.insert(o.id.as_str());
                 let moving = o.kind.is_agent();
                 boxes.push(AgentBox {
-                    id: format!("cr{}", o.id),
+                    id: format!("cr{}", o.id).into(),
                     kind: o.kind,
                     x: s.x,
                     y: s.y,
@@ -844,7 +844,7 @@ mod tests {
         );
         let s = sim::format::parse_scenario(&log.scenes[0].json).unwrap();
         assert_eq!(s.agents.frames.len(), 51);
-        assert!(s.agents.frames[0].iter().all(|b| b.id != "cr10"));
+        assert!(s.agents.frames[0].iter().all(|b| &*b.id != "cr10"));
         assert_eq!(s.agents.frames[0].len(), 2);
         assert!((s.ego.vx_mps - 8.0).abs() < 1e-12);
         // Recorded footprint: rear axle = centre − 1.461·(4.5 / 5.176) m.

@@ -284,7 +284,7 @@ fn scene(frames: &[Frame], start: usize, opts: &OpenSceneOptions, src: &Path) ->
                 let (vx, vy) =
                     if a.kind.is_agent() { (c * a.v[0] - s * a.v[1], s * a.v[0] + c * a.v[1]) } else { (0.0, 0.0) };
                 AgentBox {
-                    id: a.track.clone(),
+                    id: a.track.as_str().into(),
                     kind: a.kind,
                     x: f.pose[0] + c * x - s * y,
                     y: f.pose[1] + s * x + c * y,

@@ -80,7 +80,7 @@ fn table<E: serde::ser::Error>(frames: &[RawFrame]) -> Result<Table, E> {
         let mut values = Vec::with_capacity(boxes.len() * VALUES * 8);
         for b in boxes {
             let next = index.len();
-            let i = *index.entry(b.id.as_str()).or_insert_with(|| {
+            let i = *index.entry(&b.id).or_insert_with(|| {
                 id_text.extend_from_slice(b.id.as_bytes());
                 id_ends.push(id_text.len());
                 next as u32
@@ -119,7 +119,7 @@ fn table_ids<E: Error>(t: &Table) -> Result<Vec<&str>, E> {
     Ok(ids)
 }
 
-fn frame<E: Error>(ids: &[&str], c: Columns) -> Result<RawFrame, E> {
+fn frame<E: Error>(ids: &[std::sync::Arc<str>], c: Columns) -> Result<RawFrame, E> {
     let n = c.kinds.len();
     if c.ids.len() != 4 * n || c.values.len() != n * VALUES * 8 {
         return Err(E::custom(format!(
@@ -136,7 +136,7 @@ fn frame<E: Error>(ids: &[&str], c: Columns) -> Result<RawFrame, E> {
         // `row` has exactly 64 bytes (chunks_exact): the eight numbers.
         let v = |i: usize| crate::binary_points::f64_at(row, i);
         boxes.push(AgentBox {
-            id: (*id).to_owned(),
+            id: id.clone(),
             kind,
             x: v(0),
             y: v(1),
@@ -184,6 +184,8 @@ pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<RawFrame>, D::
     if copied > budget {
         return Err(D::Error::custom(format!("agent ids of {copied} bytes in all, more than the frames allow")));
     }
+    // One shared string a track: its boxes in every frame hold it (a count each, not a copy).
+    let ids: Vec<std::sync::Arc<str>> = ids.into_iter().map(std::sync::Arc::from).collect();
     frames.into_iter().map(|c| frame(&ids, c)).collect()
 }
 
@@ -273,7 +275,7 @@ mod tests {
                     RawFrame::Plain(b) => (None, b.clone()),
                 })
                 .map(|(time, boxes)| {
-                    let v: Vec<(String, AgentKind, Vec<u64>)> = boxes
+                    let v: Vec<(std::sync::Arc<str>, AgentKind, Vec<u64>)> = boxes
                         .iter()
                         .map(|b| {
                             let n = [b.x, b.y, b.heading, b.length, b.width, b.height, b.vx, b.vy];
@@ -334,7 +336,7 @@ mod tests {
         assert!(decode(ragged).unwrap_err().contains("multiple of 4"));
         let ok = decode(t(b"ab", &[1, 2], vec![c(&[1, 1], vec![6, 0], 128)])).unwrap();
         assert!(
-            matches!(&ok[..], [RawFrame::Plain(b)] if b[0].kind == AgentKind::GenericObject && b[0].id == "b" && b[1].id == "b")
+            matches!(&ok[..], [RawFrame::Plain(b)] if b[0].kind == AgentKind::GenericObject && &*b[0].id == "b" && &*b[1].id == "b")
         );
     }
 }

@@ -597,11 +597,11 @@ impl RawAgents {
             let first_repeat = if same_ids {
                 None
             } else {
-                let mut ids: Vec<&str> = frame.iter().map(|b| b.id.as_str()).collect();
+                let mut ids: Vec<&str> = frame.iter().map(|b| &*b.id).collect();
                 ids.sort_unstable();
                 if ids.windows(2).any(|w| w[0] == w[1]) {
                     let mut seen = foldhash::HashSet::default();
-                    frame.iter().position(|b| !seen.insert(b.id.as_str()))
+                    frame.iter().position(|b| !seen.insert(&*b.id))
                 } else {
                     None
                 }

@@ -43,6 +43,7 @@ pub mod rng;
 pub mod route;
 pub mod same_id;
 pub mod scenario;
+pub mod shared_str;
 pub mod simulator;
 pub mod state;
 pub mod vehicle;

@@ -27,7 +27,8 @@ use crate::NUM_OBSERVATION_FRAMES;
 /// A track and its first appearance.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Track {
-    pub token: String,
+    /// The track's token, shared with its boxes.
+    pub token: std::sync::Arc<str>,
     pub kind: AgentKind,
     /// Velocity at the first appearance (world frame), m/s.
     pub first_velocity: [f64; 2],
@@ -760,7 +761,7 @@ mod tests {
             .map(|f| {
                 (0..(f % 40))
                     .map(|i| AgentBox {
-                        id: format!("t{i}"),
+                        id: format!("t{i}").into(),
                         kind: crate::scenario::AgentKind::Vehicle,
                         x: 5e5 + next() * 200.0,
                         y: 4e6 + next() * 200.0,
@@ -785,7 +786,7 @@ mod tests {
             .collect();
         let tracks: Vec<Track> = (0..40)
             .map(|i| Track {
-                token: format!("t{i}"),
+                token: format!("t{i}").into(),
                 kind: crate::scenario::AgentKind::Vehicle,
                 first_velocity: [0.0, 0.0],
                 first_heading: 0.0,

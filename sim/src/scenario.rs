@@ -42,8 +42,9 @@ impl AgentKind {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct AgentBox {
-    /// Track token.
-    pub id: String,
+    /// Track token (shared: a track's boxes in every frame hold the same one, so a clone is a count, not a copy).
+    #[serde(with = "crate::shared_str")]
+    pub id: std::sync::Arc<str>,
     #[serde(rename = "type")]
     pub kind: AgentKind,
     /// Box centre, m.

@@ -481,7 +481,7 @@ fn agent_boxes(s: &Snapshot) -> Vec<AgentBox> {
     s.others
         .iter()
         .map(|a| AgentBox {
-            id: format!("hw{}", a.id),
+            id: format!("hw{}", a.id).into(),
             kind: AgentKind::Vehicle,
             x: a.x,
             y: a.y,
@@ -710,7 +710,7 @@ fn score_window(scn: Scenario, states: &[StateRow], start_step: usize) -> Result
             .iter()
             .map(|e| WindowCollision {
                 step: e.step,
-                track: prepared.observation.tracks[e.track].token.clone(),
+                track: prepared.observation.tracks[e.track].token.to_string(),
                 kind: format!("{:?}", e.kind),
                 at_fault: e.at_fault,
             })

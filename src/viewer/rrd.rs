@@ -656,7 +656,7 @@ impl SceneLogger<'_> {
                 path,
                 &LineStrips2D::new(boxes.iter().map(|b| self.frame.oriented_box(&b.quad, &b.center)))
                     .with_colors(boxes.iter().map(|b| color(kind_color(obs.tracks[b.track].kind))))
-                    .with_labels(boxes.iter().map(|b| obs.tracks[b.track].token.clone()))
+                    .with_labels(boxes.iter().map(|b| obs.tracks[b.track].token.to_string()))
                     .with_radii([0.08])
                     .with_draw_order(8.0),
             )?;

@@ -36,7 +36,8 @@ pub const RED_LIGHT_TOKEN: &str = "red_light";
 /// One object of the forecast.
 #[derive(Clone, Debug)]
 pub struct ForecastObject {
-    pub token: String,
+    /// The object's token (shared with its box).
+    pub token: std::sync::Arc<str>,
     /// `None` for a red light.
     pub kind: Option<AgentKind>,
     /// Box heading (agents and static objects).
@@ -200,7 +201,7 @@ pub fn build_forecast(scenario: &Scenario, route_lanes: &[LaneRef]) -> Forecast 
         }
         let lane = map.lane(lr);
         objects.push(ForecastObject {
-            token: format!("{RED_LIGHT_TOKEN}_{}", tl.lane_connector_id),
+            token: format!("{RED_LIGHT_TOKEN}_{}", tl.lane_connector_id).into(),
             kind: None,
             heading: 0.0,
             velocity: [0.0, 0.0],
@@ -245,7 +246,7 @@ pub fn build_forecast(scenario: &Scenario, route_lanes: &[LaneRef]) -> Forecast 
     }
     // A token collided once is ignored everywhere it appears (tokens are unique per object here, except repeated
     // red lights, which share their polygon).
-    let collided_tokens: Vec<String> =
+    let collided_tokens: Vec<std::sync::Arc<str>> =
         objects.iter().zip(&collided).filter(|(_, &c)| c).map(|(o, _)| o.token.clone()).collect();
     let collided = objects.iter().map(|o| collided_tokens.contains(&o.token)).collect();
     let orders = maps

@@ -300,7 +300,7 @@ fn track_of(token: &str, obj: &Value, path: &str) -> Result<Track, String> {
         "StaticObject" => [0.0, 0.0],
         other => return err(path, format!("expected an Agent or StaticObject, found {other}")),
     };
-    Ok(Track { token: token.to_string(), kind, first_velocity: velocity, first_heading: center.heading })
+    Ok(Track { token: token.into(), kind, first_velocity: velocity, first_heading: center.heading })
 }
 
 fn observation(v: &Value, path: &str) -> Result<Observation, String> {
@@ -339,7 +339,7 @@ fn observation(v: &Value, path: &str) -> Result<Observation, String> {
                 None if token.contains(&red_light) || token.contains("red_light") => {
                     index.insert(token.clone(), tracks.len());
                     tracks.push(Track {
-                        token: token.clone(),
+                        token: token.as_str().into(),
                         kind: AgentKind::GenericObject,
                         first_velocity: [0.0; 2],
                         first_heading: 0.0,

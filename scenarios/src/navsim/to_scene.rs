@@ -191,7 +191,7 @@ pub fn scene_json(token: &str, cache: &MetricCache, candidate: Option<&SceneCand
                     let center = Point::new((c[0].x + c[2].x) / 2.0, (c[0].y + c[2].y) / 2.0);
                     let (len, wid) = ((c[0] - c[1]).norm(), (c[1] - c[2]).norm());
                     let heading = wrap((c[0].y - c[1].y).atan2(c[0].x - c[1].x));
-                    let mut o = json!({"id": track.token, "type": track.kind.as_str(), "x": center.x, "y": center.y,
+                    let mut o = json!({"id": &*track.token, "type": track.kind.as_str(), "x": center.x, "y": center.y,
                         "heading": heading, "length": len.max(1e-3), "width": wid.max(1e-3), "height": 1.5});
                     if track.kind.is_agent() {
                         o["vx"] = json!(track.first_velocity[0]);

@@ -412,7 +412,7 @@ fn finalize(spec: &SceneSpec, opts: &Options) -> RawScenario {
                     let c = pl.point([p.x, p.y]);
                     let v = if a.kind.is_agent() { pl.vector(v) } else { [0.0, 0.0] };
                     AgentBox {
-                        id: a.id.clone(),
+                        id: a.id.as_str().into(),
                         kind: a.kind,
                         x: c[0],
                         y: c[1],
