@@ -201,7 +201,7 @@ pub fn scene_key(s: &Scenario) -> String {
                 h.f(p.x);
                 h.f(p.y);
             }
-            for p in l.baseline.points() {
+            for p in l.baseline_points() {
                 h.f(p.x);
                 h.f(p.y);
             }

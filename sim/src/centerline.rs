@@ -146,7 +146,7 @@ pub fn dijkstra_lanes(
             if !candidate_set.contains(&next) {
                 continue;
             }
-            let alt = dist + map.lane(next).baseline.length();
+            let alt = dist + map.lane(next).baseline().length();
             if let Some(pos) = queue.iter().position(|e| e.0 == next) {
                 if alt < queue[pos].1 {
                     parent.insert(next, Some(current));

@@ -25,8 +25,12 @@ pub struct LaneRef {
 pub struct Lane {
     pub id: String,
     pub polygon: Polygon,
-    /// Baseline in the driving direction.
-    pub baseline: Polyline,
+    /// The baseline's vertices in the driving direction (at least two, of positive length: checked when the map
+    /// is built).
+    baseline_points: Vec<Point>,
+    /// [`Lane::baseline`], built on first use: a scored scene whose preparation is known (the prepared-scene cache)
+    /// needs no lane's, a searched one only those near the ego and on the route.
+    baseline: OnceLock<Polyline>,
     /// [`Lane::discrete_path`], computed on first use: only the lanes near the ego and on the route need it, and
     /// it follows from the baseline alone.
     discrete_path: OnceLock<Vec<Pose2>>,
@@ -39,17 +43,27 @@ impl Lane {
     /// Baseline vertices with nuPlan's headings: each towards its successor, the last repeats the previous
     /// ([`discrete_path_of`]).
     pub fn discrete_path(&self) -> &[Pose2] {
-        self.discrete_path.get_or_init(|| discrete_path_of(self.baseline.points()))
+        self.discrete_path.get_or_init(|| discrete_path_of(&self.baseline_points))
+    }
+
+    /// The baseline in the driving direction (its arc lengths and chunk bounds made on first use).
+    pub fn baseline(&self) -> &Polyline {
+        self.baseline.get_or_init(|| Polyline::new(self.baseline_points.clone()))
+    }
+
+    /// The baseline's vertices (without building the polyline).
+    pub fn baseline_points(&self) -> &[Point] {
+        &self.baseline_points
     }
 }
 
-/// Every field but the discrete path's cache (it follows from the baseline).
+/// Every field but the discrete path's cache (it follows from the baseline); the baseline as its polyline.
 impl std::fmt::Debug for Lane {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Lane")
             .field("id", &self.id)
             .field("polygon", &self.polygon)
-            .field("baseline", &self.baseline)
+            .field("baseline", self.baseline())
             .field("speed_limit_mps", &self.speed_limit_mps)
             .field("outgoing", &self.outgoing)
             .field("incoming", &self.incoming)
@@ -188,16 +202,17 @@ impl Map {
                         }
                     }
                 }
-                let points = lane.centerline.len();
-                let baseline = Polyline::new(lane.centerline);
-                if points < 2 || !(baseline.length() > 0.0) {
+                // A positive length exactly as the polyline would sum it: some segment of positive length.
+                let positive = lane.centerline.windows(2).any(|w| crate::geometry::dist(&w[0], &w[1]) > 0.0);
+                if lane.centerline.len() < 2 || !positive {
                     return Err(MapError::DegenerateCenterline { field: format!("{}.centerline", field()) });
                 }
                 lanes.push(Lane {
                     id: lane.id,
                     polygon: lane.polygon,
                     discrete_path: OnceLock::new(),
-                    baseline,
+                    baseline_points: lane.centerline,
+                    baseline: OnceLock::new(),
                     speed_limit_mps: lane.speed_limit_mps,
                     outgoing,
                     incoming: Vec::new(),
@@ -344,7 +359,7 @@ mod tests {
                 let me = LaneRef { roadblock: ri, lane: li };
                 let want: Vec<LaneRef> = m.lanes().filter(|(_, l)| l.outgoing.contains(&me)).map(|(r, _)| r).collect();
                 assert_eq!(lane.incoming, want, "r{ri}l{li}");
-                assert_eq!(lane.discrete_path(), discrete_path_of(lane.baseline.points()));
+                assert_eq!(lane.discrete_path(), discrete_path_of(lane.baseline().points()));
             }
         }
         assert_eq!(m.lane_ref("r3l1"), Some(LaneRef { roadblock: 3, lane: 1 }));
@@ -361,5 +376,51 @@ mod tests {
         rbs.push(RoadblockInput { id: "a".into(), connector: true, polygon: square(10.0), lanes: Vec::new() });
         let e = Map::build(rbs, Vec::new(), Vec::new(), Vec::new()).unwrap_err();
         assert_eq!(e.to_string(), "map.roadblocks[1].id: duplicate id `a`");
+    }
+
+    /// A lane's centerline is refused exactly when its polyline's length would not be positive (checked without
+    /// building the polyline, which is built on first use): fewer than two points, all points equal, or steps so
+    /// small that their squares vanish (the polyline sums √(dx² + dy²)); the polyline built later is the one the
+    /// points give.
+    #[test]
+    fn centerlines_of_no_length_are_refused_as_the_polyline_measures_them() {
+        let one = |centerline: Vec<Point>| {
+            let lane = LaneInput {
+                id: "l".into(),
+                polygon: square(0.0),
+                centerline,
+                speed_limit_mps: None,
+                outgoing: Vec::new(),
+            };
+            let rb = RoadblockInput { id: "r".into(), connector: false, polygon: square(0.0), lanes: vec![lane] };
+            Map::build(vec![rb], Vec::new(), Vec::new(), vec!["r".into()])
+        };
+        let tiny = 1e-200; // its square underflows to 0
+        let cases = [
+            (vec![Point::new(1.0, 1.0)], false),
+            (vec![Point::new(1.0, 1.0), Point::new(1.0, 1.0), Point::new(1.0, 1.0)], false),
+            (vec![Point::new(1.0, 0.0), Point::new(1.0 + 2e-16 * 8.0, 0.0)], true),
+            (vec![Point::new(0.0, 0.0), Point::new(tiny, tiny), Point::new(2.0 * tiny, 0.0)], false),
+            (vec![Point::new(0.0, 0.0), Point::new(0.0, 0.0), Point::new(0.0, 1e-150)], true),
+        ];
+        for (points, ok) in cases {
+            let length = Polyline::new(points.clone()).length();
+            assert_eq!(length > 0.0, ok, "{points:?}");
+            match one(points.clone()) {
+                Ok(m) => {
+                    assert!(ok, "{points:?}");
+                    let lane = m.lane(LaneRef { roadblock: 0, lane: 0 });
+                    assert_eq!(lane.baseline_points(), &points[..]);
+                    assert_eq!(format!("{:?}", lane.baseline()), format!("{:?}", Polyline::new(points)));
+                }
+                Err(e) => {
+                    assert!(!ok, "{points:?}: {e}");
+                    assert_eq!(
+                        e,
+                        MapError::DegenerateCenterline { field: "map.roadblocks[0].lanes[0].centerline".into() }
+                    );
+                }
+            }
+        }
     }
 }

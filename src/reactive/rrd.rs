@@ -244,7 +244,7 @@ impl EpisodeLogger<'_> {
             outlines.push(ring);
             outline_ids.push(rb.id.clone());
             for lane in &rb.lanes {
-                let line: Vec<[f32; 2]> = lane.baseline.points().iter().map(|p| self.pt(p)).collect();
+                let line: Vec<[f32; 2]> = lane.baseline_points().iter().map(|p| self.pt(p)).collect();
                 if map.route_roadblock_ids.contains(&rb.id) {
                     route.push(line.clone());
                 }

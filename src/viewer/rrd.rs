@@ -331,7 +331,7 @@ impl SceneLogger<'_> {
             for lane in &rb.lanes {
                 add(
                     if rb.connector { &mut lane_connectors } else { &mut lanes },
-                    lane.baseline.points(),
+                    lane.baseline_points(),
                     false,
                     &lane.id,
                 );
@@ -368,7 +368,7 @@ impl SceneLogger<'_> {
         let mut red: Layer = Default::default();
         for t in self.scenario.traffic_lights.iter().filter(|t| t.red) {
             if let Some(r) = map.lane_ref(&t.lane_connector_id) {
-                add(&mut red, map.lane(r).baseline.points(), false, &t.lane_connector_id);
+                add(&mut red, map.lane(r).baseline_points(), false, &t.lane_connector_id);
             }
         }
         if !red.0.is_empty() {

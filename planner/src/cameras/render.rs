@@ -237,7 +237,7 @@ fn raster_of(world_from_ego: &Pose2, map: &Map) -> GroundRaster {
     // is within 45° of the nearest baseline segment's. Lane connectors (inside intersections) get none.
     for rb in map.roadblocks.iter().filter(|rb| !rb.connector) {
         for lane in &rb.lanes {
-            let base = ego_ring(lane.baseline.points());
+            let base = ego_ring(lane.baseline_points());
             if base.len() < 2 {
                 continue;
             }
