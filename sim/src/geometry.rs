@@ -262,20 +262,42 @@ impl Polygon {
     /// [`Polygon::new`] without its scan for crossing edges, for a ring that passed [`Polygon::new`] before (the
     /// prepared-scene cache stores only rings it accepted): every other check is made (≥ 3 finite vertices,
     /// non-zero area), so what it returns is as safe to use as any polygon; the scan is the costly part of `new`.
-    pub fn new_known_simple(ring: Vec<Point>) -> Result<Polygon, PolygonError> {
-        for (i, p) in ring.iter().enumerate() {
-            if !(p.x.is_finite() && p.y.is_finite()) {
-                return Err(PolygonError::NotFinite(i));
-            }
+    ///
+    /// One pass over the vertices gives the finiteness, the bounding box and the shoelace sum together (the sum's
+    /// terms in [`Polygon::signed_area`]'s order, so the same area); the errors are [`Polygon::new`]'s, in its order.
+    pub fn new_known_simple(mut ring: Vec<Point>) -> Result<Polygon, PolygonError> {
+        // As `new_unchecked`: a closing vertex equal to the first is dropped (it changes neither the box nor which
+        // vertex is the first non-finite one: it equals the first).
+        if ring.len() > 1 && ring.first() == ring.last() {
+            ring.pop();
         }
-        let poly = Polygon::new_unchecked(ring);
-        if poly.ring.len() < 3 {
-            return Err(PolygonError::TooFewVertices(poly.ring.len()));
+        let n = ring.len();
+        let Some(&o) = ring.first() else { return Err(PolygonError::TooFewVertices(0)) };
+        let mut finite = true;
+        let mut min = Point::new(f64::INFINITY, f64::INFINITY);
+        let mut max = Point::new(f64::NEG_INFINITY, f64::NEG_INFINITY);
+        let mut a = 0.0;
+        // Edge i is (ring[i], ring[i + 1]), the last one closing the ring: summed in that order.
+        for (p, q) in ring.iter().zip(ring[1..].iter().chain(std::iter::once(&o))) {
+            finite &= p.x.is_finite() & p.y.is_finite();
+            min.x = min.x.min(p.x);
+            min.y = min.y.min(p.y);
+            max.x = max.x.max(p.x);
+            max.y = max.y.max(p.y);
+            a += (p.x - o.x) * (q.y - o.y) - (q.x - o.x) * (p.y - o.y);
         }
-        if poly.signed_area() == 0.0 {
+        if !finite {
+            // Only for an error: the first vertex at fault.
+            let i = ring.iter().position(|p| !(p.x.is_finite() && p.y.is_finite())).unwrap_or(0);
+            return Err(PolygonError::NotFinite(i));
+        }
+        if n < 3 {
+            return Err(PolygonError::TooFewVertices(n));
+        }
+        if a / 2.0 == 0.0 {
             return Err(PolygonError::ZeroArea);
         }
-        Ok(poly)
+        Ok(Polygon { ring, aabb: Aabb { min, max }, strips: OnceLock::new() })
     }
 
     /// [`Polygon::first_self_intersection`] within a work budget: `Err(budget)` when the grid would have to look at
@@ -1150,6 +1172,55 @@ fn projection_factor(p: &Point, a: &Point, b: &Point) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `new_known_simple` as three passes (finite check, `new_unchecked`, `signed_area`): what the one pass must
+    /// equal.
+    fn known_simple_in_three_passes(ring: Vec<Point>) -> Result<Polygon, PolygonError> {
+        for (i, p) in ring.iter().enumerate() {
+            if !(p.x.is_finite() && p.y.is_finite()) {
+                return Err(PolygonError::NotFinite(i));
+            }
+        }
+        let poly = Polygon::new_unchecked(ring);
+        if poly.ring.len() < 3 {
+            return Err(PolygonError::TooFewVertices(poly.ring.len()));
+        }
+        if poly.signed_area() == 0.0 {
+            return Err(PolygonError::ZeroArea);
+        }
+        Ok(poly)
+    }
+
+    #[test]
+    fn one_pass_checks_give_the_three_passes_ring_box_and_errors() {
+        let mut rng = crate::rng::SplitMix64::new(0xA11);
+        let odd = [f64::NAN, f64::INFINITY, f64::NEG_INFINITY, 0.0, -0.0, 5e-324, 1e300, -1e300];
+        for case in 0..4000 {
+            let n = (rng.next_u64() % 9) as usize;
+            let mut ring: Vec<Point> = (0..n)
+                .map(|_| {
+                    let c = |rng: &mut crate::rng::SplitMix64| match rng.next_u64() % 10 {
+                        0 => odd[(rng.next_u64() % odd.len() as u64) as usize],
+                        1..=3 => (rng.next_u64() % 3) as f64, // repeats and collinear rings
+                        _ => rng.next_f64() * 100.0 - 50.0,
+                    };
+                    Point::new(c(&mut rng), c(&mut rng))
+                })
+                .collect();
+            if n > 0 && rng.next_u64() % 3 == 0 {
+                ring.push(ring[0]); // a closing vertex
+            }
+            let bits = |r: &Result<Polygon, PolygonError>| match r {
+                Ok(p) => Ok((
+                    p.ring.iter().map(|q| (q.x.to_bits(), q.y.to_bits())).collect::<Vec<_>>(),
+                    [p.aabb.min.x, p.aabb.min.y, p.aabb.max.x, p.aabb.max.y].map(f64::to_bits),
+                )),
+                Err(e) => Err(e.clone()),
+            };
+            let (one, three) = (Polygon::new_known_simple(ring.clone()), known_simple_in_three_passes(ring.clone()));
+            assert_eq!(bits(&one), bits(&three), "case {case}: {ring:?}");
+        }
+    }
 
     fn square() -> Polygon {
         Polygon::new(vec![Point::new(0.0, 0.0), Point::new(2.0, 0.0), Point::new(2.0, 2.0), Point::new(0.0, 2.0)])
