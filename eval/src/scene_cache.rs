@@ -14,6 +14,9 @@
 //!   [`SETTLE_MARGIN`] old before it was read and whose stamp is the same after the read, so any later change of
 //!   its bytes — which moves its change time on, and a change time cannot be set back — gives a new stamp key and a
 //!   miss there; the file is then read and hashed as above. A stamp hit is decoded and checked like any entry.
+//!   The limits are git's: a change that leaves the times as they were (writes through a shared memory map the
+//!   kernel has not stamped yet, a network file system serving cached metadata) looks like no change; delete
+//!   `DIR/scene-stamps/` to have every file read and hashed again.
 //! * **Entry**: `MAGIC`, the CRC-32 of the payload and its length (little-endian `u32`, `u64`), then the payload:
 //!   MessagePack (with field names) of the scenes as parsed ([`RawScenario`], fields the reader ignores dropped;
 //!   point lists and agent frames in their binary forms, [`sim::binary_points`] and [`sim::binary_frames`]), each
