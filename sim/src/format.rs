@@ -734,13 +734,12 @@ fn build_map(raw: RawMap, checks: RingChecks) -> Result<Map> {
             let intersections = areas("intersections", m.intersections)?;
             let carparks = areas("carparks", m.carparks)?;
             let map = Map::build(roadblocks, intersections, carparks, m.route_roadblock_ids).map_err(map_err)?;
-            for (i, id) in map.route_roadblock_ids.iter().enumerate() {
-                if map.roadblock_index(id).is_none() {
-                    return Err(FormatError::new(
-                        format!("map.route_roadblock_ids[{i}]"),
-                        format!("unknown roadblock `{id}`"),
-                    ));
-                }
+            if let Some(i) = map.first_unknown_route_id() {
+                let id = &map.route_roadblock_ids[i];
+                return Err(FormatError::new(
+                    format!("map.route_roadblock_ids[{i}]"),
+                    format!("unknown roadblock `{id}`"),
+                ));
             }
             Ok(map)
         }

@@ -97,8 +97,12 @@ pub struct Map {
     pub carparks: Vec<Area>,
     /// The route as given (before NAVSIM's correction).
     pub route_roadblock_ids: Vec<String>,
-    roadblock_by_id: HashMap<String, RoadblockIdx>,
-    lane_by_id: HashMap<String, LaneRef>,
+    /// The first route id that names no roadblock, found when the map is built.
+    first_unknown_route_id: Option<usize>,
+    /// Lookups by id ([`Map::roadblock_index`], [`Map::lane_ref`]), built on first use: a scene scored from the
+    /// prepared-scene cache looks nothing up by id.
+    roadblock_by_id: OnceLock<HashMap<String, RoadblockIdx>>,
+    lane_by_id: OnceLock<HashMap<String, LaneRef>>,
 }
 
 /// Input for one lane before the graph is linked.
@@ -158,43 +162,44 @@ impl Map {
         route_roadblock_ids: Vec<String>,
     ) -> Result<Map, MapError> {
         let lanes: usize = roadblocks.iter().map(|rb| rb.lanes.len()).sum();
-        let mut roadblock_by_id = HashMap::with_capacity(roadblocks.len());
-        let mut lane_by_id = HashMap::with_capacity(lanes);
-        let mut all_ids: HashMap<&str, ()> =
+        // Every id once, borrowed from the inputs (the maps kept for lookups by id are built on first use).
+        enum Named {
+            Roadblock,
+            Lane(LaneRef),
+            Area,
+        }
+        let mut ids: HashMap<&str, Named> =
             HashMap::with_capacity(roadblocks.len() + lanes + intersections.len() + carparks.len());
         for (ri, rb) in roadblocks.iter().enumerate() {
-            if all_ids.insert(rb.id.as_str(), ()).is_some() {
+            if ids.insert(rb.id.as_str(), Named::Roadblock).is_some() {
                 return Err(MapError::DuplicateId { field: format!("map.roadblocks[{ri}].id"), id: rb.id.clone() });
             }
-            roadblock_by_id.insert(rb.id.clone(), ri);
             for (li, lane) in rb.lanes.iter().enumerate() {
-                if all_ids.insert(lane.id.as_str(), ()).is_some() {
+                if ids.insert(lane.id.as_str(), Named::Lane(LaneRef { roadblock: ri, lane: li })).is_some() {
                     return Err(MapError::DuplicateId {
                         field: format!("map.roadblocks[{ri}].lanes[{li}].id"),
                         id: lane.id.clone(),
                     });
                 }
-                lane_by_id.insert(lane.id.clone(), LaneRef { roadblock: ri, lane: li });
             }
         }
         for (field, areas) in [("intersections", &intersections), ("carparks", &carparks)] {
             for (i, a) in areas.iter().enumerate() {
-                if all_ids.insert(a.id.as_str(), ()).is_some() {
+                if ids.insert(a.id.as_str(), Named::Area).is_some() {
                     return Err(MapError::DuplicateId { field: format!("map.{field}[{i}].id"), id: a.id.clone() });
                 }
             }
         }
-
-        let mut built: Vec<Roadblock> = Vec::with_capacity(roadblocks.len());
-        for (ri, rb) in roadblocks.into_iter().enumerate() {
-            let mut lanes = Vec::with_capacity(rb.lanes.len());
-            for (li, lane) in rb.lanes.into_iter().enumerate() {
+        // Each lane's successors, and its centerline's check, lane by lane in input order (the errors' order).
+        let mut links: Vec<Vec<LaneRef>> = Vec::with_capacity(lanes);
+        for (ri, rb) in roadblocks.iter().enumerate() {
+            for (li, lane) in rb.lanes.iter().enumerate() {
                 let field = || format!("map.roadblocks[{ri}].lanes[{li}]");
                 let mut outgoing = Vec::with_capacity(lane.outgoing.len());
                 for (oi, o) in lane.outgoing.iter().enumerate() {
-                    match lane_by_id.get(o) {
-                        Some(r) => outgoing.push(*r),
-                        None => {
+                    match ids.get(o.as_str()) {
+                        Some(Named::Lane(r)) => outgoing.push(*r),
+                        _ => {
                             return Err(MapError::UnknownLane {
                                 field: format!("{}.outgoing[{oi}]", field()),
                                 id: o.clone(),
@@ -207,6 +212,20 @@ impl Map {
                 if lane.centerline.len() < 2 || !positive {
                     return Err(MapError::DegenerateCenterline { field: format!("{}.centerline", field()) });
                 }
+                links.push(outgoing);
+            }
+        }
+        let first_unknown_route_id =
+            route_roadblock_ids.iter().position(|id| !matches!(ids.get(id.as_str()), Some(Named::Roadblock)));
+        drop(ids);
+        let mut links = links.into_iter();
+
+        let mut built: Vec<Roadblock> = Vec::with_capacity(roadblocks.len());
+        for rb in roadblocks {
+            let mut lanes = Vec::with_capacity(rb.lanes.len());
+            for lane in rb.lanes {
+                // One list a lane, made above in this order.
+                let outgoing = links.next().unwrap_or_default();
                 lanes.push(Lane {
                     id: lane.id,
                     polygon: lane.polygon,
@@ -265,15 +284,32 @@ impl Map {
         for (rb, inc) in built.iter_mut().zip(incoming) {
             rb.incoming = inc;
         }
-        Ok(Map { roadblocks: built, intersections, carparks, route_roadblock_ids, roadblock_by_id, lane_by_id })
+        Ok(Map {
+            roadblocks: built,
+            intersections,
+            carparks,
+            route_roadblock_ids,
+            first_unknown_route_id,
+            roadblock_by_id: OnceLock::new(),
+            lane_by_id: OnceLock::new(),
+        })
     }
 
     pub fn roadblock_index(&self, id: &str) -> Option<RoadblockIdx> {
-        self.roadblock_by_id.get(id).copied()
+        let by_id = self
+            .roadblock_by_id
+            .get_or_init(|| self.roadblocks.iter().enumerate().map(|(i, rb)| (rb.id.clone(), i)).collect());
+        by_id.get(id).copied()
     }
 
     pub fn lane_ref(&self, id: &str) -> Option<LaneRef> {
-        self.lane_by_id.get(id).copied()
+        let by_id = self.lane_by_id.get_or_init(|| self.lanes().map(|(r, l)| (l.id.clone(), r)).collect());
+        by_id.get(id).copied()
+    }
+
+    /// The index of the first of [`Map::route_roadblock_ids`] that names no roadblock of the map, if any.
+    pub fn first_unknown_route_id(&self) -> Option<usize> {
+        self.first_unknown_route_id
     }
 
     pub fn lane(&self, r: LaneRef) -> &Lane {
@@ -376,6 +412,36 @@ mod tests {
         rbs.push(RoadblockInput { id: "a".into(), connector: true, polygon: square(10.0), lanes: Vec::new() });
         let e = Map::build(rbs, Vec::new(), Vec::new(), Vec::new()).unwrap_err();
         assert_eq!(e.to_string(), "map.roadblocks[1].id: duplicate id `a`");
+    }
+
+    /// Lookups by id are built on first use and answer as the ids say; a route id naming no roadblock (a lane's
+    /// id, an unknown one) is found when the map is built, the first in route order.
+    #[test]
+    fn lookups_by_id_and_unknown_route_ids() {
+        let m = map(3, &[]).unwrap();
+        assert_eq!(m.first_unknown_route_id(), None);
+        assert_eq!((m.roadblock_index("r2"), m.roadblock_index("r2l0"), m.roadblock_index("")), (Some(2), None, None));
+        assert_eq!((m.lane_ref("r2l0"), m.lane_ref("r2")), (Some(LaneRef { roadblock: 2, lane: 0 }), None));
+        let inputs = |route: &[&str]| {
+            let rb = RoadblockInput {
+                id: "r".into(),
+                connector: false,
+                polygon: square(0.0),
+                lanes: vec![LaneInput {
+                    id: "l".into(),
+                    polygon: square(0.0),
+                    centerline: vec![Point::new(0.0, 1.0), Point::new(10.0, 1.0)],
+                    speed_limit_mps: None,
+                    outgoing: Vec::new(),
+                }],
+            };
+            let area = Area { id: "i".into(), polygon: square(20.0) };
+            Map::build(vec![rb], vec![area], Vec::new(), route.iter().map(|s| s.to_string()).collect()).unwrap()
+        };
+        assert_eq!(inputs(&["r", "r"]).first_unknown_route_id(), None);
+        assert_eq!(inputs(&["r", "l", "nope"]).first_unknown_route_id(), Some(1));
+        assert_eq!(inputs(&["i"]).first_unknown_route_id(), Some(0));
+        assert_eq!(inputs(&["r", "nope"]).first_unknown_route_id(), Some(1));
     }
 
     /// A lane's centerline is refused exactly when its polyline's length would not be positive (checked without
