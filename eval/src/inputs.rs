@@ -366,7 +366,12 @@ pub fn store_references(path: &Path, cache: &ReferenceCache, references: &[Cache
     let Ok(bytes) = sim::limits::read_file(path) else { return };
     let key = file_key(kind, &bytes);
     let stamp = stamp.filter(|s| FileStamp::of_path(path).as_ref() == Some(s));
-    let by_key = |k: &str| references.iter().find(|r| r.key == k).map(CachedReference::values);
+    // By key (a log may hold thousands of scenes): the first reference of each key, as a search in order finds it.
+    let mut table: std::collections::HashMap<&str, ReferenceValues> = std::collections::HashMap::new();
+    for r in references {
+        table.entry(r.key.as_str()).or_insert_with(|| r.values());
+    }
+    let by_key = |k: &str| table.get(k).copied();
     let _ = store(path, Images::CheckHeaders, scenes, Fresh { kind, bytes: &bytes, key: &key, stamp }, &by_key);
 }
 
