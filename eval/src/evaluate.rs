@@ -181,24 +181,20 @@ pub fn cached_reference(
     cache: Option<&ReferenceCache>,
     known: Known,
 ) -> Result<SceneReference, EvalError> {
+    // A reference known without running it: its entry's numbers, no rollout.
+    let stored = |entry: CachedReference| SceneReference {
+        weighted_progress_m: entry.weighted_progress_m,
+        rollout: None,
+        pdm_closed: None,
+        entry,
+    };
     if let Some(&v) = known.reference {
         let key = known.reference_key.map_or_else(|| scene_key(scenario), str::to_owned);
-        let entry = CachedReference::from_values(key, scenario.token.clone(), v);
-        return Ok(SceneReference {
-            weighted_progress_m: v.weighted_progress_m,
-            rollout: None,
-            pdm_closed: None,
-            entry,
-        });
+        return Ok(stored(CachedReference::from_values(key, scenario.token.clone(), v)));
     }
     let key = cache.map(|_| known.reference_key.map_or_else(|| scene_key(scenario), str::to_owned));
     if let Some(entry) = cache.zip(key.as_ref()).and_then(|(c, k)| c.get(k)) {
-        return Ok(SceneReference {
-            weighted_progress_m: entry.weighted_progress_m,
-            rollout: None,
-            pdm_closed: None,
-            entry,
-        });
+        return Ok(stored(entry));
     }
     let mut r = compute_reference(scenario, prepared, ctx)?;
     if let (Some(c), Some(k)) = (cache, key) {

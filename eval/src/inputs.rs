@@ -338,17 +338,14 @@ pub fn load_all_cached(
             return with_images(hit);
         }
     }
-    let Ok(bytes) = sim::limits::read_file(path) else { return uncached() };
-    let key = file_key(kind, &bytes);
-    // The stamp names these bytes only if the file was settled before the read and is unchanged after it.
-    let stamp = stamp.filter(|s| FileStamp::of_path(path).as_ref() == Some(s));
-    if let Ok(hit) = scenes.get(&key) {
-        if let Some(s) = &stamp {
-            scenes.link_stamp(kind, s, &key);
+    let Some(fresh) = Fresh::read(path, kind, stamp) else { return uncached() };
+    if let Ok(hit) = scenes.get(&fresh.key) {
+        if let Some(s) = &fresh.stamp {
+            scenes.link_stamp(kind, s, &fresh.key);
         }
         return with_images(hit);
     }
-    match store(path, images, scenes, Fresh { kind, bytes: &bytes, key: &key, stamp }, &|_| None) {
+    match store(path, images, scenes, &fresh, &|_| None) {
         Some(out) => Ok(out),
         None => uncached(),
     }
@@ -362,17 +359,14 @@ pub fn load_all_cached(
 pub fn store_references(path: &Path, cache: &ReferenceCache, references: &[CachedReference]) {
     let Some(scenes) = cache.scenes() else { return };
     let kind = FileKind::of(path);
-    let stamp = settled_stamp(path, scenes);
-    let Ok(bytes) = sim::limits::read_file(path) else { return };
-    let key = file_key(kind, &bytes);
-    let stamp = stamp.filter(|s| FileStamp::of_path(path).as_ref() == Some(s));
+    let Some(fresh) = Fresh::read(path, kind, settled_stamp(path, scenes)) else { return };
     // By key (a log may hold thousands of scenes): the first reference of each key, as a search in order finds it.
     let mut table: std::collections::HashMap<&str, ReferenceValues> = std::collections::HashMap::new();
     for r in references {
         table.entry(r.key.as_str()).or_insert_with(|| r.values());
     }
     let by_key = |k: &str| table.get(k).copied();
-    let _ = store(path, Images::CheckHeaders, scenes, Fresh { kind, bytes: &bytes, key: &key, stamp }, &by_key);
+    let _ = store(path, Images::CheckHeaders, scenes, &fresh, &by_key);
 }
 
 /// The file's stamp, if settled now ([`FileStamp::settled`] with the cache's margin).
@@ -383,11 +377,22 @@ fn settled_stamp(path: &Path, scenes: &SceneCache) -> Option<FileStamp> {
 
 /// A scene file read afresh: its bytes, their key and, if the file was settled and unchanged through the read,
 /// its stamp.
-struct Fresh<'a> {
+struct Fresh {
     kind: FileKind,
-    bytes: &'a [u8],
-    key: &'a str,
+    bytes: Vec<u8>,
+    key: String,
     stamp: Option<FileStamp>,
+}
+
+impl Fresh {
+    /// Reads `path` and keys its bytes; `stamp` (taken settled before the read) is kept only if the file's stamp is
+    /// still the same after it, so that it names these bytes. `None` when the file cannot be read.
+    fn read(path: &Path, kind: FileKind, stamp: Option<FileStamp>) -> Option<Fresh> {
+        let bytes = sim::limits::read_file(path).ok()?;
+        let key = file_key(kind, &bytes);
+        let stamp = stamp.filter(|s| FileStamp::of_path(path).as_ref() == Some(s));
+        Some(Fresh { kind, bytes, key, stamp })
+    }
 }
 
 /// Parses a file read afresh and, when every scene of it is valid, stores its entry (each scene with its
@@ -397,12 +402,12 @@ fn store(
     path: &Path,
     images: Images,
     cache: &SceneCache,
-    fresh: Fresh,
+    fresh: &Fresh,
     reference: &dyn Fn(&str) -> Option<ReferenceValues>,
 ) -> Option<Vec<LoadedScene>> {
     let raws: Vec<sim::format::RawScenario> = match fresh.kind {
-        FileKind::Json => vec![sim::format::parse_raw(fresh.bytes).ok()?],
-        FileKind::Mcap => scenarios::mcap_io::read_scenes_from(fresh.bytes)
+        FileKind::Json => vec![sim::format::parse_raw(&fresh.bytes).ok()?],
+        FileKind::Mcap => scenarios::mcap_io::read_scenes_from(&fresh.bytes)
             .ok()?
             .iter()
             .map(|m| sim::format::parse_raw(&m.json).ok())
@@ -422,10 +427,10 @@ fn store(
     }
     // A cache that cannot be written only costs time later; the scenes are unaffected. Said once per run: a
     // read-only or full cache folder would otherwise repeat it for every file.
-    match cache.put(fresh.key, &stored) {
+    match cache.put(&fresh.key, &stored) {
         Ok(()) => {
             if let Some(s) = &fresh.stamp {
-                cache.link_stamp(fresh.kind, s, fresh.key);
+                cache.link_stamp(fresh.kind, s, &fresh.key);
             }
         }
         Err(e) => {

@@ -305,6 +305,12 @@ pub fn decode(bytes: &[u8]) -> Result<Vec<LoadedScene>, EntryError> {
         .collect()
 }
 
+/// The scenes of the entry file at `path` (one s2sim wrote, [`sim::limits::read_own_file`]), or why there are none.
+fn read_entry(path: &Path) -> Result<Vec<LoadedScene>, EntryError> {
+    let bytes = sim::limits::read_own_file(path).map_err(|_| EntryError::Magic)?;
+    decode(&bytes)
+}
+
 impl SceneCache {
     /// The scene cache inside the cache folder `cache_dir` (its `scenes/` folder, created if missing).
     /// Its `scene-stamps/` folder is created too; where it cannot be, entries get no second names.
@@ -338,9 +344,7 @@ impl SceneCache {
 
     /// The scenes of the entry whose second name is the file's stamp, or why there is none usable.
     pub fn get_stamped(&self, kind: FileKind, stamp: &FileStamp) -> Result<Vec<LoadedScene>, EntryError> {
-        let path = self.stamp_path(kind, stamp).ok_or(EntryError::Magic)?;
-        let bytes = sim::limits::read_own_file(&path).map_err(|_| EntryError::Magic)?;
-        decode(&bytes)
+        read_entry(&self.stamp_path(kind, stamp).ok_or(EntryError::Magic)?)
     }
 
     /// Gives the entry `key` the file's stamp as its second name (replacing any link of that name). The caller
@@ -354,8 +358,7 @@ impl SceneCache {
 
     /// The scenes of the entry `key`, or why there is none usable (missing, unreadable, damaged, stale).
     pub fn get(&self, key: &str) -> Result<Vec<LoadedScene>, EntryError> {
-        let bytes = sim::limits::read_own_file(&self.path(key)).map_err(|_| EntryError::Magic)?;
-        decode(&bytes)
+        read_entry(&self.path(key))
     }
 
     /// Stores an entry atomically (not synced to disk: an entry cut short by a crash fails its checks and is a
